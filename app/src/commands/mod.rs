@@ -1,0 +1,93 @@
+//! One file per subcommand; [`run`] dispatches.
+
+mod bench;
+mod dataset;
+mod demo;
+mod eval;
+mod experiment;
+mod infer;
+mod info;
+mod label;
+mod record;
+mod recover;
+mod review;
+mod saliency;
+mod sim;
+mod train;
+mod weights_mi;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// A Baxter robot's sense of self: record what it sees and feels, label it,
+/// train the paper's network, and watch it predict in Rerun.
+#[derive(Debug, Parser)]
+#[command(name = "selfsense", version, long_version = long_version(), propagate_version = true)]
+pub struct Cli {
+    /// More log output on stderr (-v info, -vv debug); `SELFSENSE_LOG` overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    Sim(sim::Args),
+    Record(record::Args),
+    Info(info::Args),
+    Recover(recover::Args),
+    Label(label::Args),
+    Dataset(dataset::Args),
+    Train(train::Args),
+    Eval(eval::Args),
+    Saliency(saliency::Args),
+    WeightsMi(weights_mi::Args),
+    Experiment(experiment::Args),
+    Infer(infer::Args),
+    Review(review::Args),
+    Demo(demo::Args),
+    Bench(bench::Args),
+}
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Sim(args) => sim::run(&args),
+        Command::Record(args) => record::run(&args),
+        Command::Info(args) => info::run(&args),
+        Command::Recover(args) => recover::run(&args),
+        Command::Label(args) => label::run(&args),
+        Command::Dataset(args) => dataset::run(&args),
+        Command::Train(args) => train::run(&args),
+        Command::Eval(args) => eval::run(&args),
+        Command::Saliency(args) => saliency::run(&args),
+        Command::WeightsMi(args) => weights_mi::run(&args),
+        Command::Experiment(args) => experiment::run(&args),
+        Command::Infer(args) => infer::run(&args),
+        Command::Review(args) => review::run(&args),
+        Command::Demo(args) => demo::run(&args),
+        Command::Bench(args) => bench::run(&args),
+    }
+}
+
+/// A subcommand that exists in the interface but is not built yet: exit code 2, one line.
+#[derive(Debug, thiserror::Error)]
+#[error("selfsense {command}: not built yet (tracked in issue {issue}); nothing was done")]
+pub struct NotBuilt {
+    command: &'static str,
+    issue: u32,
+}
+
+fn not_built(command: &'static str, issue: u32) -> anyhow::Result<ExitCode> {
+    Err(NotBuilt { command, issue }.into())
+}
+
+fn long_version() -> String {
+    format!(
+        "{}\n{}",
+        env!("CARGO_PKG_VERSION"),
+        selfsense_model::runtime_summary()
+    )
+}

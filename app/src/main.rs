@@ -1,0 +1,48 @@
+//! `selfsense`: record, label, train, evaluate and review a dual-arm robot's
+//! sense of self. This file sets up logging, parses the command line, runs
+//! the command and maps errors to exit codes, in one place:
+//!
+//! | code | meaning |
+//! |---|---|
+//! | 0 | success |
+//! | 1 | error (message on stderr says what to do) |
+//! | 2 | usage error, or the subcommand is not built yet |
+//! | 3 | `recover`: a file was rebuilt but something was lost |
+
+mod commands;
+
+use std::process::ExitCode;
+
+use clap::Parser as _;
+
+fn main() -> ExitCode {
+    let cli = commands::Cli::parse();
+    init_logging(cli.verbose);
+    match commands::run(cli) {
+        Ok(code) => code,
+        Err(error) => {
+            if let Some(not_built) = error.downcast_ref::<commands::NotBuilt>() {
+                eprintln!("{not_built}");
+                return ExitCode::from(2);
+            }
+            eprintln!("error: {error:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn init_logging(verbose: u8) {
+    let default = match verbose {
+        0 => "warn",
+        1 => "info",
+        2 => "debug",
+        _ => "trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_env("SELFSENSE_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+}

@@ -1,0 +1,5 @@
+//! `builtin_interfaces` package.
+
+mod time;
+
+pub use time::{TIME_DEFINITION, Time};

@@ -1,0 +1,106 @@
+//! `sensor_msgs/msg/CameraInfo` and `sensor_msgs/msg/RegionOfInterest`.
+
+use crate::ros2msg::{
+    CdrError, CdrReader, CdrWriter, Header, RosMessage, builtin_interfaces::TIME_DEFINITION,
+    std_msgs::HEADER_DEFINITION,
+};
+
+const ROI_DEFINITION: &str =
+    include_str!("../../../../assets/msg/sensor_msgs/msg/RegionOfInterest.msg");
+
+/// A sub-window of an image.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RegionOfInterest {
+    /// Leftmost column.
+    pub x_offset: u32,
+    /// Topmost row.
+    pub y_offset: u32,
+    /// Rows.
+    pub height: u32,
+    /// Columns.
+    pub width: u32,
+    /// Whether the window applies to rectified images.
+    pub do_rectify: bool,
+}
+
+/// Calibration of one camera of a (stereo) pair.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CameraInfo {
+    /// Stamp and optical frame.
+    pub header: Header,
+    /// Image rows.
+    pub height: u32,
+    /// Image columns.
+    pub width: u32,
+    /// e.g. `plumb_bob`.
+    pub distortion_model: String,
+    /// Distortion coefficients.
+    pub d: Vec<f64>,
+    /// Intrinsics, row-major 3×3.
+    pub k: [f64; 9],
+    /// Rectification rotation, row-major 3×3.
+    pub r: [f64; 9],
+    /// Projection, row-major 3×4; `p[3] = -fx * baseline` on the right eye.
+    pub p: [f64; 12],
+    /// Horizontal binning.
+    pub binning_x: u32,
+    /// Vertical binning.
+    pub binning_y: u32,
+    /// Region of interest.
+    pub roi: RegionOfInterest,
+}
+
+impl RosMessage for CameraInfo {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/CameraInfo";
+    const DEFINITION: &'static str =
+        include_str!("../../../../assets/msg/sensor_msgs/msg/CameraInfo.msg");
+    const DEPENDENCIES: &'static [(&'static str, &'static str)] = &[
+        ("std_msgs/Header", HEADER_DEFINITION),
+        ("builtin_interfaces/Time", TIME_DEFINITION),
+        ("sensor_msgs/RegionOfInterest", ROI_DEFINITION),
+    ];
+
+    fn stamp_nanos(&self) -> u64 {
+        self.header.stamp.as_nanos()
+    }
+
+    fn encode_fields(&self, w: &mut CdrWriter) {
+        self.header.encode(w);
+        w.u32(self.height);
+        w.u32(self.width);
+        w.string(&self.distortion_model);
+        w.f64_seq(&self.d);
+        w.f64_array(&self.k);
+        w.f64_array(&self.r);
+        w.f64_array(&self.p);
+        w.u32(self.binning_x);
+        w.u32(self.binning_y);
+        w.u32(self.roi.x_offset);
+        w.u32(self.roi.y_offset);
+        w.u32(self.roi.height);
+        w.u32(self.roi.width);
+        w.bool(self.roi.do_rectify);
+    }
+
+    fn decode_fields(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        Ok(Self {
+            header: Header::decode(r)?,
+            height: r.u32()?,
+            width: r.u32()?,
+            distortion_model: r.string()?,
+            d: r.f64_seq()?,
+            k: r.f64_array()?,
+            r: r.f64_array()?,
+            p: r.f64_array()?,
+            binning_x: r.u32()?,
+            binning_y: r.u32()?,
+            roi: RegionOfInterest {
+                x_offset: r.u32()?,
+                y_offset: r.u32()?,
+                height: r.u32()?,
+                width: r.u32()?,
+                do_rectify: r.bool()?,
+            },
+        })
+    }
+}

@@ -1,0 +1,11 @@
+//! `sensor_msgs` package: camera images, calibration and joint states.
+
+mod camera_info;
+mod compressed_image;
+mod image;
+mod joint_state;
+
+pub use camera_info::{CameraInfo, RegionOfInterest};
+pub use compressed_image::CompressedImage;
+pub use image::{Image, PixelEncoding};
+pub use joint_state::JointState;

@@ -1,0 +1,5 @@
+//! `std_msgs` package.
+
+mod header;
+
+pub use header::{HEADER_DEFINITION, Header};

@@ -1,0 +1,91 @@
+//! The session format: rosbag2-compatible MCAP.
+//!
+//! * header profile `ros2`; one schema per type, encoding `ros2msg`, named
+//!   like `sensor_msgs/msg/Image`, holding the definition with its
+//!   dependencies concatenated as rosbag2 does;
+//! * channels with message encoding `cdr`, payloads little-endian CDR;
+//! * log time = receive time, publish time = the header stamp (nanoseconds);
+//! * our own channels are ROS 2 messages too ([`SyncedSample`] on
+//!   [`topics::SAMPLES`], [`GroundTruth`] on [`topics::GROUND_TRUTH`]), so
+//!   stock ROS tools decode every channel;
+//! * the [`SessionDescription`] is MCAP metadata `selfsense.session`, written
+//!   first; the [`RecordingStatistics`] are metadata `selfsense.statistics`,
+//!   written at the end.
+//!
+//! [`SyncedSample`]: crate::ros2msg::SyncedSample
+//! [`GroundTruth`]: crate::ros2msg::GroundTruth
+//! [`topics::SAMPLES`]: crate::topics::SAMPLES
+//! [`topics::GROUND_TRUTH`]: crate::topics::GROUND_TRUTH
+
+mod description;
+mod overview;
+mod reader;
+mod writer;
+
+use std::collections::BTreeMap;
+
+pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
+pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
+pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout};
+pub use writer::{ChunkCompression, MessageRef, SessionWriter, WriterOptions};
+
+/// What the recorder counted per topic: received, dropped (queue full or
+/// disk too slow), malformed (did not decode, skipped).
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RecordingStatistics {
+    /// Counts by topic.
+    pub topics: BTreeMap<String, TopicCounts>,
+}
+
+/// Counts for one topic.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct TopicCounts {
+    /// Messages that arrived.
+    pub received: u64,
+    /// Messages that arrived but were not written.
+    pub dropped: u64,
+    /// Messages that did not decode and were skipped.
+    pub malformed: u64,
+}
+
+impl RecordingStatistics {
+    /// Total dropped over all topics.
+    #[must_use]
+    pub fn total_dropped(&self) -> u64 {
+        self.topics.values().map(|c| c.dropped).sum()
+    }
+
+    /// Total malformed over all topics.
+    #[must_use]
+    pub fn total_malformed(&self) -> u64 {
+        self.topics.values().map(|c| c.malformed).sum()
+    }
+
+    fn to_metadata(&self) -> BTreeMap<String, String> {
+        let mut out = BTreeMap::new();
+        for (topic, counts) in &self.topics {
+            out.insert(format!("received:{topic}"), counts.received.to_string());
+            out.insert(format!("dropped:{topic}"), counts.dropped.to_string());
+            out.insert(format!("malformed:{topic}"), counts.malformed.to_string());
+        }
+        out
+    }
+
+    fn from_metadata(map: &BTreeMap<String, String>) -> Self {
+        let mut out = Self::default();
+        for (key, value) in map {
+            let Some((field, topic)) = key.split_once(':') else {
+                continue;
+            };
+            let value = value.parse().unwrap_or(0);
+            let counts = out.topics.entry(topic.to_owned()).or_default();
+            match field {
+                "received" => counts.received = value,
+                "dropped" => counts.dropped = value,
+                "malformed" => counts.malformed = value,
+                _ => {}
+            }
+        }
+        out
+    }
+}

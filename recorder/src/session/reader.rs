@@ -1,0 +1,350 @@
+//! Reading sessions back, streaming: memory stays bounded by the largest
+//! chunk, whatever the file's size.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use mcap::records::Record;
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+
+use crate::error::{Error, Result};
+use crate::ros2msg::RosMessage;
+use crate::session::{RecordingStatistics, SessionDescription};
+use crate::topics;
+
+/// A channel of the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelInfo {
+    /// MCAP channel id.
+    pub id: u16,
+    /// Topic name.
+    pub topic: String,
+    /// Schema name, e.g. `sensor_msgs/msg/Image`; empty without a schema.
+    pub schema_name: String,
+    /// Schema encoding, e.g. `ros2msg`.
+    pub schema_encoding: String,
+    /// Message encoding, e.g. `cdr`.
+    pub message_encoding: String,
+}
+
+/// One message as stored, not yet decoded.
+#[derive(Debug, Clone)]
+pub struct RawMessage {
+    /// Its channel.
+    pub channel: Arc<ChannelInfo>,
+    /// Sequence number on the channel.
+    pub sequence: u32,
+    /// Receive time.
+    pub log_time_nanos: u64,
+    /// Header stamp.
+    pub publish_time_nanos: u64,
+    /// The CDR payload.
+    pub payload: Vec<u8>,
+}
+
+impl RawMessage {
+    /// Decodes the payload as `M`, checking the channel's type first.
+    pub fn decode<M: RosMessage>(&self) -> Result<M> {
+        if self.channel.schema_name != M::TYPE_NAME {
+            return Err(Error::InvalidArgument(format!(
+                "topic {} carries {}, not {}",
+                self.channel.topic,
+                self.channel.schema_name,
+                M::TYPE_NAME
+            )));
+        }
+        M::from_cdr(&self.payload).map_err(|source| Error::Cdr {
+            topic: self.channel.topic.clone(),
+            sequence: self.sequence,
+            source,
+        })
+    }
+
+    /// Whether this message is of type `M`.
+    #[must_use]
+    pub fn is<M: RosMessage>(&self) -> bool {
+        self.channel.schema_name == M::TYPE_NAME
+    }
+}
+
+/// Streams the messages of one session file in file order.
+pub struct SessionReader<R: Read> {
+    source: R,
+    path: PathBuf,
+    linear: LinearReader,
+    schemas: HashMap<u16, (String, String)>,
+    channels: HashMap<u16, Arc<ChannelInfo>>,
+    description: Option<SessionDescription>,
+    statistics: Option<RecordingStatistics>,
+    pending: Option<RawMessage>,
+    bytes_read: u64,
+    failed: bool,
+}
+
+impl SessionReader<BufReader<File>> {
+    /// Opens `path` and reads up to the session description.
+    pub fn open(path: &Path) -> Result<Self> {
+        let file = File::open(path).map_err(|e| Error::io("opening the session file", path, e))?;
+        Self::new(BufReader::with_capacity(1 << 20, file), path)
+    }
+}
+
+impl<R: Read> SessionReader<R> {
+    /// Reads a session from any byte source; `path` is only used in errors.
+    pub fn new(source: R, path: &Path) -> Result<Self> {
+        let mut reader = Self {
+            source,
+            path: path.to_owned(),
+            linear: LinearReader::new(),
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            description: None,
+            statistics: None,
+            pending: None,
+            bytes_read: 0,
+            failed: false,
+        };
+        // The writer puts the description first; stop at the first message.
+        if let Some(first) = reader.next_raw() {
+            reader.pending = Some(first?);
+        }
+        Ok(reader)
+    }
+
+    /// The session description, if the file has one.
+    #[must_use]
+    pub fn description(&self) -> Option<&SessionDescription> {
+        self.description.as_ref()
+    }
+
+    /// The description, or an error telling the user what to do.
+    pub fn require_description(&self) -> Result<&SessionDescription> {
+        self.description.as_ref().ok_or_else(|| Error::Description {
+            problem: "file has no selfsense session description".to_owned(),
+            path: self.path.clone(),
+        })
+    }
+
+    /// The recorder's statistics; known once the reader has passed them
+    /// (they are written at the end, so after the last message).
+    #[must_use]
+    pub fn statistics(&self) -> Option<&RecordingStatistics> {
+        self.statistics.as_ref()
+    }
+
+    /// Channels seen so far, by id.
+    #[must_use]
+    pub fn channels(&self) -> &HashMap<u16, Arc<ChannelInfo>> {
+        &self.channels
+    }
+
+    /// Bytes of the file consumed so far.
+    #[must_use]
+    pub fn bytes_read(&self) -> u64 {
+        self.bytes_read
+    }
+
+    /// The file this reader reads.
+    #[must_use]
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Reads every remaining message, so that trailing metadata is known.
+    pub fn drain(&mut self) -> Result<()> {
+        for message in self.by_ref() {
+            message?;
+        }
+        Ok(())
+    }
+
+    fn next_raw(&mut self) -> Option<Result<RawMessage>> {
+        if self.failed {
+            return None;
+        }
+        loop {
+            let event = match self.linear.next_event()? {
+                Ok(event) => event,
+                Err(e) => {
+                    self.failed = true;
+                    return Some(Err(Error::mcap("reading", &self.path, e)));
+                }
+            };
+            match event {
+                LinearReadEvent::ReadRequest(n) => {
+                    let buf = self.linear.insert(n);
+                    match self.source.read(buf) {
+                        Ok(read) => {
+                            self.bytes_read += read as u64;
+                            self.linear.notify_read(read);
+                        }
+                        Err(e) => {
+                            self.failed = true;
+                            return Some(Err(Error::io("reading the session file", &self.path, e)));
+                        }
+                    }
+                }
+                LinearReadEvent::Record { data, opcode } => {
+                    let record = match mcap::parse_record(opcode, data) {
+                        Ok(record) => record,
+                        Err(e) => {
+                            self.failed = true;
+                            return Some(Err(Error::mcap("parsing a record", &self.path, e)));
+                        }
+                    };
+                    match record {
+                        Record::Schema { header, .. } => {
+                            self.schemas
+                                .insert(header.id, (header.name, header.encoding));
+                        }
+                        Record::Channel(channel) => {
+                            let (schema_name, schema_encoding) = self
+                                .schemas
+                                .get(&channel.schema_id)
+                                .cloned()
+                                .unwrap_or_default();
+                            self.channels.insert(
+                                channel.id,
+                                Arc::new(ChannelInfo {
+                                    id: channel.id,
+                                    topic: channel.topic,
+                                    schema_name,
+                                    schema_encoding,
+                                    message_encoding: channel.message_encoding,
+                                }),
+                            );
+                        }
+                        Record::Message { header, data } => {
+                            let Some(channel) = self.channels.get(&header.channel_id) else {
+                                self.failed = true;
+                                return Some(Err(Error::mcap(
+                                    "reading",
+                                    &self.path,
+                                    mcap::McapError::UnknownChannel(
+                                        header.sequence,
+                                        header.channel_id,
+                                    ),
+                                )));
+                            };
+                            return Some(Ok(RawMessage {
+                                channel: Arc::clone(channel),
+                                sequence: header.sequence,
+                                log_time_nanos: header.log_time,
+                                publish_time_nanos: header.publish_time,
+                                payload: data.into_owned(),
+                            }));
+                        }
+                        Record::Metadata(metadata) => {
+                            if let Err(e) = self.take_metadata(&metadata.name, &metadata.metadata) {
+                                self.failed = true;
+                                return Some(Err(e));
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+
+    fn take_metadata(&mut self, name: &str, map: &BTreeMap<String, String>) -> Result<()> {
+        match name {
+            topics::SESSION_METADATA => {
+                let description = SessionDescription::from_metadata(map).map_err(|problem| {
+                    Error::Description {
+                        problem,
+                        path: self.path.clone(),
+                    }
+                })?;
+                self.description = Some(description);
+            }
+            topics::STATISTICS_METADATA => {
+                self.statistics = Some(RecordingStatistics::from_metadata(map));
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+impl<R: Read> Iterator for SessionReader<R> {
+    type Item = Result<RawMessage>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if let Some(pending) = self.pending.take() {
+            return Some(Ok(pending));
+        }
+        self.next_raw()
+    }
+}
+
+/// The chunk layout of a finished file, from its summary section (read by
+/// seeking to the footer; the data section is not read).
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct FileLayout {
+    /// Number of chunks.
+    pub chunks: usize,
+    /// Chunk compressions used (`""` for none), sorted.
+    pub compressions: Vec<String>,
+    /// Sum of the chunks' compressed sizes.
+    pub compressed_bytes: u64,
+    /// Sum of the chunks' uncompressed sizes.
+    pub uncompressed_bytes: u64,
+}
+
+/// Reads the summary section of `path`. `Ok(None)` when the file has none
+/// (it was not finished: see `selfsense recover`).
+pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
+    use std::io::Seek;
+
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
+
+    let mut file = File::open(path).map_err(|e| Error::io("opening the session file", path, e))?;
+    let mut reader = SummaryReader::new();
+    while let Some(event) = reader.next_event() {
+        let Ok(event) = event else {
+            return Ok(None);
+        };
+        match event {
+            SummaryReadEvent::ReadRequest(n) => {
+                let read = file
+                    .read(reader.insert(n))
+                    .map_err(|e| Error::io("reading the session file", path, e))?;
+                reader.notify_read(read);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let pos = file
+                    .seek(to)
+                    .map_err(|e| Error::io("seeking in the session file", path, e))?;
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    let Some(summary) = reader.finish() else {
+        return Ok(None);
+    };
+    let mut compressions: Vec<String> = summary
+        .chunk_indexes
+        .iter()
+        .map(|c| c.compression.clone())
+        .collect();
+    compressions.sort();
+    compressions.dedup();
+    Ok(Some(FileLayout {
+        chunks: summary.chunk_indexes.len(),
+        compressions,
+        compressed_bytes: summary
+            .chunk_indexes
+            .iter()
+            .map(|c| c.compressed_size)
+            .sum(),
+        uncompressed_bytes: summary
+            .chunk_indexes
+            .iter()
+            .map(|c| c.uncompressed_size)
+            .sum(),
+    }))
+}

@@ -1,0 +1,260 @@
+//! Writing sessions: rosbag2-compatible MCAP with CDR payloads.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+
+use mcap::records::{MessageHeader, Metadata};
+
+use crate::error::{Error, Result};
+use crate::ros2msg::RosMessage;
+use crate::session::{RecordingStatistics, SessionDescription};
+use crate::topics;
+
+/// How chunks are compressed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ChunkCompression {
+    /// Stored as is: the fastest to write, the largest.
+    None,
+    /// LZ4: fast, modest ratio (rosbag2's choice for live recording).
+    Lz4,
+    /// Zstandard: smaller files, more CPU.
+    #[default]
+    Zstd,
+}
+
+impl ChunkCompression {
+    fn to_mcap(self) -> Option<mcap::Compression> {
+        match self {
+            Self::None => None,
+            Self::Lz4 => Some(mcap::Compression::Lz4),
+            Self::Zstd => Some(mcap::Compression::Zstd),
+        }
+    }
+}
+
+/// Options for [`SessionWriter`].
+#[derive(Debug, Clone)]
+pub struct WriterOptions {
+    /// Chunk compression.
+    pub compression: ChunkCompression,
+    /// Target uncompressed chunk size; a chunk also ends at every [`SessionWriter::flush`].
+    pub chunk_size_bytes: u64,
+}
+
+impl Default for WriterOptions {
+    fn default() -> Self {
+        Self {
+            compression: ChunkCompression::Zstd,
+            chunk_size_bytes: 4 * 1024 * 1024,
+        }
+    }
+}
+
+/// Where a written message sits in the file: enough to point at it later.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MessageRef {
+    /// Its topic.
+    pub topic: String,
+    /// Its sequence number on the topic's channel (0, 1, 2, …).
+    pub sequence: u32,
+    /// Receive time.
+    pub log_time_nanos: u64,
+    /// Header stamp.
+    pub publish_time_nanos: u64,
+}
+
+struct ChannelState {
+    id: u16,
+    type_name: &'static str,
+    next_sequence: u32,
+}
+
+/// Writes one session file. Call [`Self::finish`]: dropping the writer
+/// without it leaves a file that only `selfsense recover` can read fully.
+pub struct SessionWriter<W: Write + Seek> {
+    mcap: mcap::Writer<W>,
+    path: PathBuf,
+    channels: HashMap<String, ChannelState>,
+    schemas: HashMap<&'static str, u16>,
+    payload_bytes: u64,
+}
+
+impl SessionWriter<BufWriter<File>> {
+    /// Creates `path` (replacing nothing: an existing file is an error) and
+    /// writes the header and the session description.
+    pub fn create(
+        path: &Path,
+        description: &SessionDescription,
+        options: &WriterOptions,
+    ) -> Result<Self> {
+        let file = File::options()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(|e| {
+                if e.kind() == std::io::ErrorKind::AlreadyExists {
+                    Error::InvalidArgument(format!(
+                        "{} already exists; choose another output name or delete it first",
+                        path.display()
+                    ))
+                } else {
+                    Error::io("creating the session file", path, e)
+                }
+            })?;
+        Self::new(
+            BufWriter::with_capacity(1 << 20, file),
+            path,
+            description,
+            options,
+        )
+    }
+}
+
+impl<W: Write + Seek> SessionWriter<W> {
+    /// Starts a session on any seekable sink; `path` is only used in errors.
+    pub fn new(
+        sink: W,
+        path: &Path,
+        description: &SessionDescription,
+        options: &WriterOptions,
+    ) -> Result<Self> {
+        let mcap = mcap::WriteOptions::new()
+            .profile(topics::ROS2_PROFILE)
+            .library(concat!("selfsense ", env!("CARGO_PKG_VERSION")))
+            .compression(options.compression.to_mcap())
+            .chunk_size(Some(options.chunk_size_bytes))
+            .create(sink)
+            .map_err(|e| Error::mcap("starting the file", path, e))?;
+        let mut writer = Self {
+            mcap,
+            path: path.to_owned(),
+            channels: HashMap::new(),
+            schemas: HashMap::new(),
+            payload_bytes: 0,
+        };
+        writer.write_metadata(topics::SESSION_METADATA, description.to_metadata())?;
+        Ok(writer)
+    }
+
+    /// Payload bytes written so far (before compression).
+    #[must_use]
+    pub fn payload_bytes(&self) -> u64 {
+        self.payload_bytes
+    }
+
+    /// Serialises `message` to CDR and writes it on `topic`; MCAP's log time is
+    /// `log_time_nanos` (receive time), its publish time the header stamp.
+    pub fn write<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        message: &M,
+        log_time_nanos: u64,
+    ) -> Result<MessageRef> {
+        let payload = message.to_cdr();
+        self.write_cdr::<M>(topic, &payload, log_time_nanos, message.stamp_nanos())
+    }
+
+    /// Writes an already serialised CDR payload of type `M` (as received off the wire).
+    pub fn write_cdr<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        payload: &[u8],
+        log_time_nanos: u64,
+        publish_time_nanos: u64,
+    ) -> Result<MessageRef> {
+        let channel = self.channel::<M>(topic)?;
+        let sequence = channel.next_sequence;
+        channel.next_sequence += 1;
+        let header = MessageHeader {
+            channel_id: channel.id,
+            sequence,
+            log_time: log_time_nanos,
+            publish_time: publish_time_nanos,
+        };
+        self.mcap
+            .write_to_known_channel(&header, payload)
+            .map_err(|e| Error::mcap("writing a message", &self.path, e))?;
+        self.payload_bytes += payload.len() as u64;
+        Ok(MessageRef {
+            topic: topic.to_owned(),
+            sequence,
+            log_time_nanos,
+            publish_time_nanos,
+        })
+    }
+
+    fn channel<M: RosMessage>(&mut self, topic: &str) -> Result<&mut ChannelState> {
+        if let Some(existing) = self.channels.get(topic) {
+            if existing.type_name != M::TYPE_NAME {
+                return Err(Error::InvalidArgument(format!(
+                    "topic {topic} carries {} already; cannot also write {}",
+                    existing.type_name,
+                    M::TYPE_NAME
+                )));
+            }
+        } else {
+            let schema_id = match self.schemas.get(M::TYPE_NAME) {
+                Some(id) => *id,
+                None => {
+                    let id = self
+                        .mcap
+                        .add_schema(M::TYPE_NAME, "ros2msg", M::schema_text().as_bytes())
+                        .map_err(|e| Error::mcap("adding a schema", &self.path, e))?;
+                    self.schemas.insert(M::TYPE_NAME, id);
+                    id
+                }
+            };
+            let id = self
+                .mcap
+                .add_channel(schema_id, topic, "cdr", &BTreeMap::new())
+                .map_err(|e| Error::mcap("adding a channel", &self.path, e))?;
+            self.channels.insert(
+                topic.to_owned(),
+                ChannelState {
+                    id,
+                    type_name: M::TYPE_NAME,
+                    next_sequence: 0,
+                },
+            );
+        }
+        Ok(self
+            .channels
+            .get_mut(topic)
+            .expect("channel inserted above"))
+    }
+
+    /// Stores the recorder's statistics (drops and malformed messages per topic).
+    pub fn write_statistics(&mut self, statistics: &RecordingStatistics) -> Result<()> {
+        self.write_metadata(topics::STATISTICS_METADATA, statistics.to_metadata())
+    }
+
+    fn write_metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> Result<()> {
+        self.mcap
+            .write_metadata(&Metadata {
+                name: name.to_owned(),
+                metadata,
+            })
+            .map_err(|e| Error::mcap("writing metadata", &self.path, e))
+    }
+
+    /// Ends the current chunk and pushes it to the operating system, so a
+    /// crash after this loses nothing written before it.
+    pub fn flush(&mut self) -> Result<()> {
+        self.mcap
+            .flush()
+            .map_err(|e| Error::mcap("flushing a chunk", &self.path, e))
+    }
+
+    /// Writes the summary and footer and flushes the file.
+    pub fn finish(mut self) -> Result<W> {
+        self.mcap
+            .finish()
+            .map_err(|e| Error::mcap("finishing the file", &self.path, e))?;
+        let mut sink = self.mcap.into_inner();
+        sink.flush()
+            .map_err(|e| Error::io("flushing the session file", &self.path, e))?;
+        Ok(sink)
+    }
+}

@@ -1,0 +1,46 @@
+# shellcheck shell=bash
+# Sourced by scripts/demo and scripts/test: makes sure the project-local
+# Python environment exists (libtorch for tch comes from the torch wheel) and
+# exports what cargo needs to build against it. Safe to source repeatedly.
+
+selfsense_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+selfsense_venv="$selfsense_root/.venv"
+selfsense_requirements="$selfsense_root/tests/python/requirements.txt"
+selfsense_torch_version="2.13.0"
+
+selfsense_die() {
+    echo "selfsense setup: $*" >&2
+    exit 1
+}
+
+selfsense_ensure_python() {
+    command -v python3 >/dev/null 2>&1 \
+        || selfsense_die "python3 not found. Install Python 3.10 or newer with venv and pip (Debian: apt-get install python3 python3-venv python3-pip), then rerun."
+    python3 -c 'import sys; sys.exit(0 if sys.version_info >= (3, 10) else 1)' \
+        || selfsense_die "python3 is $(python3 --version 2>&1); torch $selfsense_torch_version needs Python 3.10 or newer. Install a newer python3, then rerun."
+    if [ ! -x "$selfsense_venv/bin/python" ]; then
+        echo "selfsense setup: creating $selfsense_venv" >&2
+        python3 -m venv "$selfsense_venv" \
+            || selfsense_die "python3 -m venv failed. Install the venv module (Debian: apt-get install python3-venv), delete .venv, then rerun."
+    fi
+    "$selfsense_venv/bin/python" -m pip --version >/dev/null 2>&1 \
+        || selfsense_die "pip is missing from .venv. Install pip (Debian: apt-get install python3-pip), delete .venv, then rerun."
+    local stamp="$selfsense_venv/.selfsense-requirements"
+    if ! cmp -s "$selfsense_requirements" "$stamp"; then
+        echo "selfsense setup: installing Python requirements (torch $selfsense_torch_version is a large download the first time)" >&2
+        "$selfsense_venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$selfsense_requirements" \
+            || selfsense_die "pip install -r tests/python/requirements.txt failed (see above). Check that PyPI is reachable, then rerun."
+        cp "$selfsense_requirements" "$stamp"
+    fi
+    local found
+    found="$("$selfsense_venv/bin/python" -c 'import torch; print(torch.__version__.split("+")[0])' 2>/dev/null)" \
+        || selfsense_die "torch does not import from .venv. Run: .venv/bin/pip install torch==$selfsense_torch_version"
+    [ "$found" = "$selfsense_torch_version" ] \
+        || selfsense_die "found torch $found in .venv but tch 0.26 needs torch $selfsense_torch_version. Run: .venv/bin/pip install torch==$selfsense_torch_version"
+}
+
+selfsense_ensure_python
+export VIRTUAL_ENV="$selfsense_venv"
+export PATH="$selfsense_venv/bin:$PATH"
+export LIBTORCH_USE_PYTORCH=1
+export SELFSENSE_PYTHON="$selfsense_venv/bin/python"
