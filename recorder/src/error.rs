@@ -11,7 +11,7 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A file could not be opened, read or written.
-    #[error("{action} failed ({source}): {}", path.display())]
+    #[error("{action} failed: {}", path.display())]
     Io {
         /// What we were doing, e.g. "creating the session file".
         action: &'static str,
@@ -21,7 +21,7 @@ pub enum Error {
         source: std::io::Error,
     },
     /// The MCAP library refused a read or write.
-    #[error("MCAP {action} failed ({source}); run `selfsense recover` on a damaged file: {}", path.display())]
+    #[error("MCAP {action} failed (if the file is damaged, `selfsense recover` rebuilds it): {}", path.display())]
     Mcap {
         /// What we were doing.
         action: &'static str,

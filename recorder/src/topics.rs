@@ -26,3 +26,14 @@ pub const SESSION_METADATA: &str = "selfsense.session";
 pub const STATISTICS_METADATA: &str = "selfsense.statistics";
 /// MCAP header profile for ROS 2 recordings.
 pub const ROS2_PROFILE: &str = "ros2";
+
+/// The 17 joints Baxter reports on [`JOINT_STATES`], in the robot's order.
+pub const BAXTER_JOINT_NAMES: [&str; 17] = [
+    "head_nod", "head_pan", "left_e0", "left_e1", "left_s0", "left_s1", "left_w0", "left_w1",
+    "left_w2", "right_e0", "right_e1", "right_s0", "right_s1", "right_w0", "right_w1", "right_w2",
+    "torso_t0",
+];
+
+/// Joints of the short gripper-only messages Baxter interleaves on [`JOINT_STATES`].
+pub const BAXTER_GRIPPER_JOINT_NAMES: [&str; 2] =
+    ["l_gripper_l_finger_joint", "l_gripper_r_finger_joint"];

@@ -1,1 +1,235 @@
-//! placeholder
+//! # selfsense-tests
+//!
+//! The end-to-end suite's harness: a temp dir per test, a command runner
+//! whose failures show the command, its exit status, stdout and stderr, and
+//! locators for the `selfsense` binary and the project's Python.
+//!
+//! Tools the suite needs are required, not optional: a missing Python
+//! package or binary fails the test with what to install.
+//!
+//! ```no_run
+//! use selfsense_tests::{TestDir, selfsense};
+//!
+//! let dir = TestDir::new();
+//! let output = selfsense().arg("--version").run_ok();
+//! assert!(output.stdout.contains("selfsense"));
+//! # drop(dir);
+//! ```
+
+pub mod fixtures;
+
+use std::ffi::OsStr;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The workspace root.
+#[must_use]
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ sits in the workspace")
+        .to_owned()
+}
+
+/// A temporary directory, removed when dropped (kept when `SELFSENSE_KEEP_TEST_DIRS` is set).
+pub struct TestDir {
+    dir: Option<tempfile::TempDir>,
+    path: PathBuf,
+}
+
+impl TestDir {
+    /// A fresh, empty directory.
+    #[must_use]
+    pub fn new() -> Self {
+        let dir = tempfile::Builder::new()
+            .prefix("selfsense-test-")
+            .tempdir()
+            .expect("creating a temp dir");
+        let path = dir.path().to_owned();
+        if std::env::var_os("SELFSENSE_KEEP_TEST_DIRS").is_some() {
+            eprintln!("keeping test dir {}", path.display());
+            let _kept = dir.keep();
+            return Self { dir: None, path };
+        }
+        Self {
+            dir: Some(dir),
+            path,
+        }
+    }
+
+    /// The directory.
+    #[must_use]
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// A path inside it.
+    #[must_use]
+    pub fn join(&self, name: &str) -> PathBuf {
+        self.path.join(name)
+    }
+}
+
+impl Default for TestDir {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        drop(self.dir.take());
+    }
+}
+
+/// What a finished command printed.
+#[derive(Debug)]
+pub struct Output {
+    /// Exit code (`None` when killed by a signal).
+    pub code: Option<i32>,
+    /// Standard output, lossily decoded.
+    pub stdout: String,
+    /// Standard error, lossily decoded.
+    pub stderr: String,
+}
+
+/// A command under test.
+pub struct Cmd {
+    command: Command,
+    shown: String,
+}
+
+impl Cmd {
+    /// `program` with no arguments yet.
+    pub fn new(program: impl AsRef<OsStr>) -> Self {
+        let shown = program.as_ref().to_string_lossy().into_owned();
+        Self {
+            command: Command::new(program),
+            shown,
+        }
+    }
+
+    /// Adds an argument.
+    #[must_use]
+    pub fn arg(mut self, arg: impl AsRef<OsStr>) -> Self {
+        let _ = write!(self.shown, " {}", arg.as_ref().to_string_lossy());
+        self.command.arg(arg);
+        self
+    }
+
+    /// Adds arguments.
+    #[must_use]
+    pub fn args<I, S>(mut self, args: I) -> Self
+    where
+        I: IntoIterator<Item = S>,
+        S: AsRef<OsStr>,
+    {
+        for arg in args {
+            self = self.arg(arg);
+        }
+        self
+    }
+
+    /// Sets an environment variable.
+    #[must_use]
+    pub fn env(mut self, key: &str, value: impl AsRef<OsStr>) -> Self {
+        self.command.env(key, value);
+        self
+    }
+
+    /// Sets the working directory.
+    #[must_use]
+    pub fn current_dir(mut self, dir: &Path) -> Self {
+        self.command.current_dir(dir);
+        self
+    }
+
+    /// Runs to completion, whatever the exit status.
+    #[must_use]
+    pub fn run(mut self) -> Output {
+        let out = self
+            .command
+            .output()
+            .unwrap_or_else(|e| panic!("could not start `{}`: {e}", self.shown));
+        Output {
+            code: out.status.code(),
+            stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+            stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+        }
+    }
+
+    /// Runs and expects exit code `expected`; on anything else panics with
+    /// the command, both streams and the code.
+    #[must_use]
+    pub fn run_expecting(self, expected: i32) -> Output {
+        let shown = self.shown.clone();
+        let out = self.run();
+        assert!(
+            out.code == Some(expected),
+            "`{shown}` exited with {:?}, expected {expected}\n--- stdout\n{}\n--- stderr\n{}",
+            out.code,
+            out.stdout,
+            out.stderr
+        );
+        out
+    }
+
+    /// Runs and expects success.
+    #[must_use]
+    pub fn run_ok(self) -> Output {
+        self.run_expecting(0)
+    }
+}
+
+/// The `selfsense` binary built next to this test.
+#[must_use]
+pub fn selfsense() -> Cmd {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test> → target/<profile>/selfsense
+    let binary = exe
+        .parent()
+        .and_then(Path::parent)
+        .map(|dir| dir.join("selfsense"))
+        .expect("target directory layout");
+    assert!(
+        binary.exists(),
+        "{} is missing: run the suite with scripts/test (it builds the binary), or `cargo build -p selfsense` first",
+        binary.display()
+    );
+    Cmd::new(binary)
+}
+
+/// The project's Python (`SELFSENSE_PYTHON`, else `.venv/bin/python`), which
+/// has the independent readers installed.
+#[must_use]
+pub fn python() -> Cmd {
+    let python = std::env::var_os("SELFSENSE_PYTHON")
+        .map_or_else(|| workspace_root().join(".venv/bin/python"), PathBuf::from);
+    assert!(
+        python.exists(),
+        "{} is missing: run scripts/test, which creates .venv with tests/python/requirements.txt",
+        python.display()
+    );
+    Cmd::new(python)
+}
+
+/// A script in `tests/python/`.
+#[must_use]
+pub fn python_script(name: &str) -> PathBuf {
+    workspace_root().join("tests/python").join(name)
+}
+
+/// The `rerun` command line from the `rerun-sdk` Python package in `.venv`.
+#[must_use]
+pub fn rerun_cli() -> Cmd {
+    let python = std::env::var_os("SELFSENSE_PYTHON")
+        .map_or_else(|| workspace_root().join(".venv/bin/python"), PathBuf::from);
+    let rerun = python.with_file_name("rerun");
+    assert!(
+        rerun.exists(),
+        "{} is missing: run scripts/test, which installs rerun-sdk==0.36.3 into .venv",
+        rerun.display()
+    );
+    Cmd::new(rerun)
+}

@@ -161,7 +161,7 @@ fn new_session_id(created_unix_nanos: u64) -> String {
     format!("{created_unix_nanos:016x}-{mixed:016x}")
 }
 
-/// One round of SplitMix64, a cheap bijective mixer.
+/// One round of `SplitMix64`, a cheap bijective mixer.
 #[must_use]
 pub fn splitmix64(mut x: u64) -> u64 {
     x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);

@@ -75,7 +75,7 @@ impl SessionOverview {
     /// Scans `path` once, streaming.
     pub fn scan(path: &Path) -> Result<Self> {
         let file_bytes = std::fs::metadata(path)
-            .map_err(|e| Error::io("reading the size of", path, e))?
+            .map_err(|e| Error::io("opening the session file", path, e))?
             .len();
         let layout = read_layout(path)?;
         let mut reader = SessionReader::open(path)?;

@@ -309,18 +309,16 @@ pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
             return Ok(None);
         };
         match event {
-            SummaryReadEvent::ReadRequest(n) => {
-                let read = file
-                    .read(reader.insert(n))
-                    .map_err(|e| Error::io("reading the session file", path, e))?;
-                reader.notify_read(read);
-            }
-            SummaryReadEvent::SeekRequest(to) => {
-                let pos = file
-                    .seek(to)
-                    .map_err(|e| Error::io("seeking in the session file", path, e))?;
-                reader.notify_seeked(pos);
-            }
+            // A file too short for a footer asks for a seek before its start:
+            // that, like any read failure here, means "no usable summary".
+            SummaryReadEvent::ReadRequest(n) => match file.read(reader.insert(n)) {
+                Ok(read) => reader.notify_read(read),
+                Err(_) => return Ok(None),
+            },
+            SummaryReadEvent::SeekRequest(to) => match file.seek(to) {
+                Ok(pos) => reader.notify_seeked(pos),
+                Err(_) => return Ok(None),
+            },
         }
     }
     let Some(summary) = reader.finish() else {

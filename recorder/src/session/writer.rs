@@ -195,16 +195,15 @@ impl<W: Write + Seek> SessionWriter<W> {
                 )));
             }
         } else {
-            let schema_id = match self.schemas.get(M::TYPE_NAME) {
-                Some(id) => *id,
-                None => {
-                    let id = self
-                        .mcap
-                        .add_schema(M::TYPE_NAME, "ros2msg", M::schema_text().as_bytes())
-                        .map_err(|e| Error::mcap("adding a schema", &self.path, e))?;
-                    self.schemas.insert(M::TYPE_NAME, id);
-                    id
-                }
+            let schema_id = if let Some(id) = self.schemas.get(M::TYPE_NAME) {
+                *id
+            } else {
+                let id = self
+                    .mcap
+                    .add_schema(M::TYPE_NAME, "ros2msg", M::schema_text().as_bytes())
+                    .map_err(|e| Error::mcap("adding a schema", &self.path, e))?;
+                self.schemas.insert(M::TYPE_NAME, id);
+                id
             };
             let id = self
                 .mcap

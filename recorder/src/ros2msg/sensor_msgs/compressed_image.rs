@@ -7,7 +7,7 @@ use crate::ros2msg::{CdrError, CdrReader, CdrWriter, HEADER_DEPENDENCIES, Header
 pub struct CompressedImage {
     /// Capture stamp and camera frame.
     pub header: Header,
-    /// Codec, e.g. `jpeg`, `png`, or the image_transport form `bgr8; jpeg compressed bgr8`.
+    /// Codec, e.g. `jpeg`, `png`, or the `image_transport` form `bgr8; jpeg compressed bgr8`.
     pub format: String,
     /// The encoded bytes.
     pub data: Vec<u8>,

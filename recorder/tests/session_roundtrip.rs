@@ -1,0 +1,211 @@
+//! Writer and streaming reader agree, for every compression.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::float_cmp,
+    reason = "test helpers panic on purpose; exact floats are expected"
+)]
+
+use selfsense_recorder::ros2msg::{CameraInfo, Header, Image, JointState, SyncedSample};
+use selfsense_recorder::session::{
+    ChunkCompression, RecordingStatistics, SessionClass, SessionDescription, SessionOverview,
+    SessionReader, SessionWriter, TopicCounts, WriterOptions, read_layout,
+};
+use selfsense_recorder::topics;
+
+fn image(stamp: u64) -> Image {
+    Image {
+        header: Header::new(stamp, topics::LEFT_OPTICAL_FRAME),
+        height: 4,
+        width: 6,
+        encoding: "bgra8".into(),
+        is_bigendian: 0,
+        step: 24,
+        data: (0..96).map(|i| (i as u64 + stamp) as u8).collect(),
+    }
+}
+
+fn joints(stamp: u64) -> JointState {
+    JointState {
+        header: Header::new(stamp, ""),
+        name: vec!["left_s0".into(), "right_s0".into()],
+        position: vec![stamp as f64 * 1e-9, -0.5],
+        velocity: vec![0.0, 0.1],
+        effort: vec![3.0, -3.0],
+    }
+}
+
+fn write_session(path: &std::path::Path, compression: ChunkCompression) -> SessionDescription {
+    let mut description = SessionDescription::new("front_towel", SessionClass::Mixed);
+    description.meta.insert("operator".into(), "test".into());
+    let options = WriterOptions {
+        compression,
+        chunk_size_bytes: 1024,
+    };
+    let mut writer = SessionWriter::create(path, &description, &options).unwrap();
+    writer
+        .write(topics::LEFT_CAMERA_INFO, &CameraInfo::default(), 1)
+        .unwrap();
+    for i in 0..50u64 {
+        let stamp = 1_000_000_000 + i * 10_000_000;
+        let j = writer
+            .write(topics::JOINT_STATES, &joints(stamp), stamp + 1_000)
+            .unwrap();
+        if i % 3 == 0 {
+            let img = writer
+                .write(
+                    topics::LEFT_IMAGE,
+                    &image(stamp + 2_000_000),
+                    stamp + 3_000_000,
+                )
+                .unwrap();
+            let sample = SyncedSample {
+                header: Header::new(img.publish_time_nanos, topics::LEFT_OPTICAL_FRAME),
+                image_topic: img.topic,
+                image_sequence: img.sequence,
+                image_log_time: img.log_time_nanos,
+                joint_topic: j.topic,
+                joint_sequence: j.sequence,
+                joint_log_time: j.log_time_nanos,
+                skew_nanos: j.publish_time_nanos as i64 - img.publish_time_nanos as i64,
+            };
+            writer
+                .write(topics::SAMPLES, &sample, img.log_time_nanos)
+                .unwrap();
+        }
+        if i % 10 == 9 {
+            writer.flush().unwrap();
+        }
+    }
+    let mut stats = RecordingStatistics::default();
+    stats.topics.insert(
+        topics::LEFT_IMAGE.into(),
+        TopicCounts {
+            received: 18,
+            dropped: 1,
+            malformed: 0,
+        },
+    );
+    writer.write_statistics(&stats).unwrap();
+    writer.finish().unwrap();
+    description
+}
+
+#[test]
+fn every_compression_reads_back() {
+    for compression in [
+        ChunkCompression::None,
+        ChunkCompression::Lz4,
+        ChunkCompression::Zstd,
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.mcap");
+        let description = write_session(&path, compression);
+        let mut reader = SessionReader::open(&path).unwrap();
+        assert_eq!(reader.require_description().unwrap(), &description);
+        let (mut images, mut joint_msgs, mut samples) = (0, 0, 0);
+        let mut last_joint_seq = None;
+        for message in reader.by_ref() {
+            let message = message.unwrap();
+            match message.channel.topic.as_str() {
+                topics::LEFT_IMAGE => {
+                    let img: Image = message.decode().unwrap();
+                    assert_eq!(message.publish_time_nanos, img.header.stamp.as_nanos());
+                    assert_eq!(img, image(img.header.stamp.as_nanos()));
+                    images += 1;
+                }
+                topics::JOINT_STATES => {
+                    let js: JointState = message.decode().unwrap();
+                    assert_eq!(js, joints(js.header.stamp.as_nanos()));
+                    assert_eq!(message.log_time_nanos, js.header.stamp.as_nanos() + 1_000);
+                    assert_eq!(last_joint_seq.map_or(0, |s: u32| s + 1), message.sequence);
+                    last_joint_seq = Some(message.sequence);
+                    joint_msgs += 1;
+                }
+                topics::SAMPLES => {
+                    let s: SyncedSample = message.decode().unwrap();
+                    assert_eq!(s.skew_nanos, -2_000_000);
+                    samples += 1;
+                }
+                _ => {}
+            }
+        }
+        assert_eq!((images, joint_msgs, samples), (17, 50, 17));
+        assert_eq!(reader.statistics().unwrap().total_dropped(), 1);
+
+        let layout = read_layout(&path)
+            .unwrap()
+            .expect("finished file has a summary");
+        let expected = match compression {
+            ChunkCompression::None => "",
+            ChunkCompression::Lz4 => "lz4",
+            ChunkCompression::Zstd => "zstd",
+        };
+        assert_eq!(layout.compressions, vec![expected.to_owned()]);
+        assert!(layout.chunks >= 5, "flushes end chunks: {layout:?}");
+    }
+}
+
+#[test]
+fn overview_counts_rates_and_skew() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.mcap");
+    write_session(&path, ChunkCompression::Zstd);
+    let overview = SessionOverview::scan(&path).unwrap();
+    assert!(overview.finished);
+    assert_eq!(overview.sample_count, 17);
+    let skew = overview.skew.unwrap();
+    assert_eq!((skew.p50_nanos, skew.max_nanos), (2_000_000, 2_000_000));
+    let joints = overview
+        .channels
+        .iter()
+        .find(|c| c.topic == topics::JOINT_STATES)
+        .unwrap();
+    assert_eq!(joints.count, 50);
+    assert!((joints.rate_hz - 100.0).abs() < 0.01, "{}", joints.rate_hz);
+    assert_eq!(joints.schema_name, "sensor_msgs/msg/JointState");
+}
+
+#[test]
+fn existing_output_is_never_overwritten() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.mcap");
+    std::fs::write(&path, b"precious").unwrap();
+    let description = SessionDescription::new("x", SessionClass::SelfInView);
+    let err = SessionWriter::create(&path, &description, &WriterOptions::default())
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("already exists"), "{err}");
+    assert_eq!(std::fs::read(&path).unwrap(), b"precious");
+}
+
+#[test]
+fn unfinished_file_streams_up_to_the_last_flush() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.mcap");
+    let description = SessionDescription::new("in_lab", SessionClass::SelfInView);
+    let mut writer = SessionWriter::create(&path, &description, &WriterOptions::default()).unwrap();
+    for i in 0..10 {
+        writer.write(topics::JOINT_STATES, &joints(i), i).unwrap();
+    }
+    writer.flush().unwrap();
+    // Simulate a crash: the process dies without finish().
+    std::mem::forget(writer);
+    assert_eq!(read_layout(&path).unwrap(), None);
+    let mut reader = SessionReader::open(&path).unwrap();
+    assert_eq!(reader.require_description().unwrap().scene, "in_lab");
+    let read: Vec<_> = reader.by_ref().take_while(Result::is_ok).collect();
+    assert_eq!(read.len(), 10);
+}
+
+#[test]
+fn a_file_that_is_not_mcap_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("notes.txt");
+    std::fs::write(&path, b"hello, this is not a recording").unwrap();
+    let err = SessionReader::open(&path).err().unwrap().to_string();
+    assert!(
+        err.contains("notes.txt") && err.contains("recover"),
+        "{err}"
+    );
+}

@@ -1,0 +1,150 @@
+//! Issue 2: the command line's shape, its exit codes, and `selfsense info`.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::float_cmp,
+    reason = "test helpers panic on purpose; exact floats are expected"
+)]
+
+use selfsense_recorder::session::ChunkCompression;
+use selfsense_tests::{TestDir, fixtures, selfsense};
+
+const SUBCOMMANDS: [&str; 15] = [
+    "sim",
+    "record",
+    "info",
+    "recover",
+    "label",
+    "dataset",
+    "train",
+    "eval",
+    "saliency",
+    "weights-mi",
+    "experiment",
+    "infer",
+    "review",
+    "demo",
+    "bench",
+];
+
+#[test]
+fn help_lists_every_subcommand_with_an_example() {
+    let help = selfsense().arg("--help").run_ok().stdout;
+    for name in SUBCOMMANDS {
+        let line = help
+            .lines()
+            .find(|l| l.trim_start().starts_with(&format!("{name} ")))
+            .unwrap_or_else(|| panic!("`{name}` missing from --help:\n{help}"));
+        assert!(
+            line.contains(&format!("`selfsense {name}")),
+            "help of `{name}` does not start with an example: {line}"
+        );
+    }
+}
+
+/// Subcommands that later issues build. Each must say so in one line and exit 2.
+#[test]
+fn unbuilt_subcommands_exit_2_in_one_line() {
+    let built = ["info"];
+    for name in SUBCOMMANDS.iter().filter(|n| !built.contains(n)) {
+        let out = selfsense().arg(name).arg("--some-flag").run();
+        if out.code == Some(2) {
+            assert_eq!(
+                out.stderr.trim().lines().count(),
+                1,
+                "`{name}`: {}",
+                out.stderr
+            );
+            assert!(
+                out.stderr.contains("not built yet"),
+                "`{name}`: {}",
+                out.stderr
+            );
+            assert!(
+                out.stdout.is_empty(),
+                "`{name}` printed on stdout: {}",
+                out.stdout
+            );
+        } else {
+            // Built since: it must then reject the bogus flag as a usage error.
+            assert!(out.stderr.contains("--some-flag"), "`{name}`: {out:?}");
+        }
+    }
+}
+
+#[test]
+fn runs_without_ld_library_path() {
+    let out = selfsense()
+        .arg("--version")
+        .env("LD_LIBRARY_PATH", "")
+        .run_ok();
+    assert!(out.stdout.contains("libtorch 2.13.0"), "{}", out.stdout);
+}
+
+#[test]
+fn info_describes_a_session() {
+    let dir = TestDir::new();
+    let path = dir.join("session.mcap");
+    let facts = fixtures::write_reference_session(&path, ChunkCompression::Zstd);
+    let text = selfsense().arg("info").arg(&path).run_ok().stdout;
+    for expected in [
+        "finished, zstd",
+        "scene front_computers",
+        "class self",
+        "fixture: known pattern",
+        "meta:      fixture=reference",
+        "/robot/joint_states",
+        "sensor_msgs/msg/JointState",
+        "samples:   10 synchronised; skew p50 0.00 ms",
+    ] {
+        assert!(text.contains(expected), "missing {expected:?} in\n{text}");
+    }
+
+    let json = selfsense()
+        .arg("info")
+        .arg(&path)
+        .arg("--json")
+        .run_ok()
+        .stdout;
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["sample_count"], facts.samples);
+    assert_eq!(v["skew"]["max_nanos"], 1_000);
+    assert_eq!(
+        v["description"]["session_id"],
+        facts.description.session_id.as_str()
+    );
+    let joints = v["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == "/robot/joint_states")
+        .unwrap();
+    assert_eq!(joints["count"], facts.joint_states + facts.gripper_states);
+    let rate = joints["rate_hz"].as_f64().unwrap();
+    assert!(
+        (115.0..125.0).contains(&rate),
+        "100 Hz plus 20 gripper messages: {rate}"
+    );
+}
+
+#[test]
+fn info_on_a_missing_or_foreign_file_says_what_to_do() {
+    let dir = TestDir::new();
+    let out = selfsense()
+        .arg("info")
+        .arg(dir.join("nope.mcap"))
+        .run_expecting(1);
+    assert!(
+        out.stderr.contains("nope.mcap") && out.stderr.contains("opening"),
+        "{}",
+        out.stderr
+    );
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file at all").unwrap();
+    let out = selfsense().arg("info").arg(&junk).run_expecting(1);
+    assert!(
+        out.stderr.contains("junk.mcap") && out.stderr.contains("recover"),
+        "{}",
+        out.stderr
+    );
+}
