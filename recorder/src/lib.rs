@@ -44,6 +44,7 @@
 pub mod error;
 pub mod ros2msg;
 pub mod session;
+pub mod sim;
 pub mod topics;
 
 pub use error::{Error, Result};

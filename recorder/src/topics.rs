@@ -34,6 +34,9 @@ pub const BAXTER_JOINT_NAMES: [&str; 17] = [
     "torso_t0",
 ];
 
-/// Joints of the short gripper-only messages Baxter interleaves on [`JOINT_STATES`].
-pub const BAXTER_GRIPPER_JOINT_NAMES: [&str; 2] =
+/// Joints of the short left-gripper messages Baxter interleaves on [`JOINT_STATES`].
+pub const LEFT_GRIPPER_JOINT_NAMES: [&str; 2] =
     ["l_gripper_l_finger_joint", "l_gripper_r_finger_joint"];
+/// Joints of the short right-gripper messages on [`JOINT_STATES`].
+pub const RIGHT_GRIPPER_JOINT_NAMES: [&str; 2] =
+    ["r_gripper_l_finger_joint", "r_gripper_r_finger_joint"];

@@ -103,7 +103,7 @@ pub fn write_reference_session(path: &Path, compression: ChunkCompression) -> Fi
         if n % 5 == 2 {
             let gripper = JointState {
                 header: Header::new(stamp + 1_000_000, ""),
-                name: topics::BAXTER_GRIPPER_JOINT_NAMES
+                name: topics::LEFT_GRIPPER_JOINT_NAMES
                     .iter()
                     .map(|s| (*s).to_owned())
                     .collect(),

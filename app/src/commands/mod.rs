@@ -1,5 +1,6 @@
 //! One file per subcommand; [`run`] dispatches.
 
+mod args;
 mod bench;
 mod dataset;
 mod demo;

@@ -1,15 +1,111 @@
 //! `selfsense sim`.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// `selfsense sim --scene front_towel --class self --fps 30 --duration 60`: publish the simulated Baxter + ZED over ROS 2 (loopback) on the standard topics; `--snapshot DIR` writes PNG frames of every scene instead.
+use anyhow::Context as _;
+use selfsense_recorder::session::SessionClass;
+use selfsense_recorder::sim::{SceneKind, SimConfig, SimFrame, SimSource};
+
+use super::args::{ClassArg, Resolution, SceneArg};
+
+/// `selfsense sim --scene front_towel --class self --fps 30 --duration 60`:
+/// publish the simulated Baxter + ZED over ROS 2 (loopback) on the standard
+/// topics; `--snapshot DIR` writes PNG frames of every scene instead.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Arguments of the finished command (not built yet).
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    rest: Vec<String>,
+    /// Scene to simulate.
+    #[arg(long, value_enum, default_value = "front_computers")]
+    scene: SceneArg,
+    /// Where the arms go: in view (self), out of view (environment), or both.
+    #[arg(long, value_enum, default_value = "self")]
+    class: ClassArg,
+    /// Seed: the same seed gives the same frames and joint streams.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Camera frame rate.
+    #[arg(long, default_value_t = 30, value_parser = super::args::parse_fps)]
+    fps: u32,
+    /// Seconds to run.
+    #[arg(long, default_value_t = 60.0)]
+    duration: f64,
+    /// Image size; the ZED's HD720 intrinsics are scaled to it.
+    #[arg(long, default_value = "1280x720")]
+    resolution: Resolution,
+    /// Render only the left eye.
+    #[arg(long)]
+    mono: bool,
+    /// Write PNG snapshots of all four scenes (self and environment) to DIR and exit.
+    #[arg(long, value_name = "DIR")]
+    snapshot: Option<PathBuf>,
 }
 
-pub fn run(_args: &Args) -> anyhow::Result<ExitCode> {
-    super::not_built("sim", 3)
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if let Some(dir) = &args.snapshot {
+        snapshot(args, dir)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    super::not_built("sim (publishing over ROS 2; --snapshot works)", 3)
+}
+
+fn config(args: &Args, scene: SceneKind, class: SessionClass, duration_secs: f64) -> SimConfig {
+    SimConfig {
+        scene,
+        class,
+        seed: args.seed,
+        fps: args.fps,
+        duration_secs,
+        width: args.resolution.width,
+        height: args.resolution.height,
+        stereo: !args.mono,
+        ..SimConfig::default()
+    }
+}
+
+/// Two frames at rest at a goal per scene and class, and the right eye of the first.
+fn snapshot(args: &Args, dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for scene in SceneKind::ALL {
+        for class in [SessionClass::SelfInView, SessionClass::Environment] {
+            let mut source = SimSource::new(config(args, scene, class, 20.0))?;
+            let goals: Vec<f64> = source
+                .segments()
+                .iter()
+                .take(2)
+                .map(|s| s.start_secs + s.move_secs + s.pause_secs / 2.0)
+                .collect();
+            for (n, t) in goals.into_iter().enumerate() {
+                let frame = source.frame_at(t);
+                let stem = format!("{scene}_{class}_{n}");
+                write_png(&dir.join(format!("{stem}_left.png")), &frame, false)?;
+                if n == 0 && frame.right.is_some() {
+                    write_png(&dir.join(format!("{stem}_right.png")), &frame, true)?;
+                }
+                eprintln!(
+                    "{stem}: robot visible {:.2} % ({})",
+                    frame.ground_truth.visible_fraction.iter().sum::<f64>() * 100.0,
+                    if frame.ground_truth.is_self {
+                        "self"
+                    } else {
+                        "environment"
+                    }
+                );
+            }
+        }
+    }
+    println!("snapshots written to {}", dir.display());
+    Ok(())
+}
+
+fn write_png(path: &Path, frame: &SimFrame, right: bool) -> anyhow::Result<()> {
+    let image = if right {
+        frame.right.as_ref().unwrap_or(&frame.left)
+    } else {
+        &frame.left
+    };
+    let rgb = image.to_rgb8()?;
+    let png =
+        image::RgbImage::from_raw(image.width, image.height, rgb).context("image buffer size")?;
+    png.save(path)
+        .with_context(|| format!("writing {}", path.display()))
 }

@@ -1,0 +1,553 @@
+//! The four scenes of the paper, from `assets/scenes/*.toml`: fixed
+//! furniture with seeded jitter, procedural clutter and colour distractors,
+//! and procedural materials; rendered once per session and eye into a
+//! background the robot is then drawn over.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::Deserialize;
+
+use crate::error::{Error, Result};
+use crate::sim::math::{Mat3, Pose, Vec3};
+use crate::sim::raster::{CamVertex, Fill, Intrinsics, Mesh, Target, draw_triangles};
+use crate::sim::rng::Rng;
+
+/// The paper's scene types.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum SceneKind {
+    /// Office desk with monitors beyond the table.
+    FrontComputers,
+    /// Glass partition with a corridor behind it.
+    FrontGlass,
+    /// Striped towels on the table and as a backdrop.
+    FrontTowel,
+    /// Robotics lab: shelves, workbench, the yellow pot.
+    InLab,
+}
+
+impl SceneKind {
+    /// All four, in the paper's Table I order of unseen test scenes.
+    pub const ALL: [Self; 4] = [
+        Self::FrontComputers,
+        Self::FrontTowel,
+        Self::InLab,
+        Self::FrontGlass,
+    ];
+
+    /// The name used in files and on the command line.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::FrontComputers => "front_computers",
+            Self::FrontGlass => "front_glass",
+            Self::FrontTowel => "front_towel",
+            Self::InLab => "in_lab",
+        }
+    }
+
+    fn description(self) -> &'static str {
+        match self {
+            Self::FrontComputers => include_str!("../../../assets/scenes/front_computers.toml"),
+            Self::FrontGlass => include_str!("../../../assets/scenes/front_glass.toml"),
+            Self::FrontTowel => include_str!("../../../assets/scenes/front_towel.toml"),
+            Self::InLab => include_str!("../../../assets/scenes/in_lab.toml"),
+        }
+    }
+}
+
+impl fmt::Display for SceneKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for SceneKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown scene {s:?}: use front_computers, front_glass, front_towel or in_lab"
+                )
+            })
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct SceneFile {
+    name: String,
+    ambient: f64,
+    key_light: [f64; 3],
+    key_intensity: f64,
+    warmth: f64,
+    object: Vec<ObjectSpec>,
+    clutter: ClutterSpec,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct ObjectSpec {
+    kind: String,
+    size: Option<[f64; 3]>,
+    radius: Option<f64>,
+    height: Option<f64>,
+    center: [f64; 3],
+    #[serde(default)]
+    jitter: [f64; 3],
+    #[serde(default)]
+    yaw: f64,
+    #[serde(default)]
+    roll: f64,
+    probability: Option<f64>,
+    material: String,
+    color: [u8; 3],
+    color2: Option<[u8; 3]>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct ClutterSpec {
+    count: [usize; 2],
+    region_min: [f64; 2],
+    region_max: [f64; 2],
+    surface_z: f64,
+    size: [f64; 2],
+    palette: Vec<[u8; 3]>,
+}
+
+/// How a surface is coloured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MaterialKind {
+    /// Flat colour.
+    Solid,
+    /// Wood grain.
+    Wood,
+    /// Fine-grained floor covering.
+    Carpet,
+    /// Painted wall.
+    Wall,
+    /// Woven cloth.
+    Fabric,
+    /// Brushed metal.
+    Metal,
+    /// A lit computer screen: windows and text (emissive).
+    Screen,
+    /// A framed picture of bright blocks.
+    Poster,
+    /// Striped towel.
+    Towel,
+    /// Whiteboard with marker scribbles.
+    Whiteboard,
+    /// Shelves of coloured boxes.
+    Shelf,
+    /// Glass: blended over what lies behind it.
+    Glass,
+}
+
+impl MaterialKind {
+    fn parse(name: &str) -> Option<Self> {
+        Some(match name {
+            "solid" => Self::Solid,
+            "wood" => Self::Wood,
+            "carpet" => Self::Carpet,
+            "wall" => Self::Wall,
+            "fabric" => Self::Fabric,
+            "metal" => Self::Metal,
+            "screen" => Self::Screen,
+            "poster" => Self::Poster,
+            "towel" => Self::Towel,
+            "whiteboard" => Self::Whiteboard,
+            "shelf" => Self::Shelf,
+            "glass" => Self::Glass,
+            _ => return None,
+        })
+    }
+}
+
+/// One placed object.
+#[derive(Debug, Clone)]
+pub struct SceneObject {
+    /// Geometry in its own frame.
+    pub mesh: Mesh,
+    /// `base_from_object`.
+    pub pose: Pose,
+    /// Surface.
+    pub material: MaterialKind,
+    /// Main colour.
+    pub color: [f32; 3],
+    /// Second colour (stripes, blocks).
+    pub color2: [f32; 3],
+    /// Per-object seed for procedural detail.
+    pub seed: u64,
+}
+
+/// A scene placed for one session.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// Which scene.
+    pub kind: SceneKind,
+    /// Objects, glass last.
+    pub objects: Vec<SceneObject>,
+    /// Ambient light factor.
+    pub ambient: f64,
+    /// Unit direction towards the key light, base frame.
+    pub key_light: Vec3,
+    /// Key light strength.
+    pub key_intensity: f64,
+    /// Colour temperature: >0 warmer (more red, less blue).
+    pub warmth: f64,
+}
+
+fn rgb(c: [u8; 3]) -> [f32; 3] {
+    c.map(f32::from)
+}
+
+fn asset_error(name: &str, problem: impl Into<String>) -> Error {
+    Error::Asset {
+        name: format!("scene {name}"),
+        problem: problem.into(),
+    }
+}
+
+impl Scene {
+    /// Places `kind` for a session with `seed`: jitter, optional objects,
+    /// clutter, light variation.
+    pub fn build(kind: SceneKind, seed: u64) -> Result<Self> {
+        let file: SceneFile = toml::from_str(kind.description())
+            .map_err(|e| asset_error(kind.name(), e.to_string()))?;
+        if file.name != kind.name() {
+            return Err(asset_error(
+                kind.name(),
+                format!("file names itself {:?}", file.name),
+            ));
+        }
+        let mut rng = Rng::new(seed, 0x5CE7E);
+        let mut objects = Vec::new();
+        for (i, spec) in file.object.iter().enumerate() {
+            if let Some(p) = spec.probability
+                && !rng.chance(p)
+            {
+                continue;
+            }
+            let mesh = match (spec.kind.as_str(), spec.size, spec.radius, spec.height) {
+                ("box", Some(size), _, _) => Mesh::cuboid(size),
+                ("cylinder", _, Some(r), Some(h)) => Mesh::cylinder(r, h, 24),
+                _ => {
+                    return Err(asset_error(
+                        kind.name(),
+                        format!("object {i}: bad geometry"),
+                    ));
+                }
+            };
+            let material = MaterialKind::parse(&spec.material).ok_or_else(|| {
+                asset_error(
+                    kind.name(),
+                    format!("object {i}: unknown material {:?}", spec.material),
+                )
+            })?;
+            let jitter = Vec3::new(
+                rng.range(-1.0, 1.0) * spec.jitter[0],
+                rng.range(-1.0, 1.0) * spec.jitter[1],
+                rng.range(-1.0, 1.0) * spec.jitter[2],
+            );
+            let tint = 0.9 + 0.2 * rng.unit() as f32;
+            objects.push(SceneObject {
+                mesh,
+                pose: Pose {
+                    rotation: Mat3::from_rpy(spec.roll, 0.0, spec.yaw + rng.range(-0.03, 0.03)),
+                    translation: Vec3::from_array(spec.center) + jitter,
+                },
+                material,
+                color: rgb(spec.color).map(|c| (c * tint).min(255.0)),
+                color2: rgb(spec.color2.unwrap_or(spec.color)),
+                seed: rng.next_u64(),
+            });
+        }
+        let clutter = &file.clutter;
+        let count = clutter.count[0] + rng.below(clutter.count[1] - clutter.count[0] + 1);
+        for _ in 0..count {
+            let size = rng.range(clutter.size[0], clutter.size[1]);
+            let height = size * rng.range(0.5, 2.2);
+            let cylinder = rng.chance(0.45);
+            let mesh = if cylinder {
+                Mesh::cylinder(size / 2.0, height, 18)
+            } else {
+                Mesh::cuboid([size, size * rng.range(0.6, 1.8), height])
+            };
+            let x = rng.range(clutter.region_min[0], clutter.region_max[0]);
+            let y = rng.range(clutter.region_min[1], clutter.region_max[1]);
+            let color = clutter.palette[rng.below(clutter.palette.len())];
+            objects.push(SceneObject {
+                mesh,
+                pose: Pose {
+                    rotation: Mat3::from_rpy(0.0, 0.0, rng.range(0.0, std::f64::consts::PI)),
+                    translation: Vec3::new(x, y, clutter.surface_z + height / 2.0),
+                },
+                material: if rng.chance(0.2) {
+                    MaterialKind::Fabric
+                } else {
+                    MaterialKind::Solid
+                },
+                color: rgb(color),
+                color2: rgb(color),
+                seed: rng.next_u64(),
+            });
+        }
+        objects.sort_by_key(|o| o.material == MaterialKind::Glass);
+        let key = Vec3::from_array(file.key_light)
+            + Vec3::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), 0.0);
+        Ok(Self {
+            kind,
+            objects,
+            ambient: file.ambient * rng.range(0.85, 1.15),
+            key_light: key.normalized(),
+            key_intensity: file.key_intensity * rng.range(0.85, 1.15),
+            warmth: file.warmth + rng.range(-0.04, 0.04),
+        })
+    }
+
+    /// Renders the scene alone from `base_from_camera` into a fresh target.
+    #[must_use]
+    pub fn render(
+        &self,
+        base_from_camera: &Pose,
+        k: &Intrinsics,
+        width: usize,
+        height: usize,
+    ) -> Target {
+        let mut target = Target::new(width, height);
+        let camera_from_base = base_from_camera.inverse();
+        for object in &self.objects {
+            let camera_from_object = camera_from_base * object.pose;
+            let emissive = object.material == MaterialKind::Screen;
+            let triangles: Vec<[CamVertex; 3]> = object
+                .mesh
+                .triangles
+                .iter()
+                .map(|tri| {
+                    tri.map(|i| {
+                        let i = i as usize;
+                        let normal = object.pose.transform_vector(object.mesh.normals[i]);
+                        let light = if emissive {
+                            1.0
+                        } else {
+                            self.ambient + self.key_intensity * normal.dot(self.key_light).max(0.0)
+                        };
+                        CamVertex {
+                            p: camera_from_object.transform_point(object.mesh.positions[i]),
+                            color: [light as f32, 0.0, 0.0],
+                            uv: object.mesh.uvs[i].map(|c| c as f32),
+                        }
+                    })
+                })
+                .collect();
+            let shade = |u: f32, v: f32| material_color(object, u, v);
+            if object.material == MaterialKind::Glass {
+                let tint = object.color;
+                let glass = move |u: f32, v: f32| {
+                    // Faint diagonal reflections of the room's lights.
+                    let streak = ((u * 1.7 + v * 0.9).sin() * 0.5 + 0.5).powi(8) * 40.0;
+                    let base = 0.12 * (0.8 + 0.2 * value_noise(u * 3.0, v * 3.0, 17));
+                    [
+                        tint[0] * base + streak,
+                        tint[1] * base + streak,
+                        tint[2] * base + streak,
+                    ]
+                };
+                draw_triangles(
+                    &mut target,
+                    k,
+                    &triangles,
+                    &Fill::Blend {
+                        keep: 0.72,
+                        material: &glass,
+                    },
+                );
+            } else {
+                draw_triangles(&mut target, k, &triangles, &Fill::Material(&shade));
+            }
+        }
+        target
+    }
+}
+
+fn hash(ix: i32, iy: i32, seed: u64) -> f32 {
+    let h = crate::session::splitmix64(
+        (ix as u32 as u64) ^ ((iy as u32 as u64) << 32) ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    );
+    (h >> 40) as f32 / (1u64 << 24) as f32
+}
+
+/// Smooth lattice noise in `[0, 1)`.
+fn value_noise(x: f32, y: f32, seed: u64) -> f32 {
+    let (fx, fy) = (x.floor(), y.floor());
+    let (ix, iy) = (fx as i32, fy as i32);
+    let (tx, ty) = (x - fx, y - fy);
+    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+    let a = hash(ix, iy, seed);
+    let b = hash(ix + 1, iy, seed);
+    let c = hash(ix, iy + 1, seed);
+    let d = hash(ix + 1, iy + 1, seed);
+    let top = a + (b - a) * sx;
+    let bottom = c + (d - c) * sx;
+    top + (bottom - top) * sy
+}
+
+fn scale(c: [f32; 3], f: f32) -> [f32; 3] {
+    c.map(|x| x * f)
+}
+
+fn material_color(o: &SceneObject, u: f32, v: f32) -> [f32; 3] {
+    let seed = o.seed;
+    match o.material {
+        MaterialKind::Solid | MaterialKind::Glass => o.color,
+        MaterialKind::Wood => {
+            let grain = (u * 38.0 + value_noise(u * 2.0, v * 3.0, seed) * 3.0).sin() * 0.5 + 0.5;
+            scale(
+                o.color,
+                0.88 + 0.1 * grain + 0.06 * value_noise(u * 25.0, v * 2.5, seed + 1),
+            )
+        }
+        MaterialKind::Carpet => scale(
+            o.color,
+            0.85 + 0.25 * value_noise(u * 300.0, v * 300.0, seed),
+        ),
+        MaterialKind::Wall => scale(o.color, 0.95 + 0.05 * value_noise(u * 2.0, v * 2.0, seed)),
+        MaterialKind::Fabric => scale(o.color, 0.8 + 0.3 * value_noise(u * 160.0, v * 160.0, seed)),
+        MaterialKind::Metal => scale(o.color, 0.88 + 0.12 * value_noise(u * 3.0, v * 250.0, seed)),
+        MaterialKind::Screen => screen_color(o, u, v),
+        MaterialKind::Poster => {
+            let border = 0.03;
+            let (w, h) = (u.fract(), v.fract());
+            if u < border || v < border || (w > 0.97 && u > 0.3) || (h > 0.97 && v > 0.3) {
+                return [60.0, 45.0, 35.0];
+            }
+            let cell = hash((u * 8.0) as i32, (v * 6.0) as i32, seed);
+            let blob = value_noise(u * 5.0, v * 5.0, seed + 3);
+            if blob > 0.55 {
+                o.color
+            } else if cell > 0.5 {
+                o.color2
+            } else {
+                [250.0, 248.0, 240.0]
+            }
+        }
+        MaterialKind::Towel => {
+            let band = ((u * 14.0 + value_noise(u, v * 2.0, seed) * 0.6) as i32).rem_euclid(3);
+            let base = if band == 0 { o.color2 } else { o.color };
+            scale(
+                base,
+                0.82 + 0.22 * value_noise(u * 260.0, v * 260.0, seed + 5),
+            )
+        }
+        MaterialKind::Whiteboard => {
+            let line =
+                ((v * 9.0).fract() - 0.5).abs() < 0.04 && value_noise(u * 6.0, v * 9.0, seed) > 0.5;
+            if line { [40.0, 60.0, 160.0] } else { o.color }
+        }
+        MaterialKind::Shelf => {
+            let (col, row) = ((u * 3.0) as i32, (v * 4.0) as i32);
+            let (cu, cv) = ((u * 3.0).fract(), (v * 4.0).fract());
+            if cu < 0.06 || cv < 0.08 {
+                return o.color;
+            }
+            let h = hash(col, row, seed);
+            if cv > 0.25 + 0.5 * h {
+                return [30.0, 30.0, 32.0];
+            }
+            const BOXES: [[f32; 3]; 5] = [
+                [200.0, 170.0, 120.0],
+                [60.0, 110.0, 190.0],
+                [210.0, 40.0, 40.0],
+                [235.0, 200.0, 40.0],
+                [230.0, 230.0, 225.0],
+            ];
+            BOXES[(h * 97.0) as usize % BOXES.len()]
+        }
+    }
+}
+
+/// Windows with title bars and lines of text on a desktop background.
+fn screen_color(o: &SceneObject, u: f32, v: f32) -> [f32; 3] {
+    let seed = o.seed;
+    let mut color = o.color;
+    // Up to four windows, each a rectangle in face coordinates (metres).
+    for w in 0..4 {
+        let wx = hash(w, 1, seed) * 0.35;
+        let wy = hash(w, 2, seed) * 0.18;
+        let ww = 0.12 + hash(w, 3, seed) * 0.25;
+        let wh = 0.08 + hash(w, 4, seed) * 0.15;
+        if u >= wx && u < wx + ww && v >= wy && v < wy + wh {
+            let dark = hash(w, 5, seed) > 0.6;
+            let local = v - wy;
+            color = if local > wh - 0.015 {
+                [40.0, 90.0, 170.0]
+            } else if ((local * 90.0).fract() < 0.35)
+                && hash((u * 40.0) as i32, (local * 90.0) as i32, seed) > 0.3
+            {
+                if dark {
+                    [180.0, 220.0, 180.0]
+                } else {
+                    [50.0, 50.0, 55.0]
+                }
+            } else if dark {
+                [30.0, 32.0, 36.0]
+            } else {
+                [242.0, 243.0, 245.0]
+            };
+        }
+    }
+    color
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_scene_parses_and_is_seeded() {
+        for kind in SceneKind::ALL {
+            let a = Scene::build(kind, 1).unwrap();
+            let b = Scene::build(kind, 1).unwrap();
+            let c = Scene::build(kind, 2).unwrap();
+            assert_eq!(a.objects.len(), b.objects.len());
+            assert!(
+                a.objects
+                    .iter()
+                    .zip(&b.objects)
+                    .all(|(x, y)| x.pose == y.pose && x.color == y.color)
+            );
+            let moved = a.objects.len() != c.objects.len()
+                || a.objects
+                    .iter()
+                    .zip(&c.objects)
+                    .any(|(x, y)| x.pose != y.pose);
+            assert!(moved, "{kind}: seed changes nothing");
+            assert_eq!(kind.name().parse::<SceneKind>().unwrap(), kind);
+        }
+    }
+
+    #[test]
+    fn scenes_hold_red_and_yellow_distractors() {
+        for kind in SceneKind::ALL {
+            // Over a few seeds, each scene shows both red and yellow objects.
+            let (mut red, mut yellow) = (false, false);
+            for seed in 0..5 {
+                for o in Scene::build(kind, seed).unwrap().objects {
+                    let [r, g, b] = o.color;
+                    red |= r > 170.0 && g < 80.0 && b < 80.0;
+                    yellow |= r > 200.0 && g > 160.0 && b < 80.0;
+                }
+            }
+            assert!(red && yellow, "{kind}: red {red} yellow {yellow}");
+        }
+    }
+
+    #[test]
+    fn unknown_scene_names_say_what_exists() {
+        let err = "kitchen".parse::<SceneKind>().unwrap_err();
+        assert!(err.contains("front_glass"), "{err}");
+    }
+}

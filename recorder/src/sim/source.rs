@@ -1,0 +1,500 @@
+//! The simulated robot as a stream of timed messages, in the order a
+//! subscriber would receive them: joint states at 100 Hz, gripper-only
+//! joint states, and camera frames (both eyes, camera info, ground truth).
+
+use crate::error::{Error, Result};
+use crate::ros2msg::{CameraInfo, GroundTruth, Header, Image, JointState};
+use crate::session::SessionClass;
+use crate::sim::camera::{CameraModel, Eye};
+use crate::sim::math::Pose;
+use crate::sim::motion::{ArmState, Goal, GoalSampler, Segment, Side};
+use crate::sim::render::{Renderer, visible_fractions};
+use crate::sim::rng::Rng;
+use crate::sim::robot::{ARM_JOINT_SUFFIXES, Part, RobotModel};
+use crate::sim::scene::{Scene, SceneKind};
+use crate::topics;
+
+/// Settings of a simulated session.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// Which of the paper's scenes.
+    pub scene: SceneKind,
+    /// Where the arms go: in view, out of view, or both.
+    pub class: SessionClass,
+    /// Everything random follows from this.
+    pub seed: u64,
+    /// Camera frame rate.
+    pub fps: u32,
+    /// Length of the session.
+    pub duration_secs: f64,
+    /// Image size (the ZED's intrinsics are scaled to it).
+    pub width: u32,
+    /// Image size.
+    pub height: u32,
+    /// Render the right eye as well.
+    pub stereo: bool,
+    /// Stamp of the session's start.
+    pub start_nanos: u64,
+    /// Visible robot fraction from which a frame counts as *self*.
+    pub self_visible_fraction: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            scene: SceneKind::FrontComputers,
+            class: SessionClass::SelfInView,
+            seed: 0,
+            fps: 30,
+            duration_secs: 10.0,
+            width: 1280,
+            height: 720,
+            stereo: true,
+            start_nanos: 1_700_000_000_000_000_000,
+            self_visible_fraction: DEFAULT_SELF_VISIBLE_FRACTION,
+        }
+    }
+}
+
+/// A frame is *self* when at least this fraction of its pixels shows the robot (0.3 %,
+/// ~2,800 pixels at 720p: a gripper at arm's length).
+pub const DEFAULT_SELF_VISIBLE_FRACTION: f64 = 0.003;
+
+/// Joint-state rate, as Baxter publishes.
+pub const JOINT_RATE_HZ: u64 = 100;
+/// Rate of each gripper's short joint-state messages.
+pub const GRIPPER_RATE_HZ: u64 = 10;
+/// Comfortable joint speed for goal-to-goal moves.
+const MOVE_SPEED_RAD_PER_SEC: f64 = 0.45;
+/// Apparent inertia of each arm joint about its axis, kg m², for the effort model.
+const JOINT_INERTIA: [f64; 7] = [2.0, 2.5, 0.8, 0.9, 0.1, 0.12, 0.03];
+
+/// A message with the time a subscriber receives it.
+#[derive(Debug, Clone)]
+pub struct Timed<T> {
+    /// Receive time (the MCAP log time).
+    pub receive_nanos: u64,
+    /// The message.
+    pub message: T,
+}
+
+/// One camera frame and everything published with it.
+#[derive(Debug, Clone)]
+pub struct SimFrame {
+    /// Frame number in the session.
+    pub index: u64,
+    /// When the frame was captured (its header stamp).
+    pub capture_nanos: u64,
+    /// When it reaches the subscriber.
+    pub receive_nanos: u64,
+    /// Left eye image (`bgra8`).
+    pub left: Image,
+    /// Right eye image, when stereo.
+    pub right: Option<Image>,
+    /// Calibration of the left eye.
+    pub left_info: CameraInfo,
+    /// Calibration of the right eye.
+    pub right_info: CameraInfo,
+    /// What the left eye shows of the robot.
+    pub ground_truth: GroundTruth,
+}
+
+/// What the simulator emits.
+#[derive(Debug, Clone)]
+pub enum SimEvent {
+    /// Full 17-joint state.
+    Joints(Timed<JointState>),
+    /// A gripper's short joint state (same topic).
+    Gripper(Timed<JointState>),
+    /// A camera frame.
+    Frame(Box<SimFrame>),
+}
+
+impl SimEvent {
+    /// Receive time of the event.
+    #[must_use]
+    pub fn receive_nanos(&self) -> u64 {
+        match self {
+            Self::Joints(t) | Self::Gripper(t) => t.receive_nanos,
+            Self::Frame(f) => f.receive_nanos,
+        }
+    }
+}
+
+/// The simulated Baxter + ZED, as an iterator of [`SimEvent`]s in receive order.
+pub struct SimSource {
+    config: SimConfig,
+    robot: RobotModel,
+    camera: CameraModel,
+    renderer: Renderer,
+    segments: Vec<Segment>,
+    arm_joints: [[usize; 7]; 2],
+    finger_joints: [[usize; 2]; 2],
+    published: Vec<(String, Option<(usize, usize)>)>,
+    next_joint: u64,
+    next_gripper: u64,
+    next_frame: u64,
+    frame_times: Option<(u64, u64)>,
+    exposure_drift: f32,
+    session_gain: f32,
+    end_nanos: u64,
+}
+
+impl SimSource {
+    /// Builds the scene, renders its background, and plans the arm motion.
+    pub fn new(config: SimConfig) -> Result<Self> {
+        if !(1..=120).contains(&config.fps) {
+            return Err(Error::InvalidArgument(format!(
+                "fps {} is out of range: use 15, 30 or 60",
+                config.fps
+            )));
+        }
+        if config.width < 16 || config.height < 16 || config.width > 4096 || config.height > 4096 {
+            return Err(Error::InvalidArgument(format!(
+                "image size {}x{} is out of range (16..4096 per side)",
+                config.width, config.height
+            )));
+        }
+        if !config.duration_secs.is_finite() || config.duration_secs <= 0.0 {
+            return Err(Error::InvalidArgument(
+                "duration must be positive".to_owned(),
+            ));
+        }
+        let robot = RobotModel::baxter()?;
+        let camera = CameraModel::zed()?.scaled(config.width, config.height);
+        let scene = Scene::build(config.scene, config.seed)?;
+        let renderer = Renderer::new(&robot, &camera, &scene, config.seed)?;
+        let camera_from_base = renderer.camera_from_base(Eye::Left);
+        let segments = plan(&robot, &camera, camera_from_base, &config);
+        let joint = |name: &str| {
+            robot.joint(name).ok_or_else(|| Error::Asset {
+                name: "robot description".to_owned(),
+                problem: format!("no joint {name}"),
+            })
+        };
+        let mut arm_joints = [[0; 7]; 2];
+        let mut finger_joints = [[0; 2]; 2];
+        for (i, side) in [Side::Left, Side::Right].into_iter().enumerate() {
+            for (k, suffix) in ARM_JOINT_SUFFIXES.iter().enumerate() {
+                arm_joints[i][k] = joint(&format!("{}_{suffix}", side.prefix()))?;
+            }
+            for (k, finger) in ["l", "r"].iter().enumerate() {
+                finger_joints[i][k] = joint(&format!(
+                    "{}_gripper_{finger}_finger_joint",
+                    side.gripper_prefix()
+                ))?;
+            }
+        }
+        // Where each published name's value comes from: (arm, joint) or a fixed zero.
+        let published = topics::BAXTER_JOINT_NAMES
+            .iter()
+            .map(|name| {
+                let source =
+                    [Side::Left, Side::Right]
+                        .into_iter()
+                        .enumerate()
+                        .find_map(|(i, side)| {
+                            let suffix = name.strip_prefix(side.prefix())?.strip_prefix('_')?;
+                            ARM_JOINT_SUFFIXES
+                                .iter()
+                                .position(|s| *s == suffix)
+                                .map(|k| (i, k))
+                        });
+                ((*name).to_owned(), source)
+            })
+            .collect();
+        let mut rng = Rng::new(config.seed, 0xE8_9051);
+        let end_nanos = config.start_nanos + (config.duration_secs * 1e9) as u64;
+        Ok(Self {
+            session_gain: rng.range(0.88, 1.12) as f32,
+            robot,
+            camera,
+            renderer,
+            segments,
+            arm_joints,
+            finger_joints,
+            published,
+            next_joint: 0,
+            next_gripper: 0,
+            next_frame: 0,
+            frame_times: None,
+            exposure_drift: 0.0,
+            end_nanos,
+            config,
+        })
+    }
+
+    /// The settings.
+    #[must_use]
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The robot model.
+    #[must_use]
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
+    }
+
+    /// The camera, at the configured resolution.
+    #[must_use]
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    /// The planned motion.
+    #[must_use]
+    pub fn segments(&self) -> &[Segment] {
+        &self.segments
+    }
+
+    /// Arm state at `t_secs` after the start.
+    #[must_use]
+    pub fn arm_state(&self, t_secs: f64) -> ArmState {
+        let i = self.segments.partition_point(|s| s.end_secs() <= t_secs);
+        let segment = self
+            .segments
+            .get(i)
+            .or(self.segments.last())
+            .expect("plan has segments");
+        segment.state(t_secs)
+    }
+
+    /// The full joint vector of the model at `t_secs`.
+    #[must_use]
+    pub fn model_positions(&self, t_secs: f64) -> Vec<f64> {
+        let state = self.arm_state(t_secs);
+        self.positions_of(&state)
+    }
+
+    fn positions_of(&self, state: &ArmState) -> Vec<f64> {
+        let mut q = self.robot.zero_positions();
+        for arm in 0..2 {
+            for k in 0..7 {
+                q[self.arm_joints[arm][k]] = state.q[arm][k];
+            }
+            let travel = 0.020_833 * state.open[arm];
+            q[self.finger_joints[arm][0]] = travel;
+            q[self.finger_joints[arm][1]] = -travel;
+        }
+        q
+    }
+
+    fn secs(&self, stamp: u64) -> f64 {
+        stamp.saturating_sub(self.config.start_nanos) as f64 / 1e9
+    }
+
+    fn joint_message(&self, stamp: u64, index: u64) -> JointState {
+        let t = self.secs(stamp);
+        let state = self.arm_state(t);
+        let poses = self.robot.forward(&self.positions_of(&state));
+        let gravity = self.robot.gravity_torques(&poses);
+        let mut rng = Rng::new(self.config.seed, 0x10_0000_0000 + index);
+        let n = self.published.len();
+        let (mut position, mut velocity, mut effort) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
+        for (_, source) in &self.published {
+            match *source {
+                Some((arm, k)) => {
+                    let j = self.arm_joints[arm][k];
+                    position.push(state.q[arm][k] + 2e-4 * rng.normal());
+                    velocity.push(state.qd[arm][k] + 3e-3 * rng.normal());
+                    effort.push(
+                        gravity[j] + JOINT_INERTIA[k] * state.qdd[arm][k] + 0.08 * rng.normal(),
+                    );
+                }
+                None => {
+                    position.push(1e-4 * rng.normal());
+                    velocity.push(0.0);
+                    effort.push(0.0);
+                }
+            }
+        }
+        JointState {
+            header: Header::new(stamp, ""),
+            name: self.published.iter().map(|(n, _)| n.clone()).collect(),
+            position,
+            velocity,
+            effort,
+        }
+    }
+
+    fn gripper_message(&self, stamp: u64, side: usize) -> JointState {
+        let state = self.arm_state(self.secs(stamp));
+        let travel = 0.020_833 * state.open[side];
+        let names = if side == 0 {
+            topics::LEFT_GRIPPER_JOINT_NAMES
+        } else {
+            topics::RIGHT_GRIPPER_JOINT_NAMES
+        };
+        JointState {
+            header: Header::new(stamp, ""),
+            name: names.iter().map(|s| (*s).to_owned()).collect(),
+            position: vec![travel, -travel],
+            velocity: vec![0.0, 0.0],
+            effort: vec![0.0, 0.0],
+        }
+    }
+
+    fn frame_times(&mut self) -> (u64, u64) {
+        if let Some(times) = self.frame_times {
+            return times;
+        }
+        let f = self.next_frame;
+        let mut rng = Rng::new(self.config.seed, 0x20_0000_0000 + f);
+        let period = 1e9 / f64::from(self.config.fps);
+        let capture = self.config.start_nanos as f64
+            + period * (f as f64 + 0.5)
+            + self.camera.capture_jitter_ms * 1e6 * rng.normal().clamp(-3.0, 3.0);
+        let latency = (self.camera.latency_ms
+            + self.camera.latency_jitter_ms * rng.normal().clamp(-3.0, 3.0))
+        .max(1.0);
+        let times = (capture as u64, (capture + latency * 1e6) as u64);
+        self.frame_times = Some(times);
+        times
+    }
+
+    /// Renders the frame the camera would capture `t_secs` after the start
+    /// (for snapshots and tests; the stream itself comes from iterating).
+    pub fn frame_at(&mut self, t_secs: f64) -> SimFrame {
+        let capture = self.config.start_nanos + (t_secs.max(0.0) * 1e9) as u64;
+        let latency = (self.camera.latency_ms * 1e6) as u64;
+        self.frame(u64::MAX - 1, capture, capture + latency)
+    }
+
+    fn frame(&mut self, index: u64, capture: u64, receive: u64) -> SimFrame {
+        let t = self.secs(capture);
+        let poses = self.robot.forward(&self.model_positions(t));
+        let mut rng = Rng::new(self.config.seed, 0x30_0000_0000 + index);
+        self.exposure_drift = 0.96 * self.exposure_drift + 0.006 * rng.normal() as f32;
+        let exposure = self.session_gain * (1.0 + self.exposure_drift);
+        let noise_seed = rng.next_u64();
+        let left = self
+            .renderer
+            .render(Eye::Left, &poses, exposure, noise_seed);
+        let right = self.config.stereo.then(|| {
+            self.renderer
+                .render(Eye::Right, &poses, exposure, noise_seed ^ 0xA5A5)
+        });
+        let image = |eye: Eye, bgra: Vec<u8>| Image {
+            header: Header::new(capture, eye.frame_id()),
+            height: self.camera.height,
+            width: self.camera.width,
+            encoding: "bgra8".to_owned(),
+            is_bigendian: 0,
+            step: self.camera.width * 4,
+            data: bgra,
+        };
+        let fractions =
+            visible_fractions(left.visible_pixels, self.camera.width, self.camera.height);
+        let ground_truth = GroundTruth {
+            header: Header::new(capture, Eye::Left.frame_id()),
+            image_topic: topics::LEFT_IMAGE.to_owned(),
+            image_sequence: index as u32,
+            part: Part::ALL.iter().map(|p| p.name().to_owned()).collect(),
+            visible_pixels: left.visible_pixels.to_vec(),
+            visible_fraction: fractions.to_vec(),
+            is_self: fractions.iter().sum::<f64>() >= self.config.self_visible_fraction,
+        };
+        SimFrame {
+            index,
+            capture_nanos: capture,
+            receive_nanos: receive,
+            left: image(Eye::Left, left.bgra),
+            right: right.map(|r| image(Eye::Right, r.bgra)),
+            left_info: self.camera.camera_info(Eye::Left, capture),
+            right_info: self.camera.camera_info(Eye::Right, capture),
+            ground_truth,
+        }
+    }
+}
+
+fn plan(
+    robot: &RobotModel,
+    camera: &CameraModel,
+    camera_from_base: Pose,
+    config: &SimConfig,
+) -> Vec<Segment> {
+    // Each scene gets its own motion for one seed.
+    let scene_salt = config
+        .scene
+        .name()
+        .bytes()
+        .fold(0u64, |h, b| h.wrapping_mul(131).wrapping_add(u64::from(b)));
+    let mut sampler = GoalSampler::new(robot, camera, camera_from_base, config.seed ^ scene_salt);
+    let mut segments = Vec::new();
+    let mut from: Goal = sampler.rest();
+    let mut t = 0.0;
+    let mut class_rng = Rng::new(config.seed, 0xC1A55);
+    while t < config.duration_secs + 1.0 {
+        let in_view = match config.class {
+            SessionClass::SelfInView => true,
+            SessionClass::Environment => false,
+            SessionClass::Mixed => class_rng.chance(0.5),
+        };
+        let to = sampler.sample(in_view);
+        let move_secs = Segment::move_duration(&from, &to, MOVE_SPEED_RAD_PER_SEC);
+        let pause_secs = sampler.range(0.8, 2.0);
+        segments.push(Segment {
+            from,
+            to,
+            start_secs: t,
+            move_secs,
+            pause_secs,
+        });
+        t += move_secs + pause_secs;
+        from = to;
+    }
+    segments
+}
+
+impl Iterator for SimSource {
+    type Item = SimEvent;
+
+    fn next(&mut self) -> Option<SimEvent> {
+        let start = self.config.start_nanos;
+        let joint_stamp = start + self.next_joint * 1_000_000_000 / JOINT_RATE_HZ;
+        let joint_receive = joint_stamp
+            + 300_000
+            + (crate::session::splitmix64(self.config.seed ^ self.next_joint) % 200_000);
+        // Grippers alternate: left at 0 ms, right at 50 ms of each 100 ms.
+        let gripper_stamp =
+            start + 3_000_000 + self.next_gripper * 1_000_000_000 / (2 * GRIPPER_RATE_HZ);
+        let gripper_receive = gripper_stamp + 400_000;
+        let (capture, receive) = self.frame_times();
+        let live = |stamp: u64| stamp < self.end_nanos;
+        let candidates = [
+            (live(joint_stamp), joint_receive, 0),
+            (live(gripper_stamp), gripper_receive, 1),
+            (live(capture), receive, 2),
+        ];
+        let (_, _, which) = candidates.into_iter().filter(|c| c.0).min_by_key(|c| c.1)?;
+        Some(match which {
+            0 => {
+                let message = self.joint_message(joint_stamp, self.next_joint);
+                self.next_joint += 1;
+                SimEvent::Joints(Timed {
+                    receive_nanos: joint_receive,
+                    message,
+                })
+            }
+            1 => {
+                let message = self.gripper_message(gripper_stamp, (self.next_gripper % 2) as usize);
+                self.next_gripper += 1;
+                SimEvent::Gripper(Timed {
+                    receive_nanos: gripper_receive,
+                    message,
+                })
+            }
+            _ => {
+                let frame = self.frame(self.next_frame, capture, receive);
+                self.next_frame += 1;
+                self.frame_times = None;
+                SimEvent::Frame(Box::new(frame))
+            }
+        })
+    }
+}
