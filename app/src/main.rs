@@ -32,10 +32,12 @@ fn main() -> ExitCode {
 }
 
 fn init_logging(verbose: u8) {
+    // RustDDS logs routine discovery chatter at warn and error level; keep it
+    // out of the user's way unless asked for (`SELFSENSE_LOG=rustdds=warn`).
     let default = match verbose {
-        0 => "warn",
-        1 => "info",
-        2 => "debug",
+        0 => "warn,rustdds=off,ros2_client=error",
+        1 => "info,rustdds=error,ros2_client=warn",
+        2 => "debug,rustdds=warn",
         _ => "trace",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_env("SELFSENSE_LOG")

@@ -41,7 +41,19 @@
 //! # }
 //! ```
 
+#![cfg_attr(
+    test,
+    allow(
+        clippy::naive_bytecount,
+        clippy::float_cmp,
+        clippy::type_complexity,
+        clippy::unreadable_literal,
+        reason = "test code favours plain arithmetic and literal figures"
+    )
+)]
+
 pub mod error;
+pub mod ros2;
 pub mod ros2msg;
 pub mod session;
 pub mod sim;

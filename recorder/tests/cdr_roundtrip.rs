@@ -233,3 +233,85 @@ fn big_endian_payloads_decode() {
     assert_eq!(image.header.stamp, Time { sec: 7, nanosec: 9 });
     assert!(image.data.is_empty());
 }
+
+/// Our encoder and `RustDDS`'s serde-based CDR serializer (what `ros2-client`
+/// puts on the wire) produce the same bytes, and each decodes the other's.
+mod against_rustdds {
+    use super::*;
+    use byteorder::LittleEndian;
+
+    fn agree<M>(message: &M)
+    where
+        M: RosMessage
+            + serde::Serialize
+            + serde::de::DeserializeOwned
+            + PartialEq
+            + std::fmt::Debug,
+    {
+        let ours = message.to_cdr();
+        let theirs = cdr_encoding::to_vec::<M, LittleEndian>(message).unwrap();
+        assert_eq!(&ours[4..], &theirs[..], "{}", M::TYPE_NAME);
+        let (decoded, _) = cdr_encoding::from_bytes::<M, LittleEndian>(&ours[4..]).unwrap();
+        assert_eq!(&decoded, message);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn joint_states_agree(header in header(), joints in vec((".{0,16}", -4.0f64..4.0), 0..20)) {
+            agree(&JointState {
+                header,
+                name: joints.iter().map(|j| j.0.clone()).collect(),
+                position: joints.iter().map(|j| j.1).collect(),
+                velocity: joints.iter().map(|j| j.1 * 2.0).collect(),
+                effort: vec![],
+            });
+        }
+
+        #[test]
+        fn images_agree(header in header(), data in vec(any::<u8>(), 0..500), w in 0u32..100) {
+            agree(&Image { header, height: 2, width: w, encoding: "bgra8".into(), is_bigendian: 0, step: w * 4, data });
+        }
+
+        #[test]
+        fn camera_infos_agree(header in header(), d in vec(-1.0f64..1.0, 0..6), f in 100.0f64..2000.0) {
+            agree(&CameraInfo {
+                header,
+                height: 720,
+                width: 1280,
+                distortion_model: "plumb_bob".into(),
+                d,
+                k: [f, 0.0, 640.0, 0.0, f, 360.0, 0.0, 0.0, 1.0],
+                r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                p: [f, 0.0, 640.0, -0.12 * f, 0.0, f, 360.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+                binning_x: 0,
+                binning_y: 0,
+                roi: RegionOfInterest::default(),
+            });
+        }
+
+        #[test]
+        fn ground_truth_and_samples_agree(header in header(), n in 0u32..1000, flag in any::<bool>()) {
+            agree(&GroundTruth {
+                header: header.clone(),
+                image_topic: "/zed/zed_node/left/image_rect_color".into(),
+                image_sequence: n,
+                part: vec!["left_arm".into(), "left_gripper".into()],
+                visible_pixels: vec![n, n / 2],
+                visible_fraction: vec![0.1, 0.05],
+                is_self: flag,
+            });
+            agree(&SyncedSample {
+                header,
+                image_topic: "/a".into(),
+                image_sequence: n,
+                image_log_time: u64::from(n) * 7,
+                joint_topic: "/robot/joint_states".into(),
+                joint_sequence: n + 1,
+                joint_log_time: 5,
+                skew_nanos: -i64::from(n),
+            });
+        }
+    }
+}

@@ -87,3 +87,62 @@ pub fn parse_fps(s: &str) -> Result<u32, String> {
         _ => Err(format!("{s:?} is not a ZED frame rate: use 15, 30 or 60")),
     }
 }
+
+/// DDS discovery reach, as `--discovery-range` takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DiscoveryArg {
+    /// This machine only (127.0.0.1).
+    Localhost,
+    /// Every network this machine is on.
+    Subnet,
+}
+
+/// The ROS 2 options every DDS-facing command takes.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DdsArgs {
+    /// DDS domain [default: `ROS_DOMAIN_ID`, else 0].
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// How far discovery reaches [default: `ROS_AUTOMATIC_DISCOVERY_RANGE`, else localhost].
+    #[arg(long, value_enum)]
+    pub discovery_range: Option<DiscoveryArg>,
+    /// Use best-effort instead of reliable delivery.
+    #[arg(long)]
+    pub best_effort: bool,
+    /// History depth: samples kept per topic.
+    #[arg(long, default_value_t = 10)]
+    pub qos_depth: usize,
+}
+
+impl DdsArgs {
+    /// Environment defaults, overridden by the flags.
+    pub fn options(&self) -> anyhow::Result<selfsense_recorder::ros2::DdsOptions> {
+        use selfsense_recorder::ros2::{DiscoveryRange, Reliability};
+        let mut options = selfsense_recorder::ros2::DdsOptions::from_env()?;
+        if let Some(id) = self.domain_id {
+            anyhow::ensure!(id <= 232, "--domain-id {id} is out of range: use 0..=232");
+            options.domain_id = id;
+        }
+        if let Some(range) = self.discovery_range {
+            options.discovery = match range {
+                DiscoveryArg::Localhost => DiscoveryRange::Localhost,
+                DiscoveryArg::Subnet => DiscoveryRange::Subnet,
+            };
+        }
+        if self.best_effort {
+            options.reliability = Reliability::BestEffort;
+        }
+        anyhow::ensure!(self.qos_depth > 0, "--qos-depth must be at least 1");
+        options.depth = self.qos_depth;
+        Ok(options)
+    }
+}
+
+/// A flag set by SIGINT or SIGTERM.
+pub fn stop_flag() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, std::sync::Arc::clone(&stop))?;
+    }
+    Ok(stop)
+}

@@ -7,7 +7,7 @@ use anyhow::Context as _;
 use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::{SceneKind, SimConfig, SimFrame, SimSource};
 
-use super::args::{ClassArg, Resolution, SceneArg};
+use super::args::{ClassArg, DdsArgs, Resolution, SceneArg};
 
 /// `selfsense sim --scene front_towel --class self --fps 30 --duration 60`:
 /// publish the simulated Baxter + ZED over ROS 2 (loopback) on the standard
@@ -35,6 +35,8 @@ pub struct Args {
     /// Render only the left eye.
     #[arg(long)]
     mono: bool,
+    #[command(flatten)]
+    dds: DdsArgs,
     /// Write PNG snapshots of all four scenes (self and environment) to DIR and exit.
     #[arg(long, value_name = "DIR")]
     snapshot: Option<PathBuf>,
@@ -45,7 +47,47 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         snapshot(args, dir)?;
         return Ok(ExitCode::SUCCESS);
     }
-    super::not_built("sim (publishing over ROS 2; --snapshot works)", 3)
+    publish(args)
+}
+
+fn publish(args: &Args) -> anyhow::Result<ExitCode> {
+    use selfsense_recorder::sim::publish::{SimPublisher, run_realtime};
+    let options = args.dds.options()?;
+    let mut config = config(args, args.scene.into(), args.class.into(), args.duration);
+    config.start_nanos = selfsense_recorder::session::unix_nanos_now();
+    let source = SimSource::new(config)?;
+    let publisher = SimPublisher::new(&options)?;
+    let stop = super::args::stop_flag()?;
+    eprintln!(
+        "selfsense sim: publishing {} ({}) at {} fps on ROS domain {} ({:?} discovery) for {} s; Ctrl-C stops",
+        SceneKind::from(args.scene),
+        SessionClass::from(args.class),
+        args.fps,
+        options.domain_id,
+        options.discovery,
+        args.duration
+    );
+    let started = std::time::Instant::now();
+    let mut last = 0.0;
+    let counts = run_realtime(source, &publisher, &stop, |c| {
+        let elapsed = started.elapsed().as_secs_f64();
+        if elapsed - last >= 1.0 {
+            last = elapsed;
+            eprint!(
+                "\r{elapsed:6.1} s  {} frames ({:.1} fps)  {} joint states  {} late   ",
+                c.frames,
+                c.frames as f64 / elapsed,
+                c.joint_states,
+                c.late
+            );
+        }
+    })?;
+    eprintln!();
+    println!(
+        "published {} frames, {} joint states, {} gripper states ({} late)",
+        counts.frames, counts.joint_states, counts.gripper_states, counts.late
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn config(args: &Args, scene: SceneKind, class: SessionClass, duration_secs: f64) -> SimConfig {

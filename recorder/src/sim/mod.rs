@@ -17,6 +17,7 @@
 pub mod camera;
 pub mod math;
 pub mod motion;
+pub mod publish;
 pub mod raster;
 pub mod render;
 pub mod rng;

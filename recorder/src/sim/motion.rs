@@ -88,6 +88,7 @@ pub struct GoalSampler<'a> {
 
 impl<'a> GoalSampler<'a> {
     /// A sampler for the camera at `camera_from_base`.
+    #[must_use]
     pub fn new(
         robot: &'a RobotModel,
         camera: &'a CameraModel,

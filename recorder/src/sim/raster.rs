@@ -283,10 +283,6 @@ pub fn draw_triangles(
     }
 }
 
-#[expect(
-    clippy::similar_names,
-    reason = "edge-function arithmetic reads best with short paired names"
-)]
 fn raster(target: &mut Target, v: &[ScreenVertex; 3], fill: &Fill<'_>) {
     let (w, h) = (target.width as f32, target.height as f32);
     let min_x = v[0].x.min(v[1].x).min(v[2].x).floor().max(0.0);

@@ -399,6 +399,15 @@ fn scale(c: [f32; 3], f: f32) -> [f32; 3] {
     c.map(|x| x * f)
 }
 
+/// Colours of the boxes on a shelf.
+const SHELF_BOXES: [[f32; 3]; 5] = [
+    [200.0, 170.0, 120.0],
+    [60.0, 110.0, 190.0],
+    [210.0, 40.0, 40.0],
+    [235.0, 200.0, 40.0],
+    [230.0, 230.0, 225.0],
+];
+
 fn material_color(o: &SceneObject, u: f32, v: f32) -> [f32; 3] {
     let seed = o.seed;
     match o.material {
@@ -457,14 +466,7 @@ fn material_color(o: &SceneObject, u: f32, v: f32) -> [f32; 3] {
             if cv > 0.25 + 0.5 * h {
                 return [30.0, 30.0, 32.0];
             }
-            const BOXES: [[f32; 3]; 5] = [
-                [200.0, 170.0, 120.0],
-                [60.0, 110.0, 190.0],
-                [210.0, 40.0, 40.0],
-                [235.0, 200.0, 40.0],
-                [230.0, 230.0, 225.0],
-            ];
-            BOXES[(h * 97.0) as usize % BOXES.len()]
+            SHELF_BOXES[(h * 97.0) as usize % SHELF_BOXES.len()]
         }
     }
 }

@@ -297,20 +297,16 @@ impl SimSource {
             Vec::with_capacity(n),
         );
         for (_, source) in &self.published {
-            match *source {
-                Some((arm, k)) => {
-                    let j = self.arm_joints[arm][k];
-                    position.push(state.q[arm][k] + 2e-4 * rng.normal());
-                    velocity.push(state.qd[arm][k] + 3e-3 * rng.normal());
-                    effort.push(
-                        gravity[j] + JOINT_INERTIA[k] * state.qdd[arm][k] + 0.08 * rng.normal(),
-                    );
-                }
-                None => {
-                    position.push(1e-4 * rng.normal());
-                    velocity.push(0.0);
-                    effort.push(0.0);
-                }
+            if let Some((arm, k)) = *source {
+                let j = self.arm_joints[arm][k];
+                position.push(state.q[arm][k] + 2e-4 * rng.normal());
+                velocity.push(state.qd[arm][k] + 3e-3 * rng.normal());
+                effort
+                    .push(gravity[j] + JOINT_INERTIA[k] * state.qdd[arm][k] + 0.08 * rng.normal());
+            } else {
+                position.push(1e-4 * rng.normal());
+                velocity.push(0.0);
+                effort.push(0.0);
             }
         }
         JointState {

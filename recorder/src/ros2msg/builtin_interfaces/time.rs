@@ -7,7 +7,19 @@ pub const TIME_DEFINITION: &str =
     include_str!("../../../../assets/msg/builtin_interfaces/msg/Time.msg");
 
 /// A ROS time stamp: seconds and nanoseconds since the Unix epoch.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    serde::Serialize,
+    serde::Deserialize,
+)]
 pub struct Time {
     /// Whole seconds.
     pub sec: i32,

@@ -3,7 +3,7 @@
 use crate::ros2msg::{CdrError, CdrReader, CdrWriter, HEADER_DEPENDENCIES, Header, RosMessage};
 
 /// The simulator's truth about one rendered frame.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GroundTruth {
     /// Stamp of the frame; frame of the camera.
     pub header: Header,

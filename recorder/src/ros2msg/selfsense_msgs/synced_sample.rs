@@ -3,7 +3,7 @@
 use crate::ros2msg::{CdrError, CdrReader, CdrWriter, HEADER_DEPENDENCIES, Header, RosMessage};
 
 /// An image message paired with the nearest full joint-state message.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct SyncedSample {
     /// Stamp of the image; frame of the camera.
     pub header: Header,

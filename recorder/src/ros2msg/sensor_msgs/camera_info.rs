@@ -9,7 +9,7 @@ const ROI_DEFINITION: &str =
     include_str!("../../../../assets/msg/sensor_msgs/msg/RegionOfInterest.msg");
 
 /// A sub-window of an image.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RegionOfInterest {
     /// Leftmost column.
     pub x_offset: u32,
@@ -24,7 +24,7 @@ pub struct RegionOfInterest {
 }
 
 /// Calibration of one camera of a (stereo) pair.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CameraInfo {
     /// Stamp and optical frame.
     pub header: Header,

@@ -3,13 +3,14 @@
 use crate::ros2msg::{CdrError, CdrReader, CdrWriter, HEADER_DEPENDENCIES, Header, RosMessage};
 
 /// A compressed image (JPEG or PNG).
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct CompressedImage {
     /// Capture stamp and camera frame.
     pub header: Header,
     /// Codec, e.g. `jpeg`, `png`, or the `image_transport` form `bgr8; jpeg compressed bgr8`.
     pub format: String,
     /// The encoded bytes.
+    #[serde(with = "serde_bytes")]
     pub data: Vec<u8>,
 }
 

@@ -3,7 +3,7 @@
 use crate::ros2msg::{CdrError, CdrReader, CdrWriter, HEADER_DEPENDENCIES, Header, RosMessage};
 
 /// An uncompressed image.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Image {
     /// Capture stamp and camera frame.
     pub header: Header,
@@ -18,6 +18,7 @@ pub struct Image {
     /// Bytes per row.
     pub step: u32,
     /// `step * height` bytes of pixels.
+    #[serde(with = "serde_bytes")]
     pub data: Vec<u8>,
 }
 

@@ -3,7 +3,7 @@
 use crate::ros2msg::{CdrError, CdrReader, CdrWriter, HEADER_DEPENDENCIES, Header, RosMessage};
 
 /// Joint positions (rad), velocities (rad/s) and efforts (N m), by name.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JointState {
     /// Stamp of the measurement.
     pub header: Header,

@@ -6,7 +6,7 @@ use crate::ros2msg::{CdrError, CdrReader, CdrWriter, Time};
 pub const HEADER_DEFINITION: &str = include_str!("../../../../assets/msg/std_msgs/msg/Header.msg");
 
 /// Stamp and frame of a message.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Header {
     /// When the data was captured.
     pub stamp: Time,

@@ -1,0 +1,189 @@
+//! ROS 2 over DDS (`ros2-client` / `RustDDS`, no ROS install): the participant
+//! set-up shared by the simulator's publisher and the recorder, kept on
+//! loopback unless the user widens discovery.
+
+use std::net::{IpAddr, Ipv4Addr};
+
+use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
+};
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+
+/// How far DDS discovery reaches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DiscoveryRange {
+    /// This machine only (127.0.0.1): the default.
+    #[default]
+    Localhost,
+    /// Every network this machine is on (multicast discovery on the LAN).
+    Subnet,
+}
+
+impl DiscoveryRange {
+    /// Parses `ROS_AUTOMATIC_DISCOVERY_RANGE` (`LOCALHOST`, `SUBNET`; `OFF`
+    /// and `SYSTEM_DEFAULT` keep discovery on this machine).
+    #[must_use]
+    pub fn from_ros_env(value: &str) -> Option<Self> {
+        match value.trim().to_ascii_uppercase().as_str() {
+            "SUBNET" => Some(Self::Subnet),
+            "LOCALHOST" | "OFF" | "SYSTEM_DEFAULT" => Some(Self::Localhost),
+            _ => None,
+        }
+    }
+}
+
+/// Reliability of a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Reliability {
+    /// Retransmit lost samples (what `ros2 bag record` asks for by default).
+    #[default]
+    Reliable,
+    /// Never retransmit (what sensor drivers often offer).
+    BestEffort,
+}
+
+/// DDS settings of a node.
+#[derive(Debug, Clone)]
+pub struct DdsOptions {
+    /// `ROS_DOMAIN_ID`.
+    pub domain_id: u16,
+    /// How far discovery reaches.
+    pub discovery: DiscoveryRange,
+    /// Reliability of the topics.
+    pub reliability: Reliability,
+    /// History depth (samples kept per topic).
+    pub depth: usize,
+}
+
+impl Default for DdsOptions {
+    fn default() -> Self {
+        Self {
+            domain_id: 0,
+            discovery: DiscoveryRange::Localhost,
+            reliability: Reliability::Reliable,
+            depth: 10,
+        }
+    }
+}
+
+impl DdsOptions {
+    /// Defaults overridden by `ROS_DOMAIN_ID` and `ROS_AUTOMATIC_DISCOVERY_RANGE`.
+    pub fn from_env() -> Result<Self> {
+        let mut options = Self::default();
+        if let Ok(id) = std::env::var("ROS_DOMAIN_ID") {
+            options.domain_id = id
+                .trim()
+                .parse()
+                .ok()
+                .filter(|d| *d <= 232)
+                .ok_or_else(|| {
+                    Error::InvalidArgument(format!(
+                        "ROS_DOMAIN_ID={id:?} is not a domain id (0..=232)"
+                    ))
+                })?;
+        }
+        if let Ok(range) = std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE") {
+            options.discovery = DiscoveryRange::from_ros_env(&range).ok_or_else(|| {
+                Error::InvalidArgument(format!(
+                    "ROS_AUTOMATIC_DISCOVERY_RANGE={range:?} is not LOCALHOST, SUBNET, OFF or SYSTEM_DEFAULT"
+                ))
+            })?;
+        }
+        Ok(options)
+    }
+
+    /// The quality-of-service profile of these options.
+    #[must_use]
+    pub fn qos(&self) -> QosProfile {
+        let profile = QosProfile::subscription_default()
+            .durability(Durability::Volatile)
+            .history(History::KeepLast { depth: self.depth });
+        match self.reliability {
+            Reliability::Reliable => profile.reliability_reliable(WhenFull::DEFAULT),
+            Reliability::BestEffort => profile.reliability_best_effort(),
+        }
+    }
+}
+
+fn dds_error(what: &str, e: impl std::fmt::Display) -> Error {
+    Error::InvalidArgument(format!("ROS 2 {what} failed: {e}"))
+}
+
+/// A ROS 2 node on a participant restricted as `options` says.
+pub fn node(name: &str, options: &DdsOptions) -> Result<Node> {
+    let mut builder = DomainParticipantBuilder::new(options.domain_id);
+    if options.discovery == DiscoveryRange::Localhost {
+        builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
+    }
+    let participant = builder
+        .build()
+        .map_err(|e| dds_error("creating a DDS participant", e))?;
+    let context = Context::from_domain_participant(participant)
+        .map_err(|e| dds_error("creating a context", e))?;
+    let node_name =
+        NodeName::new("/selfsense", name).map_err(|e| dds_error("naming the node", e))?;
+    context
+        .new_node(node_name, NodeOptions::new().enable_rosout(false))
+        .map_err(|e| dds_error("creating the node", e))
+}
+
+/// Splits `/a/b/c` into ROS namespace `/a/b` and base name `c`.
+pub fn topic_name(topic: &str) -> Result<Name> {
+    let (namespace, base) = topic
+        .rsplit_once('/')
+        .ok_or_else(|| Error::InvalidArgument(format!("topic {topic:?} must start with '/'")))?;
+    let namespace = if namespace.is_empty() { "/" } else { namespace };
+    Name::new(namespace, base).map_err(|e| dds_error(&format!("naming topic {topic}"), e))
+}
+
+/// `sensor_msgs/msg/Image` → DDS type name parts `("sensor_msgs", "Image")`.
+#[must_use]
+pub fn message_type(type_name: &str) -> MessageTypeName {
+    let mut parts = type_name.split('/');
+    let package = parts.next().unwrap_or_default();
+    let name = parts.next_back().unwrap_or_default();
+    MessageTypeName::new(package, name)
+}
+
+/// A publisher of `M` on `topic`.
+pub fn publisher<M: Serialize + crate::ros2msg::RosMessage>(
+    node: &mut Node,
+    topic: &str,
+    options: &DdsOptions,
+) -> Result<Publisher<M>> {
+    let qos = options.qos();
+    let t = node
+        .create_topic(&topic_name(topic)?, message_type(M::TYPE_NAME), &qos)
+        .map_err(|e| dds_error(&format!("creating topic {topic}"), e))?;
+    node.create_publisher::<M>(&t, Some(qos))
+        .map_err(|e| dds_error(&format!("creating a publisher on {topic}"), e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topic_names_split_into_namespace_and_base() {
+        assert!(topic_name("/zed/zed_node/left/image_rect_color").is_ok());
+        assert!(topic_name("/robot/joint_states").is_ok());
+        assert!(topic_name("joint_states").is_err());
+    }
+
+    #[test]
+    fn discovery_range_follows_ros_conventions() {
+        assert_eq!(
+            DiscoveryRange::from_ros_env("subnet"),
+            Some(DiscoveryRange::Subnet)
+        );
+        assert_eq!(
+            DiscoveryRange::from_ros_env("LOCALHOST"),
+            Some(DiscoveryRange::Localhost)
+        );
+        assert_eq!(DiscoveryRange::from_ros_env("everywhere"), None);
+    }
+}

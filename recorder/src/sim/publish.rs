@@ -1,0 +1,139 @@
+//! Publishing the simulator over ROS 2, in real time, on the topics the ZED
+//! ROS 2 wrapper and Baxter use.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use ros2_client::{Node, Publisher};
+
+use crate::error::{Error, Result};
+use crate::ros2::{self, DdsOptions};
+use crate::ros2msg::{CameraInfo, GroundTruth, Image, JointState};
+use crate::sim::camera::Eye;
+use crate::sim::source::{SimEvent, SimSource};
+use crate::topics;
+
+/// Publishers for every simulated topic.
+pub struct SimPublisher {
+    _node: Node,
+    images: [Publisher<Image>; 2],
+    infos: [Publisher<CameraInfo>; 2],
+    joints: Publisher<JointState>,
+    ground_truth: Publisher<GroundTruth>,
+}
+
+/// What has been published so far.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PublishCounts {
+    /// Camera frames (each with its camera info and ground truth).
+    pub frames: u64,
+    /// Full joint states.
+    pub joint_states: u64,
+    /// Gripper-only joint states.
+    pub gripper_states: u64,
+    /// Events that were late by more than a frame period (the simulator could not keep up).
+    pub late: u64,
+}
+
+fn publish_error(topic: &str, e: impl std::fmt::Debug) -> Error {
+    Error::InvalidArgument(format!("publishing on {topic} failed: {e:?}"))
+}
+
+impl SimPublisher {
+    /// Creates the node `selfsense_sim` and its publishers.
+    pub fn new(options: &DdsOptions) -> Result<Self> {
+        let mut node = ros2::node("selfsense_sim", options)?;
+        let images = [
+            ros2::publisher::<Image>(&mut node, topics::LEFT_IMAGE, options)?,
+            ros2::publisher::<Image>(&mut node, topics::RIGHT_IMAGE, options)?,
+        ];
+        let infos = [
+            ros2::publisher::<CameraInfo>(&mut node, topics::LEFT_CAMERA_INFO, options)?,
+            ros2::publisher::<CameraInfo>(&mut node, topics::RIGHT_CAMERA_INFO, options)?,
+        ];
+        let joints = ros2::publisher::<JointState>(&mut node, topics::JOINT_STATES, options)?;
+        let ground_truth =
+            ros2::publisher::<GroundTruth>(&mut node, topics::GROUND_TRUTH, options)?;
+        Ok(Self {
+            _node: node,
+            images,
+            infos,
+            joints,
+            ground_truth,
+        })
+    }
+
+    /// Publishes one event's messages.
+    pub fn publish(&self, event: SimEvent, counts: &mut PublishCounts) -> Result<()> {
+        match event {
+            SimEvent::Joints(t) => {
+                self.joints
+                    .publish(t.message)
+                    .map_err(|e| publish_error(topics::JOINT_STATES, e))?;
+                counts.joint_states += 1;
+            }
+            SimEvent::Gripper(t) => {
+                self.joints
+                    .publish(t.message)
+                    .map_err(|e| publish_error(topics::JOINT_STATES, e))?;
+                counts.gripper_states += 1;
+            }
+            SimEvent::Frame(frame) => {
+                let frame = *frame;
+                self.infos[Eye::Left as usize]
+                    .publish(frame.left_info)
+                    .map_err(|e| publish_error(topics::LEFT_CAMERA_INFO, e))?;
+                self.images[Eye::Left as usize]
+                    .publish(frame.left)
+                    .map_err(|e| publish_error(topics::LEFT_IMAGE, e))?;
+                if let Some(right) = frame.right {
+                    self.infos[Eye::Right as usize]
+                        .publish(frame.right_info)
+                        .map_err(|e| publish_error(topics::RIGHT_CAMERA_INFO, e))?;
+                    self.images[Eye::Right as usize]
+                        .publish(right)
+                        .map_err(|e| publish_error(topics::RIGHT_IMAGE, e))?;
+                }
+                self.ground_truth
+                    .publish(frame.ground_truth)
+                    .map_err(|e| publish_error(topics::GROUND_TRUTH, e))?;
+                counts.frames += 1;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs `source` in real time: each event is published when a subscriber
+/// would receive it, relative to now. Stops at the end of the session or
+/// when `stop` is set; `progress` is called after every frame.
+pub fn run_realtime(
+    mut source: SimSource,
+    publisher: &SimPublisher,
+    stop: &AtomicBool,
+    mut progress: impl FnMut(&PublishCounts),
+) -> Result<PublishCounts> {
+    let start_nanos = source.config().start_nanos;
+    let frame_period = Duration::from_secs_f64(1.0 / f64::from(source.config().fps));
+    let wall_start = Instant::now();
+    let mut counts = PublishCounts::default();
+    for event in source.by_ref() {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let due =
+            wall_start + Duration::from_nanos(event.receive_nanos().saturating_sub(start_nanos));
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        } else if now - due > frame_period {
+            counts.late += 1;
+        }
+        let is_frame = matches!(event, SimEvent::Frame(_));
+        publisher.publish(event, &mut counts)?;
+        if is_frame {
+            progress(&counts);
+        }
+    }
+    Ok(counts)
+}
