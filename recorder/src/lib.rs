@@ -53,6 +53,7 @@
 )]
 
 pub mod error;
+pub mod record;
 pub mod ros2;
 pub mod ros2msg;
 pub mod session;

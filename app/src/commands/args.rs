@@ -146,3 +146,97 @@ pub fn stop_flag() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBoo
     }
     Ok(stop)
 }
+
+/// A byte size: `2GB`, `500MB`, `1.5GiB`, `4096`.
+pub fn parse_bytes(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let split = t.find(|c: char| c.is_ascii_alphabetic()).unwrap_or(t.len());
+    let (number, unit) = t.split_at(split);
+    let value: f64 = number
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a size like 2GB, 500MB or 4096"))?;
+    let scale = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1.0,
+        "kb" | "k" => 1e3,
+        "mb" | "m" => 1e6,
+        "gb" | "g" => 1e9,
+        "tb" | "t" => 1e12,
+        "kib" => 1024.0,
+        "mib" => 1024.0 * 1024.0,
+        "gib" => 1024.0 * 1024.0 * 1024.0,
+        other => {
+            return Err(format!(
+                "unknown size unit {other:?} in {s:?}: use B, KB, MB, GB, KiB, MiB or GiB"
+            ));
+        }
+    };
+    if !(value.is_finite() && value >= 0.0) {
+        return Err(format!("{s:?} is not a size"));
+    }
+    Ok((value * scale) as u64)
+}
+
+/// A `KEY=VALUE` pair.
+pub fn parse_key_value(s: &str) -> Result<(String, String), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?} is not KEY=VALUE"))?;
+    if k.trim().is_empty() {
+        return Err(format!("{s:?} has an empty key"));
+    }
+    Ok((k.trim().to_owned(), v.to_owned()))
+}
+
+/// Chunk compression, as `--compression` takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CompressionArg {
+    /// Stored as is.
+    None,
+    /// Fast, modest ratio.
+    Lz4,
+    /// Smaller, more CPU.
+    Zstd,
+}
+
+impl From<CompressionArg> for selfsense_recorder::session::ChunkCompression {
+    fn from(c: CompressionArg) -> Self {
+        match c {
+            CompressionArg::None => Self::None,
+            CompressionArg::Lz4 => Self::Lz4,
+            CompressionArg::Zstd => Self::Zstd,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_parse_with_units() {
+        assert_eq!(parse_bytes("2GB"), Ok(2_000_000_000));
+        assert_eq!(parse_bytes("1.5 MiB"), Ok(1_572_864));
+        assert_eq!(parse_bytes("4096"), Ok(4096));
+        assert!(parse_bytes("lots").is_err());
+        assert!(parse_bytes("3 parsecs").unwrap_err().contains("unit"));
+    }
+
+    #[test]
+    fn key_values_and_resolutions_parse() {
+        assert_eq!(
+            parse_key_value("operator=ada"),
+            Ok(("operator".into(), "ada".into()))
+        );
+        assert!(parse_key_value("novalue").is_err());
+        assert_eq!(
+            "640x360".parse::<Resolution>(),
+            Ok(Resolution {
+                width: 640,
+                height: 360
+            })
+        );
+        assert!("640".parse::<Resolution>().is_err());
+        assert!(parse_fps("25").is_err());
+    }
+}

@@ -1,15 +1,441 @@
 //! `selfsense record`.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
-/// `selfsense record -o session.mcap --scene in_lab --class self`: record the ZED images, camera info and Baxter joint states from ROS 2 (or `--source sim`) into a rosbag2-compatible MCAP file, pairing each image with its nearest joint state.
+use anyhow::Context as _;
+use selfsense_recorder::record::dds::DdsTopics;
+use selfsense_recorder::record::sim::Pace;
+use selfsense_recorder::record::{
+    RecordConfig, RecordSummary, Recording, StatusSnapshot, StopReason,
+};
+use selfsense_recorder::session::{SessionDescription, WriterOptions, unix_nanos_now};
+use selfsense_recorder::sim::{SimConfig, SimSource};
+use selfsense_recorder::topics;
+
+use super::args::{
+    ClassArg, CompressionArg, DdsArgs, Resolution, SceneArg, parse_bytes, parse_key_value,
+};
+
+/// `selfsense record -o session.mcap --scene in_lab --class self`: record the
+/// ZED images, camera info and Baxter joint states from ROS 2 (or `--source
+/// sim`) into a rosbag2-compatible MCAP file, pairing each image with its
+/// nearest joint state.
+///
+/// A live status line shows per-topic rates, MB/s, drops, sync skew and file
+/// size. Space (on a terminal) or SIGUSR1 pauses and resumes; Ctrl-C or
+/// SIGTERM finishes the file properly. Chunks are flushed at least every
+/// second, so a crash loses at most about a second (`selfsense recover`).
 #[derive(Debug, clap::Args)]
+#[expect(
+    clippy::struct_excessive_bools,
+    reason = "independent command-line switches"
+)]
 pub struct Args {
-    /// Arguments of the finished command (not built yet).
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    rest: Vec<String>,
+    /// Output file (split files become NAME_0000.mcap, NAME_0001.mcap, …).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Where messages come from.
+    #[arg(long, value_enum, default_value = "ros2")]
+    source: SourceArg,
+    /// Scene name stored in the session description (and simulated with `--source sim`).
+    #[arg(long, value_enum, default_value = "front_computers")]
+    scene: SceneArg,
+    /// What the session shows.
+    #[arg(long, value_enum, default_value = "mixed")]
+    class: ClassArg,
+    /// Free-text note stored in the file.
+    #[arg(long, default_value = "")]
+    note: String,
+    /// Extra KEY=VALUE stored in the file (repeatable).
+    #[arg(long = "meta", value_parser = parse_key_value)]
+    meta: Vec<(String, String)>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Stop after this many synchronised samples.
+    #[arg(long)]
+    max_samples: Option<u64>,
+    /// Start a new numbered file after this size, e.g. 2GB.
+    #[arg(long, value_parser = parse_bytes)]
+    split_size: Option<u64>,
+    /// Start a new numbered file after this many seconds.
+    #[arg(long)]
+    split_duration: Option<f64>,
+    /// Chunk compression: none keeps up with raw 720p stereo on two cores; lz4 and zstd cost CPU.
+    #[arg(long, value_enum, default_value = "none")]
+    compression: CompressionArg,
+    /// Stop cleanly when the disk has less free space than this.
+    #[arg(long, value_parser = parse_bytes, default_value = "256MB")]
+    min_free_space: u64,
+    /// Largest stamp difference between an image and its joint state, ms.
+    #[arg(long, default_value_t = 20.0)]
+    max_interval_ms: f64,
+    /// Messages buffered between the source and the writer; beyond, messages are dropped and counted.
+    #[arg(long, default_value_t = 64)]
+    queue_depth: usize,
+    /// `sensor_msgs/Image` topics (repeatable) [default: both ZED eyes].
+    #[arg(long = "image-topic")]
+    image_topics: Vec<String>,
+    /// `sensor_msgs/CompressedImage` topics (repeatable).
+    #[arg(long = "compressed-topic")]
+    compressed_topics: Vec<String>,
+    /// `sensor_msgs/CameraInfo` topics (repeatable) [default: both ZED eyes].
+    #[arg(long = "camera-info-topic")]
+    camera_info_topics: Vec<String>,
+    /// Joint-state topic.
+    #[arg(long, default_value = topics::JOINT_STATES)]
+    joint_topic: String,
+    /// Image topic paired with joint states [default: the first image topic].
+    #[arg(long)]
+    sync_topic: Option<String>,
+    #[command(flatten)]
+    dds: DdsArgs,
+    /// Simulator seed (`--source sim`).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Simulator frame rate (`--source sim`).
+    #[arg(long, default_value_t = 30, value_parser = super::args::parse_fps)]
+    fps: u32,
+    /// Simulator image size (`--source sim`).
+    #[arg(long, default_value = "1280x720")]
+    resolution: Resolution,
+    /// Simulate the left eye only (`--source sim`).
+    #[arg(long)]
+    mono: bool,
+    /// Run the simulator as fast as the writer goes instead of in real time (`--source sim`).
+    #[arg(long)]
+    as_fast_as_possible: bool,
+    /// No live status line.
+    #[arg(long)]
+    quiet: bool,
+    /// Live preview in the Rerun viewer.
+    #[arg(long)]
+    rerun: bool,
 }
 
-pub fn run(_args: &Args) -> anyhow::Result<ExitCode> {
-    super::not_built("record", 4)
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SourceArg {
+    /// Subscribe over ROS 2 (DDS).
+    Ros2,
+    /// The built-in simulated Baxter + ZED, in-process.
+    Sim,
+}
+
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if args.rerun {
+        return super::not_built(
+            "record --rerun (the live preview comes with the Rerun viewer work)",
+            8,
+        );
+    }
+    let config = config(args)?;
+    let stop = super::args::stop_flag()?;
+    let toggle = pause_toggle()?;
+    let output = config.output.clone();
+    let recording = Recording::start(config)
+        .with_context(|| format!("starting to record {}", output.display()))?;
+    let feeder = recording.feeder();
+    let source = match args.source {
+        SourceArg::Sim => {
+            let sim = SimSource::new(SimConfig {
+                scene: args.scene.into(),
+                class: args.class.into(),
+                seed: args.seed,
+                fps: args.fps,
+                duration_secs: args.duration.unwrap_or(60.0),
+                width: args.resolution.width,
+                height: args.resolution.height,
+                stereo: !args.mono,
+                start_nanos: unix_nanos_now(),
+                ..SimConfig::default()
+            })?;
+            let pace = if args.as_fast_as_possible {
+                Pace::AsFastAsPossible
+            } else {
+                Pace::RealTime
+            };
+            std::thread::Builder::new()
+                .name("sim-source".into())
+                .spawn(move || selfsense_recorder::record::sim::feed(sim, &feeder, pace))?
+        }
+        SourceArg::Ros2 => {
+            let options = args.dds.options()?;
+            let topics = dds_topics(args);
+            eprintln!(
+                "selfsense record: ROS domain {} ({:?} discovery), {} image, {} camera-info topics and {}",
+                options.domain_id,
+                options.discovery,
+                topics.images.len() + topics.compressed_images.len(),
+                topics.camera_infos.len(),
+                topics.joint_states
+            );
+            std::thread::Builder::new()
+                .name("dds-reader".into())
+                .spawn(move || selfsense_recorder::record::dds::feed(&options, &topics, &feeder))?
+        }
+    };
+    let bar = (!args.quiet).then(|| {
+        let bar = indicatif::ProgressBar::new_spinner();
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("valid template"),
+        );
+        bar
+    });
+    let mut previous = recording.status();
+    while !recording.is_finished() && !source.is_finished() {
+        if stop.load(Ordering::Relaxed) {
+            recording.request_stop();
+            break;
+        }
+        if toggle.swap(false, Ordering::Relaxed) {
+            recording.set_paused(!recording.paused());
+        }
+        std::thread::sleep(Duration::from_millis(250));
+        let now = recording.status();
+        if let Some(bar) = &bar {
+            bar.set_message(status_line(&previous, &now));
+            bar.tick();
+        }
+        previous = now;
+    }
+    let summary = recording.finish()?;
+    let source_result = source
+        .join()
+        .map_err(|_| anyhow::anyhow!("the source thread panicked"))?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    restore_terminal();
+    print_summary(&summary);
+    source_result?;
+    match &summary.stop_reason {
+        StopReason::WriteFailed(note) => anyhow::bail!("recording stopped: {note}"),
+        StopReason::LowDiskSpace { free_bytes } => anyhow::bail!(
+            "recording stopped: only {:.0} MB free on the output's disk (--min-free-space); the file is complete: {}",
+            *free_bytes as f64 / 1e6,
+            summary
+                .files
+                .last()
+                .map_or_else(String::new, |p| p.display().to_string())
+        ),
+        _ => Ok(ExitCode::SUCCESS),
+    }
+}
+
+fn config(args: &Args) -> anyhow::Result<RecordConfig> {
+    let mut description = SessionDescription::new(
+        selfsense_recorder::sim::SceneKind::from(args.scene).name(),
+        args.class.into(),
+    );
+    description.note.clone_from(&args.note);
+    description.meta.extend(args.meta.iter().cloned());
+    description.meta.insert(
+        "source".to_owned(),
+        match args.source {
+            SourceArg::Ros2 => "ros2".to_owned(),
+            SourceArg::Sim => format!(
+                "sim seed={} fps={} {}x{}",
+                args.seed, args.fps, args.resolution.width, args.resolution.height
+            ),
+        },
+    );
+    let positive = |name: &str, v: Option<f64>| -> anyhow::Result<Option<Duration>> {
+        v.map(|s| {
+            anyhow::ensure!(
+                s.is_finite() && s > 0.0,
+                "{name} must be a positive number of seconds, got {s}"
+            );
+            Ok(Duration::from_secs_f64(s))
+        })
+        .transpose()
+    };
+    anyhow::ensure!(
+        args.max_interval_ms.is_finite() && args.max_interval_ms > 0.0,
+        "--max-interval-ms must be positive"
+    );
+    if let Some(split) = args.split_size {
+        anyhow::ensure!(split >= 1_000_000, "--split-size must be at least 1MB");
+    }
+    let images = dds_topics(args).images;
+    let mut config = RecordConfig::new(args.output.clone(), description);
+    config.writer = WriterOptions {
+        compression: args.compression.into(),
+        ..WriterOptions::default()
+    };
+    config.duration = positive("--duration", args.duration)?;
+    config.split_duration = positive("--split-duration", args.split_duration)?;
+    config.split_size_bytes = args.split_size;
+    config.max_samples = args.max_samples;
+    config.min_free_bytes = args.min_free_space;
+    config.max_interval_nanos = (args.max_interval_ms * 1e6) as u64;
+    config.queue_depth = args.queue_depth;
+    config.joint_topic.clone_from(&args.joint_topic);
+    config.sync_image_topic = args
+        .sync_topic
+        .clone()
+        .or_else(|| images.first().cloned())
+        .or_else(|| args.compressed_topics.first().cloned())
+        .unwrap_or_else(|| topics::LEFT_IMAGE.to_owned());
+    Ok(config)
+}
+
+fn dds_topics(args: &Args) -> DdsTopics {
+    let defaults = DdsTopics::default();
+    DdsTopics {
+        images: if args.image_topics.is_empty() && args.compressed_topics.is_empty() {
+            defaults.images
+        } else {
+            args.image_topics.clone()
+        },
+        compressed_images: args.compressed_topics.clone(),
+        camera_infos: if args.camera_info_topics.is_empty() {
+            defaults.camera_infos
+        } else {
+            args.camera_info_topics.clone()
+        },
+        joint_states: args.joint_topic.clone(),
+        ground_truth: defaults.ground_truth,
+    }
+}
+
+fn status_line(previous: &StatusSnapshot, now: &StatusSnapshot) -> String {
+    let dt = (now.elapsed_secs - previous.elapsed_secs).max(1e-3);
+    let mut parts = vec![format!("{:7.1} s", now.elapsed_secs)];
+    for (topic, t) in &now.topics {
+        let before = previous.topics.get(topic).map_or(0, |p| p.received);
+        let short = topic
+            .rsplit('/')
+            .take(2)
+            .collect::<Vec<_>>()
+            .into_iter()
+            .rev()
+            .collect::<Vec<_>>()
+            .join("/");
+        parts.push(format!(
+            "{short} {:.0} Hz",
+            (t.received - before) as f64 / dt
+        ));
+    }
+    let mb_s = (now.written_bytes.saturating_sub(previous.written_bytes)) as f64 / dt / 1e6;
+    parts.push(format!("{mb_s:.1} MB/s"));
+    parts.push(format!("dropped {}", now.dropped()));
+    if now.malformed() > 0 {
+        parts.push(format!("malformed {}", now.malformed()));
+    }
+    if let Some(s) = &now.skew {
+        parts.push(format!(
+            "skew p50 {:.1} p99 {:.1} ms",
+            s.p50_nanos as f64 / 1e6,
+            s.p99_nanos as f64 / 1e6
+        ));
+    }
+    parts.push(format!("{} samples", now.samples));
+    parts.push(format!("file {:.0} MB", now.file_bytes as f64 / 1e6));
+    if now.paused {
+        parts.push("PAUSED (space or SIGUSR1 resumes)".to_owned());
+    }
+    parts.join(" · ")
+}
+
+fn print_summary(summary: &RecordSummary) {
+    let s = &summary.status;
+    let reason = match &summary.stop_reason {
+        StopReason::SourceEnded => "source ended".to_owned(),
+        StopReason::Duration => "duration reached".to_owned(),
+        StopReason::MaxSamples => "max samples reached".to_owned(),
+        StopReason::Requested => "stopped by request".to_owned(),
+        StopReason::LowDiskSpace { .. } => "low disk space".to_owned(),
+        StopReason::WriteFailed(_) => "write failed".to_owned(),
+    };
+    println!("recorded {} file(s) ({reason}):", summary.files.len());
+    for f in &summary.files {
+        println!("  {}", f.display());
+    }
+    for (topic, t) in &s.topics {
+        println!(
+            "  {topic}: {} received, {} written, {} dropped, {} malformed{}",
+            t.received,
+            t.written,
+            t.dropped,
+            t.malformed,
+            if t.paused > 0 {
+                format!(", {} discarded while paused", t.paused)
+            } else {
+                String::new()
+            }
+        );
+    }
+    let skew = s.skew.as_ref().map_or_else(String::new, |k| {
+        format!(
+            ", skew p50 {:.2} ms, p99 {:.2} ms",
+            k.p50_nanos as f64 / 1e6,
+            k.p99_nanos as f64 / 1e6
+        )
+    });
+    println!(
+        "  {} synchronised samples ({} images unpaired){skew}",
+        s.samples, s.unpaired
+    );
+}
+
+/// Set by SIGUSR1 or a space typed on the terminal: pause or resume.
+fn pause_toggle() -> anyhow::Result<Arc<AtomicBool>> {
+    let toggle = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGUSR1, Arc::clone(&toggle))?;
+    let stdin = std::io::stdin();
+    if rustix::termios::isatty(&stdin) && set_raw_terminal() {
+        let toggle = Arc::clone(&toggle);
+        std::thread::Builder::new()
+            .name("keyboard".into())
+            .spawn(move || {
+                use std::io::Read as _;
+                let mut byte = [0u8; 1];
+                while std::io::stdin().read(&mut byte).is_ok_and(|n| n == 1) {
+                    if byte[0] == b' ' {
+                        toggle.store(true, Ordering::Relaxed);
+                    }
+                }
+            })?;
+    }
+    Ok(toggle)
+}
+
+static SAVED_TERMIOS: std::sync::Mutex<Option<rustix::termios::Termios>> =
+    std::sync::Mutex::new(None);
+
+/// Reads keys one at a time without echo; returns false if the terminal refused.
+fn set_raw_terminal() -> bool {
+    use rustix::termios::{LocalModes, OptionalActions, tcgetattr, tcsetattr};
+    let stdin = std::io::stdin();
+    let Ok(saved) = tcgetattr(&stdin) else {
+        return false;
+    };
+    let mut raw = saved.clone();
+    raw.local_modes
+        .remove(LocalModes::ICANON | LocalModes::ECHO);
+    if tcsetattr(&stdin, OptionalActions::Now, &raw).is_err() {
+        return false;
+    }
+    *SAVED_TERMIOS
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(saved);
+    true
+}
+
+fn restore_terminal() {
+    if let Some(saved) = SAVED_TERMIOS
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+        .take()
+    {
+        let _ignored = rustix::termios::tcsetattr(
+            std::io::stdin(),
+            rustix::termios::OptionalActions::Now,
+            &saved,
+        );
+    }
 }

@@ -1,0 +1,92 @@
+//! Recording the simulator in-process, without DDS.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crate::error::Result;
+use crate::record::{Feeder, Incoming, Payload};
+use crate::sim::source::{SimEvent, SimSource};
+use crate::topics;
+
+/// How fast the in-process simulator runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pace {
+    /// As a robot would: each message when it would be received. A writer
+    /// that cannot keep up drops messages, as it would live.
+    RealTime,
+    /// As fast as the writer takes messages; nothing is dropped (the
+    /// simulator waits), stamps stay those of a real-time session.
+    AsFastAsPossible,
+}
+
+fn topic(name: &str) -> Arc<str> {
+    Arc::from(name)
+}
+
+/// Feeds every event of `source` to the recorder until it ends or the
+/// recording stops.
+pub fn feed(source: SimSource, feeder: &Feeder, pace: Pace) -> Result<()> {
+    let start_nanos = source.config().start_nanos;
+    let wall_start = Instant::now();
+    let (left, right) = (topic(topics::LEFT_IMAGE), topic(topics::RIGHT_IMAGE));
+    let (left_info, right_info) = (
+        topic(topics::LEFT_CAMERA_INFO),
+        topic(topics::RIGHT_CAMERA_INFO),
+    );
+    let (joints, truth) = (topic(topics::JOINT_STATES), topic(topics::GROUND_TRUTH));
+    let send = |incoming: Incoming| match pace {
+        Pace::RealTime => feeder.offer(incoming),
+        Pace::AsFastAsPossible => feeder.offer_waiting(incoming),
+    };
+    for event in source {
+        if feeder.stopping() {
+            break;
+        }
+        let receive_nanos = event.receive_nanos();
+        if pace == Pace::RealTime {
+            let due = wall_start + Duration::from_nanos(receive_nanos.saturating_sub(start_nanos));
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        match event {
+            SimEvent::Joints(t) | SimEvent::Gripper(t) => send(Incoming {
+                topic: Arc::clone(&joints),
+                receive_nanos,
+                payload: Payload::JointState(t.message),
+            }),
+            SimEvent::Frame(frame) => {
+                let frame = *frame;
+                send(Incoming {
+                    topic: Arc::clone(&left_info),
+                    receive_nanos,
+                    payload: Payload::CameraInfo(frame.left_info),
+                });
+                send(Incoming {
+                    topic: Arc::clone(&left),
+                    receive_nanos,
+                    payload: Payload::Image(frame.left),
+                });
+                if let Some(image) = frame.right {
+                    send(Incoming {
+                        topic: Arc::clone(&right_info),
+                        receive_nanos,
+                        payload: Payload::CameraInfo(frame.right_info),
+                    });
+                    send(Incoming {
+                        topic: Arc::clone(&right),
+                        receive_nanos,
+                        payload: Payload::Image(image),
+                    });
+                }
+                send(Incoming {
+                    topic: Arc::clone(&truth),
+                    receive_nanos,
+                    payload: Payload::GroundTruth(frame.ground_truth),
+                });
+            }
+        }
+    }
+    Ok(())
+}
