@@ -162,7 +162,13 @@ impl Sink {
                     }
                 }
                 Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => return Ok(StopReason::SourceEnded),
+                Err(RecvTimeoutError::Disconnected) => {
+                    return Ok(if stop.load(Ordering::Relaxed) {
+                        StopReason::Requested
+                    } else {
+                        StopReason::SourceEnded
+                    });
+                }
             }
             if self.last_flush.elapsed() >= self.config.flush_interval {
                 self.flush()?;

@@ -20,12 +20,14 @@
 mod description;
 mod overview;
 mod reader;
+mod recover;
 mod writer;
 
 use std::collections::BTreeMap;
 
 pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
 pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
+pub use recover::{RecoverReport, recover};
 pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout};
 pub use writer::{ChunkCompression, MessageRef, SessionWriter, WriterOptions};
 

@@ -60,6 +60,9 @@ pub struct SessionOverview {
     pub skew: Option<SkewOverview>,
     /// What the recorder counted (drops, malformed), when it wrote them.
     pub statistics: Option<RecordingStatistics>,
+    /// Why reading stopped before the end, for a damaged file (the figures
+    /// above cover what came before).
+    pub damaged: Option<String>,
 }
 
 #[derive(Default)]
@@ -83,8 +86,15 @@ impl SessionOverview {
         let mut skews = Vec::new();
         let (mut first, mut last) = (u64::MAX, 0);
         let mut message_count = 0;
+        let mut damaged = None;
         for message in reader.by_ref() {
-            let message = message?;
+            let message = match message {
+                Ok(m) => m,
+                Err(e) => {
+                    damaged = Some(e.to_string());
+                    break;
+                }
+            };
             message_count += 1;
             first = first.min(message.log_time_nanos);
             last = last.max(message.log_time_nanos);
@@ -133,6 +143,7 @@ impl SessionOverview {
             sample_count: skews.len() as u64,
             skew: skew_overview(&mut skews),
             statistics: reader.statistics().cloned(),
+            damaged,
         })
     }
 }
