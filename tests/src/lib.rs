@@ -200,6 +200,32 @@ pub fn selfsense() -> Cmd {
     Cmd::new(binary)
 }
 
+/// Path of the `selfsense` binary built next to this test.
+#[must_use]
+pub fn selfsense_path() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent()
+        .and_then(Path::parent)
+        .map(|dir| dir.join("selfsense"))
+        .expect("target directory layout")
+}
+
+/// Runs a bash `script` inside a private network namespace with only its
+/// own loopback up, so DDS traffic of the test cannot leave the machine
+/// (and cannot meet other tests' participants). `$SELFSENSE` names the binary.
+#[must_use]
+pub fn in_private_network(script: &str) -> Cmd {
+    let unshare = Path::new("/usr/bin/unshare");
+    assert!(
+        unshare.exists(),
+        "/usr/bin/unshare is missing: install util-linux (Debian: apt-get install util-linux); DDS tests run in a private network namespace"
+    );
+    Cmd::new(unshare)
+        .args(["-n", "bash", "-euo", "pipefail", "-c"])
+        .arg(format!("ip link set lo up\n{script}"))
+        .env("SELFSENSE", selfsense_path())
+}
+
 /// The project's Python (`SELFSENSE_PYTHON`, else `.venv/bin/python`), which
 /// has the independent readers installed.
 #[must_use]

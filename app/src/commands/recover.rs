@@ -31,7 +31,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if report.input_was_complete {
         println!("the input was complete: nothing was lost");
     } else if !report.lost_data {
-        println!("the input had no footer (the recorder was stopped abruptly) but ended on a whole chunk: everything it held was recovered");
+        println!(
+            "the input had no footer (the recorder was stopped abruptly) but ended on a whole chunk: everything it held was recovered"
+        );
     }
     if report.lost_data {
         println!(

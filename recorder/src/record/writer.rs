@@ -58,6 +58,7 @@ pub(crate) struct Sink {
     first_log: Option<u64>,
     file_first_log: Option<u64>,
     last_flush: Instant,
+    started: Instant,
     flushed_len: u64,
     bytes_in_closed_files: u64,
 }
@@ -91,6 +92,7 @@ impl Sink {
             first_log: None,
             file_first_log: None,
             last_flush: Instant::now(),
+            started: Instant::now(),
             flushed_len: 0,
             bytes_in_closed_files: 0,
         };
@@ -176,6 +178,15 @@ impl Sink {
                 if free < self.config.min_free_bytes {
                     return Ok(StopReason::LowDiskSpace { free_bytes: free });
                 }
+            }
+            // Log time decides while messages flow (a simulator run as fast as
+            // possible); wall time when they stop coming.
+            if self
+                .config
+                .duration
+                .is_some_and(|d| self.started.elapsed() >= d)
+            {
+                return Ok(StopReason::Duration);
             }
             if let Some(max) = self.config.max_samples
                 && self.stats.samples() >= max

@@ -27,8 +27,8 @@ use std::collections::BTreeMap;
 
 pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
 pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
-pub use recover::{RecoverReport, recover};
 pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout};
+pub use recover::{RecoverReport, recover};
 pub use writer::{ChunkCompression, MessageRef, SessionWriter, WriterOptions};
 
 /// What the recorder counted per topic: received, dropped (queue full or

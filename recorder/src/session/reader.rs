@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mcap::records::Record;
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::error::{Error, Result};
 use crate::ros2msg::RosMessage;
@@ -98,7 +98,12 @@ impl<R: Read> SessionReader<R> {
         let mut reader = Self {
             source,
             path: path.to_owned(),
-            linear: LinearReader::new(),
+            // A file cut at a chunk boundary (a killed recorder, a full disk)
+            // ends without footer or end magic: that is a clean end of the
+            // data, not an error. Reading stops at the data section's end.
+            linear: LinearReader::new_with_options(
+                LinearReaderOptions::default().with_skip_end_magic(true),
+            ),
             schemas: HashMap::new(),
             channels: HashMap::new(),
             description: None,
@@ -236,6 +241,10 @@ impl<R: Read> SessionReader<R> {
                                 publish_time_nanos: header.publish_time,
                                 payload: data.into_owned(),
                             }));
+                        }
+                        Record::DataEnd(_) | Record::Footer(_) => {
+                            self.failed = true;
+                            return None;
                         }
                         Record::Metadata(metadata) => {
                             if let Err(e) = self.take_metadata(&metadata.name, &metadata.metadata) {

@@ -35,7 +35,9 @@ pub struct RecoverReport {
 /// `broken` into a new, finished `out`, then reads `out` back to check it.
 pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
     if broken == out {
-        return Err(Error::InvalidArgument("recover writes a new file: give an output path other than the input".to_owned()));
+        return Err(Error::InvalidArgument(
+            "recover writes a new file: give an output path other than the input".to_owned(),
+        ));
     }
     let input = File::open(broken).map_err(|e| Error::io("opening the damaged file", broken, e))?;
     let mut input = BufReader::with_capacity(1 << 20, input);
@@ -45,7 +47,10 @@ pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
         .open(out)
         .map_err(|e| {
             if e.kind() == std::io::ErrorKind::AlreadyExists {
-                Error::InvalidArgument(format!("{} already exists; choose another output or delete it first", out.display()))
+                Error::InvalidArgument(format!(
+                    "{} already exists; choose another output or delete it first",
+                    out.display()
+                ))
             } else {
                 Error::io("creating the recovered file", out, e)
             }
@@ -103,13 +108,19 @@ pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
                 match record {
                     Record::Schema { header, data } => {
                         if !schemas.contains_key(&header.id) {
-                            let id = writer.add_schema(&header.name, &header.encoding, &data).map_err(failed)?;
+                            let id = writer
+                                .add_schema(&header.name, &header.encoding, &data)
+                                .map_err(failed)?;
                             schemas.insert(header.id, id);
                         }
                     }
                     Record::Channel(c) => {
                         if !channels.contains_key(&c.id) {
-                            let schema = if c.schema_id == 0 { 0 } else { schemas.get(&c.schema_id).copied().unwrap_or(0) };
+                            let schema = if c.schema_id == 0 {
+                                0
+                            } else {
+                                schemas.get(&c.schema_id).copied().unwrap_or(0)
+                            };
                             let id = writer
                                 .add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
                                 .map_err(failed)?;
@@ -122,7 +133,13 @@ pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
                             continue;
                         };
                         writer
-                            .write_to_known_channel(&MessageHeader { channel_id, ..header }, &data)
+                            .write_to_known_channel(
+                                &MessageHeader {
+                                    channel_id,
+                                    ..header
+                                },
+                                &data,
+                            )
                             .map_err(failed)?;
                         report.messages += 1;
                     }
@@ -150,7 +167,9 @@ pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
             ]),
         })
         .map_err(|e| Error::mcap("writing the recovered file", out, e))?;
-    writer.finish().map_err(|e| Error::mcap("finishing the recovered file", out, e))?;
+    writer
+        .finish()
+        .map_err(|e| Error::mcap("finishing the recovered file", out, e))?;
     drop(writer);
     verify(out, report.messages)?;
     Ok(report)
@@ -159,7 +178,10 @@ pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
 /// Reads `out` back: it must be finished and hold exactly `messages` messages.
 fn verify(out: &Path, messages: u64) -> Result<()> {
     if read_layout(out)?.is_none() {
-        return Err(Error::InvalidArgument(format!("the recovered file has no summary: {}", out.display())));
+        return Err(Error::InvalidArgument(format!(
+            "the recovered file has no summary: {}",
+            out.display()
+        )));
     }
     let mut reader = SessionReader::open(out)?;
     let mut n = 0;

@@ -1,0 +1,305 @@
+//! Issue 4: the recorder — in-process simulator, the simulator over DDS,
+//! crash recovery, and a full disk.
+
+#![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use selfsense_recorder::ros2msg::{GroundTruth, Image, SyncedSample};
+use selfsense_recorder::session::{SessionOverview, SessionReader};
+use selfsense_recorder::topics;
+use selfsense_tests::{TestDir, in_private_network, selfsense};
+
+/// Counts per topic and checks every sample points at real messages.
+fn check_samples(path: &Path) -> BTreeMap<String, u64> {
+    let mut reader = SessionReader::open(path).unwrap();
+    let mut counts = BTreeMap::new();
+    let mut image_seqs = std::collections::HashSet::new();
+    let mut joint_seqs = std::collections::HashSet::new();
+    let mut samples = Vec::new();
+    let mut truths = Vec::new();
+    for m in reader.by_ref() {
+        let m = m.unwrap();
+        *counts.entry(m.channel.topic.clone()).or_insert(0) += 1;
+        match m.channel.topic.as_str() {
+            topics::LEFT_IMAGE => {
+                let image: Image = m.decode().unwrap();
+                assert_eq!(m.publish_time_nanos, image.header.stamp.as_nanos());
+                image_seqs.insert((m.sequence, m.publish_time_nanos));
+            }
+            topics::JOINT_STATES => {
+                joint_seqs.insert((m.sequence, m.publish_time_nanos));
+            }
+            topics::SAMPLES => samples.push(m.decode::<SyncedSample>().unwrap()),
+            topics::GROUND_TRUTH => truths.push(m.decode::<GroundTruth>().unwrap()),
+            _ => {}
+        }
+    }
+    for s in &samples {
+        let image_stamp = s.header.stamp.as_nanos();
+        assert!(
+            image_seqs.contains(&(s.image_sequence, image_stamp)),
+            "sample names a missing image: {s:?}"
+        );
+        let joint_stamp = (image_stamp as i64 + s.skew_nanos) as u64;
+        assert!(
+            joint_seqs.contains(&(s.joint_sequence, joint_stamp)),
+            "sample names a missing joint state: {s:?}"
+        );
+        assert!(s.skew_nanos.unsigned_abs() <= 20_000_000);
+    }
+    let joint_uses: std::collections::HashSet<u32> =
+        samples.iter().map(|s| s.joint_sequence).collect();
+    assert_eq!(
+        joint_uses.len(),
+        samples.len(),
+        "a joint state was used twice"
+    );
+    for t in &truths {
+        assert!(image_seqs.iter().any(|(seq, stamp)| *seq == t.image_sequence && *stamp == t.header.stamp.as_nanos()));
+    }
+    counts
+}
+
+#[test]
+fn records_the_simulator_in_process() {
+    let dir = TestDir::new();
+    let out = dir.join("session.mcap");
+    let printed = selfsense()
+        .args([
+            "record",
+            "--source",
+            "sim",
+            "--scene",
+            "front_towel",
+            "--class",
+            "self",
+        ])
+        .args([
+            "--resolution",
+            "320x180",
+            "--fps",
+            "15",
+            "--duration",
+            "4",
+            "--as-fast-as-possible",
+            "--quiet",
+        ])
+        .args(["--note", "in-process", "--meta", "operator=test", "-o"])
+        .arg(&out)
+        .run_ok()
+        .stdout;
+    assert!(printed.contains("synchronised samples"), "{printed}");
+    let counts = check_samples(&out);
+    // 4 s at 15 fps; the first message starts the clock, so the last frame may fall outside.
+    let images = counts[topics::LEFT_IMAGE];
+    assert!((59..=60).contains(&images), "{counts:?}");
+    assert_eq!(counts[topics::RIGHT_IMAGE], images);
+    assert_eq!(counts[topics::SAMPLES], images, "every frame paired");
+    assert!(
+        counts[topics::JOINT_STATES] >= 470,
+        "100 Hz joints plus grippers: {counts:?}"
+    );
+    let overview = SessionOverview::scan(&out).unwrap();
+    let d = overview.description.unwrap();
+    assert_eq!(
+        (d.scene.as_str(), d.class.as_str(), d.note.as_str()),
+        ("front_towel", "self", "in-process")
+    );
+    assert_eq!(d.meta["operator"], "test");
+    assert!(
+        overview.skew.unwrap().p99_nanos <= 5_000_000,
+        "100 Hz joints pair within 5 ms"
+    );
+    let stats = overview.statistics.unwrap();
+    assert_eq!(stats.total_dropped(), 0);
+}
+
+#[test]
+fn splits_into_numbered_files() {
+    let dir = TestDir::new();
+    let out = dir.join("run.mcap");
+    let _ = selfsense()
+        .args([
+            "record",
+            "--source",
+            "sim",
+            "--resolution",
+            "320x180",
+            "--fps",
+            "15",
+        ])
+        .args([
+            "--duration",
+            "3",
+            "--as-fast-as-possible",
+            "--quiet",
+            "--split-duration",
+            "1",
+            "-o",
+        ])
+        .arg(&out)
+        .run_ok();
+    let parts: Vec<_> = (0..3)
+        .map(|i| dir.join(&format!("run_{i:04}.mcap")))
+        .collect();
+    let mut images = 0;
+    for part in &parts {
+        assert!(part.exists(), "{} missing", part.display());
+        let overview = SessionOverview::scan(part).unwrap();
+        assert!(overview.finished);
+        images += check_samples(part)[topics::LEFT_IMAGE];
+    }
+    assert!(images >= 44, "{images}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn records_the_simulator_over_dds() {
+    let dir = TestDir::new();
+    let out = dir.join("dds.mcap");
+    let script = format!(
+        r#"
+timeout 60 "$SELFSENSE" record -o "{out}" --duration 6 --quiet > "{log}" 2>&1 &
+recorder=$!
+sleep 1.5
+timeout 60 "$SELFSENSE" sim --scene in_lab --class mixed --duration 4 --resolution 320x180 --fps 15 > /dev/null 2>&1
+wait $recorder
+"#,
+        out = out.display(),
+        log = dir.join("record.log").display()
+    );
+    let _ = in_private_network(&script).run_ok();
+    let log = std::fs::read_to_string(dir.join("record.log")).unwrap();
+    let counts = check_samples(&out);
+    let images = counts.get(topics::LEFT_IMAGE).copied().unwrap_or(0);
+    // 60 frames published; discovery may miss the very first ones.
+    assert!(images >= 50, "{counts:?}\n{log}");
+    assert!(counts[topics::SAMPLES] >= images - 1, "{counts:?}");
+    assert_eq!(
+        counts[topics::RIGHT_CAMERA_INFO],
+        counts[topics::RIGHT_IMAGE]
+    );
+    assert!(counts[topics::GROUND_TRUTH] >= images - 1);
+    let overview = SessionOverview::scan(&out).unwrap();
+    assert_eq!(overview.statistics.unwrap().total_dropped(), 0, "{log}");
+    assert_eq!(overview.description.unwrap().meta["source"], "ros2");
+}
+
+/// SIGKILL mid-recording, then `recover`: everything older than the flush
+/// interval (1 s) plus a little slack is in the rebuilt file.
+#[test]
+fn sigkill_then_recover_loses_at_most_the_flush_interval() {
+    for (i, kill_after) in [1.7f64, 2.9].into_iter().enumerate() {
+        let dir = TestDir::new();
+        let out = dir.join("killed.mcap");
+        let script = format!(
+            r#"
+"$SELFSENSE" record --source sim --resolution 320x180 --fps 15 --duration 30 --quiet -o "{out}" > /dev/null 2>&1 &
+pid=$!
+sleep {kill_after}
+date +%s%N > "{stamp}"
+kill -9 $pid
+wait $pid || true
+"#,
+            out = out.display(),
+            stamp = dir.join("killed_at").display()
+        );
+        let _ = selfsense_tests::Cmd::new("bash")
+            .args(["-c", &script])
+            .env("SELFSENSE", selfsense_tests::selfsense_path())
+            .run_ok();
+        let killed_at: u64 = std::fs::read_to_string(dir.join("killed_at"))
+            .unwrap()
+            .trim()
+            .parse()
+            .unwrap();
+        let fixed = dir.join("fixed.mcap");
+        let report = selfsense().arg("recover").arg(&out).arg(&fixed).run();
+        assert!(matches!(report.code, Some(0 | 3)), "{report:?}");
+        let mut reader = SessionReader::open(&fixed).unwrap();
+        assert!(reader.require_description().is_ok());
+        let mut last = 0;
+        let mut per_channel: BTreeMap<String, Vec<u32>> = BTreeMap::new();
+        for m in reader.by_ref() {
+            let m = m.unwrap();
+            last = last.max(m.log_time_nanos);
+            per_channel
+                .entry(m.channel.topic.clone())
+                .or_default()
+                .push(m.sequence);
+        }
+        let lost_ms = (killed_at.saturating_sub(last)) as f64 / 1e6;
+        assert!(
+            lost_ms < 1600.0,
+            "run {i}: the last recovered message is {lost_ms} ms before the kill"
+        );
+        for (topic, seqs) in per_channel {
+            let expected: Vec<u32> = (0..seqs.len() as u32).collect();
+            assert_eq!(seqs, expected, "{topic}: messages missing before the cut");
+        }
+    }
+}
+
+/// A tiny filesystem fills up: the recorder stops with a clear message and
+/// leaves a readable file. With `--min-free-space` it stops before that,
+/// with a finished file.
+#[test]
+fn a_full_disk_stops_cleanly_with_a_readable_file() {
+    let dir = TestDir::new();
+    let mount = dir.join("tiny");
+    std::fs::create_dir(&mount).unwrap();
+    let script = format!(
+        r#"
+mount -t tmpfs -o size=40m tmpfs "{mount}"
+set +e
+timeout 60 "$SELFSENSE" record --source sim --resolution 320x180 --fps 15 --duration 30 --quiet --min-free-space 0 -o "{mount}/full.mcap" > "{dir}/full.out" 2> "{dir}/full.err"
+echo $? > "{dir}/full.rc"
+cp "{mount}/full.mcap" "{dir}/full.mcap"
+rm "{mount}/full.mcap"
+timeout 60 "$SELFSENSE" record --source sim --resolution 320x180 --fps 15 --duration 30 --quiet --min-free-space 8MB -o "{mount}/guarded.mcap" > "{dir}/guarded.out" 2> "{dir}/guarded.err"
+echo $? > "{dir}/guarded.rc"
+cp "{mount}/guarded.mcap" "{dir}/guarded.mcap"
+umount "{mount}"
+"#,
+        mount = mount.display(),
+        dir = dir.path().display()
+    );
+    let _ = selfsense_tests::Cmd::new("/usr/bin/unshare")
+        .args(["-m", "bash", "-euo", "pipefail", "-c", &script])
+        .env("SELFSENSE", selfsense_tests::selfsense_path())
+        .run_ok();
+    let read = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
+    assert_eq!(read("full.rc").trim(), "1", "{}", read("full.err"));
+    let err = read("full.err");
+    assert!(
+        err.contains("cut back to its last flushed chunk") && err.contains("readable"),
+        "{err}"
+    );
+    let overview = SessionOverview::scan(&dir.join("full.mcap")).unwrap();
+    assert!(
+        overview.damaged.is_none(),
+        "the kept part reads cleanly: {:?}",
+        overview.damaged
+    );
+    assert!(overview.message_count > 100);
+    let fixed = dir.join("full-fixed.mcap");
+    let _ = selfsense()
+        .arg("recover")
+        .arg(dir.join("full.mcap"))
+        .arg(&fixed)
+        .run_ok();
+
+    assert_eq!(read("guarded.rc").trim(), "1", "{}", read("guarded.err"));
+    assert!(
+        read("guarded.err").contains("--min-free-space"),
+        "{}",
+        read("guarded.err")
+    );
+    let guarded = SessionOverview::scan(&dir.join("guarded.mcap")).unwrap();
+    assert!(
+        guarded.finished,
+        "stopping before the disk is full leaves a finished file"
+    );
+}
