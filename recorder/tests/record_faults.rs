@@ -8,13 +8,18 @@ use std::sync::Arc;
 
 use selfsense_recorder::record::{Incoming, Payload, RecordConfig, Recording, StopReason};
 use selfsense_recorder::ros2msg::{Header, Image, JointState};
-use selfsense_recorder::session::{SessionClass, SessionDescription, SessionOverview, SessionWriter, WriterOptions};
+use selfsense_recorder::session::{
+    SessionClass, SessionDescription, SessionOverview, SessionWriter, WriterOptions,
+};
 use selfsense_recorder::topics;
 
 fn joints(stamp: u64) -> JointState {
     JointState {
         header: Header::new(stamp, ""),
-        name: topics::BAXTER_JOINT_NAMES.iter().map(|s| (*s).to_owned()).collect(),
+        name: topics::BAXTER_JOINT_NAMES
+            .iter()
+            .map(|s| (*s).to_owned())
+            .collect(),
         position: vec![0.1; 17],
         velocity: vec![0.0; 17],
         effort: vec![1.0; 17],
@@ -44,10 +49,18 @@ fn malformed_messages_are_counted_and_skipped() {
     .unwrap();
     let feeder = recording.feeder();
     let send = |topic: &str, t: u64, payload: Payload| {
-        feeder.offer(Incoming { topic: Arc::from(topic), receive_nanos: t + 1_000, payload });
+        feeder.offer(Incoming {
+            topic: Arc::from(topic),
+            receive_nanos: t + 1_000,
+            payload,
+        });
     };
     for k in 0..10u64 {
-        send(topics::JOINT_STATES, k * 10_000_000, Payload::JointState(joints(k * 10_000_000)));
+        send(
+            topics::JOINT_STATES,
+            k * 10_000_000,
+            Payload::JointState(joints(k * 10_000_000)),
+        );
     }
     let mut mismatched = joints(5);
     mismatched.velocity.truncate(3);
@@ -55,9 +68,21 @@ fn malformed_messages_are_counted_and_skipped() {
     nan.effort[4] = f64::NAN;
     send(topics::JOINT_STATES, 5, Payload::JointState(mismatched));
     send(topics::JOINT_STATES, 6, Payload::JointState(nan));
-    send(topics::LEFT_IMAGE, 40_000_000, Payload::Image(image(40_000_000, "yuv422_yuy2", 16)));
-    send(topics::LEFT_IMAGE, 41_000_000, Payload::Image(image(41_000_000, "bgra8", 5)));
-    send(topics::LEFT_IMAGE, 42_000_000, Payload::Image(image(42_000_000, "bgra8", 16)));
+    send(
+        topics::LEFT_IMAGE,
+        40_000_000,
+        Payload::Image(image(40_000_000, "yuv422_yuy2", 16)),
+    );
+    send(
+        topics::LEFT_IMAGE,
+        41_000_000,
+        Payload::Image(image(41_000_000, "bgra8", 5)),
+    );
+    send(
+        topics::LEFT_IMAGE,
+        42_000_000,
+        Payload::Image(image(42_000_000, "bgra8", 16)),
+    );
     feeder.malformed(topics::LEFT_IMAGE); // as the DDS reader reports an undecodable payload
     drop(feeder);
     let summary = recording.finish().unwrap();
@@ -99,9 +124,21 @@ impl Seek for FullDisk {
 #[test]
 fn a_failing_disk_is_an_error_not_a_panic() {
     let description = SessionDescription::new("in_lab", SessionClass::SelfInView);
-    let sink = FullDisk { inner: Cursor::new(Vec::new()), budget: 64 * 1024 };
-    let options = WriterOptions { chunk_size_bytes: 4096, ..WriterOptions::default() };
-    let mut writer = SessionWriter::new(sink, std::path::Path::new("full.mcap"), &description, &options).unwrap();
+    let sink = FullDisk {
+        inner: Cursor::new(Vec::new()),
+        budget: 64 * 1024,
+    };
+    let options = WriterOptions {
+        chunk_size_bytes: 4096,
+        ..WriterOptions::default()
+    };
+    let mut writer = SessionWriter::new(
+        sink,
+        std::path::Path::new("full.mcap"),
+        &description,
+        &options,
+    )
+    .unwrap();
     let mut failed = None;
     for k in 0..10_000u64 {
         if let Err(e) = writer.write(topics::JOINT_STATES, &joints(k), k) {

@@ -1,7 +1,11 @@
 //! Issue 4: an independent DDS implementation (Eclipse Cyclone DDS, from
 //! Python) publishes with ROS 2's wire type names; the recorder records it.
 
-#![allow(clippy::unwrap_used, clippy::float_cmp, reason = "test helpers panic on purpose; exact floats are expected")]
+#![allow(
+    clippy::unwrap_used,
+    clippy::float_cmp,
+    reason = "test helpers panic on purpose; exact floats are expected"
+)]
 
 use selfsense_recorder::ros2msg::{Image, JointState};
 use selfsense_recorder::session::{SessionOverview, SessionReader};
@@ -13,8 +17,12 @@ use serde_json::Value;
 fn cyclone_dds_publisher_is_recorded() {
     let dir = TestDir::new();
     let out = dir.join("cyclone.mcap");
-    let python = std::env::var("SELFSENSE_PYTHON")
-        .unwrap_or_else(|_| selfsense_tests::workspace_root().join(".venv/bin/python").display().to_string());
+    let python = std::env::var("SELFSENSE_PYTHON").unwrap_or_else(|_| {
+        selfsense_tests::workspace_root()
+            .join(".venv/bin/python")
+            .display()
+            .to_string()
+    });
     let script = format!(
         r#"
 ip link set lo multicast on
@@ -29,7 +37,8 @@ wait $recorder
         publisher = python_script("cyclone_publish.py").display(),
     );
     let _ = in_private_network(&script).run_ok();
-    let sent: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("sent.json")).unwrap()).unwrap();
+    let sent: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("sent.json")).unwrap()).unwrap();
     let log = std::fs::read_to_string(dir.join("record.log")).unwrap();
 
     let mut reader = SessionReader::open(&out).unwrap();
@@ -43,19 +52,34 @@ wait $recorder
         }
     }
     let sent_joints = sent["joints"].as_array().unwrap();
-    assert_eq!(joints.len(), sent_joints.len(), "every valid joint state recorded\n{log}");
+    assert_eq!(
+        joints.len(),
+        sent_joints.len(),
+        "every valid joint state recorded\n{log}"
+    );
     for (got, want) in joints.iter().zip(sent_joints) {
         assert_eq!(got.header.stamp.as_nanos(), want["stamp"].as_u64().unwrap());
         assert_eq!(got.name.len(), 17);
         for (j, p) in want["position"].as_array().unwrap().iter().enumerate() {
-            assert!((got.position[j] - p.as_f64().unwrap()).abs() < 1e-15, "JSON carries the value to the last digit");
+            assert!(
+                (got.position[j] - p.as_f64().unwrap()).abs() < 1e-15,
+                "JSON carries the value to the last digit"
+            );
         }
     }
     let sent_images = sent["images"].as_array().unwrap();
     assert_eq!(images.len(), sent_images.len(), "{log}");
     for (got, want) in images.iter().zip(sent_images) {
-        assert_eq!((got.width, got.height, got.encoding.as_str()), (64, 48, "bgra8"));
-        let first: Vec<u8> = want["first"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as u8).collect();
+        assert_eq!(
+            (got.width, got.height, got.encoding.as_str()),
+            (64, 48, "bgra8")
+        );
+        let first: Vec<u8> = want["first"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap() as u8)
+            .collect();
         assert_eq!(&got.data[..8], &first[..]);
         assert_eq!(got.data.len(), 64 * 48 * 4);
     }
@@ -66,5 +90,9 @@ wait $recorder
         3,
         "mismatched arrays, NaN and a truncated payload are counted, not written\n{log}"
     );
-    assert_eq!(overview.sample_count, images.len() as u64, "each image paired with a joint state");
+    assert_eq!(
+        overview.sample_count,
+        images.len() as u64,
+        "each image paired with a joint state"
+    );
 }

@@ -38,7 +38,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.seconds > 0.0, "--seconds must be positive");
     match args.target {
         Target::Sim => sim(Duration::from_secs_f64(args.seconds)),
-        Target::Record => super::not_built("bench record", 4),
+        Target::Record => record(Duration::from_secs_f64(args.seconds)),
         Target::Dataset => super::not_built("bench dataset", 5),
         Target::Model => super::not_built("bench model", 7),
         Target::Infer => super::not_built("bench infer", 8),
@@ -101,4 +101,150 @@ fn sim(budget: Duration) -> anyhow::Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Writer throughput against a raw sequential write of the same bytes, then
+/// the simulator over DDS (loopback) into the recorder: losses and skew.
+fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
+    use std::io::Write as _;
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+
+    use selfsense_recorder::record::dds::DdsTopics;
+    use selfsense_recorder::record::{Incoming, Payload, RecordConfig, Recording};
+    use selfsense_recorder::ros2::DdsOptions;
+    use selfsense_recorder::session::{SessionDescription, unix_nanos_now};
+    use selfsense_recorder::sim::publish::{SimPublisher, run_realtime};
+    use selfsense_recorder::topics;
+
+    let dir = tempfile_dir()?;
+    let description = SessionDescription::new("front_computers", SessionClass::SelfInView);
+
+    // 1. Writer throughput: 720p frames offered as fast as the writer takes them.
+    let mut sim = SimSource::new(SimConfig {
+        width: 1280,
+        height: 720,
+        stereo: false,
+        ..SimConfig::default()
+    })?;
+    let frames: Vec<_> = (0..8).map(|i| sim.frame_at(f64::from(i) * 0.7)).collect();
+    let frame_count = 300usize;
+    let path = dir.join("writer.mcap");
+    let recording = Recording::start(RecordConfig::new(path.clone(), description.clone()))?;
+    let feeder = recording.feeder();
+    let left: Arc<str> = Arc::from(topics::LEFT_IMAGE);
+    let started = Instant::now();
+    for i in 0..frame_count {
+        let mut image = frames[i % frames.len()].left.clone();
+        image.header.stamp =
+            selfsense_recorder::ros2msg::Time::from_nanos(1_000_000_000 + i as u64 * 16_666_667);
+        feeder.offer_waiting(Incoming {
+            topic: Arc::clone(&left),
+            receive_nanos: 1_000_000_000 + i as u64 * 16_666_667,
+            payload: Payload::Image(image),
+        });
+    }
+    drop(feeder);
+    let summary = recording.finish()?;
+    let writer_secs = started.elapsed().as_secs_f64();
+    let bytes = std::fs::metadata(&path)?.len();
+    std::fs::remove_file(&path)?;
+    let raw_path = dir.join("raw.bin");
+    let block = vec![0x5Au8; 1 << 20];
+    let started = Instant::now();
+    {
+        let mut file = std::fs::File::create(&raw_path)?;
+        let mut left_to_write = bytes as usize;
+        while left_to_write > 0 {
+            let n = left_to_write.min(block.len());
+            file.write_all(&block[..n])?;
+            left_to_write -= n;
+        }
+        file.flush()?;
+    }
+    let raw_secs = started.elapsed().as_secs_f64();
+    std::fs::remove_file(&raw_path)?;
+    let writer_mb_s = bytes as f64 / writer_secs / 1e6;
+    let raw_mb_s = bytes as f64 / raw_secs / 1e6;
+    let written = summary
+        .status
+        .topics
+        .get(topics::LEFT_IMAGE)
+        .map_or(0, |t| t.written);
+
+    // 2. End to end: the simulator publishing 720p at 60 fps and joints at 100 Hz over DDS on loopback.
+    let options = DdsOptions::default();
+    let out = dir.join("dds.mcap");
+    let mut config = RecordConfig::new(out.clone(), description);
+    config.duration = Some(seconds + Duration::from_secs(4));
+    let recording = Recording::start(config)?;
+    let feeder = recording.feeder();
+    let reader_options = options.clone();
+    let reader = std::thread::Builder::new()
+        .name("dds-reader".into())
+        .spawn(move || {
+            let wanted = DdsTopics {
+                images: vec![topics::LEFT_IMAGE.to_owned()],
+                camera_infos: vec![topics::LEFT_CAMERA_INFO.to_owned()],
+                ..DdsTopics::default()
+            };
+            selfsense_recorder::record::dds::feed(&reader_options, &wanted, &feeder)
+        })?;
+    let publisher = SimPublisher::new(&options)?;
+    std::thread::sleep(Duration::from_secs(2)); // discovery
+    let source = SimSource::new(SimConfig {
+        fps: 60,
+        duration_secs: seconds.as_secs_f64(),
+        stereo: false,
+        start_nanos: unix_nanos_now(),
+        ..SimConfig::default()
+    })?;
+    let never = AtomicBool::new(false);
+    let published = run_realtime(source, &publisher, &never, |_| {})?;
+    std::thread::sleep(Duration::from_secs(2)); // let the last messages land
+    recording.request_stop();
+    let e2e = recording.finish()?;
+    reader
+        .join()
+        .map_err(|_| anyhow::anyhow!("the DDS reader panicked"))??;
+    std::fs::remove_file(&out)?;
+    let got = |topic: &str| e2e.status.topics.get(topic).map_or(0, |t| t.written);
+    let dropped = e2e.status.dropped();
+    let lost_frames = published.frames.saturating_sub(got(topics::LEFT_IMAGE));
+    let lost_joints = (published.joint_states + published.gripper_states)
+        .saturating_sub(got(topics::JOINT_STATES));
+    let skew = e2e.status.skew.clone().unwrap_or_default();
+
+    println!("## selfsense bench record\n");
+    println!("| measurement | value | baseline (same run) | ratio |");
+    println!("|---|---|---|---|");
+    println!(
+        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB) | {writer_mb_s:.0} MB/s | raw sequential write of the same bytes: {raw_mb_s:.0} MB/s | {:.2}× |",
+        bytes as f64 / 1e6,
+        writer_mb_s / raw_mb_s
+    );
+    println!(
+        "| DDS loopback, 60 fps 720p + 100 Hz joints for {:.0} s: frames lost | {lost_frames} of {} | 0 | — |",
+        seconds.as_secs_f64(),
+        published.frames
+    );
+    println!(
+        "| … joint states lost | {lost_joints} of {} | 0 | — |",
+        published.joint_states + published.gripper_states
+    );
+    println!("| … messages dropped by the recorder's queue | {dropped} | 0 | — |");
+    println!("| … simulator frames late | {} | 0 | — |", published.late);
+    println!(
+        "| … sync skew p50 / p99 against true capture times | {:.2} / {:.2} ms | reference tolerance 100 ms | p99 {:.3}× |",
+        skew.p50_nanos as f64 / 1e6,
+        skew.p99_nanos as f64 / 1e6,
+        skew.p99_nanos as f64 / 1e8
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
+    let dir = std::env::temp_dir().join(format!("selfsense-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
 }

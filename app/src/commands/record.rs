@@ -35,7 +35,7 @@ use super::args::{
     reason = "independent command-line switches"
 )]
 pub struct Args {
-    /// Output file (split files become NAME_0000.mcap, NAME_0001.mcap, …).
+    /// Output file (split files become `NAME_0000.mcap`, `NAME_0001.mcap`, …).
     #[arg(short, long)]
     output: PathBuf,
     /// Where messages come from.
@@ -75,7 +75,7 @@ pub struct Args {
     #[arg(long, default_value_t = 20.0)]
     max_interval_ms: f64,
     /// Messages buffered between the source and the writer; beyond, messages are dropped and counted.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 128)]
     queue_depth: usize,
     /// `sensor_msgs/Image` topics (repeatable) [default: both ZED eyes].
     #[arg(long = "image-topic")]

@@ -35,6 +35,10 @@ pub use writer::free_bytes;
 
 /// A message on its way to the writer.
 #[derive(Debug, Clone)]
+#[expect(
+    clippy::large_enum_variant,
+    reason = "messages are moved once into the queue; boxing would add an allocation per message"
+)]
 pub enum Payload {
     /// `sensor_msgs/Image`.
     Image(Image),
@@ -129,7 +133,12 @@ impl RecordConfig {
         Self {
             output,
             description,
-            writer: WriterOptions::default(),
+            // Uncompressed: the only setting that keeps up with raw 720p
+            // stereo on two cores (sensor noise defeats LZ4 anyway).
+            writer: WriterOptions {
+                compression: crate::session::ChunkCompression::None,
+                ..WriterOptions::default()
+            },
             sync_image_topic: topics::LEFT_IMAGE.to_owned(),
             joint_topic: topics::JOINT_STATES.to_owned(),
             max_interval_nanos: 20_000_000,
@@ -138,7 +147,7 @@ impl RecordConfig {
             split_size_bytes: None,
             split_duration: None,
             min_free_bytes: 256 * 1024 * 1024,
-            queue_depth: 64,
+            queue_depth: 128,
             flush_interval: Duration::from_secs(1),
         }
     }
@@ -177,7 +186,7 @@ impl Feeder {
         match self.tx.try_send(incoming) {
             Ok(()) => {}
             Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
-                self.stats.dropped(&topic)
+                self.stats.dropped(&topic);
             }
         }
     }
@@ -212,7 +221,7 @@ pub struct Recording {
     stats: Arc<LiveStats>,
     paused: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
-    handle: JoinHandle<Result<RecordSummary>>,
+    handle: JoinHandle<RecordSummary>,
 }
 
 impl Recording {
@@ -293,6 +302,6 @@ impl Recording {
         drop(stats);
         handle
             .join()
-            .map_err(|_| Error::InvalidArgument("the writer thread panicked".to_owned()))?
+            .map_err(|_| Error::InvalidArgument("the writer thread panicked".to_owned()))
     }
 }

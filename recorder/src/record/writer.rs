@@ -124,11 +124,7 @@ impl Sink {
             .expect("a file is open while recording")
     }
 
-    pub(crate) fn run(
-        &mut self,
-        rx: &Receiver<Incoming>,
-        stop: &AtomicBool,
-    ) -> Result<RecordSummary> {
+    pub(crate) fn run(&mut self, rx: &Receiver<Incoming>, stop: &AtomicBool) -> RecordSummary {
         let reason = self.record(rx, stop);
         stop.store(true, Ordering::Relaxed);
         let reason = match reason {
@@ -139,11 +135,11 @@ impl Sink {
             Err(e) => self.salvage(&e),
         };
         self.publish_stats();
-        Ok(RecordSummary {
+        RecordSummary {
             files: self.files.clone(),
             stop_reason: reason,
             status: self.stats.snapshot(false),
-        })
+        }
     }
 
     fn record(&mut self, rx: &Receiver<Incoming>, stop: &AtomicBool) -> Result<StopReason> {

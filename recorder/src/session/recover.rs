@@ -107,24 +107,30 @@ pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
                 let failed = |e| Error::mcap("writing the recovered file", out, e);
                 match record {
                     Record::Schema { header, data } => {
-                        if !schemas.contains_key(&header.id) {
-                            let id = writer
-                                .add_schema(&header.name, &header.encoding, &data)
-                                .map_err(failed)?;
-                            schemas.insert(header.id, id);
+                        if let std::collections::hash_map::Entry::Vacant(slot) =
+                            schemas.entry(header.id)
+                        {
+                            slot.insert(
+                                writer
+                                    .add_schema(&header.name, &header.encoding, &data)
+                                    .map_err(failed)?,
+                            );
                         }
                     }
                     Record::Channel(c) => {
-                        if !channels.contains_key(&c.id) {
-                            let schema = if c.schema_id == 0 {
-                                0
-                            } else {
-                                schemas.get(&c.schema_id).copied().unwrap_or(0)
-                            };
-                            let id = writer
-                                .add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
-                                .map_err(failed)?;
-                            channels.insert(c.id, id);
+                        let schema = if c.schema_id == 0 {
+                            0
+                        } else {
+                            schemas.get(&c.schema_id).copied().unwrap_or(0)
+                        };
+                        if let std::collections::hash_map::Entry::Vacant(slot) =
+                            channels.entry(c.id)
+                        {
+                            slot.insert(
+                                writer
+                                    .add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
+                                    .map_err(failed)?,
+                            );
                         }
                     }
                     Record::Message { header, data } => {
