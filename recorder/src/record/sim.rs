@@ -50,41 +50,26 @@ pub fn feed(source: SimSource, feeder: &Feeder, pace: Pace) -> Result<()> {
                 std::thread::sleep(due - now);
             }
         }
-        match event {
-            SimEvent::Joints(t) | SimEvent::Gripper(t) => send(Incoming {
-                topic: Arc::clone(&joints),
+        let emit = |topic: &Arc<str>, payload: Payload| {
+            send(Incoming {
+                topic: Arc::clone(topic),
                 receive_nanos,
-                payload: Payload::JointState(t.message),
-            }),
+                payload,
+            });
+        };
+        match event {
+            SimEvent::Joints(t) | SimEvent::Gripper(t) => {
+                emit(&joints, Payload::JointState(t.message));
+            }
             SimEvent::Frame(frame) => {
                 let frame = *frame;
-                send(Incoming {
-                    topic: Arc::clone(&left_info),
-                    receive_nanos,
-                    payload: Payload::CameraInfo(frame.left_info),
-                });
-                send(Incoming {
-                    topic: Arc::clone(&left),
-                    receive_nanos,
-                    payload: Payload::Image(frame.left),
-                });
+                emit(&left_info, Payload::CameraInfo(frame.left_info));
+                emit(&left, Payload::Image(frame.left));
                 if let Some(image) = frame.right {
-                    send(Incoming {
-                        topic: Arc::clone(&right_info),
-                        receive_nanos,
-                        payload: Payload::CameraInfo(frame.right_info),
-                    });
-                    send(Incoming {
-                        topic: Arc::clone(&right),
-                        receive_nanos,
-                        payload: Payload::Image(image),
-                    });
+                    emit(&right_info, Payload::CameraInfo(frame.right_info));
+                    emit(&right, Payload::Image(image));
                 }
-                send(Incoming {
-                    topic: Arc::clone(&truth),
-                    receive_nanos,
-                    payload: Payload::GroundTruth(frame.ground_truth),
-                });
+                emit(&truth, Payload::GroundTruth(frame.ground_truth));
             }
         }
     }

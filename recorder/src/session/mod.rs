@@ -31,6 +31,27 @@ pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout
 pub use recover::{RecoverReport, recover};
 pub use writer::{ChunkCompression, MessageRef, SessionWriter, WriterOptions};
 
+/// Creates `path` for writing, refusing to replace an existing file.
+pub(crate) fn create_new(
+    path: &std::path::Path,
+    action: &'static str,
+) -> crate::Result<std::fs::File> {
+    std::fs::File::options()
+        .write(true)
+        .create_new(true)
+        .open(path)
+        .map_err(|e| {
+            if e.kind() == std::io::ErrorKind::AlreadyExists {
+                crate::Error::InvalidArgument(format!(
+                    "{} already exists; choose another output name or delete it first",
+                    path.display()
+                ))
+            } else {
+                crate::Error::io(action, path, e)
+            }
+        })
+}
+
 /// What the recorder counted per topic: received, dropped (queue full or
 /// disk too slow), malformed (did not decode, skipped).
 #[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]

@@ -41,20 +41,7 @@ pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
     }
     let input = File::open(broken).map_err(|e| Error::io("opening the damaged file", broken, e))?;
     let mut input = BufReader::with_capacity(1 << 20, input);
-    let output = File::options()
-        .write(true)
-        .create_new(true)
-        .open(out)
-        .map_err(|e| {
-            if e.kind() == std::io::ErrorKind::AlreadyExists {
-                Error::InvalidArgument(format!(
-                    "{} already exists; choose another output or delete it first",
-                    out.display()
-                ))
-            } else {
-                Error::io("creating the recovered file", out, e)
-            }
-        })?;
+    let output = crate::session::create_new(out, "creating the recovered file")?;
     let mut writer = mcap::WriteOptions::new()
         .profile(topics::ROS2_PROFILE)
         .library(concat!("selfsense ", env!("CARGO_PKG_VERSION"), " recover"))

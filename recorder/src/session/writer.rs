@@ -89,20 +89,7 @@ impl SessionWriter<BufWriter<File>> {
         description: &SessionDescription,
         options: &WriterOptions,
     ) -> Result<Self> {
-        let file = File::options()
-            .write(true)
-            .create_new(true)
-            .open(path)
-            .map_err(|e| {
-                if e.kind() == std::io::ErrorKind::AlreadyExists {
-                    Error::InvalidArgument(format!(
-                        "{} already exists; choose another output name or delete it first",
-                        path.display()
-                    ))
-                } else {
-                    Error::io("creating the session file", path, e)
-                }
-            })?;
+        let file = crate::session::create_new(path, "creating the session file")?;
         Self::new(
             BufWriter::with_capacity(1 << 20, file),
             path,

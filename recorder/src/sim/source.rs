@@ -289,7 +289,7 @@ impl SimSource {
         let state = self.arm_state(t);
         let poses = self.robot.forward(&self.positions_of(&state));
         let gravity = self.robot.gravity_torques(&poses);
-        let mut rng = Rng::new(self.config.seed, 0x10_0000_0000 + index);
+        let mut rng = Rng::new(self.config.seed, 0x10_0000_0000_u64.wrapping_add(index));
         let n = self.published.len();
         let (mut position, mut velocity, mut effort) = (
             Vec::with_capacity(n),
@@ -340,7 +340,7 @@ impl SimSource {
             return times;
         }
         let f = self.next_frame;
-        let mut rng = Rng::new(self.config.seed, 0x20_0000_0000 + f);
+        let mut rng = Rng::new(self.config.seed, 0x20_0000_0000_u64.wrapping_add(f));
         let period = 1e9 / f64::from(self.config.fps);
         let capture = self.config.start_nanos as f64
             + period * (f as f64 + 0.5)
@@ -364,7 +364,7 @@ impl SimSource {
     fn frame(&mut self, index: u64, capture: u64, receive: u64) -> SimFrame {
         let t = self.secs(capture);
         let poses = self.robot.forward(&self.model_positions(t));
-        let mut rng = Rng::new(self.config.seed, 0x30_0000_0000 + index);
+        let mut rng = Rng::new(self.config.seed, 0x30_0000_0000_u64.wrapping_add(index));
         self.exposure_drift = 0.96 * self.exposure_drift + 0.006 * rng.normal() as f32;
         let exposure = self.session_gain * (1.0 + self.exposure_drift);
         let noise_seed = rng.next_u64();
