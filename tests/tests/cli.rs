@@ -42,32 +42,22 @@ fn help_lists_every_subcommand_with_an_example() {
     }
 }
 
-/// Subcommands that later issues build. Each must say so in one line and exit 2.
+/// Subcommands built so far; the others belong to later issues.
+const BUILT: [&str; 5] = ["sim", "record", "info", "recover", "bench"];
+
+/// An unbuilt subcommand says so in one line and exits 2; a built one
+/// rejects an unknown flag as a usage error naming it.
 #[test]
 fn unbuilt_subcommands_exit_2_in_one_line() {
-    let built = ["info"];
-    for name in SUBCOMMANDS.iter().filter(|n| !built.contains(n)) {
+    for name in SUBCOMMANDS {
         let out = selfsense().arg(name).arg("--some-flag").run();
-        if out.code == Some(2) {
-            assert_eq!(
-                out.stderr.trim().lines().count(),
-                1,
-                "`{name}`: {}",
-                out.stderr
-            );
-            assert!(
-                out.stderr.contains("not built yet"),
-                "`{name}`: {}",
-                out.stderr
-            );
-            assert!(
-                out.stdout.is_empty(),
-                "`{name}` printed on stdout: {}",
-                out.stdout
-            );
+        assert_eq!(out.code, Some(2), "`{name}`: {out:?}");
+        assert!(out.stdout.is_empty(), "`{name}` printed on stdout: {}", out.stdout);
+        if BUILT.contains(&name) {
+            assert!(out.stderr.contains("'--some-flag'"), "`{name}`: {}", out.stderr);
         } else {
-            // Built since: it must then reject the bogus flag as a usage error.
-            assert!(out.stderr.contains("--some-flag"), "`{name}`: {out:?}");
+            assert_eq!(out.stderr.trim().lines().count(), 1, "`{name}`: {}", out.stderr);
+            assert!(out.stderr.contains("not built yet"), "`{name}`: {}", out.stderr);
         }
     }
 }
