@@ -1,8 +1,33 @@
 //! # selfsense-labeler
 //!
-//! Self/environment labels for the synchronised samples of a session, the
-//! label store, the paper's confounding pairs and the dataset builder
-//! (issue 5). Not built yet: this crate only fixes its place in the
-//! dependency chain (app → model → labeler → recorder).
+//! Labels every synchronised sample of a session as *self* (the robot's
+//! arms are in view) or *environment*, keeps them in a sidecar beside the
+//! recording, and (issue 5, next) builds the paper's datasets.
+//!
+//! * [`auto`]: the automatic labeller — the sample's joint positions through
+//!   Baxter's forward kinematics and the recorded camera model give each
+//!   arm's and gripper's coverage of the image;
+//! * [`store`]: [`store::LabelStore`], an append-only journal beside the
+//!   session (`NAME.mcap.labels.ndjson`): every change kept with its
+//!   provenance and time, undo and redo, atomic appends;
+//! * [`exchange`]: CSV and NDJSON import and export.
+//!
+//! ```no_run
+//! use selfsense_labeler::{auto, store::LabelStore};
+//! # fn main() -> Result<(), selfsense_labeler::Error> {
+//! let session = std::path::Path::new("session.mcap");
+//! let report = auto::auto_label(session, &auto::AutoConfig::default())?;
+//! let mut store = LabelStore::open_for(session)?;
+//! store.apply(report.change())?;
+//! println!("{} samples labelled", store.current().len());
+//! # Ok(()) }
+//! ```
 
-use selfsense_recorder as _;
+pub mod auto;
+pub mod error;
+pub mod exchange;
+pub mod label;
+pub mod store;
+
+pub use error::{Error, Result};
+pub use label::{Label, Provenance, Tag};

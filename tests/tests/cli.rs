@@ -52,12 +52,29 @@ fn unbuilt_subcommands_exit_2_in_one_line() {
     for name in SUBCOMMANDS {
         let out = selfsense().arg(name).arg("--some-flag").run();
         assert_eq!(out.code, Some(2), "`{name}`: {out:?}");
-        assert!(out.stdout.is_empty(), "`{name}` printed on stdout: {}", out.stdout);
+        assert!(
+            out.stdout.is_empty(),
+            "`{name}` printed on stdout: {}",
+            out.stdout
+        );
         if BUILT.contains(&name) {
-            assert!(out.stderr.contains("'--some-flag'"), "`{name}`: {}", out.stderr);
+            assert!(
+                out.stderr.contains("'--some-flag'"),
+                "`{name}`: {}",
+                out.stderr
+            );
         } else {
-            assert_eq!(out.stderr.trim().lines().count(), 1, "`{name}`: {}", out.stderr);
-            assert!(out.stderr.contains("not built yet"), "`{name}`: {}", out.stderr);
+            assert_eq!(
+                out.stderr.trim().lines().count(),
+                1,
+                "`{name}`: {}",
+                out.stderr
+            );
+            assert!(
+                out.stderr.contains("not built yet"),
+                "`{name}`: {}",
+                out.stderr
+            );
         }
     }
 }

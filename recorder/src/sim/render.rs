@@ -284,9 +284,16 @@ impl RobotProbe {
     /// A probe for `camera`'s field of view.
     #[must_use]
     pub fn new(robot: &RobotModel, camera: &CameraModel) -> Self {
-        let height = (f64::from(Self::WIDTH) * f64::from(camera.height) / f64::from(camera.width))
-            .round() as u32;
-        let small = camera.scaled(Self::WIDTH, height.max(1));
+        Self::with_width(robot, camera, Self::WIDTH)
+    }
+
+    /// A probe `width` pixels wide for `camera`'s field of view.
+    #[must_use]
+    pub fn with_width(robot: &RobotModel, camera: &CameraModel, width: u32) -> Self {
+        let width = width.max(8);
+        let height =
+            (f64::from(width) * f64::from(camera.height) / f64::from(camera.width)).round() as u32;
+        let small = camera.scaled(width, height.max(1));
         Self {
             intrinsics: Intrinsics {
                 fx: small.fx,
@@ -295,7 +302,7 @@ impl RobotProbe {
                 cy: small.cy,
             },
             shapes: robot_shapes(robot, 10),
-            target: Target::new(Self::WIDTH as usize, height.max(1) as usize),
+            target: Target::new(width as usize, height.max(1) as usize),
         }
     }
 

@@ -1,0 +1,279 @@
+//! The automatic labeller: each sample's joint positions through Baxter's
+//! forward kinematics and the recorded camera model.
+//!
+//! *image-self*: the arms and grippers, rendered at low resolution through
+//! the recorded intrinsics (`CameraInfo`) from the ZED's mount on the head,
+//! cover at least `coverage_threshold` of the image (occlusion counted).
+//! *proprio-self*: some point of an arm projects inside the image. The sample
+//! is *self* when it is image-self: the robot's arms are in view.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::path::Path;
+
+use selfsense_recorder::ros2msg::{CameraInfo, GroundTruth, JointState, SyncedSample};
+use selfsense_recorder::session::SessionReader;
+use selfsense_recorder::sim::math::Vec3;
+use selfsense_recorder::sim::render::RobotProbe;
+use selfsense_recorder::sim::{CameraModel, Eye, RobotModel};
+
+use crate::error::{Error, Result};
+use crate::label::{Label, Provenance, Tag};
+use crate::store::Change;
+
+/// Settings of the automatic labeller.
+#[derive(Debug, Clone)]
+pub struct AutoConfig {
+    /// Fraction of the image the robot must cover for *image-self* (the
+    /// simulator's ground truth uses the same default).
+    pub coverage_threshold: f64,
+    /// Width of the coverage render, pixels.
+    pub probe_width: u32,
+}
+
+impl Default for AutoConfig {
+    fn default() -> Self {
+        Self {
+            coverage_threshold: selfsense_recorder::sim::source::DEFAULT_SELF_VISIBLE_FRACTION,
+            probe_width: 320,
+        }
+    }
+}
+
+/// Where automatic labels and the simulator's ground truth disagree.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Disagreement {
+    /// The sample's image stamp.
+    pub stamp_nanos: u64,
+    /// What the labeller said.
+    pub label: Tag,
+    /// Coverage the labeller computed.
+    pub coverage: f64,
+    /// Fraction the simulator rendered.
+    pub truth_fraction: f64,
+}
+
+/// Agreement with ground truth (simulated sessions).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Agreement {
+    /// Samples that had ground truth.
+    pub compared: usize,
+    /// Of those, how many agreed.
+    pub agreed: usize,
+    /// The others.
+    pub disagreements: Vec<Disagreement>,
+}
+
+impl Agreement {
+    /// Agreed over compared (1.0 when nothing was compared).
+    #[must_use]
+    pub fn rate(&self) -> f64 {
+        if self.compared == 0 {
+            1.0
+        } else {
+            self.agreed as f64 / self.compared as f64
+        }
+    }
+}
+
+/// The labeller's output for one session.
+#[derive(Debug, Clone)]
+pub struct AutoReport {
+    /// One label per synchronised sample, in stamp order.
+    pub labels: Vec<Label>,
+    /// Agreement with the simulator's ground truth, when the session has it.
+    pub agreement: Option<Agreement>,
+}
+
+impl AutoReport {
+    /// The labels as one change for the label store.
+    #[must_use]
+    pub fn change(&self) -> Change {
+        Change::new(
+            Provenance::AutoKinematics,
+            "automatic labels from kinematics",
+            self.labels.clone(),
+        )
+    }
+}
+
+fn camera_info_topic(image_topic: &str) -> String {
+    match image_topic.rsplit_once('/') {
+        Some((namespace, _)) => format!("{namespace}/camera_info"),
+        None => "camera_info".to_owned(),
+    }
+}
+
+/// Labels every synchronised sample of `session` (two streaming passes).
+pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
+    if !(config.coverage_threshold > 0.0 && config.coverage_threshold < 1.0) {
+        return Err(Error::InvalidArgument(format!(
+            "the coverage threshold must be between 0 and 1, got {}",
+            config.coverage_threshold
+        )));
+    }
+    // Pass 1: samples, camera info, ground truth.
+    let mut samples: Vec<SyncedSample> = Vec::new();
+    let mut infos: HashMap<String, CameraInfo> = HashMap::new();
+    let mut truth: HashMap<u64, GroundTruth> = HashMap::new();
+    let mut reader = SessionReader::open(session)?;
+    reader.require_description()?;
+    for message in reader.by_ref() {
+        let message = message?;
+        if message.is::<SyncedSample>() {
+            samples.push(message.decode()?);
+        } else if message.is::<CameraInfo>() && !infos.contains_key(&message.channel.topic) {
+            infos.insert(message.channel.topic.clone(), message.decode()?);
+        } else if message.is::<GroundTruth>() {
+            let t: GroundTruth = message.decode()?;
+            truth.insert(t.header.stamp.as_nanos(), t);
+        }
+    }
+    if samples.is_empty() {
+        return Err(Error::Unlabellable {
+            problem: "the session has no synchronised samples (/selfsense/samples); record it with `selfsense record`, which pairs images with joint states".to_owned(),
+            path: session.to_owned(),
+        });
+    }
+    let image_topic = samples[0].image_topic.clone();
+    let info_topic = camera_info_topic(&image_topic);
+    let info = infos.get(&info_topic).ok_or_else(|| Error::Unlabellable {
+        problem: format!("the session has no camera info on {info_topic}, needed to project the arms; record that topic too (`--camera-info-topic`)"),
+        path: session.to_owned(),
+    })?;
+    // Pass 2: the joint states the samples use.
+    let wanted: HashSet<(String, u32)> = samples
+        .iter()
+        .map(|s| (s.joint_topic.clone(), s.joint_sequence))
+        .collect();
+    let mut joints: HashMap<(String, u32), JointState> = HashMap::new();
+    let mut reader = SessionReader::open(session)?;
+    for message in reader.by_ref() {
+        let message = message?;
+        let key = (message.channel.topic.clone(), message.sequence);
+        if wanted.contains(&key) {
+            joints.insert(key, message.decode()?);
+        }
+    }
+
+    let robot = RobotModel::baxter()?;
+    let mut camera = CameraModel::zed()?;
+    camera.width = info.width;
+    camera.height = info.height;
+    camera.fx = info.k[0];
+    camera.fy = info.k[4];
+    camera.cx = info.k[2];
+    camera.cy = info.k[5];
+    let mut probe = RobotProbe::with_width(&robot, &camera, config.probe_width);
+    let arm_links: Vec<usize> = robot
+        .links()
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| {
+            (l.name.starts_with("left_") || l.name.starts_with("right_"))
+                && !l.name.ends_with("arm_mount")
+        })
+        .map(|(i, _)| i)
+        .collect();
+
+    let mut labels = Vec::with_capacity(samples.len());
+    let mut agreement = Agreement::default();
+    for sample in &samples {
+        let key = (sample.joint_topic.clone(), sample.joint_sequence);
+        let joint_state = joints.get(&key).ok_or_else(|| Error::Unlabellable {
+            problem: format!(
+                "sample at {} names joint state {} on {}, which is not in the file; run `selfsense recover` on it",
+                sample.header.stamp.as_nanos(),
+                sample.joint_sequence,
+                sample.joint_topic
+            ),
+            path: session.to_owned(),
+        })?;
+        let mut q = robot.zero_positions();
+        for (name, position) in joint_state.name.iter().zip(&joint_state.position) {
+            if let Some(j) = robot.joint(name) {
+                q[j] = *position;
+            }
+        }
+        let poses = robot.forward(&q);
+        let camera_from_base = camera.base_from_eye(&robot, &poses, Eye::Left)?.inverse();
+        let (counts, total) = probe.visible(&camera_from_base, &poses);
+        let coverage = f64::from(counts.iter().sum::<u32>()) / f64::from(total);
+        let image_self = coverage >= config.coverage_threshold;
+        let proprio_self = arm_links.iter().any(|&i| {
+            let p = camera_from_base.transform_point(poses[i].transform_point(Vec3::default()));
+            p.z > 0.1 && camera.project(p).is_some_and(|px| camera.contains(px))
+        });
+        let tag = if image_self {
+            Tag::SelfInView
+        } else {
+            Tag::Environment
+        };
+        let stamp = sample.header.stamp.as_nanos();
+        labels.push(Label {
+            stamp_nanos: stamp,
+            tag,
+            confidence: confidence(coverage, config.coverage_threshold),
+            provenance: Provenance::AutoKinematics,
+            image_self: Some(image_self),
+            proprio_self: Some(proprio_self),
+            coverage: Some(coverage),
+        });
+        if let Some(t) = truth.get(&stamp) {
+            agreement.compared += 1;
+            if t.is_self == image_self {
+                agreement.agreed += 1;
+            } else {
+                agreement.disagreements.push(Disagreement {
+                    stamp_nanos: stamp,
+                    label: tag,
+                    coverage,
+                    truth_fraction: t.visible_fraction.iter().sum(),
+                });
+            }
+        }
+    }
+    labels.sort_by_key(|l| l.stamp_nanos);
+    Ok(AutoReport {
+        labels,
+        agreement: (agreement.compared > 0).then_some(agreement),
+    })
+}
+
+/// 0.5 at the threshold, towards 1.0 an order of magnitude away; 0.99 with nothing in view.
+fn confidence(coverage: f64, threshold: f64) -> f32 {
+    if coverage <= 0.0 {
+        return 0.99;
+    }
+    (0.5 + 0.49 * (coverage / threshold).ln().abs().tanh()) as f32
+}
+
+/// Per-tag counts of labels, for reports.
+#[must_use]
+pub fn tag_counts(labels: &[Label]) -> BTreeMap<Tag, usize> {
+    let mut out = BTreeMap::new();
+    for l in labels {
+        *out.entry(l.tag).or_insert(0) += 1;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn confidence_is_lowest_at_the_threshold() {
+        assert!((confidence(0.003, 0.003) - 0.5).abs() < 1e-6);
+        assert!(confidence(0.03, 0.003) > 0.9);
+        assert!(confidence(0.0003, 0.003) > 0.9);
+        assert!(confidence(0.0, 0.003) > 0.98);
+    }
+
+    #[test]
+    fn camera_info_topic_is_the_sibling() {
+        assert_eq!(
+            camera_info_topic("/zed/zed_node/left/image_rect_color"),
+            "/zed/zed_node/left/camera_info"
+        );
+    }
+}
