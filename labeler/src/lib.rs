@@ -24,6 +24,7 @@
 //! ```
 
 pub mod auto;
+pub mod dataset;
 pub mod error;
 pub mod exchange;
 pub mod label;

@@ -43,7 +43,9 @@ fn help_lists_every_subcommand_with_an_example() {
 }
 
 /// Subcommands built so far; the others belong to later issues.
-const BUILT: [&str; 5] = ["sim", "record", "info", "recover", "bench"];
+const BUILT: [&str; 7] = [
+    "sim", "record", "info", "recover", "label", "dataset", "bench",
+];
 
 /// An unbuilt subcommand says so in one line and exits 2; a built one
 /// rejects an unknown flag as a usage error naming it.

@@ -1,15 +1,77 @@
 //! `selfsense dataset`.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// `selfsense dataset sessions/*.mcap -o dataset/`: build the paper's leave-one-scene-out groups and confounding cases from labelled sessions, with images pre-processed for training.
+use selfsense_labeler::dataset::{self, DatasetConfig};
+
+/// `selfsense dataset sessions/*.mcap -o dataset/`: build the paper's
+/// leave-one-scene-out groups and confounding cases from labelled sessions,
+/// with images pre-processed for training.
+///
+/// Every session must be labelled (`selfsense label SESSION --auto`). The
+/// directory gets `images.u8` (RGB, SIZE×SIZE each), `proprio.f32` (51
+/// values a sample: velocity, effort, position of Baxter's 17 joints) and
+/// `manifest.json` (provenance of every item, the four groups' splits,
+/// statistics). The same inputs and seed give the same bytes.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Arguments of the finished command (not built yet).
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    rest: Vec<String>,
+    /// Labelled session files, of several scenes.
+    #[arg(required = true)]
+    sessions: Vec<PathBuf>,
+    /// Output directory.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Side of the square training images.
+    #[arg(long, default_value_t = 224)]
+    size: u32,
+    /// Seed of the case permutations and the 80/20 splits.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Keep only samples whose arm joints move slower than this (rad/s), like
+    /// the paper's samples taken at motion goals.
+    #[arg(long)]
+    stationary: Option<f64>,
+    /// Let confounding pairs take their partner from another scene.
+    #[arg(long)]
+    cross_scene_pairs: bool,
+    /// Also build case 5: a self image with self proprioception of another pose (environment).
+    #[arg(long)]
+    case5: bool,
 }
 
-pub fn run(_args: &Args) -> anyhow::Result<ExitCode> {
-    super::not_built("dataset", 5)
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let config = DatasetConfig {
+        size: args.size,
+        seed: args.seed,
+        stationary_max_speed: args.stationary,
+        cross_scene_pairs: args.cross_scene_pairs,
+        case5: args.case5,
+        ..DatasetConfig::default()
+    };
+    let started = std::time::Instant::now();
+    let manifest = dataset::build(&args.sessions, &args.output, &config)?;
+    println!(
+        "dataset {}: {} samples from {} sessions, {} items, {:.1} s",
+        args.output.display(),
+        manifest.samples.len(),
+        manifest.sessions.len(),
+        manifest.items.len(),
+        started.elapsed().as_secs_f64()
+    );
+    for (scene, cases) in &manifest.statistics {
+        let cells: Vec<String> = cases.iter().map(|(c, n)| format!("{c} {n}")).collect();
+        println!("  {scene}: {}", cells.join(", "));
+    }
+    for g in &manifest.groups {
+        println!(
+            "  group {} (unseen {}): {} train, {} validation, {} test",
+            g.number,
+            g.test_scene,
+            g.train.len(),
+            g.validation.len(),
+            g.test.len()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }

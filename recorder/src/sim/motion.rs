@@ -175,6 +175,11 @@ impl<'a> GoalSampler<'a> {
             .count()
     }
 
+    /// A margin given in pixels of the ZED's 1280-wide image, at this camera's width.
+    fn margin(&self, px_at_1280: f64) -> f64 {
+        px_at_1280 * f64::from(self.camera.width) / 1280.0
+    }
+
     fn plausible(&self, side: Side, points: &[Vec3]) -> bool {
         let camera_origin = self.camera_from_base.inverse().translation;
         points.iter().all(|p| {
@@ -219,7 +224,7 @@ impl<'a> GoalSampler<'a> {
                     .expect("wrist link")]
                 .translation;
                 let depth = self.camera_from_base.transform_point(tip).z;
-                if self.visible_count(&[tip, wrist], 60.0) < 2 || depth < 0.5 {
+                if self.visible_count(&[tip, wrist], self.margin(60.0)) < 2 || depth < 0.5 {
                     continue;
                 }
                 let (counts, total) = self.probe.visible(&self.camera_from_base, &poses);
@@ -230,7 +235,7 @@ impl<'a> GoalSampler<'a> {
                 f64::from(gripper) >= 0.003 * f64::from(total)
             } else {
                 // Nothing of the arm near the image, with a margin for its girth.
-                self.visible_count(&points, -140.0) == 0
+                self.visible_count(&points, self.margin(-140.0)) == 0
             };
             if ok {
                 return q;

@@ -1,0 +1,575 @@
+//! The dataset builder: labelled sessions of several scenes → the paper's
+//! leave-one-scene-out groups and confounding cases, with images
+//! pre-processed once.
+//!
+//! Layout of a dataset directory:
+//!
+//! * `images.u8` — every used sample's image, resized to `size × size`, RGB,
+//!   row-major, one after another (memory-mappable, no decoding at training);
+//! * `proprio.f32` — 51 little-endian `f32` per sample: for each of Baxter's
+//!   17 joints in `topics::BAXTER_JOINT_NAMES` order, velocity, effort and
+//!   position (the reference code's 51 values);
+//! * `manifest.json` — the sessions, every sample's provenance (session,
+//!   image stamp, joint stamp, label), the items of each case (image sample,
+//!   proprioception sample, label), the four groups' train/validation/test
+//!   item lists, and statistics.
+//!
+//! Same inputs and seed, same bytes.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use selfsense_recorder::ros2msg::{Image, JointState, SyncedSample};
+use selfsense_recorder::session::SessionReader;
+use selfsense_recorder::sim::SceneKind;
+use selfsense_recorder::sim::rng::Rng;
+use selfsense_recorder::topics;
+
+use crate::error::{Error, Result};
+use crate::label::Tag;
+use crate::store::{LabelStore, sidecar_path};
+
+/// Proprioception values per sample: 17 joints × (velocity, effort, position).
+pub const PROPRIO_LEN: usize = 51;
+
+/// Settings of the builder.
+#[derive(Debug, Clone)]
+pub struct DatasetConfig {
+    /// Side of the square training images, pixels.
+    pub size: u32,
+    /// Seed of the permutations and splits.
+    pub seed: u64,
+    /// Keep only samples whose arm joints all move slower than this (rad/s);
+    /// `None` keeps every sample.
+    pub stationary_max_speed: Option<f64>,
+    /// Whether confounding pairs may take their partner from another scene.
+    pub cross_scene_pairs: bool,
+    /// Build case 5 (self image with self proprioception of another pose → environment).
+    pub case5: bool,
+    /// Fraction of each training group kept for validation.
+    pub validation_fraction: f64,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        Self {
+            size: 224,
+            seed: 0,
+            stationary_max_speed: None,
+            cross_scene_pairs: false,
+            case5: false,
+            validation_fraction: 0.2,
+        }
+    }
+}
+
+/// One used sample: where its image and proprioception came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleRecord {
+    /// Index into the sessions list.
+    pub session: usize,
+    /// Image header stamp (the label key).
+    pub image_stamp_nanos: u64,
+    /// Joint-state header stamp.
+    pub joint_stamp_nanos: u64,
+    /// Its label.
+    pub tag: Tag,
+}
+
+/// One training item: an image and a proprioception vector (possibly from
+/// different samples), a label, and the case that built it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Item {
+    /// Sample whose image is used.
+    pub image: usize,
+    /// Sample whose proprioception is used.
+    pub proprio: usize,
+    /// Label for training.
+    pub tag: Tag,
+    /// Confounding case, 1 to 5.
+    pub case: u8,
+}
+
+/// Train, validation and test items of one leave-one-scene-out group.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Group {
+    /// 1 to 4, as the paper's Table I.
+    pub number: u8,
+    /// The unseen scene.
+    pub test_scene: String,
+    /// Item indices.
+    pub train: Vec<usize>,
+    /// Item indices.
+    pub validation: Vec<usize>,
+    /// Item indices.
+    pub test: Vec<usize>,
+}
+
+/// A built dataset's manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Format version.
+    pub format: u32,
+    /// Image side.
+    pub size: u32,
+    /// Seed used.
+    pub seed: u64,
+    /// Session files and their ids and scenes.
+    pub sessions: Vec<SessionEntry>,
+    /// Every used sample.
+    pub samples: Vec<SampleRecord>,
+    /// Every item of every case.
+    pub items: Vec<Item>,
+    /// The four groups.
+    pub groups: Vec<Group>,
+    /// Items per scene and case.
+    pub statistics: BTreeMap<String, BTreeMap<String, usize>>,
+}
+
+/// A session in the manifest.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SessionEntry {
+    /// File path as given.
+    pub path: PathBuf,
+    /// Session id.
+    pub session_id: String,
+    /// Scene name.
+    pub scene: String,
+}
+
+/// The paper's Table I order of unseen scenes: group 1 tests on front
+/// computers, 2 front towel, 3 in lab, 4 front glass.
+pub const GROUP_TEST_SCENES: [SceneKind; 4] = SceneKind::ALL;
+
+/// Builds the confounding cases from one pool of self and environment
+/// samples (indices into the samples list), as the paper's reference code
+/// does: m = min(#self, #env), q = 25 % of m, one seeded permutation of each
+/// class; case 1 the first q self, case 2 the first q environment, case 3
+/// the next q environment with their image replaced by the next q self
+/// images, case 4 the next q environment with their proprioception replaced
+/// by the next q self samples'. Case 5 pairs further self images with self
+/// proprioception of a different pose.
+#[must_use]
+pub fn confounding_cases(
+    self_pool: &[usize],
+    env_pool: &[usize],
+    rng: &mut Rng,
+    case5: bool,
+    poses_differ: impl Fn(usize, usize) -> bool,
+) -> Vec<Item> {
+    let m = self_pool.len().min(env_pool.len());
+    let q = m / 4;
+    let mut s = self_pool.to_vec();
+    let mut e = env_pool.to_vec();
+    shuffle(&mut s, rng);
+    shuffle(&mut e, rng);
+    let mut items = Vec::with_capacity(4 * q);
+    for &sample in &s[..q] {
+        items.push(Item {
+            image: sample,
+            proprio: sample,
+            tag: Tag::SelfInView,
+            case: 1,
+        });
+    }
+    for &sample in &e[..q] {
+        items.push(Item {
+            image: sample,
+            proprio: sample,
+            tag: Tag::Environment,
+            case: 2,
+        });
+    }
+    for k in 0..q {
+        items.push(Item {
+            image: s[q + k],
+            proprio: e[q + k],
+            tag: Tag::Environment,
+            case: 3,
+        });
+    }
+    for k in 0..q {
+        items.push(Item {
+            image: e[2 * q + k],
+            proprio: s[2 * q + k],
+            tag: Tag::Environment,
+            case: 4,
+        });
+    }
+    if case5 && q > 1 {
+        // Self images of the last quarter, each with the proprioception of
+        // the next sample of that quarter whose pose really differs.
+        let last = &s[3 * q..4 * q];
+        for k in 0..q {
+            let partner = (1..q)
+                .map(|d| last[(k + d) % q])
+                .find(|&p| poses_differ(last[k], p));
+            if let Some(p) = partner {
+                items.push(Item {
+                    image: last[k],
+                    proprio: p,
+                    tag: Tag::Environment,
+                    case: 5,
+                });
+            }
+        }
+    }
+    items
+}
+
+/// Fisher–Yates with the project's seeded generator.
+pub fn shuffle<T>(v: &mut [T], rng: &mut Rng) {
+    for i in (1..v.len()).rev() {
+        let j = rng.below(i + 1);
+        v.swap(i, j);
+    }
+}
+
+struct Loaded {
+    records: Vec<SampleRecord>,
+    proprio: Vec<[f32; PROPRIO_LEN]>,
+    positions: Vec<Vec<f64>>,
+}
+
+/// Reads one labelled session: its synchronised samples, their labels,
+/// images (resized) and proprioception, appending to `images`.
+fn load_session(
+    index: usize,
+    path: &Path,
+    config: &DatasetConfig,
+    images: &mut Vec<u8>,
+    loaded: &mut Loaded,
+) -> Result<String> {
+    let store = LabelStore::open_for(path)?;
+    let labels = store.current();
+    let mut reader = SessionReader::open(path)?;
+    let scene = reader.require_description()?.scene.clone();
+    // Pass 1: the samples and which messages they need.
+    let mut samples: Vec<SyncedSample> = Vec::new();
+    for m in reader.by_ref() {
+        let m = m?;
+        if m.is::<SyncedSample>() {
+            samples.push(m.decode()?);
+        }
+    }
+    if samples.is_empty() {
+        return Err(Error::Unlabellable {
+            problem: "the session has no synchronised samples; record it with `selfsense record`"
+                .to_owned(),
+            path: path.to_owned(),
+        });
+    }
+    if let Some(s) = samples
+        .iter()
+        .find(|s| !labels.contains_key(&s.header.stamp.as_nanos()))
+    {
+        return Err(Error::Unlabellable {
+            problem: format!(
+                "sample at {} has no label; run `selfsense label {} --auto` (or label it by hand) first",
+                s.header.stamp.as_nanos(),
+                path.display()
+            ),
+            path: sidecar_path(path),
+        });
+    }
+    let want_images: HashMap<(String, u32), usize> = samples
+        .iter()
+        .enumerate()
+        .map(|(i, s)| ((s.image_topic.clone(), s.image_sequence), i))
+        .collect();
+    let want_joints: HashMap<(String, u32), usize> = samples
+        .iter()
+        .enumerate()
+        .map(|(i, s)| ((s.joint_topic.clone(), s.joint_sequence), i))
+        .collect();
+    let mut joint_of: Vec<Option<JointState>> = vec![None; samples.len()];
+    let mut image_of: Vec<Option<Vec<u8>>> = vec![None; samples.len()];
+    // Pass 2: joint states first (small), images resized as they stream by.
+    let mut reader = SessionReader::open(path)?;
+    for m in reader.by_ref() {
+        let m = m?;
+        let key = (m.channel.topic.clone(), m.sequence);
+        if let Some(&i) = want_joints.get(&key) {
+            joint_of[i] = Some(m.decode()?);
+        } else if let Some(&i) = want_images.get(&key) {
+            let image: Image = m.decode()?;
+            image_of[i] =
+                Some(
+                    resize_rgb(&image, config.size).map_err(|e| Error::Unlabellable {
+                        problem: format!(
+                            "image {} on {} cannot be used: {e}",
+                            m.sequence, m.channel.topic
+                        ),
+                        path: path.to_owned(),
+                    })?,
+                );
+        }
+    }
+    for (i, sample) in samples.iter().enumerate() {
+        let (Some(joints), Some(pixels)) = (joint_of[i].take(), image_of[i].take()) else {
+            return Err(Error::Unlabellable {
+                problem: format!(
+                    "sample at {} names a message missing from the file; run `selfsense recover`",
+                    sample.header.stamp.as_nanos()
+                ),
+                path: path.to_owned(),
+            });
+        };
+        let mut proprio = [0f32; PROPRIO_LEN];
+        let mut positions = Vec::with_capacity(17);
+        let mut speed = 0f64;
+        for (j, name) in topics::BAXTER_JOINT_NAMES.iter().enumerate() {
+            let k = joints.index_of(name).ok_or_else(|| Error::Unlabellable {
+                problem: format!("its joint states lack {name:?}: every session must carry Baxter's 17 joints, in any order"),
+                path: path.to_owned(),
+            })?;
+            let value = |v: &[f64]| v.get(k).copied().unwrap_or(0.0);
+            let (velocity, effort, position) = (
+                value(&joints.velocity),
+                value(&joints.effort),
+                value(&joints.position),
+            );
+            proprio[3 * j] = velocity as f32;
+            proprio[3 * j + 1] = effort as f32;
+            proprio[3 * j + 2] = position as f32;
+            positions.push(position);
+            if name.starts_with("left_") || name.starts_with("right_") {
+                speed = speed.max(velocity.abs());
+            }
+        }
+        if config.stationary_max_speed.is_some_and(|max| speed > max) {
+            continue;
+        }
+        let stamp = sample.header.stamp.as_nanos();
+        images.extend_from_slice(&pixels);
+        loaded.records.push(SampleRecord {
+            session: index,
+            image_stamp_nanos: stamp,
+            joint_stamp_nanos: joints.header.stamp.as_nanos(),
+            tag: labels[&stamp].tag,
+        });
+        loaded.proprio.push(proprio);
+        loaded.positions.push(positions);
+    }
+    Ok(scene)
+}
+
+/// Nearest-neighbour-free box resize of any supported encoding to `size × size` RGB.
+fn resize_rgb(image: &Image, size: u32) -> std::result::Result<Vec<u8>, String> {
+    let rgb = image.to_rgb8().map_err(|e| e.to_string())?;
+    let buffer =
+        ::image::RgbImage::from_raw(image.width, image.height, rgb).ok_or("image size mismatch")?;
+    let resized =
+        ::image::imageops::resize(&buffer, size, size, ::image::imageops::FilterType::Triangle);
+    Ok(resized.into_raw())
+}
+
+/// Builds the dataset from labelled `sessions` into `out` (created; must be empty or new).
+pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result<Manifest> {
+    if sessions.is_empty() {
+        return Err(Error::InvalidArgument(
+            "give at least one labelled session".to_owned(),
+        ));
+    }
+    if !(16..=1024).contains(&config.size) {
+        return Err(Error::InvalidArgument(format!(
+            "image size {} is out of range (16..=1024)",
+            config.size
+        )));
+    }
+    std::fs::create_dir_all(out)
+        .map_err(|e| Error::io("creating the dataset directory", out, e))?;
+    let mut images = Vec::new();
+    let mut loaded = Loaded {
+        records: Vec::new(),
+        proprio: Vec::new(),
+        positions: Vec::new(),
+    };
+    let mut entries = Vec::new();
+    for (i, path) in sessions.iter().enumerate() {
+        let scene = load_session(i, path, config, &mut images, &mut loaded)?;
+        let id = SessionReader::open(path)?
+            .require_description()?
+            .session_id
+            .clone();
+        entries.push(SessionEntry {
+            path: path.clone(),
+            session_id: id,
+            scene,
+        });
+    }
+    let mut ids = HashSet::new();
+    for e in &entries {
+        if !ids.insert(e.session_id.clone()) {
+            return Err(Error::InvalidArgument(format!(
+                "session {} is given twice ({})",
+                e.session_id,
+                e.path.display()
+            )));
+        }
+    }
+    // Cases per scene (or over all scenes when pairs may cross scenes).
+    let mut rng = Rng::new(config.seed, 0xDA7A);
+    let scene_of = |sample: usize| entries[loaded.records[sample].session].scene.clone();
+    let mut scenes: Vec<String> = entries.iter().map(|e| e.scene.clone()).collect();
+    scenes.sort();
+    scenes.dedup();
+    let pools: Vec<(String, Vec<usize>)> = if config.cross_scene_pairs {
+        vec![("all".to_owned(), (0..loaded.records.len()).collect())]
+    } else {
+        scenes
+            .iter()
+            .map(|s| {
+                (
+                    s.clone(),
+                    (0..loaded.records.len())
+                        .filter(|&i| scene_of(i) == *s)
+                        .collect(),
+                )
+            })
+            .collect()
+    };
+    let positions = &loaded.positions;
+    let poses_differ = |a: usize, b: usize| {
+        positions[a]
+            .iter()
+            .zip(&positions[b])
+            .any(|(x, y)| (x - y).abs() > 0.2)
+    };
+    let mut items = Vec::new();
+    for (_, pool) in &pools {
+        let selfs: Vec<usize> = pool
+            .iter()
+            .copied()
+            .filter(|&i| loaded.records[i].tag == Tag::SelfInView)
+            .collect();
+        let envs: Vec<usize> = pool
+            .iter()
+            .copied()
+            .filter(|&i| loaded.records[i].tag == Tag::Environment)
+            .collect();
+        items.extend(confounding_cases(
+            &selfs,
+            &envs,
+            &mut rng,
+            config.case5,
+            poses_differ,
+        ));
+    }
+    // An item belongs to the scene of its image.
+    let item_scene: Vec<String> = items.iter().map(|it| scene_of(it.image)).collect();
+    let mut groups = Vec::new();
+    for (g, test_scene) in GROUP_TEST_SCENES.iter().enumerate() {
+        let test: Vec<usize> = (0..items.len())
+            .filter(|&i| item_scene[i] == test_scene.name())
+            .collect();
+        let mut rest: Vec<usize> = (0..items.len())
+            .filter(|&i| item_scene[i] != test_scene.name())
+            .collect();
+        shuffle(&mut rest, &mut rng);
+        let n_val = (rest.len() as f64 * config.validation_fraction).round() as usize;
+        let validation = rest[..n_val].to_vec();
+        let train = rest[n_val..].to_vec();
+        groups.push(Group {
+            number: g as u8 + 1,
+            test_scene: test_scene.name().to_owned(),
+            train,
+            validation,
+            test,
+        });
+    }
+    let mut statistics: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
+    for (it, scene) in items.iter().zip(&item_scene) {
+        *statistics
+            .entry(scene.clone())
+            .or_default()
+            .entry(format!("case{}", it.case))
+            .or_insert(0) += 1;
+    }
+    let manifest = Manifest {
+        format: 1,
+        size: config.size,
+        seed: config.seed,
+        sessions: entries,
+        samples: loaded.records,
+        items,
+        groups,
+        statistics,
+    };
+    write_file(&out.join("images.u8"), &images)?;
+    let proprio_bytes: Vec<u8> = loaded
+        .proprio
+        .iter()
+        .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+        .collect();
+    write_file(&out.join("proprio.f32"), &proprio_bytes)?;
+    let json =
+        serde_json::to_vec_pretty(&manifest).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+    write_file(&out.join("manifest.json"), &json)?;
+    Ok(manifest)
+}
+
+/// Writes atomically: a temporary file renamed into place.
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("partial");
+    let file =
+        std::fs::File::create(&tmp).map_err(|e| Error::io("writing the dataset", &tmp, e))?;
+    let mut w = BufWriter::with_capacity(1 << 20, file);
+    w.write_all(bytes)
+        .map_err(|e| Error::io("writing the dataset", &tmp, e))?;
+    let file = w
+        .into_inner()
+        .map_err(|e| Error::io("writing the dataset", &tmp, e.into_error()))?;
+    file.sync_all()
+        .map_err(|e| Error::io("writing the dataset", &tmp, e))?;
+    std::fs::rename(&tmp, path)
+        .map_err(|e| Error::io("moving the dataset file into place", path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cases_follow_the_rules() {
+        let selfs: Vec<usize> = (0..40).collect();
+        let envs: Vec<usize> = (100..130).collect();
+        let mut rng = Rng::new(3, 0);
+        let items = confounding_cases(&selfs, &envs, &mut rng, true, |a, b| a / 2 != b / 2);
+        let q = 30 / 4;
+        let count = |c: u8| items.iter().filter(|i| i.case == c).count();
+        assert_eq!((count(1), count(2), count(3), count(4)), (q, q, q, q));
+        assert!(count(5) > 0);
+        for it in &items {
+            let (img_self, pro_self) = (it.image < 100, it.proprio < 100);
+            match it.case {
+                1 => assert!(img_self && pro_self && it.tag == Tag::SelfInView),
+                2 => assert!(!img_self && !pro_self && it.tag == Tag::Environment),
+                3 => assert!(img_self && !pro_self && it.tag == Tag::Environment),
+                4 => assert!(!img_self && pro_self && it.tag == Tag::Environment),
+                5 => assert!(
+                    img_self
+                        && pro_self
+                        && it.image / 2 != it.proprio / 2
+                        && it.tag == Tag::Environment
+                ),
+                _ => unreachable!(),
+            }
+        }
+        // No sample is used twice within a case.
+        for c in 1..=5 {
+            let mut seen = HashSet::new();
+            for it in items.iter().filter(|i| i.case == c) {
+                assert!(seen.insert(it.image), "case {c} reuses image {}", it.image);
+            }
+        }
+        // One seed, one permutation.
+        let again = confounding_cases(&selfs, &envs, &mut Rng::new(3, 0), true, |a, b| {
+            a / 2 != b / 2
+        });
+        assert_eq!(items, again);
+    }
+}

@@ -1,0 +1,164 @@
+//! Issue 5 (second part): the dataset builder on labelled simulator sessions.
+
+#![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
+
+use selfsense_labeler::dataset::{Manifest, PROPRIO_LEN};
+use selfsense_tests::{TestDir, selfsense};
+
+const SCENES: [&str; 4] = ["front_computers", "front_towel", "in_lab", "front_glass"];
+
+fn labelled_sessions(dir: &TestDir) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let runs = SCENES
+        .iter()
+        .flat_map(|s| [(*s, "self"), (*s, "environment")]);
+    for (i, (scene, class)) in runs.enumerate() {
+        let path = dir.join(&format!("{scene}_{class}.mcap"));
+        let seed = (i + 20).to_string();
+        let _ = selfsense()
+            .args([
+                "record", "--source", "sim", "--scene", scene, "--class", class, "--seed", &seed,
+            ])
+            .args([
+                "--resolution",
+                "160x90",
+                "--mono",
+                "--fps",
+                "15",
+                "--duration",
+                "8",
+            ])
+            .args(["--as-fast-as-possible", "--quiet", "-o"])
+            .arg(&path)
+            .run_ok();
+        let _ = selfsense().arg("label").arg(&path).arg("--auto").run_ok();
+        out.push(path);
+    }
+    out
+}
+
+#[test]
+fn builds_groups_and_cases_deterministically() {
+    let dir = TestDir::new();
+    let sessions = labelled_sessions(&dir);
+    let build = |name: &str| {
+        let out = dir.join(name);
+        let _ = selfsense()
+            .arg("dataset")
+            .args(&sessions)
+            .args(["--size", "32", "--seed", "5", "--case5", "-o"])
+            .arg(&out)
+            .run_ok();
+        out
+    };
+    let a = build("a");
+    let b = build("b");
+    for file in ["images.u8", "proprio.f32", "manifest.json"] {
+        assert!(
+            std::fs::read(a.join(file)).unwrap() == std::fs::read(b.join(file)).unwrap(),
+            "{file} differs between two builds"
+        );
+    }
+    let manifest: Manifest =
+        serde_json::from_slice(&std::fs::read(a.join("manifest.json")).unwrap()).unwrap();
+    let n = manifest.samples.len();
+    // Eight 8 s sessions at 15 fps; the last frame of a session may fall past its duration.
+    assert!((8 * 118..=8 * 120).contains(&n), "{n} samples");
+    assert_eq!(
+        std::fs::metadata(a.join("images.u8")).unwrap().len() as usize,
+        n * 32 * 32 * 3
+    );
+    assert_eq!(
+        std::fs::metadata(a.join("proprio.f32")).unwrap().len() as usize,
+        n * PROPRIO_LEN * 4
+    );
+    assert_eq!(manifest.groups.len(), 4);
+    for (g, scene) in manifest.groups.iter().zip(SCENES) {
+        assert_eq!(g.test_scene, scene);
+        let test_scenes: std::collections::HashSet<&str> = g
+            .test
+            .iter()
+            .map(|&i| {
+                manifest.sessions[manifest.samples[manifest.items[i].image].session]
+                    .scene
+                    .as_str()
+            })
+            .collect();
+        assert_eq!(
+            test_scenes.len(),
+            1,
+            "the test set is the unseen scene only"
+        );
+        let total = g.train.len() + g.validation.len();
+        assert!(
+            (g.validation.len() as f64 / total as f64 - 0.2).abs() < 0.01,
+            "80/20 split"
+        );
+        assert!(
+            g.train
+                .iter()
+                .chain(&g.validation)
+                .all(|i| !g.test.contains(i))
+        );
+    }
+    // Provenance: each item's parts come from real samples with the right labels.
+    for item in &manifest.items {
+        let image = &manifest.samples[item.image];
+        let proprio = &manifest.samples[item.proprio];
+        match item.case {
+            1 => assert!(
+                image.tag == selfsense_labeler::Tag::SelfInView && item.image == item.proprio
+            ),
+            3 => assert!(
+                image.tag == selfsense_labeler::Tag::SelfInView
+                    && proprio.tag == selfsense_labeler::Tag::Environment
+            ),
+            4 => assert!(
+                image.tag == selfsense_labeler::Tag::Environment
+                    && proprio.tag == selfsense_labeler::Tag::SelfInView
+            ),
+            _ => {}
+        }
+    }
+    assert!(
+        manifest
+            .statistics
+            .values()
+            .all(|cases| cases.contains_key("case1") && cases.contains_key("case4"))
+    );
+}
+
+#[test]
+fn an_unlabelled_session_is_a_clear_error() {
+    let dir = TestDir::new();
+    let path = dir.join("raw.mcap");
+    let _ = selfsense()
+        .args([
+            "record",
+            "--source",
+            "sim",
+            "--resolution",
+            "160x90",
+            "--mono",
+            "--fps",
+            "15",
+            "--duration",
+            "2",
+            "--as-fast-as-possible",
+            "--quiet",
+            "-o",
+        ])
+        .arg(&path)
+        .run_ok();
+    let err = selfsense()
+        .arg("dataset")
+        .arg(&path)
+        .arg("-o")
+        .arg(dir.join("d"))
+        .run_expecting(1)
+        .stderr;
+    assert!(
+        err.contains("has no label") && err.contains("selfsense label"),
+        "{err}"
+    );
+}
