@@ -120,7 +120,7 @@ fn check_velocity_and_effort(joints: &[JointState]) {
             if reported.abs() > 0.05 {
                 moving += 1;
                 assert!(
-                    (finite - reported).abs() < 0.05,
+                    (finite - reported).abs() < 0.08, // position noise σ 2e-4 rad: the 20 ms difference has σ 0.014 rad/s
                     "{name}: finite {finite} vs reported {reported}"
                 );
             }
@@ -232,7 +232,7 @@ fn ground_truth_agrees_with_an_independent_projection() {
         SceneKind::FrontGlass,
         SessionClass::SelfInView,
         9,
-        40.0,
+        120.0,
     ))
     .unwrap();
     let rest = robot.forward(&robot.zero_positions());
@@ -242,7 +242,7 @@ fn ground_truth_agrees_with_an_independent_projection() {
         .unwrap()
         .inverse();
     let (mut checked, mut exact) = (0, 0);
-    for segment in source.segments().iter().take(12) {
+    for segment in source.segments().iter().take(24) {
         let t = segment.start_secs + segment.move_secs + 0.1;
         let poses = robot.forward(&source.model_positions(t));
         let image = renderer.render(Eye::Left, &poses, 1.0, 1);

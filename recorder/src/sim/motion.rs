@@ -234,8 +234,16 @@ impl<'a> GoalSampler<'a> {
                 };
                 f64::from(gripper) >= 0.003 * f64::from(total)
             } else {
-                // Nothing of the arm near the image, with a margin for its girth.
-                self.visible_count(&points, self.margin(-140.0)) == 0
+                // Nothing of the arm near the image (a margin for its girth),
+                // and nothing of it rendered.
+                self.visible_count(&points, self.margin(-140.0)) == 0 && {
+                    let (counts, _) = self.probe.visible(&self.camera_from_base, &poses);
+                    let [arm, gripper] = match side {
+                        Side::Left => [counts[0], counts[1]],
+                        Side::Right => [counts[2], counts[3]],
+                    };
+                    arm + gripper == 0
+                }
             };
             if ok {
                 return q;
