@@ -529,6 +529,114 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
         .map_err(|e| Error::io("moving the dataset file into place", path, e))
 }
 
+/// Reads a built dataset for training: the manifest in memory, the
+/// proprioception in memory (51 floats a sample), images read on demand
+/// with positioned reads, so memory stays small whatever the dataset's size.
+pub struct DatasetReader {
+    manifest: Manifest,
+    images: std::fs::File,
+    proprio: Vec<f32>,
+    dir: PathBuf,
+}
+
+impl DatasetReader {
+    /// Opens `dir` (as written by [`build`]) and checks its files' sizes.
+    pub fn open(dir: &Path) -> Result<Self> {
+        let manifest_path = dir.join("manifest.json");
+        let bytes = std::fs::read(&manifest_path)
+            .map_err(|e| Error::io("reading the dataset manifest", &manifest_path, e))?;
+        let manifest: Manifest = serde_json::from_slice(&bytes).map_err(|e| Error::Unlabellable {
+            problem: format!("the manifest does not parse ({e}); rebuild the dataset with `selfsense dataset`"),
+            path: manifest_path.clone(),
+        })?;
+        let n = manifest.samples.len();
+        let images_path = dir.join("images.u8");
+        let images = std::fs::File::open(&images_path)
+            .map_err(|e| Error::io("opening the dataset images", &images_path, e))?;
+        let image_bytes = images
+            .metadata()
+            .map_err(|e| Error::io("reading the dataset images", &images_path, e))?
+            .len();
+        let expected = (n * manifest.size as usize * manifest.size as usize * 3) as u64;
+        let proprio_path = dir.join("proprio.f32");
+        let raw = std::fs::read(&proprio_path)
+            .map_err(|e| Error::io("reading the dataset proprioception", &proprio_path, e))?;
+        if image_bytes != expected || raw.len() != n * PROPRIO_LEN * 4 {
+            return Err(Error::Unlabellable {
+                problem: format!(
+                    "the dataset files do not match its manifest ({image_bytes} image bytes for {expected}, {} proprioception bytes for {}); rebuild it",
+                    raw.len(),
+                    n * PROPRIO_LEN * 4
+                ),
+                path: dir.to_owned(),
+            });
+        }
+        let proprio = raw
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        Ok(Self {
+            manifest,
+            images,
+            proprio,
+            dir: dir.to_owned(),
+        })
+    }
+
+    /// The manifest.
+    #[must_use]
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// Bytes of one image.
+    #[must_use]
+    pub fn image_bytes(&self) -> usize {
+        self.manifest.size as usize * self.manifest.size as usize * 3
+    }
+
+    /// Proprioception of sample `i`.
+    #[must_use]
+    pub fn proprio(&self, sample: usize) -> &[f32] {
+        &self.proprio[sample * PROPRIO_LEN..(sample + 1) * PROPRIO_LEN]
+    }
+
+    /// Reads the image of sample `i` into `out` (`image_bytes()` long).
+    pub fn read_image(&self, sample: usize, out: &mut [u8]) -> Result<()> {
+        use std::os::unix::fs::FileExt as _;
+        let len = self.image_bytes();
+        if out.len() != len || sample >= self.manifest.samples.len() {
+            return Err(Error::InvalidArgument(format!(
+                "sample {sample} or buffer of {} bytes out of range",
+                out.len()
+            )));
+        }
+        self.images
+            .read_exact_at(out, (sample * len) as u64)
+            .map_err(|e| Error::io("reading a dataset image", self.dir.join("images.u8"), e))
+    }
+
+    /// A batch of items: images (RGB, HWC, concatenated), proprioception
+    /// (51 per item, concatenated) and labels (1 = self, 0 = environment).
+    pub fn batch(&self, items: &[usize]) -> Result<(Vec<u8>, Vec<f32>, Vec<u8>)> {
+        let len = self.image_bytes();
+        let mut images = vec![0u8; items.len() * len];
+        let mut proprio = Vec::with_capacity(items.len() * PROPRIO_LEN);
+        let mut labels = Vec::with_capacity(items.len());
+        for (k, &i) in items.iter().enumerate() {
+            let item = self
+                .manifest
+                .items
+                .get(i)
+                .ok_or_else(|| Error::InvalidArgument(format!("item {i} out of range")))?;
+            self.read_image(item.image, &mut images[k * len..(k + 1) * len])?;
+            proprio.extend_from_slice(self.proprio(item.proprio));
+            labels.push(u8::from(item.tag == Tag::SelfInView));
+        }
+        Ok((images, proprio, labels))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

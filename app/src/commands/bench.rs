@@ -18,6 +18,9 @@ pub struct Args {
     /// Seconds to spend on each measurement.
     #[arg(long, default_value_t = 5.0)]
     seconds: f64,
+    /// A built dataset, for `bench dataset`.
+    #[arg(long)]
+    dataset: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -39,7 +42,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     match args.target {
         Target::Sim => sim(Duration::from_secs_f64(args.seconds)),
         Target::Record => record(Duration::from_secs_f64(args.seconds)),
-        Target::Dataset => super::not_built("bench dataset", 5),
+        Target::Dataset => match &args.dataset {
+            Some(dir) => dataset_reads(dir, Duration::from_secs_f64(args.seconds)),
+            None => anyhow::bail!(
+                "bench dataset needs --dataset DIR: build one first, e.g. `selfsense dataset out/demo/sessions/*.mcap --size 224 -o out/dataset224`"
+            ),
+        },
         Target::Model => super::not_built("bench model", 7),
         Target::Infer => super::not_built("bench infer", 8),
     }
@@ -247,4 +255,63 @@ fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
     let dir = std::env::temp_dir().join(format!("selfsense-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     Ok(dir)
+}
+
+/// Training-time reads: random batches of 64 items against a sequential
+/// read of the image file, in the same run.
+fn dataset_reads(dir: &std::path::Path, budget: Duration) -> anyhow::Result<ExitCode> {
+    use std::io::Read as _;
+
+    use selfsense_labeler::dataset::{DatasetReader, shuffle};
+    use selfsense_recorder::sim::rng::Rng;
+
+    let reader = DatasetReader::open(dir)?;
+    let m = reader.manifest();
+    anyhow::ensure!(!m.items.is_empty(), "the dataset has no items");
+    let mut order: Vec<usize> = (0..m.items.len()).collect();
+    let mut rng = Rng::new(1, 2);
+    let mut read = 0usize;
+    let started = Instant::now();
+    while started.elapsed() < budget {
+        shuffle(&mut order, &mut rng);
+        for batch in order.chunks(64) {
+            let (images, proprio, labels) = reader.batch(batch)?;
+            black_box((images, proprio, labels));
+            read += batch.len();
+        }
+    }
+    let reads_per_sec = read as f64 / started.elapsed().as_secs_f64();
+    // Baseline: the image file read sequentially in 1 MiB blocks, as many bytes as the batches read.
+    let image_bytes = reader.image_bytes();
+    let target_bytes = read * image_bytes;
+    let path = dir.join("images.u8");
+    let mut buf = vec![0u8; 1 << 20];
+    let mut done = 0usize;
+    let started = Instant::now();
+    while done < target_bytes {
+        let mut file = std::fs::File::open(&path)?;
+        loop {
+            let n = file.read(&mut buf)?;
+            if n == 0 || done >= target_bytes {
+                break;
+            }
+            done += n;
+        }
+    }
+    let raw_per_sec = (done / image_bytes) as f64 / started.elapsed().as_secs_f64();
+    println!(
+        "## selfsense bench dataset — {} ({} samples, {} items, {}×{})\n",
+        dir.display(),
+        m.samples.len(),
+        m.items.len(),
+        m.size,
+        m.size
+    );
+    println!("| measurement | samples/s | baseline (same run) | ratio |");
+    println!("|---|---|---|---|");
+    println!(
+        "| random batches of 64 (image, proprioception, label) | {reads_per_sec:.0} | sequential read of images.u8: {raw_per_sec:.0} samples/s | {:.2}× |",
+        reads_per_sec / raw_per_sec
+    );
+    Ok(ExitCode::SUCCESS)
 }
