@@ -242,11 +242,16 @@ fn load_session(
     config: &DatasetConfig,
     images: &mut Vec<u8>,
     loaded: &mut Loaded,
-) -> Result<String> {
+) -> Result<SessionEntry> {
     let store = LabelStore::open_for(path)?;
     let labels = store.current();
     let mut reader = SessionReader::open(path)?;
-    let scene = reader.require_description()?.scene.clone();
+    let description = reader.require_description()?;
+    let entry = SessionEntry {
+        path: path.to_owned(),
+        session_id: description.session_id.clone(),
+        scene: description.scene.clone(),
+    };
     // Pass 1: the samples and which messages they need.
     let mut samples: Vec<SyncedSample> = Vec::new();
     for m in reader.by_ref() {
@@ -354,7 +359,7 @@ fn load_session(
         loaded.proprio.push(proprio);
         loaded.positions.push(positions);
     }
-    Ok(scene)
+    Ok(entry)
 }
 
 /// Nearest-neighbour-free box resize of any supported encoding to `size × size` RGB.
@@ -390,16 +395,7 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
     };
     let mut entries = Vec::new();
     for (i, path) in sessions.iter().enumerate() {
-        let scene = load_session(i, path, config, &mut images, &mut loaded)?;
-        let id = SessionReader::open(path)?
-            .require_description()?
-            .session_id
-            .clone();
-        entries.push(SessionEntry {
-            path: path.clone(),
-            session_id: id,
-            scene,
-        });
+        entries.push(load_session(i, path, config, &mut images, &mut loaded)?);
     }
     let mut ids = HashSet::new();
     for e in &entries {

@@ -200,6 +200,27 @@ pub fn selfsense() -> Cmd {
     Cmd::new(binary)
 }
 
+/// Records the in-process simulator into `out` at 15 fps, as fast as the
+/// writer goes, quietly; `args` add the scene, class, resolution, duration…
+/// Returns what it printed.
+#[must_use]
+pub fn record_sim(out: &Path, args: &[&str]) -> Output {
+    selfsense()
+        .args([
+            "record",
+            "--source",
+            "sim",
+            "--fps",
+            "15",
+            "--as-fast-as-possible",
+            "--quiet",
+        ])
+        .args(args)
+        .arg("-o")
+        .arg(out)
+        .run_ok()
+}
+
 /// Path of the `selfsense` binary built next to this test.
 #[must_use]
 pub fn selfsense_path() -> PathBuf {

@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 
 use selfsense_labeler::dataset::{Manifest, PROPRIO_LEN};
-use selfsense_tests::{TestDir, selfsense};
+use selfsense_tests::{TestDir, record_sim, selfsense};
 
 const SCENES: [&str; 4] = ["front_computers", "front_towel", "in_lab", "front_glass"];
 
@@ -15,22 +15,22 @@ fn labelled_sessions(dir: &TestDir) -> Vec<std::path::PathBuf> {
     for (i, (scene, class)) in runs.enumerate() {
         let path = dir.join(&format!("{scene}_{class}.mcap"));
         let seed = (i + 20).to_string();
-        let _ = selfsense()
-            .args([
-                "record", "--source", "sim", "--scene", scene, "--class", class, "--seed", &seed,
-            ])
-            .args([
+        let _ = record_sim(
+            &path,
+            &[
+                "--scene",
+                scene,
+                "--class",
+                class,
+                "--seed",
+                &seed,
                 "--resolution",
                 "160x90",
                 "--mono",
-                "--fps",
-                "15",
                 "--duration",
                 "8",
-            ])
-            .args(["--as-fast-as-possible", "--quiet", "-o"])
-            .arg(&path)
-            .run_ok();
+            ],
+        );
         let _ = selfsense().arg("label").arg(&path).arg("--auto").run_ok();
         out.push(path);
     }
@@ -132,24 +132,10 @@ fn builds_groups_and_cases_deterministically() {
 fn an_unlabelled_session_is_a_clear_error() {
     let dir = TestDir::new();
     let path = dir.join("raw.mcap");
-    let _ = selfsense()
-        .args([
-            "record",
-            "--source",
-            "sim",
-            "--resolution",
-            "160x90",
-            "--mono",
-            "--fps",
-            "15",
-            "--duration",
-            "2",
-            "--as-fast-as-possible",
-            "--quiet",
-            "-o",
-        ])
-        .arg(&path)
-        .run_ok();
+    let _ = record_sim(
+        &path,
+        &["--resolution", "160x90", "--mono", "--duration", "2"],
+    );
     let err = selfsense()
         .arg("dataset")
         .arg(&path)

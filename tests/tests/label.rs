@@ -3,7 +3,7 @@
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 
-use selfsense_tests::{TestDir, selfsense};
+use selfsense_tests::{TestDir, record_sim, selfsense};
 
 fn record(
     dir: &TestDir,
@@ -13,25 +13,21 @@ fn record(
     extra: &[&str],
 ) -> std::path::PathBuf {
     let out = dir.join(name);
-    let _ = selfsense()
-        .args([
-            "record", "--source", "sim", "--scene", scene, "--class", class, "--seed", "11",
-        ])
-        .args([
-            "--resolution",
-            "320x180",
-            "--mono",
-            "--fps",
-            "15",
-            "--duration",
-            "20",
-            "--as-fast-as-possible",
-            "--quiet",
-        ])
-        .args(extra)
-        .arg("-o")
-        .arg(&out)
-        .run_ok();
+    let mut args = vec![
+        "--scene",
+        scene,
+        "--class",
+        class,
+        "--seed",
+        "11",
+        "--resolution",
+        "320x180",
+        "--mono",
+        "--duration",
+        "20",
+    ];
+    args.extend_from_slice(extra);
+    let _ = record_sim(&out, &args);
     out
 }
 

@@ -9,7 +9,7 @@ use std::path::Path;
 use selfsense_recorder::ros2msg::{GroundTruth, Image, SyncedSample};
 use selfsense_recorder::session::{SessionOverview, SessionReader};
 use selfsense_recorder::topics;
-use selfsense_tests::{TestDir, in_private_network, selfsense};
+use selfsense_tests::{TestDir, in_private_network, record_sim, selfsense};
 
 /// Counts per topic and checks every sample points at real messages.
 fn check_samples(path: &Path) -> BTreeMap<String, u64> {
@@ -66,30 +66,24 @@ fn check_samples(path: &Path) -> BTreeMap<String, u64> {
 fn records_the_simulator_in_process() {
     let dir = TestDir::new();
     let out = dir.join("session.mcap");
-    let printed = selfsense()
-        .args([
-            "record",
-            "--source",
-            "sim",
+    let printed = record_sim(
+        &out,
+        &[
             "--scene",
             "front_towel",
             "--class",
             "self",
-        ])
-        .args([
             "--resolution",
             "320x180",
-            "--fps",
-            "15",
             "--duration",
             "4",
-            "--as-fast-as-possible",
-            "--quiet",
-        ])
-        .args(["--note", "in-process", "--meta", "operator=test", "-o"])
-        .arg(&out)
-        .run_ok()
-        .stdout;
+            "--note",
+            "in-process",
+            "--meta",
+            "operator=test",
+        ],
+    )
+    .stdout;
     assert!(printed.contains("synchronised samples"), "{printed}");
     let counts = check_samples(&out);
     // 4 s at 15 fps; the first message starts the clock, so the last frame may fall outside.
@@ -120,27 +114,17 @@ fn records_the_simulator_in_process() {
 fn splits_into_numbered_files() {
     let dir = TestDir::new();
     let out = dir.join("run.mcap");
-    let _ = selfsense()
-        .args([
-            "record",
-            "--source",
-            "sim",
+    let _ = record_sim(
+        &out,
+        &[
             "--resolution",
             "320x180",
-            "--fps",
-            "15",
-        ])
-        .args([
             "--duration",
             "3",
-            "--as-fast-as-possible",
-            "--quiet",
             "--split-duration",
             "1",
-            "-o",
-        ])
-        .arg(&out)
-        .run_ok();
+        ],
+    );
     let parts: Vec<_> = (0..3)
         .map(|i| dir.join(&format!("run_{i:04}.mcap")))
         .collect();
