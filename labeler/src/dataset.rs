@@ -23,10 +23,12 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use selfsense_recorder::ros2msg::{Image, JointState, SyncedSample};
-use selfsense_recorder::session::SessionReader;
+use selfsense_recorder::session::{RawMessage, SessionReader};
 use selfsense_recorder::sim::SceneKind;
 use selfsense_recorder::sim::rng::Rng;
 use selfsense_recorder::topics;
+
+use crate::resize::area_resize_rgb;
 
 use crate::error::{Error, Result};
 use crate::label::Tag;
@@ -234,15 +236,110 @@ struct Loaded {
     positions: Vec<Vec<f64>>,
 }
 
-/// Reads one labelled session: its synchronised samples, their labels,
-/// images (resized) and proprioception, appending to `images`.
+/// How long (log time) a recorded image or joint state waits for the
+/// synchronised sample that names it; older unpaired ones are forgotten, so
+/// memory stays bounded however long the session.
+const PENDING_WINDOW_NANOS: u64 = 5_000_000_000;
+
+/// A sample whose messages were found, before the stationary filter.
+struct Found {
+    stamp: u64,
+    joint_stamp: u64,
+    proprio: [f32; PROPRIO_LEN],
+    positions: Vec<f64>,
+    speed: f64,
+}
+
+/// A dataset file written in place as `NAME.partial`, renamed on commit.
+struct PartialFile {
+    tmp: PathBuf,
+    path: PathBuf,
+    w: BufWriter<std::fs::File>,
+}
+
+impl PartialFile {
+    fn create(path: PathBuf) -> Result<Self> {
+        let tmp = path.with_extension("partial");
+        let file =
+            std::fs::File::create(&tmp).map_err(|e| Error::io("writing the dataset", &tmp, e))?;
+        Ok(Self {
+            w: BufWriter::with_capacity(1 << 20, file),
+            tmp,
+            path,
+        })
+    }
+
+    fn write(&mut self, bytes: &[u8]) -> Result<()> {
+        self.w
+            .write_all(bytes)
+            .map_err(|e| Error::io("writing the dataset", &self.tmp, e))
+    }
+
+    fn commit(self) -> Result<()> {
+        let file = self
+            .w
+            .into_inner()
+            .map_err(|e| Error::io("writing the dataset", &self.tmp, e.into_error()))?;
+        file.sync_all()
+            .map_err(|e| Error::io("writing the dataset", &self.tmp, e))?;
+        std::fs::rename(&self.tmp, &self.path)
+            .map_err(|e| Error::io("moving the dataset file into place", &self.path, e))
+    }
+}
+
+/// The samples of one session in reading order, written out (image to
+/// `images.u8`, the rest to `loaded`) as soon as every earlier one's image is
+/// resized, so memory holds only the images in flight.
+struct InOrder<'a> {
+    session: usize,
+    path: &'a Path,
+    labels: &'a BTreeMap<u64, crate::label::Label>,
+    stationary_max_speed: Option<f64>,
+    waiting: std::collections::VecDeque<Found>,
+    ready: HashMap<usize, std::result::Result<Vec<u8>, String>>,
+    next: usize,
+    queued: usize,
+}
+
+impl InOrder<'_> {
+    fn emit(&mut self, images: &mut PartialFile, loaded: &mut Loaded) -> Result<()> {
+        while let Some(out) = self.ready.remove(&self.next) {
+            self.next += 1;
+            let pixels = out.map_err(|problem| Error::Unlabellable {
+                problem,
+                path: self.path.to_owned(),
+            })?;
+            let Some(f) = self.waiting.pop_front() else {
+                break;
+            };
+            if self.stationary_max_speed.is_some_and(|max| f.speed > max) {
+                continue;
+            }
+            images.write(&pixels)?;
+            loaded.records.push(SampleRecord {
+                session: self.session,
+                image_stamp_nanos: f.stamp,
+                joint_stamp_nanos: f.joint_stamp,
+                tag: self.labels[&f.stamp].tag,
+            });
+            loaded.proprio.push(f.proprio);
+            loaded.positions.push(f.positions);
+        }
+        Ok(())
+    }
+}
+
+/// Reads one labelled session in a single pass: each synchronised sample
+/// takes the image and joint state it names (written before it), images are
+/// resized on worker threads while reading goes on, and the used samples'
+/// resized images are appended to `images` in order.
 fn load_session(
     index: usize,
     path: &Path,
     config: &DatasetConfig,
-    images: &mut Vec<u8>,
+    images: &mut PartialFile,
     loaded: &mut Loaded,
-) -> Result<SessionEntry> {
+) -> Result<(SessionEntry, Vec<String>)> {
     let store = LabelStore::open_for(path)?;
     let labels = store.current();
     let mut reader = SessionReader::open(path)?;
@@ -252,124 +349,177 @@ fn load_session(
         session_id: description.session_id.clone(),
         scene: description.scene.clone(),
     };
-    // Pass 1: the samples and which messages they need.
-    let mut samples: Vec<SyncedSample> = Vec::new();
-    for m in reader.by_ref() {
-        let m = m?;
-        if m.is::<SyncedSample>() {
-            samples.push(m.decode()?);
+    let workers = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    let size = config.size;
+    let mut joint_names: Option<Vec<String>> = None;
+    let mut order = InOrder {
+        session: index,
+        path,
+        labels: &labels,
+        stationary_max_speed: config.stationary_max_speed,
+        waiting: std::collections::VecDeque::new(),
+        ready: HashMap::new(),
+        next: 0,
+        queued: 0,
+    };
+    let stopped = || {
+        Error::io(
+            "resizing images",
+            path,
+            std::io::Error::other("a resize thread stopped"),
+        )
+    };
+    std::thread::scope(|scope| -> Result<()> {
+        // Both channels are bounded by the jobs in flight: results are
+        // drained after every message read.
+        let (job_tx, job_rx) = std::sync::mpsc::sync_channel::<(usize, RawMessage)>(2 * workers);
+        let job_rx = std::sync::Arc::new(std::sync::Mutex::new(job_rx));
+        let (done_tx, done_rx) = std::sync::mpsc::channel();
+        for w in 0..workers {
+            let job_rx = std::sync::Arc::clone(&job_rx);
+            let done_tx = done_tx.clone();
+            std::thread::Builder::new()
+                .name(format!("dataset-resize-{w}"))
+                .spawn_scoped(scope, move || {
+                    loop {
+                        let job = job_rx.lock().map_or(None, |rx| rx.recv().ok());
+                        let Some((i, raw)) = job else { break };
+                        let out =
+                            raw.decode::<Image>()
+                                .map_err(|e| e.to_string())
+                                .and_then(|image| {
+                                    area_resize_rgb(&image, size).map_err(|e| {
+                                        format!(
+                                            "image {} on {} cannot be used: {e}",
+                                            raw.sequence, raw.channel.topic
+                                        )
+                                    })
+                                });
+                        if done_tx.send((i, out)).is_err() {
+                            break;
+                        }
+                    }
+                })
+                .map_err(|e| Error::io("starting a resize thread", path, e))?;
         }
-    }
-    if samples.is_empty() {
+        drop(done_tx);
+        let mut pending_images: HashMap<(String, u32), (u64, RawMessage)> = HashMap::new();
+        let mut pending_joints: HashMap<(String, u32), (u64, JointState)> = HashMap::new();
+        for m in reader.by_ref() {
+            let m = m?;
+            let log = m.log_time_nanos;
+            if m.is::<Image>() {
+                pending_images.insert((m.channel.topic.clone(), m.sequence), (log, m));
+            } else if m.is::<JointState>() {
+                pending_joints.insert((m.channel.topic.clone(), m.sequence), (log, m.decode()?));
+            } else if m.is::<SyncedSample>() {
+                let sample: SyncedSample = m.decode()?;
+                let stamp = sample.header.stamp.as_nanos();
+                let missing = |what: &str| Error::Unlabellable {
+                    problem: format!(
+                        "sample at {stamp} names {what} missing from the file; run `selfsense recover`"
+                    ),
+                    path: path.to_owned(),
+                };
+                if !labels.contains_key(&stamp) {
+                    return Err(Error::Unlabellable {
+                        problem: format!(
+                            "sample at {stamp} has no label; run `selfsense label {} --auto` (or label it by hand) first",
+                            path.display()
+                        ),
+                        path: sidecar_path(path),
+                    });
+                }
+                let (_, image) = pending_images
+                    .remove(&(sample.image_topic.clone(), sample.image_sequence))
+                    .ok_or_else(|| missing("an image"))?;
+                let (_, joints) = pending_joints
+                    .remove(&(sample.joint_topic.clone(), sample.joint_sequence))
+                    .ok_or_else(|| missing("a joint state"))?;
+                let names = joint_names.get_or_insert_with(|| joints.name.clone());
+                if *names != joints.name && sorted(names.clone()) != sorted(joints.name.clone()) {
+                    return Err(Error::Unlabellable {
+                        problem: format!(
+                            "its joint states change their joint names mid-session ({:?} then {:?}); record each robot configuration as its own session",
+                            names, joints.name
+                        ),
+                        path: path.to_owned(),
+                    });
+                }
+                order
+                    .waiting
+                    .push_back(proprioception(stamp, &joints, path)?);
+                job_tx.send((order.queued, image)).map_err(|_| stopped())?;
+                order.queued += 1;
+            }
+            let horizon = log.saturating_sub(PENDING_WINDOW_NANOS);
+            if pending_images.len() > 64 {
+                pending_images.retain(|_, (t, _)| *t >= horizon);
+            }
+            if pending_joints.len() > 1024 {
+                pending_joints.retain(|_, (t, _)| *t >= horizon);
+            }
+            order.ready.extend(done_rx.try_iter());
+            order.emit(images, loaded)?;
+        }
+        drop(job_tx);
+        // The workers finish what is queued, then their senders drop.
+        for (i, out) in &done_rx {
+            order.ready.insert(i, out);
+            order.emit(images, loaded)?;
+        }
+        Ok(())
+    })?;
+    if order.queued == 0 {
         return Err(Error::Unlabellable {
             problem: "the session has no synchronised samples; record it with `selfsense record`"
                 .to_owned(),
             path: path.to_owned(),
         });
     }
-    if let Some(s) = samples
-        .iter()
-        .find(|s| !labels.contains_key(&s.header.stamp.as_nanos()))
-    {
-        return Err(Error::Unlabellable {
-            problem: format!(
-                "sample at {} has no label; run `selfsense label {} --auto` (or label it by hand) first",
-                s.header.stamp.as_nanos(),
-                path.display()
-            ),
-            path: sidecar_path(path),
-        });
+    if order.next != order.queued {
+        return Err(stopped());
     }
-    let want_images: HashMap<(String, u32), usize> = samples
-        .iter()
-        .enumerate()
-        .map(|(i, s)| ((s.image_topic.clone(), s.image_sequence), i))
-        .collect();
-    let want_joints: HashMap<(String, u32), usize> = samples
-        .iter()
-        .enumerate()
-        .map(|(i, s)| ((s.joint_topic.clone(), s.joint_sequence), i))
-        .collect();
-    let mut joint_of: Vec<Option<JointState>> = vec![None; samples.len()];
-    let mut image_of: Vec<Option<Vec<u8>>> = vec![None; samples.len()];
-    // Pass 2: joint states first (small), images resized as they stream by.
-    let mut reader = SessionReader::open(path)?;
-    for m in reader.by_ref() {
-        let m = m?;
-        let key = (m.channel.topic.clone(), m.sequence);
-        if let Some(&i) = want_joints.get(&key) {
-            joint_of[i] = Some(m.decode()?);
-        } else if let Some(&i) = want_images.get(&key) {
-            let image: Image = m.decode()?;
-            image_of[i] =
-                Some(
-                    resize_rgb(&image, config.size).map_err(|e| Error::Unlabellable {
-                        problem: format!(
-                            "image {} on {} cannot be used: {e}",
-                            m.sequence, m.channel.topic
-                        ),
-                        path: path.to_owned(),
-                    })?,
-                );
-        }
-    }
-    for (i, sample) in samples.iter().enumerate() {
-        let (Some(joints), Some(pixels)) = (joint_of[i].take(), image_of[i].take()) else {
-            return Err(Error::Unlabellable {
-                problem: format!(
-                    "sample at {} names a message missing from the file; run `selfsense recover`",
-                    sample.header.stamp.as_nanos()
-                ),
-                path: path.to_owned(),
-            });
-        };
-        let mut proprio = [0f32; PROPRIO_LEN];
-        let mut positions = Vec::with_capacity(17);
-        let mut speed = 0f64;
-        for (j, name) in topics::BAXTER_JOINT_NAMES.iter().enumerate() {
-            let k = joints.index_of(name).ok_or_else(|| Error::Unlabellable {
-                problem: format!("its joint states lack {name:?}: every session must carry Baxter's 17 joints, in any order"),
-                path: path.to_owned(),
-            })?;
-            let value = |v: &[f64]| v.get(k).copied().unwrap_or(0.0);
-            let (velocity, effort, position) = (
-                value(&joints.velocity),
-                value(&joints.effort),
-                value(&joints.position),
-            );
-            proprio[3 * j] = velocity as f32;
-            proprio[3 * j + 1] = effort as f32;
-            proprio[3 * j + 2] = position as f32;
-            positions.push(position);
-            if name.starts_with("left_") || name.starts_with("right_") {
-                speed = speed.max(velocity.abs());
-            }
-        }
-        if config.stationary_max_speed.is_some_and(|max| speed > max) {
-            continue;
-        }
-        let stamp = sample.header.stamp.as_nanos();
-        images.extend_from_slice(&pixels);
-        loaded.records.push(SampleRecord {
-            session: index,
-            image_stamp_nanos: stamp,
-            joint_stamp_nanos: joints.header.stamp.as_nanos(),
-            tag: labels[&stamp].tag,
-        });
-        loaded.proprio.push(proprio);
-        loaded.positions.push(positions);
-    }
-    Ok(entry)
+    Ok((entry, joint_names.unwrap_or_default()))
 }
 
-/// Nearest-neighbour-free box resize of any supported encoding to `size × size` RGB.
-fn resize_rgb(image: &Image, size: u32) -> std::result::Result<Vec<u8>, String> {
-    let rgb = image.to_rgb8().map_err(|e| e.to_string())?;
-    let buffer =
-        ::image::RgbImage::from_raw(image.width, image.height, rgb).ok_or("image size mismatch")?;
-    let resized =
-        ::image::imageops::resize(&buffer, size, size, ::image::imageops::FilterType::Triangle);
-    Ok(resized.into_raw())
+fn sorted(mut v: Vec<String>) -> Vec<String> {
+    v.sort();
+    v
+}
+
+/// The 51 proprioception values of one joint state, in
+/// `topics::BAXTER_JOINT_NAMES` order, and the arms' top joint speed.
+fn proprioception(stamp: u64, joints: &JointState, path: &Path) -> Result<Found> {
+    let mut proprio = [0f32; PROPRIO_LEN];
+    let mut positions = Vec::with_capacity(topics::BAXTER_JOINT_NAMES.len());
+    let mut speed = 0f64;
+    for (j, name) in topics::BAXTER_JOINT_NAMES.iter().enumerate() {
+        let k = joints.index_of(name).ok_or_else(|| Error::Unlabellable {
+            problem: format!("its joint states lack {name:?}: every session must carry Baxter's 17 joints, in any order"),
+            path: path.to_owned(),
+        })?;
+        let value = |v: &[f64]| v.get(k).copied().unwrap_or(0.0);
+        let (velocity, effort, position) = (
+            value(&joints.velocity),
+            value(&joints.effort),
+            value(&joints.position),
+        );
+        proprio[3 * j] = velocity as f32;
+        proprio[3 * j + 1] = effort as f32;
+        proprio[3 * j + 2] = position as f32;
+        positions.push(position);
+        if name.starts_with("left_") || name.starts_with("right_") {
+            speed = speed.max(velocity.abs());
+        }
+    }
+    Ok(Found {
+        stamp,
+        joint_stamp: joints.header.stamp.as_nanos(),
+        proprio,
+        positions,
+        speed,
+    })
 }
 
 /// Builds the dataset from labelled `sessions` into `out` (created; must be empty or new).
@@ -387,15 +537,36 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
     }
     std::fs::create_dir_all(out)
         .map_err(|e| Error::io("creating the dataset directory", out, e))?;
-    let mut images = Vec::new();
+    let mut images = PartialFile::create(out.join("images.u8"))?;
     let mut loaded = Loaded {
         records: Vec::new(),
         proprio: Vec::new(),
         positions: Vec::new(),
     };
-    let mut entries = Vec::new();
+    let mut entries: Vec<SessionEntry> = Vec::new();
+    let mut first_names: Option<(Vec<String>, PathBuf)> = None;
     for (i, path) in sessions.iter().enumerate() {
-        entries.push(load_session(i, path, config, &mut images, &mut loaded)?);
+        let (entry, names) = load_session(i, path, config, &mut images, &mut loaded)?;
+        match &first_names {
+            None => first_names = Some((sorted(names), path.clone())),
+            Some((first, first_path)) => {
+                let names = sorted(names);
+                if names != *first {
+                    let only_here: Vec<&String> =
+                        names.iter().filter(|n| !first.contains(n)).collect();
+                    let only_there: Vec<&String> =
+                        first.iter().filter(|n| !names.contains(n)).collect();
+                    return Err(Error::Unlabellable {
+                        problem: format!(
+                            "its joint names differ from those of {} (only here: {only_here:?}; only there: {only_there:?}); build a dataset from sessions of one robot configuration",
+                            first_path.display()
+                        ),
+                        path: path.clone(),
+                    });
+                }
+            }
+        }
+        entries.push(entry);
     }
     let mut ids = HashSet::new();
     for e in &entries {
@@ -495,7 +666,7 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
         groups,
         statistics,
     };
-    write_file(&out.join("images.u8"), &images)?;
+    images.commit()?;
     let proprio_bytes: Vec<u8> = loaded
         .proprio
         .iter()
@@ -510,19 +681,9 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
 
 /// Writes atomically: a temporary file renamed into place.
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("partial");
-    let file =
-        std::fs::File::create(&tmp).map_err(|e| Error::io("writing the dataset", &tmp, e))?;
-    let mut w = BufWriter::with_capacity(1 << 20, file);
-    w.write_all(bytes)
-        .map_err(|e| Error::io("writing the dataset", &tmp, e))?;
-    let file = w
-        .into_inner()
-        .map_err(|e| Error::io("writing the dataset", &tmp, e.into_error()))?;
-    file.sync_all()
-        .map_err(|e| Error::io("writing the dataset", &tmp, e))?;
-    std::fs::rename(&tmp, path)
-        .map_err(|e| Error::io("moving the dataset file into place", path, e))
+    let mut file = PartialFile::create(path.to_owned())?;
+    file.write(bytes)?;
+    file.commit()
 }
 
 /// Reads a built dataset for training: the manifest in memory, the

@@ -28,6 +28,7 @@ pub mod dataset;
 pub mod error;
 pub mod exchange;
 pub mod label;
+pub mod resize;
 pub mod store;
 
 pub use error::{Error, Result};

@@ -153,3 +153,66 @@ pub fn write_reference_session(path: &Path, compression: ChunkCompression) -> Fi
     writer.finish().expect("finishing the fixture");
     facts
 }
+
+/// A session of one synchronised sample (a 1×1 image, joint states naming
+/// `joint_names`), with or without camera info: the smallest input for
+/// bad-input tests.
+///
+/// # Panics
+/// When the file cannot be written.
+pub fn write_one_sample_session(
+    path: &Path,
+    scene: &str,
+    joint_names: &[&str],
+    with_camera_info: bool,
+) {
+    let description = SessionDescription::new(scene, SessionClass::SelfInView);
+    let mut w = SessionWriter::create(path, &description, &WriterOptions::default())
+        .expect("writing the fixture");
+    let n = joint_names.len();
+    let joints = JointState {
+        header: Header::new(1_000, ""),
+        name: joint_names.iter().map(|s| (*s).to_owned()).collect(),
+        position: vec![0.0; n],
+        velocity: vec![0.0; n],
+        effort: vec![0.0; n],
+    };
+    let j = w
+        .write(topics::JOINT_STATES, &joints, 1_100)
+        .expect("writing the fixture");
+    if with_camera_info {
+        let info = CameraInfo {
+            header: Header::new(1_500, "zed_left_camera_optical_frame"),
+            width: 1,
+            height: 1,
+            ..CameraInfo::default()
+        };
+        w.write(topics::LEFT_CAMERA_INFO, &info, 1_600)
+            .expect("writing the fixture");
+    }
+    let image = Image {
+        header: Header::new(2_000, ""),
+        height: 1,
+        width: 1,
+        encoding: "bgra8".into(),
+        step: 4,
+        data: vec![0; 4],
+        ..Image::default()
+    };
+    let i = w
+        .write(topics::LEFT_IMAGE, &image, 2_100)
+        .expect("writing the fixture");
+    let sample = SyncedSample {
+        header: Header::new(2_000, ""),
+        image_topic: i.topic,
+        image_sequence: i.sequence,
+        image_log_time: i.log_time_nanos,
+        joint_topic: j.topic,
+        joint_sequence: j.sequence,
+        joint_log_time: j.log_time_nanos,
+        skew_nanos: -1_000,
+    };
+    w.write(topics::SAMPLES, &sample, 2_100)
+        .expect("writing the fixture");
+    w.finish().expect("finishing the fixture");
+}

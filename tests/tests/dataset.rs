@@ -148,3 +148,51 @@ fn an_unlabelled_session_is_a_clear_error() {
         "{err}"
     );
 }
+
+#[test]
+fn joint_names_that_differ_between_sessions_are_a_clear_error() {
+    use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
+    use selfsense_tests::fixtures::write_one_sample_session;
+    let dir = TestDir::new();
+    let a = dir.join("a.mcap");
+    let b = dir.join("b.mcap");
+    write_one_sample_session(&a, "in_lab", &BAXTER_JOINT_NAMES, true);
+    let mut extra = BAXTER_JOINT_NAMES.to_vec();
+    extra.push("head_tilt");
+    write_one_sample_session(&b, "front_glass", &extra, true);
+    let csv = dir.join("labels.csv");
+    std::fs::write(
+        &csv,
+        "stamp_nanos,tag,confidence,provenance,image_self,proprio_self,coverage\n2000,self,1,manual,true,true,0.5\n",
+    )
+    .unwrap();
+    for session in [&a, &b] {
+        let _ = selfsense()
+            .arg("label")
+            .arg(session)
+            .arg("--import")
+            .arg(&csv)
+            .run_ok();
+    }
+    // Each alone builds; together they are refused, naming both files.
+    let _ = selfsense()
+        .arg("dataset")
+        .arg(&a)
+        .arg("-o")
+        .arg(dir.join("ok"))
+        .run_ok();
+    let err = selfsense()
+        .arg("dataset")
+        .args([&a, &b])
+        .arg("-o")
+        .arg(dir.join("d"))
+        .run_expecting(1)
+        .stderr;
+    assert!(
+        err.contains("joint names differ")
+            && err.contains("only here: [\"head_tilt\"]")
+            && err.contains("a.mcap")
+            && err.contains("b.mcap"),
+        "{err}"
+    );
+}

@@ -146,7 +146,13 @@ fn sidecar_keeps_history_and_exchanges_labels() {
 #[test]
 fn bad_input_is_a_clear_error() {
     let dir = TestDir::new();
-    let session = session_without_camera_info(&dir.join("nocam.mcap"));
+    let session = dir.join("nocam.mcap");
+    selfsense_tests::fixtures::write_one_sample_session(
+        &session,
+        "in_lab",
+        &selfsense_recorder::topics::BAXTER_JOINT_NAMES,
+        false,
+    );
     let err = selfsense()
         .arg("label")
         .arg(&session)
@@ -180,49 +186,4 @@ fn bad_input_is_a_clear_error() {
         text,
         "a corrupt sidecar is never rewritten"
     );
-}
-
-/// A session with a sample but no camera info (as a recording that missed that topic).
-fn session_without_camera_info(path: &std::path::Path) -> std::path::PathBuf {
-    use selfsense_recorder::ros2msg::{Header, Image, JointState, SyncedSample};
-    use selfsense_recorder::session::{
-        SessionClass, SessionDescription, SessionWriter, WriterOptions,
-    };
-    use selfsense_recorder::topics;
-    let description = SessionDescription::new("in_lab", SessionClass::SelfInView);
-    let mut w = SessionWriter::create(path, &description, &WriterOptions::default()).unwrap();
-    let joints = JointState {
-        header: Header::new(1_000, ""),
-        name: topics::BAXTER_JOINT_NAMES
-            .iter()
-            .map(|s| (*s).to_owned())
-            .collect(),
-        position: vec![0.0; 17],
-        velocity: vec![0.0; 17],
-        effort: vec![0.0; 17],
-    };
-    let j = w.write(topics::JOINT_STATES, &joints, 1_100).unwrap();
-    let image = Image {
-        header: Header::new(2_000, ""),
-        height: 1,
-        width: 1,
-        encoding: "bgra8".into(),
-        step: 4,
-        data: vec![0; 4],
-        ..Image::default()
-    };
-    let i = w.write(topics::LEFT_IMAGE, &image, 2_100).unwrap();
-    let sample = SyncedSample {
-        header: Header::new(2_000, ""),
-        image_topic: i.topic,
-        image_sequence: i.sequence,
-        image_log_time: i.log_time_nanos,
-        joint_topic: j.topic,
-        joint_sequence: j.sequence,
-        joint_log_time: j.log_time_nanos,
-        skew_nanos: -1_000,
-    };
-    w.write(topics::SAMPLES, &sample, 2_100).unwrap();
-    w.finish().unwrap();
-    path.to_owned()
 }

@@ -18,9 +18,20 @@ pub struct Args {
     /// Seconds to spend on each measurement.
     #[arg(long, default_value_t = 5.0)]
     seconds: f64,
-    /// A built dataset, for `bench dataset`.
+    /// A built dataset, for `bench dataset`: measure reads only. Without it,
+    /// `bench dataset` records `--samples` simulator samples over the four
+    /// scenes, labels them, times the build, then measures reads.
     #[arg(long)]
     dataset: Option<std::path::PathBuf>,
+    /// Samples to record for `bench dataset` (spread over 4 scenes × self/environment).
+    #[arg(long, default_value_t = 30_000)]
+    samples: u64,
+    /// Frame size of those recordings (the build reads every frame once).
+    #[arg(long, default_value = "320x180")]
+    resolution: super::args::Resolution,
+    /// Side of the dataset's images.
+    #[arg(long, default_value_t = 224)]
+    size: u32,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -44,9 +55,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Target::Record => record(Duration::from_secs_f64(args.seconds)),
         Target::Dataset => match &args.dataset {
             Some(dir) => dataset_reads(dir, Duration::from_secs_f64(args.seconds)),
-            None => anyhow::bail!(
-                "bench dataset needs --dataset DIR: build one first, e.g. `selfsense dataset out/demo/sessions/*.mcap --size 224 -o out/dataset224`"
-            ),
+            None => dataset_build(args),
         },
         Target::Model => super::not_built("bench model", 7),
         Target::Infer => super::not_built("bench infer", 8),
@@ -255,6 +264,146 @@ fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
     let dir = std::env::temp_dir().join(format!("selfsense-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     Ok(dir)
+}
+
+/// Records `args.samples` simulator samples (eight sessions: four scenes,
+/// self and environment), labels them, and times the dataset build against a
+/// sequential read of the same recordings in the same run; then the reads.
+fn dataset_build(args: &Args) -> anyhow::Result<ExitCode> {
+    use std::io::Read as _;
+
+    use selfsense_labeler::dataset::{DatasetConfig, build};
+
+    const FPS: u64 = 30;
+    let dir = tempfile_dir()?;
+    let exe = std::env::current_exe()?;
+    let per_session = args.samples.div_ceil(8).max(1);
+    let mut sessions = Vec::new();
+    let started = Instant::now();
+    for scene in SceneKind::ALL {
+        for class in ["self", "environment"] {
+            let path = dir.join(format!("{}_{class}.mcap", scene.name()));
+            let run = |what: &str, cmd: &mut std::process::Command| -> anyhow::Result<()> {
+                let status = cmd.status()?;
+                anyhow::ensure!(
+                    status.success(),
+                    "{what} {} failed ({status})",
+                    path.display()
+                );
+                Ok(())
+            };
+            run(
+                "recording",
+                std::process::Command::new(&exe)
+                    .args([
+                        "record",
+                        "--source",
+                        "sim",
+                        "--quiet",
+                        "--mono",
+                        "--as-fast-as-possible",
+                    ])
+                    .args(["--scene", scene.name(), "--class", class])
+                    .arg(format!("--fps={FPS}"))
+                    .arg(format!(
+                        "--duration={}",
+                        per_session as f64 / FPS as f64 + 1.0
+                    ))
+                    .arg(format!("--max-samples={per_session}"))
+                    .arg(format!(
+                        "--resolution={}x{}",
+                        args.resolution.width, args.resolution.height
+                    ))
+                    .arg("-o")
+                    .arg(&path)
+                    .stdout(std::process::Stdio::null()),
+            )?;
+            run(
+                "labelling",
+                std::process::Command::new(&exe)
+                    .args(["label", "--auto"])
+                    .arg(&path)
+                    .stdout(std::process::Stdio::null()),
+            )?;
+            sessions.push(path);
+        }
+    }
+    eprintln!(
+        "recorded and labelled {} sessions in {:.0} s",
+        sessions.len(),
+        started.elapsed().as_secs_f64()
+    );
+    // Baseline: every recording read once, sequentially, in 1 MiB blocks.
+    let mut buf = vec![0u8; 1 << 20];
+    let mut bytes = 0u64;
+    let started = Instant::now();
+    for path in &sessions {
+        let mut file = std::fs::File::open(path)?;
+        loop {
+            let n = file.read(&mut buf)?;
+            if n == 0 {
+                break;
+            }
+            bytes += n as u64;
+        }
+    }
+    let read_secs = started.elapsed().as_secs_f64();
+    let out = dir.join("dataset");
+    let started = Instant::now();
+    let manifest = build(
+        &sessions,
+        &out,
+        &DatasetConfig {
+            size: args.size,
+            case5: true,
+            ..DatasetConfig::default()
+        },
+    )?;
+    let build_secs = started.elapsed().as_secs_f64();
+    let samples = manifest.samples.len();
+    // Second baseline: writing the dataset's bytes sequentially (and syncing,
+    // as the build does) to the same disk.
+    let out_bytes: u64 = ["images.u8", "proprio.f32", "manifest.json"]
+        .iter()
+        .map(|f| std::fs::metadata(out.join(f)).map_or(0, |m| m.len()))
+        .sum();
+    let write_secs = {
+        use std::io::Write as _;
+        let path = dir.join("raw-write.bin");
+        let block = vec![0x5au8; 1 << 20];
+        let started = Instant::now();
+        let mut file = std::fs::File::create(&path)?;
+        let mut left = out_bytes;
+        while left > 0 {
+            let n = left.min(block.len() as u64) as usize;
+            file.write_all(&block[..n])?;
+            left -= n as u64;
+        }
+        file.sync_all()?;
+        let secs = started.elapsed().as_secs_f64();
+        std::fs::remove_file(&path)?;
+        secs
+    };
+    println!(
+        "## selfsense bench dataset — build: {samples} samples of {}×{} into {}² ({} items)\n",
+        args.resolution.width,
+        args.resolution.height,
+        args.size,
+        manifest.items.len()
+    );
+    println!("| measurement | seconds | samples/s | baseline (same run) | ratio |");
+    println!("|---|---|---|---|---|");
+    println!(
+        "| build: read {:.1} GB of recordings, write {:.1} GB of dataset | {build_secs:.1} | {:.0} | sequential read of the recordings {read_secs:.1} s + sequential write of the dataset's bytes {write_secs:.1} s | {:.2}× the raw I/O time |",
+        bytes as f64 / 1e9,
+        out_bytes as f64 / 1e9,
+        samples as f64 / build_secs,
+        build_secs / (read_secs + write_secs)
+    );
+    println!();
+    let code = dataset_reads(&out, Duration::from_secs_f64(args.seconds));
+    std::fs::remove_dir_all(&dir)?;
+    code
 }
 
 /// Training-time reads: random batches of 64 items against a sequential
