@@ -1,15 +1,53 @@
 //! # selfsense-model
 //!
-//! The paper's vision + proprioception network, in tch (libtorch). So far
-//! this crate picks the compute device; the network, training, evaluation
-//! and saliency arrive with issue 7.
+//! The paper's vision + proprioception network in tch (libtorch), and what
+//! its experiments do with it:
+//!
+//! * [`net::SelfNet`] — ResNet18 (torchvision's parameter names) on the
+//!   image, proprioception beside it, two classes; [`config::Arch`] picks the
+//!   paper's layout or the authors' published code's;
+//! * [`checkpoint::Model`] — the network with its variable store and its
+//!   [`config::CheckpointInfo`] (architecture, image size, the training
+//!   split's proprioception statistics), saved as safetensors + JSON;
+//! * [`data`] — dataset items to normalised tensors, with a prefetching
+//!   [`data::Loader`];
+//! * [`train::train`], [`eval::evaluate`], [`saliency::saliency`],
+//!   [`mi::mutual_information`], and [`plot`] for their figures.
 //!
 //! ```
-//! let device = selfsense_model::default_device();
-//! assert!(matches!(device, tch::Device::Cpu | tch::Device::Cuda(_)));
+//! use selfsense_model::checkpoint::Model;
+//! use selfsense_model::config::{Arch, CheckpointInfo, TrainConfig};
+//!
+//! let info = CheckpointInfo {
+//!     format: 1,
+//!     arch: Arch::Paper,
+//!     image_size: 32,
+//!     proprio_mean: vec![0.0; 51],
+//!     proprio_std: vec![1.0; 51],
+//!     train: TrainConfig::default(),
+//!     epoch: 0,
+//!     validation_accuracy: 0.0,
+//!     test_scene: "in_lab".to_owned(),
+//! };
+//! let model = Model::new(info, tch::Device::Cpu, 7);
+//! let images = tch::Tensor::zeros([2, 3, 32, 32], (tch::Kind::Float, tch::Device::Cpu));
+//! let proprio = tch::Tensor::zeros([2, 51], (tch::Kind::Float, tch::Device::Cpu));
+//! assert_eq!(model.probabilities(&images, &proprio).size(), [2, 2]);
 //! ```
 
-use selfsense_labeler as _;
+pub mod checkpoint;
+pub mod config;
+pub mod data;
+pub mod error;
+pub mod eval;
+pub mod mi;
+pub mod net;
+pub mod plot;
+pub mod saliency;
+pub mod train;
+
+pub use error::{Error, Result};
+
 use torch_sys as _;
 
 /// The device training and inference use: the first CUDA GPU when libtorch

@@ -1,0 +1,102 @@
+//! Settings: the architecture, training and the checkpoint's description.
+
+use serde::{Deserialize, Serialize};
+
+/// Which network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Arch {
+    /// As the paper describes it: ResNet18 → 19; `fc0` on proprioception →
+    /// 76; concatenated 95 → `fc1` 32 → `fc2` 2.
+    #[default]
+    Paper,
+    /// As the authors' published code has it: ResNet18 → 19 concatenated
+    /// with the raw 51 proprioception values → `fc1` 50 → `fc2` 2.
+    ReferenceCode,
+}
+
+impl Arch {
+    /// Its name on the command line and in checkpoints.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::ReferenceCode => "reference-code",
+        }
+    }
+}
+
+/// Which optimiser.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OptimiserKind {
+    /// Adam at the paper's learning rate, constant (the paper gives the rate,
+    /// epochs and batch, not the optimiser).
+    #[default]
+    Adam,
+    /// The reference code's: SGD with momentum 0.9, the rate ×0.1 every 7 epochs.
+    SgdStep,
+}
+
+/// Training settings; defaults are the paper's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Network.
+    pub arch: Arch,
+    /// Leave-one-scene-out group, 1 to 4.
+    pub group: u8,
+    /// Passes over the training split.
+    pub epochs: usize,
+    /// Items per step.
+    pub batch_size: usize,
+    /// Initial learning rate.
+    pub learning_rate: f64,
+    /// Optimiser.
+    pub optimiser: OptimiserKind,
+    /// Seed for initialisation, shuffling and flips.
+    pub seed: u64,
+    /// Randomly mirror training images left–right.
+    pub flip: bool,
+    /// Steps per epoch cap (0: the whole split), for quick runs.
+    pub max_steps_per_epoch: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            arch: Arch::Paper,
+            group: 1,
+            epochs: 24,
+            batch_size: 64,
+            learning_rate: 1e-3,
+            optimiser: OptimiserKind::Adam,
+            seed: 0,
+            flip: true,
+            max_steps_per_epoch: 0,
+        }
+    }
+}
+
+/// What a checkpoint holds besides its weights (`checkpoint.json` beside
+/// `checkpoint.safetensors`): enough to rebuild the network and its inputs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointInfo {
+    /// Format version.
+    pub format: u32,
+    /// Network.
+    pub arch: Arch,
+    /// Image side the network was trained at.
+    pub image_size: u32,
+    /// Per-value mean of the training split's proprioception.
+    pub proprio_mean: Vec<f32>,
+    /// Per-value standard deviation (floored) of the same.
+    pub proprio_std: Vec<f32>,
+    /// Training settings.
+    pub train: TrainConfig,
+    /// Epoch the weights come from (1-based).
+    pub epoch: usize,
+    /// Validation accuracy at that epoch.
+    pub validation_accuracy: f64,
+    /// The dataset's test scene for the group.
+    pub test_scene: String,
+}

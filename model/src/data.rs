@@ -1,0 +1,240 @@
+//! From a built dataset to tensors: ImageNet normalisation, proprioception
+//! normalised by the training split's statistics, random horizontal flips,
+//! and a prefetching loader so reading never waits on compute or the other
+//! way round.
+
+use std::sync::Arc;
+
+use selfsense_labeler::dataset::DatasetReader;
+use selfsense_recorder::sim::rng::Rng;
+use tch::{Device, Kind, Tensor};
+
+use crate::error::{Error, Result};
+
+/// Proprioception values per sample (17 joints × velocity, effort, position).
+pub const PROPRIO_LEN: usize = selfsense_labeler::dataset::PROPRIO_LEN;
+/// ImageNet channel means (RGB), as torchvision normalises.
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// ImageNet channel standard deviations (RGB).
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+/// Floor for a proprioception value's standard deviation (a joint that
+/// never moved would otherwise divide by zero).
+const MIN_STD: f32 = 1e-3;
+
+/// Per-value statistics of the training split's proprioception.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Normaliser {
+    /// Means, 51.
+    pub mean: Vec<f32>,
+    /// Standard deviations (floored), 51.
+    pub std: Vec<f32>,
+}
+
+impl Normaliser {
+    /// From the proprioception of `items` (the training split).
+    ///
+    /// # Errors
+    /// An item is out of range or `items` is empty.
+    pub fn fit(reader: &DatasetReader, items: &[usize]) -> Result<Self> {
+        if items.is_empty() {
+            return Err(Error::InvalidArgument(
+                "the training split is empty; build the dataset from more sessions".to_owned(),
+            ));
+        }
+        let mut sum = [0f64; PROPRIO_LEN];
+        let mut sq = [0f64; PROPRIO_LEN];
+        for &i in items {
+            let item = reader
+                .manifest()
+                .items
+                .get(i)
+                .ok_or_else(|| Error::InvalidArgument(format!("item {i} out of range")))?;
+            for (k, v) in reader.proprio(item.proprio).iter().enumerate() {
+                sum[k] += f64::from(*v);
+                sq[k] += f64::from(*v) * f64::from(*v);
+            }
+        }
+        let n = items.len() as f64;
+        let mean: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
+        let std = sq
+            .iter()
+            .zip(&sum)
+            .map(|(q, s)| {
+                let m = s / n;
+                ((q / n - m * m).max(0.0).sqrt() as f32).max(MIN_STD)
+            })
+            .collect();
+        Ok(Self { mean, std })
+    }
+
+    /// Normalises one sample's values in place.
+    pub fn apply(&self, values: &mut [f32]) {
+        for (k, v) in values.iter_mut().enumerate() {
+            *v = (*v - self.mean[k % PROPRIO_LEN]) / self.std[k % PROPRIO_LEN];
+        }
+    }
+}
+
+/// One batch, on the CPU, ready to move to the device.
+#[derive(Debug)]
+pub struct Batch {
+    /// `[N, 3, S, S]` float, ImageNet-normalised.
+    pub images: Tensor,
+    /// `[N, 51]` float, normalised.
+    pub proprio: Tensor,
+    /// `[N]` int64: 1 self, 0 environment.
+    pub labels: Tensor,
+    /// The dataset items, in order.
+    pub items: Vec<usize>,
+}
+
+impl Batch {
+    /// The batch on `device`.
+    pub fn to(&self, device: Device) -> (Tensor, Tensor, Tensor) {
+        (
+            self.images.to_device(device),
+            self.proprio.to_device(device),
+            self.labels.to_device(device),
+        )
+    }
+}
+
+/// Converts RGB HWC bytes (`n` images of `size²`) to normalised CHW floats,
+/// mirroring those `flip` marks.
+#[must_use]
+pub fn normalise_images(pixels: &[u8], n: usize, size: usize, flip: &[bool]) -> Vec<f32> {
+    let plane = size * size;
+    let mut out = vec![0f32; n * 3 * plane];
+    let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
+    let shift: [f32; 3] = std::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
+    for (k, (src, dst)) in pixels
+        .chunks_exact(3 * plane)
+        .zip(out.chunks_exact_mut(3 * plane))
+        .enumerate()
+    {
+        let mirror = flip.get(k).copied().unwrap_or(false);
+        for y in 0..size {
+            for x in 0..size {
+                let sx = if mirror { size - 1 - x } else { x };
+                let s = &src[3 * (y * size + sx)..][..3];
+                for c in 0..3 {
+                    dst[c * plane + y * size + x] = f32::from(s[c]) * scale[c] - shift[c];
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Reads and converts the batch of `items`.
+///
+/// # Errors
+/// The dataset cannot be read.
+pub fn load_batch(
+    reader: &DatasetReader,
+    items: &[usize],
+    normaliser: &Normaliser,
+    flip: &[bool],
+) -> Result<Batch> {
+    let size = reader.manifest().size as usize;
+    let (pixels, mut proprio, labels) = reader.batch(items)?;
+    let n = items.len();
+    let images = normalise_images(&pixels, n, size, flip);
+    normaliser.apply(&mut proprio);
+    let labels: Vec<i64> = labels.iter().map(|&l| i64::from(l)).collect();
+    Ok(Batch {
+        images: Tensor::from_slice(&images).view([n as i64, 3, size as i64, size as i64]),
+        proprio: Tensor::from_slice(&proprio).view([n as i64, PROPRIO_LEN as i64]),
+        labels: Tensor::from_slice(&labels).to_kind(Kind::Int64),
+        items: items.to_vec(),
+    })
+}
+
+/// Batches of one pass over `items`, read on a named background thread
+/// two batches ahead (a bounded channel), in order.
+pub struct Loader {
+    rx: std::sync::mpsc::Receiver<Result<Batch>>,
+    worker: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Loader {
+    /// Starts a pass: `items` shuffled with `rng` when given, in batches of
+    /// `batch_size`, each image mirrored with probability ½ when `flip`.
+    ///
+    /// # Errors
+    /// The thread cannot start.
+    pub fn start(
+        reader: Arc<DatasetReader>,
+        mut items: Vec<usize>,
+        batch_size: usize,
+        normaliser: Arc<Normaliser>,
+        mut rng: Option<Rng>,
+        flip: bool,
+    ) -> Result<Self> {
+        if let Some(rng) = rng.as_mut() {
+            selfsense_labeler::dataset::shuffle(&mut items, rng);
+        }
+        let (tx, rx) = std::sync::mpsc::sync_channel(2);
+        let worker = std::thread::Builder::new()
+            .name("train-loader".to_owned())
+            .spawn(move || {
+                for chunk in items.chunks(batch_size.max(1)) {
+                    let flips: Vec<bool> = match (&mut rng, flip) {
+                        (Some(rng), true) => chunk.iter().map(|_| rng.chance(0.5)).collect(),
+                        _ => Vec::new(),
+                    };
+                    let batch = load_batch(&reader, chunk, &normaliser, &flips);
+                    let failed = batch.is_err();
+                    if tx.send(batch).is_err() || failed {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| Error::io("starting the data loader", "train-loader", e))?;
+        Ok(Self {
+            rx,
+            worker: Some(worker),
+        })
+    }
+}
+
+impl Iterator for Loader {
+    type Item = Result<Batch>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let next = self.rx.recv().ok();
+        if next.is_none()
+            && let Some(worker) = self.worker.take()
+            && worker.join().is_err()
+        {
+            return Some(Err(Error::InvalidArgument(
+                "the data loader thread panicked".to_owned(),
+            )));
+        }
+        next
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn images_become_normalised_chw_and_mirror() {
+        // One 2×2 image: pixel (x, y) = (10x + y, 0, 255).
+        let mut px = Vec::new();
+        for y in 0..2u8 {
+            for x in 0..2u8 {
+                px.extend_from_slice(&[10 * x + y, 0, 255]);
+            }
+        }
+        let plain = normalise_images(&px, 1, 2, &[false]);
+        let mirrored = normalise_images(&px, 1, 2, &[true]);
+        let red =
+            |v: f32| ((v + IMAGENET_MEAN[0] / IMAGENET_STD[0]) * 255.0 * IMAGENET_STD[0]).round();
+        assert!((red(plain[1]) - 10.0).abs() < 1e-3); // (x=1, y=0) in the red plane
+        assert!(red(mirrored[1]).abs() < 1e-3);
+        let blue = plain[2 * 4];
+        assert!((blue - (1.0 - IMAGENET_MEAN[2]) / IMAGENET_STD[2]).abs() < 1e-5);
+    }
+}

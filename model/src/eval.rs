@@ -1,0 +1,234 @@
+//! Evaluation: predictions over dataset items, confusion matrices overall
+//! and per confounding case, as JSON and Markdown.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor};
+
+use selfsense_labeler::Tag;
+use selfsense_labeler::dataset::DatasetReader;
+
+use crate::checkpoint::Model;
+use crate::data::Loader;
+use crate::error::Result;
+
+/// One item's prediction.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Prediction {
+    /// Dataset item.
+    pub item: usize,
+    /// Probability of self.
+    pub p_self: f32,
+    /// The item's label is self.
+    pub label_self: bool,
+}
+
+impl Prediction {
+    /// Whether the network said self.
+    #[must_use]
+    pub fn predicted_self(&self) -> bool {
+        self.p_self >= 0.5
+    }
+
+    /// Whether it was right.
+    #[must_use]
+    pub fn correct(&self) -> bool {
+        self.predicted_self() == self.label_self
+    }
+}
+
+/// Runs the network over `items` in evaluation mode; also returns the mean
+/// cross-entropy loss.
+///
+/// # Errors
+/// The dataset cannot be read.
+pub fn predict(
+    model: &Model,
+    reader: &Arc<DatasetReader>,
+    items: &[usize],
+    batch_size: usize,
+) -> Result<(Vec<Prediction>, f64)> {
+    let device = model.vs.device();
+    let loader = Loader::start(
+        Arc::clone(reader),
+        items.to_vec(),
+        batch_size,
+        Arc::new(model.normaliser()),
+        None,
+        false,
+    )?;
+    let mut out = Vec::with_capacity(items.len());
+    let mut loss_sum = 0.0;
+    for batch in loader {
+        let batch = batch?;
+        let (images, proprio, labels) = batch.to(device);
+        let (probs, loss) = tch::no_grad(|| {
+            let logits = model.net.forward_t(&images, &proprio, false);
+            let loss = logits.cross_entropy_for_logits(&labels);
+            (logits.softmax(-1, Kind::Float), loss)
+        });
+        loss_sum += loss.double_value(&[]) * batch.items.len() as f64;
+        let p_self: Vec<f32> = Vec::try_from(probs.select(1, 1).to_device(tch::Device::Cpu))?;
+        let labels: Vec<i64> = Vec::try_from(labels.to_device(tch::Device::Cpu))?;
+        for ((item, p), l) in batch.items.iter().zip(p_self).zip(labels) {
+            out.push(Prediction {
+                item: *item,
+                p_self: p,
+                label_self: l == 1,
+            });
+        }
+    }
+    let loss = if items.is_empty() {
+        0.0
+    } else {
+        loss_sum / items.len() as f64
+    };
+    Ok((out, loss))
+}
+
+/// A 2×2 confusion matrix: `[actual][predicted]`, index 0 self, 1 environment.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Confusion {
+    /// Counts, rows actual (self, environment), columns predicted.
+    pub counts: [[u64; 2]; 2],
+}
+
+impl Confusion {
+    /// Adds one prediction.
+    pub fn add(&mut self, label_self: bool, predicted_self: bool) {
+        self.counts[usize::from(!label_self)][usize::from(!predicted_self)] += 1;
+    }
+
+    /// Items counted.
+    #[must_use]
+    pub fn total(&self) -> u64 {
+        self.counts.iter().flatten().sum()
+    }
+
+    /// Fraction right (0 when empty).
+    #[must_use]
+    pub fn accuracy(&self) -> f64 {
+        let total = self.total();
+        if total == 0 {
+            return 0.0;
+        }
+        (self.counts[0][0] + self.counts[1][1]) as f64 / total as f64
+    }
+}
+
+/// What `selfsense eval` reports for one group.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Group number.
+    pub group: u8,
+    /// The unseen scene.
+    pub test_scene: String,
+    /// All test items.
+    pub overall: Confusion,
+    /// Per confounding case (`case1` …).
+    pub cases: BTreeMap<String, Confusion>,
+    /// Mean cross-entropy.
+    pub loss: f64,
+    /// Every prediction.
+    pub predictions: Vec<Prediction>,
+}
+
+/// Evaluates `model` on group `group`'s test items (the unseen scene).
+///
+/// # Errors
+/// The group does not exist or the dataset cannot be read.
+pub fn evaluate(
+    model: &Model,
+    reader: &Arc<DatasetReader>,
+    group: u8,
+    batch_size: usize,
+) -> Result<EvalReport> {
+    let g = crate::train::group(reader, group)?;
+    let (predictions, loss) = predict(model, reader, &g.test, batch_size)?;
+    let mut overall = Confusion::default();
+    let mut cases: BTreeMap<String, Confusion> = BTreeMap::new();
+    for p in &predictions {
+        overall.add(p.label_self, p.predicted_self());
+        let case = reader.manifest().items[p.item].case;
+        cases
+            .entry(format!("case{case}"))
+            .or_default()
+            .add(p.label_self, p.predicted_self());
+    }
+    Ok(EvalReport {
+        group,
+        test_scene: g.test_scene.clone(),
+        overall,
+        cases,
+        loss,
+        predictions,
+    })
+}
+
+/// What each case is, for reports.
+#[must_use]
+pub fn case_description(case: &str) -> &'static str {
+    match case {
+        "case1" => "self image + its proprioception (self)",
+        "case2" => "environment image + its proprioception (environment)",
+        "case3" => "self image + environment proprioception (environment)",
+        "case4" => "environment image + self proprioception (environment)",
+        "case5" => "self image + self proprioception of another pose (environment)",
+        _ => "",
+    }
+}
+
+impl EvalReport {
+    /// A Markdown summary: accuracy, the confusion matrix, and per case.
+    #[must_use]
+    pub fn markdown(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "## Group {} — unseen scene `{}`: accuracy {:.1} % ({} items)\n",
+            self.group,
+            self.test_scene,
+            100.0 * self.overall.accuracy(),
+            self.overall.total()
+        );
+        s.push_str(&confusion_markdown(&self.overall));
+        s.push_str("\n| case | what | items | accuracy | self→self | self→env | env→self | env→env |\n|---|---|---|---|---|---|---|---|\n");
+        for (case, c) in &self.cases {
+            let _ = writeln!(
+                s,
+                "| {case} | {} | {} | {:.1} % | {} | {} | {} | {} |",
+                case_description(case),
+                c.total(),
+                100.0 * c.accuracy(),
+                c.counts[0][0],
+                c.counts[0][1],
+                c.counts[1][0],
+                c.counts[1][1]
+            );
+        }
+        s
+    }
+}
+
+/// A confusion matrix as a Markdown table.
+#[must_use]
+pub fn confusion_markdown(c: &Confusion) -> String {
+    format!(
+        "| actual \\ predicted | self | environment |\n|---|---|---|\n| self | {} | {} |\n| environment | {} | {} |\n",
+        c.counts[0][0], c.counts[0][1], c.counts[1][0], c.counts[1][1]
+    )
+}
+
+/// `Tag` as the class index the network uses (1 self, 0 environment).
+#[must_use]
+pub fn class_of(tag: Tag) -> i64 {
+    i64::from(tag == Tag::SelfInView)
+}
+
+/// The probability of self from logits `[N, 2]`.
+pub fn p_self(logits: &Tensor) -> Tensor {
+    logits.softmax(-1, Kind::Float).select(1, 1)
+}

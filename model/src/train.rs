@@ -1,0 +1,301 @@
+//! Training one leave-one-scene-out group: cross-entropy, the paper's
+//! defaults, best-by-validation checkpoint, resume, a JSON-lines log.
+//!
+//! A run directory holds `best.safetensors` (+ `.json`), `last.safetensors`
+//! (+ `.json`, for `--resume`), `train.jsonl` (one line an epoch) and
+//! `curves.png`.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use tch::nn::OptimizerConfig as _;
+use tch::{Device, nn};
+
+use selfsense_labeler::dataset::{DatasetReader, Group};
+use selfsense_recorder::sim::rng::Rng;
+
+use crate::checkpoint::Model;
+use crate::config::{CheckpointInfo, OptimiserKind, TrainConfig};
+use crate::data::{Loader, Normaliser};
+use crate::error::{Error, Result};
+use crate::eval::predict;
+
+/// One epoch's figures, a line of `train.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochLog {
+    /// 1-based.
+    pub epoch: usize,
+    /// Mean training loss.
+    pub train_loss: f64,
+    /// Training accuracy (with augmentation, in training mode).
+    pub train_accuracy: f64,
+    /// Mean validation loss.
+    pub validation_loss: f64,
+    /// Validation accuracy.
+    pub validation_accuracy: f64,
+    /// Learning rate used.
+    pub learning_rate: f64,
+    /// Training samples per second (compute and loading).
+    pub samples_per_sec: f64,
+    /// Wall time of the epoch, training and validation.
+    pub seconds: f64,
+}
+
+/// Progress of a step, for a progress bar.
+#[derive(Debug, Clone, Copy)]
+pub struct Step {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Steps done this epoch.
+    pub step: usize,
+    /// Steps this epoch.
+    pub steps: usize,
+    /// Running mean loss this epoch.
+    pub loss: f64,
+    /// Running accuracy this epoch.
+    pub accuracy: f64,
+    /// Samples per second this epoch.
+    pub samples_per_sec: f64,
+}
+
+/// What a finished run reached.
+#[derive(Debug, Clone)]
+pub struct TrainReport {
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Every epoch, including resumed ones.
+    pub epochs: Vec<EpochLog>,
+    /// Epoch of `best.safetensors`.
+    pub best_epoch: usize,
+    /// Its validation accuracy.
+    pub best_validation_accuracy: f64,
+}
+
+/// How to run training (as opposed to what to train, [`TrainConfig`]).
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Where to compute.
+    pub device: Device,
+    /// Continue the run in the directory.
+    pub resume: bool,
+    /// torchvision ResNet18 weights (safetensors) for the backbone.
+    pub pretrained: Option<PathBuf>,
+    /// Refuse a dataset whose images are not this size.
+    pub image_size_check: Option<u32>,
+}
+
+/// Group `number` (1–4) of the dataset.
+///
+/// # Errors
+/// No such group.
+pub fn group(reader: &DatasetReader, number: u8) -> Result<&Group> {
+    reader
+        .manifest()
+        .groups
+        .iter()
+        .find(|g| g.number == number)
+        .ok_or_else(|| {
+            Error::InvalidArgument(format!(
+                "the dataset has no group {number}; groups are 1 to 4 (test scene front computers, front towel, in lab, front glass)"
+            ))
+        })
+}
+
+/// The learning rate of `epoch` (1-based).
+#[must_use]
+pub fn learning_rate(config: &TrainConfig, epoch: usize) -> f64 {
+    match config.optimiser {
+        OptimiserKind::Adam => config.learning_rate,
+        OptimiserKind::SgdStep => config.learning_rate * 0.1f64.powi(((epoch - 1) / 7) as i32),
+    }
+}
+
+/// Trains `config.group` of the dataset in `dataset` into `run_dir`.
+/// With `resume`, continues from `run_dir/last.safetensors` and its log
+/// (the optimiser's moments restart; weights, epoch count and best
+/// checkpoint carry on). `pretrained` loads torchvision ResNet18 weights
+/// into the backbone first.
+///
+/// # Errors
+/// Unreadable dataset, bad settings, or files that cannot be written.
+pub fn train(
+    dataset: &Path,
+    run_dir: &Path,
+    config: &TrainConfig,
+    options: &RunOptions,
+    on_step: &mut dyn FnMut(Step),
+) -> Result<TrainReport> {
+    let RunOptions {
+        device,
+        resume,
+        pretrained,
+        image_size_check,
+    } = options.clone();
+    let pretrained = pretrained.as_deref();
+    if config.epochs == 0 || config.batch_size == 0 || config.learning_rate <= 0.0 {
+        return Err(Error::InvalidArgument(
+            "epochs, batch size and learning rate must be positive".to_owned(),
+        ));
+    }
+    let reader = Arc::new(DatasetReader::open(dataset)?);
+    if let Some(size) = image_size_check
+        && size != reader.manifest().size
+    {
+        return Err(Error::InvalidArgument(format!(
+            "the dataset's images are {0}×{0}, not {size}×{size}; rebuild it with `selfsense dataset --size {size}` or leave --image-size out",
+            reader.manifest().size
+        )));
+    }
+    let g = group(&reader, config.group)?.clone();
+    if g.train.is_empty() || g.validation.is_empty() {
+        return Err(Error::InvalidArgument(format!(
+            "group {} has {} training and {} validation items; build the dataset from more samples",
+            g.number,
+            g.train.len(),
+            g.validation.len()
+        )));
+    }
+    std::fs::create_dir_all(run_dir)
+        .map_err(|e| Error::io("creating the run directory", run_dir, e))?;
+    let log_path = run_dir.join("train.jsonl");
+    let last_path = run_dir.join("last.safetensors");
+    let best_path = run_dir.join("best.safetensors");
+    let (mut model, mut epochs) = if resume {
+        let model = Model::load(&last_path, device)?;
+        let text = std::fs::read_to_string(&log_path)
+            .map_err(|e| Error::io("reading the training log to resume", &log_path, e))?;
+        let epochs: Vec<EpochLog> = text
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(serde_json::from_str)
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|e| Error::Checkpoint {
+                problem: format!("the training log does not parse ({e})"),
+                path: log_path.clone(),
+            })?;
+        let epochs: Vec<EpochLog> = epochs.into_iter().take(model.info.epoch).collect();
+        (model, epochs)
+    } else {
+        if log_path.exists() {
+            return Err(Error::InvalidArgument(format!(
+                "{} already holds a run; pass --resume to continue it or choose another -o",
+                run_dir.display()
+            )));
+        }
+        let normaliser = Normaliser::fit(&reader, &g.train)?;
+        let info = CheckpointInfo {
+            format: 1,
+            arch: config.arch,
+            image_size: reader.manifest().size,
+            proprio_mean: normaliser.mean,
+            proprio_std: normaliser.std,
+            train: config.clone(),
+            epoch: 0,
+            validation_accuracy: 0.0,
+            test_scene: g.test_scene.clone(),
+        };
+        let mut model = Model::new(info, device, config.seed);
+        if let Some(file) = pretrained {
+            model.load_backbone(file)?;
+        }
+        (model, Vec::new())
+    };
+    let mut best = epochs
+        .iter()
+        .map(|e| (e.epoch, e.validation_accuracy))
+        .fold((0, -1.0), |a, b| if b.1 > a.1 { b } else { a });
+    let normaliser = Arc::new(model.normaliser());
+    let mut optimiser = match config.optimiser {
+        OptimiserKind::Adam => nn::Adam::default().build(&model.vs, config.learning_rate)?,
+        OptimiserKind::SgdStep => nn::Sgd {
+            momentum: 0.9,
+            ..nn::Sgd::default()
+        }
+        .build(&model.vs, config.learning_rate)?,
+    };
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| Error::io("opening the training log", &log_path, e))?;
+    for epoch in epochs.len() + 1..=config.epochs {
+        let started = Instant::now();
+        let lr = learning_rate(config, epoch);
+        optimiser.set_lr(lr);
+        let mut items = g.train.clone();
+        if config.max_steps_per_epoch > 0 {
+            items.truncate(config.max_steps_per_epoch * config.batch_size);
+        }
+        let steps = items.len().div_ceil(config.batch_size);
+        let loader = Loader::start(
+            Arc::clone(&reader),
+            items,
+            config.batch_size,
+            Arc::clone(&normaliser),
+            Some(Rng::new(config.seed, 1000 + epoch as u64)),
+            config.flip,
+        )?;
+        let (mut seen, mut correct, mut loss_sum) = (0usize, 0i64, 0f64);
+        for (step, batch) in loader.enumerate() {
+            let batch = batch?;
+            let (images, proprio, labels) = batch.to(device);
+            let logits = model.net.forward_t(&images, &proprio, true);
+            let loss = logits.cross_entropy_for_logits(&labels);
+            optimiser.backward_step(&loss);
+            let n = batch.items.len();
+            seen += n;
+            loss_sum += loss.double_value(&[]) * n as f64;
+            correct += logits
+                .argmax(-1, false)
+                .eq_tensor(&labels)
+                .sum(tch::Kind::Int64)
+                .int64_value(&[]);
+            on_step(Step {
+                epoch,
+                step: step + 1,
+                steps,
+                loss: loss_sum / seen as f64,
+                accuracy: correct as f64 / seen as f64,
+                samples_per_sec: seen as f64 / started.elapsed().as_secs_f64(),
+            });
+        }
+        let train_secs = started.elapsed().as_secs_f64();
+        let (predictions, validation_loss) =
+            predict(&model, &reader, &g.validation, config.batch_size)?;
+        let validation_accuracy =
+            predictions.iter().filter(|p| p.correct()).count() as f64 / predictions.len() as f64;
+        let entry = EpochLog {
+            epoch,
+            train_loss: loss_sum / seen.max(1) as f64,
+            train_accuracy: correct as f64 / seen.max(1) as f64,
+            validation_loss,
+            validation_accuracy,
+            learning_rate: lr,
+            samples_per_sec: seen as f64 / train_secs,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        model.info.epoch = epoch;
+        model.info.validation_accuracy = validation_accuracy;
+        model.save(&last_path)?;
+        if validation_accuracy > best.1 {
+            best = (epoch, validation_accuracy);
+            model.save(&best_path)?;
+        }
+        let line =
+            serde_json::to_string(&entry).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+        writeln!(log, "{line}")
+            .and_then(|()| log.sync_data())
+            .map_err(|e| Error::io("writing the training log", &log_path, e))?;
+        epochs.push(entry);
+    }
+    crate::plot::training_curves(&epochs, &run_dir.join("curves.png"))?;
+    Ok(TrainReport {
+        run_dir: run_dir.to_owned(),
+        epochs,
+        best_epoch: best.0,
+        best_validation_accuracy: best.1,
+    })
+}

@@ -1,0 +1,101 @@
+//! The network: shapes, names, determinism, checkpoints, saliency.
+
+use selfsense_model::checkpoint::Model;
+use selfsense_model::config::{Arch, CheckpointInfo, TrainConfig};
+use selfsense_model::saliency::{Method, saliency};
+use tch::{Device, Kind, Tensor};
+
+fn info(arch: Arch, size: u32) -> CheckpointInfo {
+    CheckpointInfo {
+        format: 1,
+        arch,
+        image_size: size,
+        proprio_mean: vec![0.0; 51],
+        proprio_std: vec![1.0; 51],
+        train: TrainConfig::default(),
+        epoch: 1,
+        validation_accuracy: 0.5,
+        test_scene: "in_lab".to_owned(),
+    }
+}
+
+fn inputs(n: i64, size: i64) -> (Tensor, Tensor) {
+    tch::manual_seed(99);
+    (
+        Tensor::randn([n, 3, size, size], (Kind::Float, Device::Cpu)),
+        Tensor::randn([n, 51], (Kind::Float, Device::Cpu)),
+    )
+}
+
+#[test]
+fn layouts_have_the_papers_widths_and_torchvision_names() {
+    let paper = Model::new(info(Arch::Paper, 32), Device::Cpu, 1);
+    let vars = paper.vs.variables();
+    for (name, shape) in [
+        ("conv1.weight", vec![64, 3, 7, 7]),
+        ("bn1.running_var", vec![64]),
+        ("layer1.0.conv1.weight", vec![64, 64, 3, 3]),
+        ("layer2.0.downsample.0.weight", vec![128, 64, 1, 1]),
+        ("layer4.1.bn2.bias", vec![512]),
+        ("fc.weight", vec![19, 512]),
+        ("fc0.weight", vec![76, 51]),
+        ("fc1.weight", vec![32, 95]),
+        ("fc2.weight", vec![2, 32]),
+    ] {
+        assert_eq!(vars[name].size(), shape, "{name}");
+    }
+    let reference = Model::new(info(Arch::ReferenceCode, 32), Device::Cpu, 1);
+    let vars = reference.vs.variables();
+    assert!(!vars.contains_key("fc0.weight"));
+    assert_eq!(vars["fc1.weight"].size(), [50, 70]);
+    assert_eq!(vars["fc2.weight"].size(), [2, 50]);
+}
+
+#[test]
+fn same_seed_same_outputs_and_a_checkpoint_reproduces_them() {
+    let (images, proprio) = inputs(3, 32);
+    let a = Model::new(info(Arch::Paper, 32), Device::Cpu, 5);
+    let b = Model::new(info(Arch::Paper, 32), Device::Cpu, 5);
+    let c = Model::new(info(Arch::Paper, 32), Device::Cpu, 6);
+    let pa = a.probabilities(&images, &proprio);
+    assert!(pa.allclose(&b.probabilities(&images, &proprio), 0.0, 0.0, false));
+    assert!(!pa.allclose(&c.probabilities(&images, &proprio), 1e-6, 1e-6, false));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.safetensors");
+    a.save(&path).unwrap();
+    let back = Model::load(&path, Device::Cpu).unwrap();
+    assert_eq!(back.info, a.info);
+    assert!(pa.allclose(&back.probabilities(&images, &proprio), 0.0, 0.0, false));
+    // The wrong architecture's weights are refused with a hint.
+    let mut wrong = info(Arch::ReferenceCode, 32);
+    wrong.epoch = 2;
+    std::fs::write(
+        path.with_extension("json"),
+        serde_json::to_vec(&wrong).unwrap(),
+    )
+    .unwrap();
+    let err = Model::load(&path, Device::Cpu).unwrap_err().to_string();
+    assert!(
+        err.contains("--arch") && err.contains("m.safetensors"),
+        "{err}"
+    );
+}
+
+#[test]
+fn saliency_maps_cover_the_image_and_differ_by_method() {
+    let model = Model::new(info(Arch::Paper, 32), Device::Cpu, 3);
+    let pixels: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 13 % 256) as u8).collect();
+    let proprio = vec![0.1f32; 51];
+    let vanilla = saliency(&model, &pixels, &proprio, Method::Vanilla);
+    let guided = saliency(&model, &pixels, &proprio, Method::Guided);
+    for s in [&vanilla, &guided] {
+        assert_eq!(s.map.len(), 32 * 32);
+        assert!(s.map.iter().all(|v| (0.0..=1.0).contains(v)));
+        assert!(
+            s.map.iter().filter(|v| **v > 0.0).count() > 100,
+            "a map that is mostly zero"
+        );
+    }
+    assert!((vanilla.p_self - guided.p_self).abs() < 1e-6);
+    assert_ne!(vanilla.map, guided.map);
+}
