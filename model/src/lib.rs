@@ -90,3 +90,23 @@ mod tests {
         assert!(runtime_summary().starts_with("libtorch 2.13"));
     }
 }
+
+/// The compute device type, re-exported so callers need not depend on tch.
+pub use tch::Device;
+
+/// Sets libtorch's intra-op threads (0 leaves libtorch's default).
+pub fn set_threads(threads: usize) {
+    if threads > 0 {
+        tch::set_num_threads(i32::try_from(threads).unwrap_or(i32::MAX));
+    }
+}
+
+/// One line about where training runs.
+#[must_use]
+pub fn runtime_summary_for(device: Device) -> String {
+    let place = match device {
+        Device::Cuda(i) => format!("CUDA device {i}"),
+        _ => format!("the CPU, {} threads", tch::get_num_threads()),
+    };
+    format!("{place} (libtorch {LIBTORCH_VERSION})")
+}

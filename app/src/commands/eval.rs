@@ -1,15 +1,74 @@
 //! `selfsense eval`.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 
-/// `selfsense eval runs/group1/best.safetensors dataset/ --group 1`: accuracy on the unseen scene and confusion matrices overall and per confounding case, as JSON, Markdown and PNG.
+use selfsense_labeler::dataset::DatasetReader;
+use selfsense_model::checkpoint::Model;
+use selfsense_model::eval::{EvalReport, evaluate};
+
+/// `selfsense eval --model runs/group1 dataset/ -o runs/group1/eval`:
+/// accuracy on the group's unseen scene, and confusion matrices overall and
+/// per confounding case, as `eval.json`, `eval.md` and PNGs
+/// (`confusion.png`, `confusion-caseN.png`: rows actual self/environment,
+/// columns predicted, colour the row's fraction, dark blue 0 to dark red 1).
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Arguments of the finished command (not built yet).
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    rest: Vec<String>,
+    /// A checkpoint (`best.safetensors`) or a run directory.
+    #[arg(long)]
+    model: PathBuf,
+    /// The dataset it was trained from.
+    dataset: PathBuf,
+    /// Group to test (default: the one the model was trained on).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=4))]
+    group: Option<u8>,
+    /// Output directory (default: `eval/` beside the checkpoint).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Evaluate on the CPU even when a GPU is present.
+    #[arg(long)]
+    cpu: bool,
 }
 
-pub fn run(_args: &Args) -> anyhow::Result<ExitCode> {
-    super::not_built("eval", 7)
+/// Writes a report's JSON, Markdown and figures into `dir`.
+pub fn write_report(report: &EvalReport, dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(dir.join("eval.json"), serde_json::to_vec_pretty(report)?)?;
+    std::fs::write(dir.join("eval.md"), report.markdown())?;
+    selfsense_model::plot::confusion(&report.overall, &dir.join("confusion.png"))?;
+    for (case, c) in &report.cases {
+        selfsense_model::plot::confusion(c, &dir.join(format!("confusion-{case}.png")))?;
+    }
+    Ok(())
+}
+
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let device = if args.cpu {
+        selfsense_model::Device::Cpu
+    } else {
+        selfsense_model::default_device()
+    };
+    let model = Model::load(&args.model, device)?;
+    let reader = Arc::new(DatasetReader::open(&args.dataset)?);
+    anyhow::ensure!(
+        reader.manifest().size == model.info.image_size,
+        "the model takes {0}×{0} images and the dataset has {1}×{1}; evaluate on the dataset it was trained from",
+        model.info.image_size,
+        reader.manifest().size
+    );
+    let group = args.group.unwrap_or(model.info.train.group);
+    let report = evaluate(&model, &reader, group, 64)?;
+    let dir = args.output.clone().unwrap_or_else(|| {
+        let base = if args.model.is_dir() {
+            args.model.clone()
+        } else {
+            args.model.parent().map(Path::to_owned).unwrap_or_default()
+        };
+        base.join("eval")
+    });
+    write_report(&report, &dir)?;
+    print!("{}", report.markdown());
+    println!("\nwritten to {}", dir.display());
+    Ok(ExitCode::SUCCESS)
 }
