@@ -31,6 +31,12 @@ impl Model {
     /// A freshly initialised network (seeded) on `device`.
     #[must_use]
     pub fn new(info: CheckpointInfo, device: Device, seed: u64) -> Self {
+        // libtorch's generator is global: seeding and drawing the initial
+        // weights must not interleave with another model's.
+        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _guard = INIT
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         tch::manual_seed(seed as i64);
         let vs = nn::VarStore::new(device);
         let net = SelfNet::new(&vs.root(), info.arch);

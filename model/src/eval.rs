@@ -125,7 +125,9 @@ pub struct EvalReport {
     pub group: u8,
     /// The unseen scene.
     pub test_scene: String,
-    /// All test items.
+    /// Which items were evaluated.
+    pub split: Split,
+    /// All evaluated items.
     pub overall: Confusion,
     /// Per confounding case (`case1` …).
     pub cases: BTreeMap<String, Confusion>,
@@ -135,7 +137,18 @@ pub struct EvalReport {
     pub predictions: Vec<Prediction>,
 }
 
-/// Evaluates `model` on group `group`'s test items (the unseen scene).
+/// Which items of a group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Split {
+    /// The unseen scene.
+    #[default]
+    Test,
+    /// The held-out 20 % of the training scenes.
+    Validation,
+}
+
+/// Evaluates `model` on group `group`'s `split` (the test split is the unseen scene).
 ///
 /// # Errors
 /// The group does not exist or the dataset cannot be read.
@@ -143,10 +156,15 @@ pub fn evaluate(
     model: &Model,
     reader: &Arc<DatasetReader>,
     group: u8,
+    split: Split,
     batch_size: usize,
 ) -> Result<EvalReport> {
     let g = crate::train::group(reader, group)?;
-    let (predictions, loss) = predict(model, reader, &g.test, batch_size)?;
+    let items = match split {
+        Split::Test => &g.test,
+        Split::Validation => &g.validation,
+    };
+    let (predictions, loss) = predict(model, reader, items, batch_size)?;
     let mut overall = Confusion::default();
     let mut cases: BTreeMap<String, Confusion> = BTreeMap::new();
     for p in &predictions {
@@ -160,6 +178,7 @@ pub fn evaluate(
     Ok(EvalReport {
         group,
         test_scene: g.test_scene.clone(),
+        split,
         overall,
         cases,
         loss,
@@ -186,11 +205,17 @@ impl EvalReport {
     pub fn markdown(&self) -> String {
         use std::fmt::Write as _;
         let mut s = String::new();
+        let which = match self.split {
+            Split::Test => format!("unseen scene `{}`", self.test_scene),
+            Split::Validation => format!(
+                "validation split (unseen scene `{}` left out)",
+                self.test_scene
+            ),
+        };
         let _ = writeln!(
             s,
-            "## Group {} — unseen scene `{}`: accuracy {:.1} % ({} items)\n",
+            "## Group {} — {which}: accuracy {:.1} % ({} items)\n",
             self.group,
-            self.test_scene,
             100.0 * self.overall.accuracy(),
             self.overall.total()
         );

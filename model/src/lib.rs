@@ -74,23 +74,6 @@ pub fn runtime_summary() -> String {
     )
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn libtorch_computes() {
-        let t = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0]).to_device(default_device());
-        let sum = t.sum(tch::Kind::Float).double_value(&[]);
-        assert!((sum - 6.0).abs() < 1e-6);
-    }
-
-    #[test]
-    fn summary_names_libtorch() {
-        assert!(runtime_summary().starts_with("libtorch 2.13"));
-    }
-}
-
 /// The compute device type, re-exported so callers need not depend on tch.
 pub use tch::Device;
 
@@ -109,4 +92,21 @@ pub fn runtime_summary_for(device: Device) -> String {
         _ => format!("the CPU, {} threads", tch::get_num_threads()),
     };
     format!("{place} (libtorch {LIBTORCH_VERSION})")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn libtorch_computes() {
+        let t = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0]).to_device(default_device());
+        let sum = t.sum(tch::Kind::Float).double_value(&[]);
+        assert!((sum - 6.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn summary_names_libtorch() {
+        assert!(runtime_summary().starts_with("libtorch 2.13"));
+    }
 }

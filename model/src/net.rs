@@ -304,3 +304,46 @@ impl SelfNet {
         input.grad()
     }
 }
+
+/// Writes deterministic inputs (two 1-channel-varying images, proprioception)
+/// and this network's outputs for them — backbone features, logits, vanilla
+/// and guided gradients of logit 1 for the first item — as safetensors, so
+/// an independent implementation (torchvision) can be checked against them.
+///
+/// # Errors
+/// The file cannot be written.
+pub fn write_reference_outputs(
+    model: &crate::checkpoint::Model,
+    path: &std::path::Path,
+) -> crate::Result<()> {
+    let size = i64::from(model.info.image_size);
+    let n = 2 * 3 * size * size;
+    let images = (Tensor::arange(n, (Kind::Float, tch::Device::Cpu)) * 0.0137)
+        .sin()
+        .view([2, 3, size, size]);
+    let proprio = (Tensor::arange(2 * PROPRIO_LEN as i64, (Kind::Float, tch::Device::Cpu)) * 0.31)
+        .cos()
+        .view([2, PROPRIO_LEN as i64]);
+    let net = &model.net;
+    let (features, logits) = tch::no_grad(|| {
+        (
+            net.image_features(&images),
+            net.forward_t(&images, &proprio, false),
+        )
+    });
+    let first = (images.narrow(0, 0, 1), proprio.narrow(0, 0, 1));
+    let vanilla = net.vanilla(&first.0, &first.1, 1);
+    let guided = net.guided(&first.0, &first.1, 1);
+    Tensor::write_safetensors(
+        &[
+            ("images", &images),
+            ("proprio", &proprio),
+            ("features", &features),
+            ("logits", &logits),
+            ("vanilla", &vanilla),
+            ("guided", &guided),
+        ],
+        path,
+    )?;
+    Ok(())
+}

@@ -20,10 +20,11 @@ fn info(arch: Arch, size: u32) -> CheckpointInfo {
 }
 
 fn inputs(n: i64, size: i64) -> (Tensor, Tensor) {
-    tch::manual_seed(99);
+    // Deterministic without libtorch's global generator (tests run in parallel).
+    let wave = |len: i64, step: f64| (Tensor::arange(len, (Kind::Float, Device::Cpu)) * step).sin();
     (
-        Tensor::randn([n, 3, size, size], (Kind::Float, Device::Cpu)),
-        Tensor::randn([n, 51], (Kind::Float, Device::Cpu)),
+        wave(n * 3 * size * size, 0.173).view([n, 3, size, size]),
+        wave(n * 51, 0.71).view([n, 51]),
     )
 }
 
@@ -98,4 +99,43 @@ fn saliency_maps_cover_the_image_and_differ_by_method() {
     }
     assert!((vanilla.p_self - guided.p_self).abs() < 1e-6);
     assert_ne!(vanilla.map, guided.map);
+}
+
+/// The workspace's Python (`SELFSENSE_PYTHON`, else `.venv/bin/python`).
+fn python() -> std::path::PathBuf {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let python = std::env::var_os("SELFSENSE_PYTHON")
+        .map_or_else(|| root.join(".venv/bin/python"), std::path::PathBuf::from);
+    assert!(
+        python.exists(),
+        "{} is missing: run scripts/test, which creates .venv with torchvision",
+        python.display()
+    );
+    python
+}
+
+#[test]
+fn the_backbone_loads_into_torchvision_resnet18_and_agrees_with_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = Model::new(info(Arch::Paper, 64), Device::Cpu, 11);
+    let ckpt = dir.path().join("m.safetensors");
+    model.save(&ckpt).unwrap();
+    let io = dir.path().join("io.safetensors");
+    selfsense_model::net::write_reference_outputs(&model, &io).unwrap();
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/python/torchvision_check.py");
+    let out = std::process::Command::new(python())
+        .arg(script)
+        .arg(&ckpt)
+        .arg(&io)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(
+        out.status.success() && stdout.contains("torchvision agrees"),
+        "{stdout}\n{stderr}"
+    );
 }

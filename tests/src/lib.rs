@@ -221,6 +221,47 @@ pub fn record_sim(out: &Path, args: &[&str]) -> Output {
         .run_ok()
 }
 
+/// The paper's four scenes in its Table I order.
+pub const SCENES: [&str; 4] = ["front_computers", "front_towel", "in_lab", "front_glass"];
+
+/// Records a self and an environment session of each scene with the
+/// simulator (mono, `resolution`, `duration_secs` at 15 fps, distinct
+/// seeds) into `dir` and labels them automatically.
+#[must_use]
+pub fn labelled_scene_sessions(
+    dir: &TestDir,
+    resolution: &str,
+    duration_secs: &str,
+) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let runs = SCENES
+        .iter()
+        .flat_map(|s| [(*s, "self"), (*s, "environment")]);
+    for (i, (scene, class)) in runs.enumerate() {
+        let path = dir.join(&format!("{scene}_{class}.mcap"));
+        let seed = (i + 20).to_string();
+        let _ = record_sim(
+            &path,
+            &[
+                "--scene",
+                scene,
+                "--class",
+                class,
+                "--seed",
+                &seed,
+                "--resolution",
+                resolution,
+                "--mono",
+                "--duration",
+                duration_secs,
+            ],
+        );
+        let _ = selfsense().arg("label").arg(&path).arg("--auto").run_ok();
+        out.push(path);
+    }
+    out
+}
+
 /// Path of the `selfsense` binary built next to this test.
 #[must_use]
 pub fn selfsense_path() -> PathBuf {

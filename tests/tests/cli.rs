@@ -43,8 +43,19 @@ fn help_lists_every_subcommand_with_an_example() {
 }
 
 /// Subcommands built so far; the others belong to later issues.
-const BUILT: [&str; 7] = [
-    "sim", "record", "info", "recover", "label", "dataset", "bench",
+const BUILT: [&str; 12] = [
+    "sim",
+    "record",
+    "info",
+    "recover",
+    "label",
+    "dataset",
+    "bench",
+    "train",
+    "eval",
+    "saliency",
+    "weights-mi",
+    "experiment",
 ];
 
 /// An unbuilt subcommand says so in one line and exits 2; a built one

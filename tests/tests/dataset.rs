@@ -3,44 +3,12 @@
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 
 use selfsense_labeler::dataset::{Manifest, PROPRIO_LEN};
-use selfsense_tests::{TestDir, record_sim, selfsense};
-
-const SCENES: [&str; 4] = ["front_computers", "front_towel", "in_lab", "front_glass"];
-
-fn labelled_sessions(dir: &TestDir) -> Vec<std::path::PathBuf> {
-    let mut out = Vec::new();
-    let runs = SCENES
-        .iter()
-        .flat_map(|s| [(*s, "self"), (*s, "environment")]);
-    for (i, (scene, class)) in runs.enumerate() {
-        let path = dir.join(&format!("{scene}_{class}.mcap"));
-        let seed = (i + 20).to_string();
-        let _ = record_sim(
-            &path,
-            &[
-                "--scene",
-                scene,
-                "--class",
-                class,
-                "--seed",
-                &seed,
-                "--resolution",
-                "160x90",
-                "--mono",
-                "--duration",
-                "8",
-            ],
-        );
-        let _ = selfsense().arg("label").arg(&path).arg("--auto").run_ok();
-        out.push(path);
-    }
-    out
-}
+use selfsense_tests::{SCENES, TestDir, labelled_scene_sessions, record_sim, selfsense};
 
 #[test]
 fn builds_groups_and_cases_deterministically() {
     let dir = TestDir::new();
-    let sessions = labelled_sessions(&dir);
+    let sessions = labelled_scene_sessions(&dir, "160x90", "8");
     let build = |name: &str| {
         let out = dir.join(name);
         let _ = selfsense()

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use selfsense_labeler::dataset::DatasetReader;
 use selfsense_model::checkpoint::Model;
-use selfsense_model::eval::{EvalReport, evaluate};
+use selfsense_model::eval::{EvalReport, Split, evaluate};
 
 /// `selfsense eval --model runs/group1 dataset/ -o runs/group1/eval`:
 /// accuracy on the group's unseen scene, and confusion matrices overall and
@@ -23,12 +23,23 @@ pub struct Args {
     /// Group to test (default: the one the model was trained on).
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=4))]
     group: Option<u8>,
+    /// Which items: the unseen scene (test) or the validation split.
+    #[arg(long, value_enum, default_value_t = SplitArg::Test)]
+    split: SplitArg,
     /// Output directory (default: `eval/` beside the checkpoint).
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// Evaluate on the CPU even when a GPU is present.
     #[arg(long)]
     cpu: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitArg {
+    /// The unseen scene.
+    Test,
+    /// The held-out part of the training scenes.
+    Validation,
 }
 
 /// Writes a report's JSON, Markdown and figures into `dir`.
@@ -58,7 +69,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         reader.manifest().size
     );
     let group = args.group.unwrap_or(model.info.train.group);
-    let report = evaluate(&model, &reader, group, 64)?;
+    let split = match args.split {
+        SplitArg::Test => Split::Test,
+        SplitArg::Validation => Split::Validation,
+    };
+    let report = evaluate(&model, &reader, group, split, 64)?;
     let dir = args.output.clone().unwrap_or_else(|| {
         let base = if args.model.is_dir() {
             args.model.clone()

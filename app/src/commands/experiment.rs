@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use selfsense_labeler::dataset::DatasetReader;
 use selfsense_model::checkpoint::Model;
-use selfsense_model::eval::{Confusion, case_description, evaluate};
+use selfsense_model::eval::{Confusion, Split, case_description, evaluate};
 use selfsense_model::saliency::Method;
 
 use super::train::{TrainArgs, train_with_progress};
@@ -74,7 +74,7 @@ pub fn run_protocol(args: &Args) -> anyhow::Result<(String, Vec<GroupResult>)> {
         )?;
         let train_secs = t.elapsed().as_secs_f64();
         let model = Model::load(&run_dir, options.device)?;
-        let eval = evaluate(&model, &reader, group, 64)?;
+        let eval = evaluate(&model, &reader, group, Split::Test, 64)?;
         super::eval::write_report(&eval, &run_dir.join("eval"))?;
         eprintln!(
             "group {group} (unseen {}): {:.1} % ({} test items, {:.0} s training)",

@@ -1,0 +1,168 @@
+//! Issue 7: the network trained for real on small simulator data, reloaded,
+//! evaluated and explained (torchvision's agreement is checked in
+//! `model/tests/net.rs`).
+
+#![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
+
+use selfsense_tests::{TestDir, labelled_scene_sessions, selfsense};
+
+fn json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// A small dataset (32×32 images) from eight short simulator sessions.
+fn small_dataset(dir: &TestDir) -> std::path::PathBuf {
+    let sessions = labelled_scene_sessions(dir, "160x90", "8");
+    let out = dir.join("dataset");
+    let _ = selfsense()
+        .arg("dataset")
+        .args(&sessions)
+        .args(["--size", "32", "--case5", "-o"])
+        .arg(&out)
+        .run_ok();
+    out
+}
+
+#[test]
+fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
+    let dir = TestDir::new();
+    let dataset = small_dataset(&dir);
+    let run = dir.join("run");
+    let train = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args([
+            "--group",
+            "3",
+            "--epochs",
+            "8",
+            "--batch-size",
+            "32",
+            "--seed",
+            "4",
+            "--cpu",
+            "-o",
+        ])
+        .arg(&run)
+        .run_ok();
+    for file in [
+        "best.safetensors",
+        "best.json",
+        "last.safetensors",
+        "train.jsonl",
+        "curves.png",
+    ] {
+        assert!(
+            run.join(file).is_file(),
+            "{file} missing; stdout:\n{}",
+            train.stdout
+        );
+    }
+    let log = std::fs::read_to_string(run.join("train.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 8);
+    let best = json(&run.join("best.json"));
+    let best_acc = best["validation_accuracy"].as_f64().unwrap();
+
+    // The validation split's majority class is what a network that learned
+    // nothing reaches; a learning one does clearly better.
+    let manifest = json(&dataset.join("manifest.json"));
+    let group = &manifest["groups"][2];
+    let items = manifest["items"].as_array().unwrap();
+    let validation = group["validation"].as_array().unwrap();
+    let selfs = validation
+        .iter()
+        .filter(|i| items[i.as_u64().unwrap() as usize]["tag"] == "self")
+        .count();
+    let majority = selfs.max(validation.len() - selfs) as f64 / validation.len() as f64;
+    assert!(
+        best_acc >= majority + 0.08,
+        "validation accuracy {best_acc:.3} is not well above the majority rate {majority:.3}\n{log}"
+    );
+
+    // Reloaded, the checkpoint gives exactly the validation accuracy it was kept for.
+    let _ = selfsense()
+        .args(["eval", "--cpu", "--split", "validation", "--model"])
+        .arg(&run)
+        .arg(&dataset)
+        .arg("-o")
+        .arg(dir.join("val"))
+        .run_ok();
+    let val = json(&dir.join("val").join("eval.json"));
+    let c = &val["overall"]["counts"];
+    let right = c[0][0].as_f64().unwrap() + c[1][1].as_f64().unwrap();
+    let total: f64 = (0..2)
+        .flat_map(|r| (0..2).map(move |k| (r, k)))
+        .map(|(r, k)| c[r][k].as_f64().unwrap())
+        .sum();
+    assert!(
+        (right / total - best_acc).abs() < 1e-9,
+        "{} vs {best_acc}",
+        right / total
+    );
+
+    // Test split: the unseen scene, per case; twice, the same bytes.
+    for out in ["e1", "e2"] {
+        let _ = selfsense()
+            .args(["eval", "--cpu", "--model"])
+            .arg(run.join("best.safetensors"))
+            .arg(&dataset)
+            .arg("-o")
+            .arg(dir.join(out))
+            .run_ok();
+    }
+    let e1 = std::fs::read(dir.join("e1").join("eval.json")).unwrap();
+    assert_eq!(e1, std::fs::read(dir.join("e2").join("eval.json")).unwrap());
+    let report = json(&dir.join("e1").join("eval.json"));
+    assert_eq!(report["test_scene"], "in_lab");
+    for case in ["case1", "case2", "case3", "case4", "case5"] {
+        assert!(report["cases"][case]["counts"].is_array(), "{case} missing");
+        assert!(
+            dir.join("e1")
+                .join(format!("confusion-{case}.png"))
+                .is_file()
+        );
+    }
+
+    // Saliency figures for two test items, both methods.
+    let sal = dir.join("sal");
+    let _ = selfsense()
+        .args(["saliency", "--count", "2", "--model"])
+        .arg(&run)
+        .arg(&dataset)
+        .arg("-o")
+        .arg(&sal)
+        .run_ok();
+    let pngs = std::fs::read_dir(&sal).unwrap().count();
+    assert_eq!(pngs, 8, "2 items × 2 methods × (map, overlay)");
+
+    // Resume continues the epoch count to a larger budget.
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args([
+            "--group",
+            "3",
+            "--epochs",
+            "9",
+            "--batch-size",
+            "32",
+            "--seed",
+            "4",
+            "--cpu",
+            "--resume",
+            "-o",
+        ])
+        .arg(&run)
+        .run_ok();
+    let log = std::fs::read_to_string(run.join("train.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 9);
+    // Without --resume an existing run is refused, not overwritten.
+    let err = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args(["--epochs", "1", "-o"])
+        .arg(&run)
+        .run_expecting(1)
+        .stderr;
+    assert!(err.contains("--resume"), "{err}");
+}
