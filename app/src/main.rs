@@ -10,6 +10,8 @@
 //! | 3 | `recover`: a file was rebuilt but something was lost |
 
 mod commands;
+mod live;
+mod viewer;
 
 use std::process::ExitCode;
 

@@ -488,6 +488,26 @@ fn sorted(mut v: Vec<String>) -> Vec<String> {
     v
 }
 
+/// The 51 proprioception values of one joint state (velocity, effort,
+/// position of each of Baxter's 17 joints in `topics::BAXTER_JOINT_NAMES`
+/// order), as the dataset stores them; `None` names a missing joint.
+///
+/// # Errors
+/// A joint is missing; the error names it.
+pub fn proprio_values(joints: &JointState) -> std::result::Result<[f32; PROPRIO_LEN], String> {
+    let mut out = [0f32; PROPRIO_LEN];
+    for (j, name) in topics::BAXTER_JOINT_NAMES.iter().enumerate() {
+        let k = joints.index_of(name).ok_or_else(|| {
+            format!("the joint states lack {name:?}: Baxter's 17 joints are needed, in any order")
+        })?;
+        let value = |v: &[f64]| v.get(k).copied().unwrap_or(0.0) as f32;
+        out[3 * j] = value(&joints.velocity);
+        out[3 * j + 1] = value(&joints.effort);
+        out[3 * j + 2] = value(&joints.position);
+    }
+    Ok(out)
+}
+
 /// The 51 proprioception values of one joint state, in
 /// `topics::BAXTER_JOINT_NAMES` order, and the arms' top joint speed.
 fn proprioception(stamp: u64, joints: &JointState, path: &Path) -> Result<Found> {

@@ -57,6 +57,10 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Randomly mirror training images left–right.
     pub flip: bool,
+    /// Colour jitter of training images (0: none, the paper; 0.3: ±30 %
+    /// brightness and contrast, ±15 % per channel).
+    #[serde(default)]
+    pub jitter: f32,
     /// Steps per epoch cap (0: the whole split), for quick runs.
     pub max_steps_per_epoch: usize,
 }
@@ -72,6 +76,7 @@ impl Default for TrainConfig {
             optimiser: OptimiserKind::Adam,
             seed: 0,
             flip: true,
+            jitter: 0.0,
             max_steps_per_epoch: 0,
         }
     }

@@ -99,20 +99,70 @@ impl Batch {
     }
 }
 
+/// What is done to one training image before normalisation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Augment {
+    /// Mirror left–right.
+    pub mirror: bool,
+    /// Per-channel gain (brightness and colour balance), 1 for none.
+    pub gain: [f32; 3],
+    /// Contrast about mid-grey, 1 for none.
+    pub contrast: f32,
+}
+
+impl Default for Augment {
+    fn default() -> Self {
+        Self {
+            mirror: false,
+            gain: [1.0; 3],
+            contrast: 1.0,
+        }
+    }
+}
+
+impl Augment {
+    /// A random augmentation: a mirror with probability ½ when `flip`, and
+    /// with `jitter` > 0 brightness × (1 ± jitter), each channel × (1 ± jitter/2)
+    /// and contrast × (1 ± jitter).
+    pub fn sample(rng: &mut Rng, flip: bool, jitter: f32) -> Self {
+        let mirror = flip && rng.chance(0.5);
+        if jitter <= 0.0 {
+            return Self {
+                mirror,
+                ..Self::default()
+            };
+        }
+        let j = f64::from(jitter);
+        let brightness = rng.range(1.0 - j, 1.0 + j) as f32;
+        let gain =
+            std::array::from_fn(|_| brightness * rng.range(1.0 - j / 2.0, 1.0 + j / 2.0) as f32);
+        Self {
+            mirror,
+            gain,
+            contrast: rng.range(1.0 - j, 1.0 + j) as f32,
+        }
+    }
+}
+
 /// Converts RGB HWC bytes (`n` images of `size²`) to normalised CHW floats,
-/// mirroring those `flip` marks.
+/// applying `augment[k]` to image `k` (none where `augment` is short).
 #[must_use]
-pub fn normalise_images(pixels: &[u8], n: usize, size: usize, flip: &[bool]) -> Vec<f32> {
+pub fn normalise_images(pixels: &[u8], n: usize, size: usize, augment: &[Augment]) -> Vec<f32> {
     let plane = size * size;
     let mut out = vec![0f32; n * 3 * plane];
-    let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
-    let shift: [f32; 3] = std::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
     for (k, (src, dst)) in pixels
         .chunks_exact(3 * plane)
         .zip(out.chunks_exact_mut(3 * plane))
         .enumerate()
     {
-        let mirror = flip.get(k).copied().unwrap_or(false);
+        let a = augment.get(k).copied().unwrap_or_default();
+        let mirror = a.mirror;
+        // v' = ((v/255 - ½)·contrast + ½)·gain, then (v' - mean)/std, as one multiply-add.
+        let scale: [f32; 3] =
+            std::array::from_fn(|c| a.contrast * a.gain[c] / (255.0 * IMAGENET_STD[c]));
+        let shift: [f32; 3] = std::array::from_fn(|c| {
+            (IMAGENET_MEAN[c] - 0.5 * (1.0 - a.contrast) * a.gain[c]) / IMAGENET_STD[c]
+        });
         for y in 0..size {
             for x in 0..size {
                 let sx = if mirror { size - 1 - x } else { x };
@@ -134,12 +184,12 @@ pub fn load_batch(
     reader: &DatasetReader,
     items: &[usize],
     normaliser: &Normaliser,
-    flip: &[bool],
+    augment: &[Augment],
 ) -> Result<Batch> {
     let size = reader.manifest().size as usize;
     let (pixels, mut proprio, labels) = reader.batch(items)?;
     let n = items.len();
-    let images = normalise_images(&pixels, n, size, flip);
+    let images = normalise_images(&pixels, n, size, augment);
     normaliser.apply(&mut proprio);
     let labels: Vec<i64> = labels.iter().map(|&l| i64::from(l)).collect();
     Ok(Batch {
@@ -159,7 +209,8 @@ pub struct Loader {
 
 impl Loader {
     /// Starts a pass: `items` shuffled with `rng` when given, in batches of
-    /// `batch_size`, each image mirrored with probability ½ when `flip`.
+    /// `batch_size`, each image augmented by [`Augment::sample`] when `rng`
+    /// is given (`flip`, `jitter`).
     ///
     /// # Errors
     /// The thread cannot start.
@@ -170,6 +221,7 @@ impl Loader {
         normaliser: Arc<Normaliser>,
         mut rng: Option<Rng>,
         flip: bool,
+        jitter: f32,
     ) -> Result<Self> {
         if let Some(rng) = rng.as_mut() {
             selfsense_labeler::dataset::shuffle(&mut items, rng);
@@ -179,11 +231,14 @@ impl Loader {
             .name("train-loader".to_owned())
             .spawn(move || {
                 for chunk in items.chunks(batch_size.max(1)) {
-                    let flips: Vec<bool> = match (&mut rng, flip) {
-                        (Some(rng), true) => chunk.iter().map(|_| rng.chance(0.5)).collect(),
-                        _ => Vec::new(),
+                    let augment: Vec<Augment> = match &mut rng {
+                        Some(rng) => chunk
+                            .iter()
+                            .map(|_| Augment::sample(rng, flip, jitter))
+                            .collect(),
+                        None => Vec::new(),
                     };
-                    let batch = load_batch(&reader, chunk, &normaliser, &flips);
+                    let batch = load_batch(&reader, chunk, &normaliser, &augment);
                     let failed = batch.is_err();
                     if tx.send(batch).is_err() || failed {
                         break;
@@ -228,13 +283,33 @@ mod tests {
                 px.extend_from_slice(&[10 * x + y, 0, 255]);
             }
         }
-        let plain = normalise_images(&px, 1, 2, &[false]);
-        let mirrored = normalise_images(&px, 1, 2, &[true]);
+        let plain = normalise_images(&px, 1, 2, &[Augment::default()]);
+        let mirrored = normalise_images(
+            &px,
+            1,
+            2,
+            &[Augment {
+                mirror: true,
+                ..Augment::default()
+            }],
+        );
         let red =
             |v: f32| ((v + IMAGENET_MEAN[0] / IMAGENET_STD[0]) * 255.0 * IMAGENET_STD[0]).round();
         assert!((red(plain[1]) - 10.0).abs() < 1e-3); // (x=1, y=0) in the red plane
         assert!(red(mirrored[1]).abs() < 1e-3);
         let blue = plain[2 * 4];
         assert!((blue - (1.0 - IMAGENET_MEAN[2]) / IMAGENET_STD[2]).abs() < 1e-5);
+        // Zero contrast makes every pixel mid-grey times the gain.
+        let grey = normalise_images(
+            &px,
+            1,
+            2,
+            &[Augment {
+                mirror: false,
+                gain: [2.0, 1.0, 1.0],
+                contrast: 0.0,
+            }],
+        );
+        assert!((grey[0] - (1.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0]).abs() < 1e-5);
     }
 }

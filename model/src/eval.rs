@@ -58,6 +58,7 @@ pub fn predict(
         Arc::new(model.normaliser()),
         None,
         false,
+        0.0,
     )?;
     let mut out = Vec::with_capacity(items.len());
     let mut loss_sum = 0.0;

@@ -35,6 +35,7 @@
 //! assert_eq!(model.probabilities(&images, &proprio).size(), [2, 2]);
 //! ```
 
+pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod data;

@@ -51,7 +51,9 @@ struct Tape {
 impl Tape {
     fn relu(&mut self, x: &Tensor) -> Tensor {
         match self.mode {
-            Relu::Plain => x.relu(),
+            // In place, as torchvision's `ReLU(inplace=True)`: every input
+            // here is a temporary no one else reads.
+            Relu::Plain => x.shallow_clone().relu_(),
             Relu::Recorded => {
                 let output = x.relu().detach().set_requires_grad(true);
                 self.cuts.push(Cut {

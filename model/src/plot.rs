@@ -162,13 +162,15 @@ pub fn histogram(counts: &[f64], bins: usize, path: &Path) -> Result<()> {
 }
 
 /// A saliency map (`size × size`, values 0–1) colour-mapped to RGBA with
-/// alpha growing with saliency, for drawing over a frame.
+/// alpha growing with saliency — transparent below 0.15, `opacity` at 1 —
+/// for drawing over a frame.
 #[must_use]
 pub fn saliency_rgba(map: &[f32], size: u32, opacity: f32) -> RgbaImage {
     let mut img = RgbaImage::new(size, size);
     for (k, v) in map.iter().enumerate() {
         let [r, g, b] = colour(*v);
-        let a = (opacity * v.clamp(0.0, 1.0) * 255.0).round() as u8;
+        let t = ((v.clamp(0.0, 1.0) - 0.15) / 0.85).max(0.0);
+        let a = (opacity * t * t * (3.0 - 2.0 * t) * 255.0).round() as u8;
         img.put_pixel(k as u32 % size, k as u32 / size, Rgba([r, g, b, a]));
     }
     img
@@ -211,6 +213,7 @@ mod tests {
         let img = saliency_rgba(&[0.0, 1.0, 0.5, 0.25], 2, 0.8);
         assert_eq!(img.get_pixel(0, 0)[3], 0);
         assert_eq!(img.get_pixel(1, 0)[3], 204);
+        assert!(img.get_pixel(0, 1)[3] > img.get_pixel(1, 1)[3]);
         let frame = RgbImage::from_pixel(2, 2, Rgb([0, 0, 0]));
         let out = blend(&frame, &saliency_rgba(&[0.0; 4], 2, 1.0));
         assert_eq!(out.get_pixel(1, 1), &Rgb([0, 0, 0]));

@@ -38,18 +38,8 @@ pub struct Saliency {
 /// When `pixels` or `proprio` have the wrong length.
 #[must_use]
 pub fn saliency(model: &Model, pixels: &[u8], proprio: &[f32], method: Method) -> Saliency {
-    let size = model.info.image_size as usize;
-    assert_eq!(pixels.len(), size * size * 3, "image of the model's size");
-    assert_eq!(proprio.len(), PROPRIO_LEN, "51 proprioception values");
-    let device = model.vs.device();
-    let images = Tensor::from_slice(&normalise_images(pixels, 1, size, &[]))
-        .view([1, 3, size as i64, size as i64])
-        .to_device(device);
-    let mut values = proprio.to_vec();
-    model.normaliser().apply(&mut values);
-    let proprio = Tensor::from_slice(&values)
-        .view([1, PROPRIO_LEN as i64])
-        .to_device(device);
+    let size = model.info.image_size;
+    let (images, proprio) = inputs(model, pixels, proprio);
     let p_self = model.probabilities(&images, &proprio).double_value(&[0, 1]) as f32;
     let class = i64::from(p_self >= 0.5);
     let grad = match method {
@@ -64,11 +54,34 @@ pub fn saliency(model: &Model, pixels: &[u8], proprio: &[f32], method: Method) -
         .to_kind(Kind::Float);
     let mut map: Vec<f32> = Vec::try_from(map.flatten(0, -1)).unwrap_or_default();
     scale(&mut map);
-    Saliency {
-        map,
-        size: size as u32,
-        p_self,
-    }
+    Saliency { map, size, p_self }
+}
+
+/// The network's probability of self for one sample (`pixels` RGB HWC at
+/// the model's size, `proprio` the 51 raw values), without gradients.
+///
+/// # Panics
+/// When `pixels` or `proprio` have the wrong length.
+#[must_use]
+pub fn p_self(model: &Model, pixels: &[u8], proprio: &[f32]) -> f32 {
+    let (images, proprio) = inputs(model, pixels, proprio);
+    model.probabilities(&images, &proprio).double_value(&[0, 1]) as f32
+}
+
+fn inputs(model: &Model, pixels: &[u8], proprio: &[f32]) -> (Tensor, Tensor) {
+    let size = model.info.image_size as usize;
+    assert_eq!(pixels.len(), size * size * 3, "image of the model's size");
+    assert_eq!(proprio.len(), PROPRIO_LEN, "51 proprioception values");
+    let device = model.vs.device();
+    let images = Tensor::from_slice(&normalise_images(pixels, 1, size, &[]))
+        .view([1, 3, size as i64, size as i64])
+        .to_device(device);
+    let mut values = proprio.to_vec();
+    model.normaliser().apply(&mut values);
+    let proprio = Tensor::from_slice(&values)
+        .view([1, PROPRIO_LEN as i64])
+        .to_device(device);
+    (images, proprio)
 }
 
 /// Scales to 0–1 by the 99th percentile (a few extreme gradients would

@@ -237,6 +237,7 @@ pub fn train(
             Arc::clone(&normaliser),
             Some(Rng::new(config.seed, 1000 + epoch as u64)),
             config.flip,
+            config.jitter,
         )?;
         let (mut seen, mut correct, mut loss_sum) = (0usize, 0i64, 0f64);
         for (step, batch) in loader.enumerate() {

@@ -180,6 +180,77 @@ impl Cmd {
     pub fn run_ok(self) -> Output {
         self.run_expecting(0)
     }
+
+    /// Starts in the background with stdout piped line by line to the
+    /// returned [`Running`]; killed when that drops.
+    #[must_use]
+    pub fn spawn(mut self) -> Running {
+        use std::io::BufRead as _;
+        let mut child = self
+            .command
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("could not start `{}`: {e}", self.shown));
+        let stdout = child.stdout.take().expect("piped stdout");
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout)
+                .lines()
+                .map_while(Result::ok)
+            {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Running {
+            child,
+            lines: rx,
+            shown: self.shown,
+        }
+    }
+}
+
+/// A command running in the background (see [`Cmd::spawn`]).
+pub struct Running {
+    child: std::process::Child,
+    lines: std::sync::mpsc::Receiver<String>,
+    shown: String,
+}
+
+impl Running {
+    /// Waits up to `timeout` for a stdout line containing `needle`; returns it.
+    ///
+    /// # Panics
+    /// When the line does not come in time or the process ends first.
+    pub fn wait_for_line(&mut self, needle: &str, timeout: std::time::Duration) -> String {
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) if line.contains(needle) => return line,
+                Ok(_) => {}
+                Err(e) => panic!("`{}` printed no line with {needle:?} ({e})", self.shown),
+            }
+        }
+    }
+
+    /// Stops it with SIGINT and waits; returns the exit code.
+    #[must_use]
+    pub fn interrupt(mut self) -> Option<i32> {
+        let _ = Command::new("kill")
+            .args(["-INT", &self.child.id().to_string()])
+            .status();
+        self.child.wait().ok().and_then(|s| s.code())
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }
 
 /// The `selfsense` binary built next to this test.
@@ -260,6 +331,37 @@ pub fn labelled_scene_sessions(
         out.push(path);
     }
     out
+}
+
+/// A trained checkpoint from a tiny dataset (four scenes, 32×32 images, one
+/// short epoch): real weights for the viewer tests, in seconds.
+#[must_use]
+pub fn tiny_checkpoint(dir: &TestDir) -> PathBuf {
+    let sessions = labelled_scene_sessions(dir, "160x90", "8");
+    let dataset = dir.join("tiny-dataset");
+    let _ = selfsense()
+        .arg("dataset")
+        .args(&sessions)
+        .args(["--size", "32", "-o"])
+        .arg(&dataset)
+        .run_ok();
+    let run = dir.join("tiny-run");
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args(["--epochs", "1", "--batch-size", "16", "--cpu", "-o"])
+        .arg(&run)
+        .run_ok();
+    run.join("best.safetensors")
+}
+
+/// A TCP port free on 127.0.0.1 now.
+#[must_use]
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port on 127.0.0.1")
 }
 
 /// Path of the `selfsense` binary built next to this test.

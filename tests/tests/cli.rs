@@ -43,7 +43,7 @@ fn help_lists_every_subcommand_with_an_example() {
 }
 
 /// Subcommands built so far; the others belong to later issues.
-const BUILT: [&str; 12] = [
+const BUILT: [&str; 15] = [
     "sim",
     "record",
     "info",
@@ -56,6 +56,9 @@ const BUILT: [&str; 12] = [
     "saliency",
     "weights-mi",
     "experiment",
+    "infer",
+    "review",
+    "demo",
 ];
 
 /// An unbuilt subcommand says so in one line and exits 2; a built one

@@ -29,9 +29,13 @@ pub struct Args {
     /// Frame size of those recordings (the build reads every frame once).
     #[arg(long, default_value = "320x180")]
     resolution: super::args::Resolution,
-    /// Side of the dataset's images.
+    /// Side of the dataset's images (`bench dataset`) or of the network's
+    /// input (`bench model`).
     #[arg(long, default_value_t = 224)]
     size: u32,
+    /// libtorch CPU thread counts to measure (`bench model`).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    threads: Vec<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -57,8 +61,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             Some(dir) => dataset_reads(dir, Duration::from_secs_f64(args.seconds)),
             None => dataset_build(args),
         },
-        Target::Model => super::not_built("bench model", 7),
-        Target::Infer => super::not_built("bench infer", 8),
+        Target::Model => model(args),
+        Target::Infer => infer(args),
     }
 }
 
@@ -462,5 +466,194 @@ fn dataset_reads(dir: &std::path::Path, budget: Duration) -> anyhow::Result<Exit
         "| random batches of 64 (image, proprioception, label) | {reads_per_sec:.0} | sequential read of images.u8: {raw_per_sec:.0} samples/s | {:.2}× |",
         reads_per_sec / raw_per_sec
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The network against PyTorch eager (same torch, architecture, batch,
+/// image size and thread count), one after the other in the same run; then
+/// training fed by the data loader against compute alone.
+fn model(args: &Args) -> anyhow::Result<ExitCode> {
+    use selfsense_model::bench::{Figures, compute, train_from_dataset};
+    use selfsense_model::config::Arch;
+
+    const SCRIPT: &str = include_str!("../../../assets/bench/pytorch_model.py");
+    let python = std::env::var_os("SELFSENSE_PYTHON").map_or_else(
+        || std::path::PathBuf::from(".venv/bin/python"),
+        std::path::PathBuf::from,
+    );
+    anyhow::ensure!(
+        python.exists(),
+        "the PyTorch baseline needs the project's Python ({}): run `source scripts/env.sh` first, or set SELFSENSE_PYTHON",
+        python.display()
+    );
+    let dir = tempfile_dir()?;
+    let script = dir.join("pytorch_model.py");
+    std::fs::write(&script, SCRIPT)?;
+    let budget = Duration::from_secs_f64(args.seconds);
+    println!(
+        "## selfsense bench model — paper network, {0}×{0} images, CPU\n",
+        args.size
+    );
+    println!("| threads | measurement | selfsense (tch) | PyTorch eager | ratio |");
+    println!("|---|---|---|---|---|");
+    let mut best_train = (0usize, 0.0f64);
+    for &threads in &args.threads {
+        anyhow::ensure!(threads > 0, "--threads must be positive");
+        selfsense_model::set_threads(threads);
+        let ours: Figures = compute(Arch::Paper, args.size, budget)?;
+        let out = std::process::Command::new(&python)
+            .arg(&script)
+            .args(["--arch", "paper"])
+            .arg(format!("--size={}", args.size))
+            .arg(format!("--threads={threads}"))
+            .arg(format!("--seconds={}", args.seconds))
+            .output()?;
+        anyhow::ensure!(
+            out.status.success(),
+            "the PyTorch baseline failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let theirs: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+        let field = |k: &str| theirs[k].as_f64().unwrap_or(f64::NAN);
+        let rows = [
+            (
+                "inference latency, batch 1 (p50 ms; ratio = PyTorch / ours)",
+                ours.latency_p50_ms,
+                field("latency_p50_ms"),
+                field("latency_p50_ms") / ours.latency_p50_ms,
+            ),
+            (
+                "inference, batch 64 (samples/s)",
+                ours.inference_samples_per_sec,
+                field("inference_samples_per_sec"),
+                ours.inference_samples_per_sec / field("inference_samples_per_sec"),
+            ),
+            (
+                "training, batch 64, Adam (samples/s)",
+                ours.train_samples_per_sec,
+                field("train_samples_per_sec"),
+                ours.train_samples_per_sec / field("train_samples_per_sec"),
+            ),
+        ];
+        for (what, a, b, ratio) in rows {
+            println!("| {threads} | {what} | {a:.1} | {b:.1} | {ratio:.2}× |");
+        }
+        if ours.train_samples_per_sec > best_train.1 {
+            best_train = (threads, ours.train_samples_per_sec);
+        }
+    }
+    if let Some(dataset) = &args.dataset {
+        selfsense_model::set_threads(best_train.0);
+        let fed = train_from_dataset(Arch::Paper, dataset, budget)?;
+        let compute_only = compute(
+            Arch::Paper,
+            selfsense_labeler::dataset::DatasetReader::open(dataset)?
+                .manifest()
+                .size,
+            budget,
+        )?
+        .train_samples_per_sec;
+        println!(
+            "\n| threads | training fed by the loader from {} | compute only (random tensors) | ratio |\n|---|---|---|---|\n| {} | {fed:.1} samples/s | {compute_only:.1} samples/s | {:.2}× |",
+            dataset.display(),
+            best_train.0,
+            fed / compute_only
+        );
+    }
+    std::fs::remove_dir_all(&dir)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Live inference latency, frame arrival → everything logged, with the
+/// simulator in real time at 15 and 30 Hz, with and without saliency (every
+/// 4th frame), into an `.rrd` in the temp directory.
+fn infer(args: &Args) -> anyhow::Result<ExitCode> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    use selfsense_model::checkpoint::Model;
+    use selfsense_model::config::{Arch, CheckpointInfo, TrainConfig};
+
+    use super::infer::{Session, percentile};
+    use crate::live::{self, Pace};
+    use crate::viewer::{self, Target};
+
+    let model = Model::new(
+        CheckpointInfo {
+            format: 1,
+            arch: Arch::Paper,
+            image_size: args.size,
+            proprio_mean: vec![0.0; 51],
+            proprio_std: vec![1.0; 51],
+            train: TrainConfig::default(),
+            epoch: 0,
+            validation_accuracy: 0.0,
+            test_scene: String::new(),
+        },
+        selfsense_model::Device::Cpu,
+        0,
+    );
+    for &threads in args.threads.iter().take(1) {
+        selfsense_model::set_threads(threads);
+    }
+    let dir = tempfile_dir()?;
+    println!(
+        "## selfsense bench infer — simulator 1280×720 in real time, network input {0}×{0}, {1} s each, libtorch threads {2}\n",
+        args.size,
+        args.seconds,
+        args.threads.first().copied().unwrap_or(0)
+    );
+    println!(
+        "| rate | saliency | samples | skipped | latency p50 | p95 | goal p95 ≤ 50 ms (15 Hz, saliency every 4th) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for fps in [15u32, 30] {
+        for stride in [0u64, 4] {
+            let stop = std::sync::Arc::new(AtomicBool::new(false));
+            let source = live::sim(
+                SimConfig {
+                    class: SessionClass::Mixed,
+                    fps,
+                    duration_secs: args.seconds + 1.0,
+                    width: 1280,
+                    height: 720,
+                    stereo: false,
+                    ..SimConfig::default()
+                },
+                Pace::RealTime,
+                stop,
+                Some((f64::from(fps) * args.seconds) as u64),
+            )?;
+            let rrd = dir.join(format!("infer-{fps}-{stride}.rrd"));
+            let viewer = viewer::open("selfsense_bench", &Target::None, Some(&rrd))?;
+            let mut session = Session::new(&viewer.rec, Some(&model), stride)?;
+            for sample in &source.samples {
+                session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
+            }
+            let skipped = source.skipped.load(Ordering::Relaxed);
+            source.finish()?;
+            viewer.rec.flush_blocking()?;
+            let p95 = 1000.0 * percentile(&session.latencies, 0.95);
+            let goal = if fps == 15 && stride == 4 {
+                if p95 <= 50.0 {
+                    "**met**"
+                } else {
+                    "**not met**"
+                }
+            } else {
+                "—"
+            };
+            println!(
+                "| {fps} Hz | {} | {} | {skipped} | {:.1} ms | {p95:.1} ms | {goal} |",
+                if stride == 0 {
+                    "off".to_owned()
+                } else {
+                    format!("every {stride}th")
+                },
+                session.count,
+                1000.0 * percentile(&session.latencies, 0.5),
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir)?;
     Ok(ExitCode::SUCCESS)
 }

@@ -1,15 +1,299 @@
 //! `selfsense demo`.
 
-use std::process::ExitCode;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+use std::time::Instant;
 
-/// `selfsense demo`: the whole product on the simulated robot: record all four scenes, label, build the dataset, train, evaluate, and serve live inference in the Rerun web viewer; `--headless --out DIR` writes everything to DIR instead.
+/// `selfsense demo`: the whole product on the simulated robot — record a
+/// self and an environment session in each of the paper's four scenes,
+/// label them automatically, build the leave-one-scene-out dataset with the
+/// confounding cases, train and evaluate every group at a CPU-sized budget,
+/// then serve live inference on a fresh simulated session in the Rerun web
+/// viewer on 127.0.0.1 until Ctrl-C.
+///
+/// `--headless --out DIR` runs the same without a viewer and ends with
+/// everything in DIR: `sessions/` (recordings and label sidecars),
+/// `dataset/`, `experiment/` (checkpoints, evaluations, figures),
+/// `predictions.rrd`, and `report.md` (the paper-style table, confusion
+/// matrices, timings), exit code 0. It needs no display, robot, GPU or network.
+///
+/// Budget (defaults, 2 CPU cores: about 4 minutes): 8 sessions of 20 s at
+/// 15 fps, 320×180 → 2,400 samples; 64×64 images; 3 epochs a group, batch 32.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Arguments of the finished command (not built yet).
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    rest: Vec<String>,
+    /// Run without a viewer and write everything to --out.
+    #[arg(long)]
+    headless: bool,
+    /// Output directory.
+    #[arg(long, default_value = "out/demo")]
+    out: PathBuf,
+    /// Simulated seconds per session.
+    #[arg(long, default_value_t = 20.0)]
+    seconds: f64,
+    /// Epochs per group.
+    #[arg(long, default_value_t = 3)]
+    epochs: usize,
+    /// Side of the training images.
+    #[arg(long, default_value_t = 64)]
+    size: u32,
+    /// Samples of the live (or headless) inference session.
+    #[arg(long, default_value_t = 150)]
+    live_samples: u64,
+    /// Web viewer port.
+    #[arg(long, default_value_t = 9090)]
+    web_port: u16,
+    /// gRPC proxy port.
+    #[arg(long, default_value_t = 9876)]
+    grpc_port: u16,
 }
 
-pub fn run(_args: &Args) -> anyhow::Result<ExitCode> {
-    super::not_built("demo", 9)
+const SCENES: [&str; 4] = ["front_computers", "front_towel", "in_lab", "front_glass"];
+
+fn stage(n: usize, what: &str) {
+    eprintln!("\n== {n}/5 {what}");
+}
+
+/// Runs this binary with `args`, its output shown; fails naming the stage.
+fn selfsense(args: &[&str], quiet: bool) -> anyhow::Result<String> {
+    let exe = std::env::current_exe()?;
+    let mut cmd = Command::new(exe);
+    cmd.args(args).stderr(std::process::Stdio::inherit());
+    let out = cmd.output()?;
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    if !quiet {
+        print!("{stdout}");
+    }
+    anyhow::ensure!(
+        out.status.success(),
+        "`selfsense {}` failed ({}):\n{stdout}",
+        args.join(" "),
+        out.status
+    );
+    Ok(stdout)
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap_or_default()
+}
+
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        args.seconds >= 8.0,
+        "--seconds must be at least 8 (the arms need a few seconds to reach the view)"
+    );
+    let out = &args.out;
+    let sessions = out.join("sessions");
+    let dataset = out.join("dataset");
+    let experiment = out.join("experiment");
+    for dir in [&sessions, &dataset, &experiment] {
+        if dir.exists() {
+            std::fs::remove_dir_all(dir)?;
+        }
+    }
+    std::fs::create_dir_all(&sessions)?;
+    let mut timings: Vec<(&str, f64)> = Vec::new();
+    let started = Instant::now();
+
+    stage(
+        1,
+        "recording a self and an environment session in each scene (simulator, in-process)",
+    );
+    let t = Instant::now();
+    let mut files = Vec::new();
+    let seconds = args.seconds.to_string();
+    for (i, scene) in SCENES.iter().enumerate() {
+        for (k, class) in ["self", "environment"].iter().enumerate() {
+            let file = sessions.join(format!("{scene}_{class}.mcap"));
+            let seed = (2 * i + k + 1).to_string();
+            let summary = selfsense(
+                &[
+                    "record",
+                    "--source",
+                    "sim",
+                    "--scene",
+                    scene,
+                    "--class",
+                    class,
+                    "--seed",
+                    &seed,
+                    "--resolution",
+                    "320x180",
+                    "--mono",
+                    "--fps",
+                    "15",
+                    "--duration",
+                    &seconds,
+                    "--as-fast-as-possible",
+                    "--quiet",
+                    "--note",
+                    "selfsense demo",
+                    "-o",
+                    path(&file),
+                ],
+                true,
+            )?;
+            eprintln!(
+                "  {}: {}",
+                file.display(),
+                summary.lines().last().unwrap_or_default().trim()
+            );
+            files.push(file);
+        }
+    }
+    timings.push(("record 8 sessions", t.elapsed().as_secs_f64()));
+
+    stage(2, "labelling every sample automatically from kinematics");
+    let t = Instant::now();
+    for file in &files {
+        let report = selfsense(&["label", path(file), "--auto"], true)?;
+        eprintln!(
+            "  {}: {}",
+            file.display(),
+            report.lines().take(2).collect::<Vec<_>>().join(" ")
+        );
+    }
+    timings.push(("label", t.elapsed().as_secs_f64()));
+
+    stage(
+        3,
+        "building the leave-one-scene-out dataset with the confounding cases",
+    );
+    let t = Instant::now();
+    let size = args.size.to_string();
+    let mut build = vec!["dataset"];
+    build.extend(files.iter().map(|f| path(f)));
+    build.extend(["--size", &size, "--case5", "-o", path(&dataset)]);
+    selfsense(&build, false)?;
+    timings.push(("dataset", t.elapsed().as_secs_f64()));
+
+    stage(
+        4,
+        "training and evaluating the four groups (the paper's protocol)",
+    );
+    let t = Instant::now();
+    let epochs = args.epochs.to_string();
+    selfsense(
+        &[
+            "experiment",
+            path(&dataset),
+            "-o",
+            path(&experiment),
+            "--epochs",
+            &epochs,
+            "--batch-size",
+            "32",
+            "--saliency",
+            "2",
+        ],
+        true,
+    )?;
+    timings.push(("train + evaluate 4 groups", t.elapsed().as_secs_f64()));
+    let table = std::fs::read_to_string(experiment.join("report.md"))?;
+    for line in table
+        .lines()
+        .filter(|l| l.starts_with("| ") && l.contains(" %"))
+        .take(5)
+    {
+        eprintln!("  {line}");
+    }
+
+    // The model of group 3 (unseen in_lab) watches a fresh in-lab session.
+    let model = experiment.join("group3");
+    let live = args.live_samples.to_string();
+    if args.headless {
+        stage(
+            5,
+            "inference on a fresh simulated session, saved as predictions.rrd",
+        );
+        let t = Instant::now();
+        let rrd = out.join("predictions.rrd");
+        selfsense(
+            &[
+                "infer",
+                "--model",
+                path(&model),
+                "--source",
+                "sim",
+                "--scene",
+                "in_lab",
+                "--class",
+                "mixed",
+                "--seed",
+                "99",
+                "--resolution",
+                "320x180",
+                "--max-samples",
+                &live,
+                "--as-fast-as-possible",
+                "--viewer",
+                "none",
+                "--save",
+                path(&rrd),
+            ],
+            false,
+        )?;
+        timings.push(("inference", t.elapsed().as_secs_f64()));
+        write_report(out, &table, &timings, started.elapsed().as_secs_f64())?;
+        println!("\nheadless demo done: {}", out.join("report.md").display());
+        return Ok(ExitCode::SUCCESS);
+    }
+    write_report(out, &table, &timings, started.elapsed().as_secs_f64())?;
+    stage(
+        5,
+        "live inference on a fresh simulated session in the Rerun web viewer",
+    );
+    let exe = std::env::current_exe()?;
+    let status = Command::new(exe)
+        .args([
+            "infer",
+            "--model",
+            path(&model),
+            "--source",
+            "sim",
+            "--scene",
+            "in_lab",
+            "--class",
+            "mixed",
+            "--seed",
+            "99",
+            "--resolution",
+            "640x360",
+        ])
+        .args([
+            "--web-port",
+            &args.web_port.to_string(),
+            "--grpc-port",
+            &args.grpc_port.to_string(),
+        ])
+        .status()?;
+    anyhow::ensure!(status.success(), "live inference failed ({status})");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn write_report(
+    out: &Path,
+    experiment: &str,
+    timings: &[(&str, f64)],
+    total: f64,
+) -> anyhow::Result<()> {
+    let mut md = String::from(
+        "# selfsense demo\n\nEverything below was produced by this run of `selfsense demo` on the simulated Baxter + ZED.\n\n## Timings\n\n| stage | seconds |\n|---|---|\n",
+    );
+    for (what, secs) in timings {
+        let _ = writeln!(md, "| {what} | {secs:.1} |");
+    }
+    let _ = writeln!(md, "| total | {total:.1} |\n");
+    // The experiment's report, its headings one level down and its figure
+    // links pointing into experiment/.
+    for line in experiment.lines() {
+        let line = line.replace("](group", "](experiment/group");
+        if let Some(rest) = line.strip_prefix('#') {
+            let _ = writeln!(md, "##{rest}");
+        } else {
+            let _ = writeln!(md, "{line}");
+        }
+    }
+    std::fs::write(out.join("report.md"), md)?;
+    Ok(())
 }

@@ -1,15 +1,466 @@
-//! `selfsense infer`.
+//! `selfsense infer` (and the engine `review` shares).
 
+use std::fmt::Write as _;
+use std::net::IpAddr;
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
-/// `selfsense infer --model runs/group1/best.safetensors --source sim`: run the network on every synchronised sample and stream frames, saliency overlays, predictions and joints to the Rerun web viewer on 127.0.0.1.
+use selfsense_labeler::Tag;
+use selfsense_labeler::resize::area_resize_rgb;
+use selfsense_model::checkpoint::Model;
+use selfsense_model::saliency::{Method, saliency};
+use selfsense_recorder::session::SessionClass;
+use selfsense_recorder::sim::SimConfig;
+use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
+
+use super::args::{ClassArg, Resolution, SceneArg};
+use crate::live::{self, LiveSample, Pace};
+use crate::viewer::{self, Target};
+
+/// `selfsense infer --model runs/g1 --source sim`: run the network on every
+/// synchronised sample and stream the frame, a saliency overlay, the
+/// prediction beside the truth or label, the joints, a running confusion
+/// matrix and the latency to Rerun — by default the web viewer, served on
+/// 127.0.0.1 (the URL is printed); `--viewer spawn|connect|none`, `--save FILE.rrd`.
+///
+/// Sources: `sim` (the simulated robot, in real time), `mcap FILE` (a
+/// recording, in real time or `--as-fast-as-possible`), `ros2` (live topics,
+/// as `selfsense record` subscribes them). When inference is slower than the
+/// camera, frames are skipped and counted, never queued without bound.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Arguments of the finished command (not built yet).
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    rest: Vec<String>,
+    /// A checkpoint (`best.safetensors`) or a run directory.
+    #[arg(long)]
+    model: PathBuf,
+    /// Where samples come from.
+    #[arg(long, value_enum, default_value_t = SourceArg::Sim)]
+    source: SourceArg,
+    /// The recording, for `--source mcap`.
+    file: Option<PathBuf>,
+    #[command(flatten)]
+    out: OutputArgs,
+    /// Replay a recording as fast as inference goes (nothing skipped).
+    #[arg(long)]
+    as_fast_as_possible: bool,
+    /// Stop after this many samples.
+    #[arg(long)]
+    max_samples: Option<u64>,
+    /// Saliency every Nth sample (0: never).
+    #[arg(long, default_value_t = 4)]
+    saliency_stride: u64,
+    /// Simulator scene.
+    #[arg(long, value_enum, default_value_t = SceneArg::InLab)]
+    scene: SceneArg,
+    /// Simulator class.
+    #[arg(long, value_enum, default_value_t = ClassArg::Mixed)]
+    class: ClassArg,
+    /// Simulator frame rate.
+    #[arg(long, default_value_t = 15)]
+    fps: u32,
+    /// Simulator frame size.
+    #[arg(long, default_value = "640x360")]
+    resolution: Resolution,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Simulated seconds.
+    #[arg(long, default_value_t = 600.0)]
+    duration: f64,
 }
 
-pub fn run(_args: &Args) -> anyhow::Result<ExitCode> {
-    super::not_built("infer", 8)
+/// Where the stream goes (shared with `review`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct OutputArgs {
+    /// Viewer: `web` (served here; the default without `--save`), `spawn`
+    /// (native viewer), `connect` (`--connect-url`), `none`.
+    #[arg(long, value_enum)]
+    viewer: Option<ViewerArg>,
+    /// Also write the stream to this `.rrd`.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub save: Option<PathBuf>,
+    /// Address the web viewer and gRPC proxy bind.
+    #[arg(long, default_value = "127.0.0.1")]
+    bind: IpAddr,
+    /// Web viewer port.
+    #[arg(long, default_value_t = 9090)]
+    web_port: u16,
+    /// gRPC proxy port.
+    #[arg(long, default_value_t = 9876)]
+    grpc_port: u16,
+    /// The proxy's memory limit (oldest data dropped first), e.g. `25%` or `2GB`.
+    #[arg(long, default_value = "25%")]
+    server_memory_limit: String,
+    /// The viewer to stream to with `--viewer connect`.
+    #[arg(long, default_value = "rerun+http://127.0.0.1:9876/proxy")]
+    connect_url: String,
+    /// Exit when the source ends instead of serving until Ctrl-C (web viewer).
+    #[arg(long)]
+    exit_when_done: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SourceArg {
+    /// The simulated Baxter + ZED, in-process.
+    Sim,
+    /// A recorded session.
+    Mcap,
+    /// Live ROS 2 topics.
+    Ros2,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ViewerArg {
+    /// The bundled web viewer, served on --bind.
+    Web,
+    /// The native viewer (`rerun` from rerun-sdk on PATH).
+    Spawn,
+    /// A running viewer at --connect-url.
+    Connect,
+    /// No viewer (write --save).
+    None,
+}
+
+impl OutputArgs {
+    /// Whether to keep serving the web viewer after the stream ends.
+    #[must_use]
+    pub fn keep_serving(&self) -> bool {
+        !self.exit_when_done
+    }
+
+    /// The validated target.
+    pub fn target(&self) -> Target {
+        let viewer = self.viewer.unwrap_or(if self.save.is_some() {
+            ViewerArg::None
+        } else {
+            ViewerArg::Web
+        });
+        match viewer {
+            ViewerArg::Web => Target::Web {
+                bind: self.bind,
+                web_port: self.web_port,
+                grpc_port: self.grpc_port,
+                memory_limit: self.server_memory_limit.clone(),
+            },
+            ViewerArg::Spawn => Target::Spawn,
+            ViewerArg::Connect => Target::Connect(self.connect_url.clone()),
+            ViewerArg::None => Target::None,
+        }
+    }
+}
+
+/// Running totals and what is logged per sample.
+pub struct Session<'a> {
+    rec: &'a rerun::RecordingStream,
+    model: Option<&'a Model>,
+    saliency_stride: u64,
+    confusion: [[u64; 2]; 2],
+    last_state: Option<bool>,
+    /// (time in seconds, what differs) of each disagreement.
+    pub disagreements: Vec<(f64, String)>,
+    first_stamp: Option<u64>,
+    /// Per-sample latency from arrival to logged, seconds.
+    pub latencies: Vec<f64>,
+    /// Samples logged.
+    pub count: u64,
+}
+
+impl<'a> Session<'a> {
+    /// Sends the static parts (series styles) and returns the session.
+    pub fn new(
+        rec: &'a rerun::RecordingStream,
+        model: Option<&'a Model>,
+        saliency_stride: u64,
+    ) -> anyhow::Result<Self> {
+        let series = |path: &str, name: &str, colour: [u8; 3]| {
+            rec.log_static(
+                path,
+                &rerun::SeriesLines::new()
+                    .with_names([name])
+                    .with_colors([colour]),
+            )
+        };
+        series("lanes/p_self", "p(self)", [31, 119, 180])?;
+        series("lanes/predicted", "predicted self", [255, 127, 14])?;
+        series("lanes/truth", "ground truth self", [44, 160, 44])?;
+        series("lanes/label", "label self", [148, 103, 189])?;
+        series("lanes/agreement", "agreement", [127, 127, 127])?;
+        series("metrics/latency_ms", "latency (ms)", [214, 39, 40])?;
+        series("metrics/accuracy", "running accuracy", [44, 160, 44])?;
+        series("metrics/skipped", "skipped frames", [127, 127, 127])?;
+        for name in BAXTER_JOINT_NAMES {
+            for kind in ["position", "velocity", "effort"] {
+                rec.log_static(
+                    format!("joints/{kind}/{name}"),
+                    &rerun::SeriesLines::new().with_names([name]),
+                )?;
+            }
+        }
+        Ok(Self {
+            rec,
+            model,
+            saliency_stride,
+            confusion: [[0; 2]; 2],
+            last_state: None,
+            disagreements: Vec::new(),
+            first_stamp: None,
+            latencies: Vec::new(),
+            count: 0,
+        })
+    }
+
+    /// Runs the network on `s` (when there is one) and logs everything.
+    pub fn log(&mut self, s: &LiveSample, skipped: u64) -> anyhow::Result<()> {
+        let rec = self.rec;
+        rec.set_time_sequence("sample", s.index as i64);
+        rec.set_timestamp_nanos_since_epoch("capture", s.stamp_nanos as i64);
+        let first = *self.first_stamp.get_or_insert(s.stamp_nanos);
+        let t_secs = s.stamp_nanos.saturating_sub(first) as f64 * 1e-9;
+        // The frame.
+        let (w, h) = (s.image.width, s.image.height);
+        let rgb = image::RgbImage::from_raw(w, h, s.image.to_rgb8()?)
+            .ok_or_else(|| anyhow::anyhow!("frame size mismatch"))?;
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 80).encode_image(&rgb)?;
+        rec.log(
+            "camera/image",
+            &rerun::EncodedImage::new(jpeg).with_media_type(rerun::MediaType::JPEG),
+        )?;
+        let proprio =
+            selfsense_labeler::dataset::proprio_values(&s.joints).map_err(anyhow::Error::msg)?;
+        for (j, name) in BAXTER_JOINT_NAMES.iter().enumerate() {
+            rec.log(
+                format!("joints/velocity/{name}"),
+                &rerun::Scalars::single(f64::from(proprio[3 * j])),
+            )?;
+            rec.log(
+                format!("joints/effort/{name}"),
+                &rerun::Scalars::single(f64::from(proprio[3 * j + 1])),
+            )?;
+            rec.log(
+                format!("joints/position/{name}"),
+                &rerun::Scalars::single(f64::from(proprio[3 * j + 2])),
+            )?;
+        }
+        let reference = s.truth.or(s.label.map(|t| t == Tag::SelfInView));
+        if let Some(truth) = s.truth {
+            rec.log(
+                "lanes/truth",
+                &rerun::Scalars::single(f64::from(u8::from(truth))),
+            )?;
+        }
+        if let Some(label) = s.label {
+            rec.log(
+                "lanes/label",
+                &rerun::Scalars::single(f64::from(u8::from(label == Tag::SelfInView))),
+            )?;
+        }
+        let mut differs = Vec::new();
+        if let (Some(truth), Some(label)) = (s.truth, s.label)
+            && truth != (label == Tag::SelfInView)
+        {
+            differs.push(format!(
+                "label {} vs truth {}",
+                label.as_str(),
+                name_of(truth)
+            ));
+        }
+        if let Some(model) = self.model {
+            let size = model.info.image_size;
+            let pixels = area_resize_rgb(&s.image, size)?;
+            let p_self = if self.saliency_stride > 0 && s.index.is_multiple_of(self.saliency_stride)
+            {
+                let sal = saliency(model, &pixels, &proprio, Method::Vanilla);
+                let overlay = selfsense_model::plot::saliency_rgba(&sal.map, sal.size, 1.0);
+                // Logged at the network's resolution and scaled onto the
+                // frame by a transform: the viewer stretches it, we do not.
+                rec.log(
+                    "camera/saliency",
+                    &rerun::Transform3D::from_scale([
+                        w as f32 / size as f32,
+                        h as f32 / size as f32,
+                        1.0,
+                    ]),
+                )?;
+                rec.log(
+                    "camera/saliency",
+                    &rerun::Image::from_rgba32(overlay.into_raw(), [size, size])
+                        .with_opacity(0.8)
+                        .with_draw_order(1.0),
+                )?;
+                sal.p_self
+            } else {
+                selfsense_model::saliency::p_self(model, &pixels, &proprio)
+            };
+            let predicted = p_self >= 0.5;
+            rec.log("lanes/p_self", &rerun::Scalars::single(f64::from(p_self)))?;
+            rec.log(
+                "lanes/predicted",
+                &rerun::Scalars::single(f64::from(u8::from(predicted))),
+            )?;
+            if self.last_state != Some(predicted) {
+                rec.log(
+                    "state",
+                    &rerun::TextLog::new(format!("{} (p(self) = {p_self:.2})", name_of(predicted))),
+                )?;
+                self.last_state = Some(predicted);
+            }
+            if let Some(reference) = reference {
+                self.confusion[usize::from(!reference)][usize::from(!predicted)] += 1;
+                rec.log(
+                    "lanes/agreement",
+                    &rerun::Scalars::single(f64::from(u8::from(reference == predicted))),
+                )?;
+                if reference != predicted {
+                    differs.push(format!(
+                        "predicted {} ({p_self:.2}) vs {}",
+                        name_of(predicted),
+                        name_of(reference)
+                    ));
+                }
+                let total: u64 = self.confusion.iter().flatten().sum();
+                let right = self.confusion[0][0] + self.confusion[1][1];
+                rec.log(
+                    "metrics/accuracy",
+                    &rerun::Scalars::single(right as f64 / total as f64),
+                )?;
+                rec.log(
+                    "confusion",
+                    &rerun::TextDocument::from_markdown(self.confusion_markdown()),
+                )?;
+            }
+        }
+        if !differs.is_empty() {
+            self.disagreements.push((t_secs, differs.join("; ")));
+        }
+        rec.log("metrics/skipped", &rerun::Scalars::single(skipped as f64))?;
+        let latency = s.arrival.elapsed().as_secs_f64();
+        rec.log(
+            "metrics/latency_ms",
+            &rerun::Scalars::single(1000.0 * latency),
+        )?;
+        self.latencies.push(latency);
+        self.count += 1;
+        Ok(())
+    }
+
+    /// The running confusion matrix as Markdown.
+    #[must_use]
+    pub fn confusion_markdown(&self) -> String {
+        let c = &self.confusion;
+        let total: u64 = c.iter().flatten().sum();
+        let acc = if total == 0 {
+            0.0
+        } else {
+            100.0 * (c[0][0] + c[1][1]) as f64 / total as f64
+        };
+        format!(
+            "**accuracy {acc:.1} %** ({total} samples)\n\n| actual \\ predicted | self | environment |\n|---|---|---|\n| self | {} | {} |\n| environment | {} | {} |\n",
+            c[0][0], c[0][1], c[1][0], c[1][1]
+        )
+    }
+
+    /// Logs the list of disagreements (static, so it shows at any time).
+    pub fn log_disagreements(&self) -> anyhow::Result<()> {
+        let mut md = format!(
+            "**{} disagreement(s)**\n\n| time (s) | what |\n|---|---|\n",
+            self.disagreements.len()
+        );
+        for (t, what) in &self.disagreements {
+            let _ = writeln!(md, "| {t:.2} | {what} |");
+        }
+        self.rec
+            .log_static("disagreements", &rerun::TextDocument::from_markdown(md))?;
+        Ok(())
+    }
+}
+
+fn name_of(is_self: bool) -> &'static str {
+    if is_self { "self" } else { "environment" }
+}
+
+/// Percentile `q` (0–1) of sorted `v`.
+#[must_use]
+pub fn percentile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((s.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Waits for Ctrl-C while the web viewer serves.
+pub fn serve_until_stopped(url: &str, stop: &AtomicBool) {
+    eprintln!("the stream is complete; still serving {url} — Ctrl-C to stop");
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let stop = super::args::stop_flag()?;
+    let model = Model::load(&args.model, selfsense_model::default_device())?;
+    let pace = if args.as_fast_as_possible {
+        Pace::AsFastAsPossible
+    } else {
+        Pace::RealTime
+    };
+    let source = match args.source {
+        SourceArg::Sim => live::sim(
+            SimConfig {
+                scene: args.scene.into(),
+                class: SessionClass::from(args.class),
+                seed: args.seed,
+                fps: args.fps,
+                duration_secs: args.duration,
+                width: args.resolution.width,
+                height: args.resolution.height,
+                stereo: false,
+                ..SimConfig::default()
+            },
+            pace,
+            Arc::clone(&stop),
+            args.max_samples,
+        )?,
+        SourceArg::Mcap => {
+            let file = args
+                .file
+                .clone()
+                .ok_or_else(|| anyhow::anyhow!("--source mcap needs the recording: selfsense infer --model M --source mcap FILE"))?;
+            live::session(&file, pace, Arc::clone(&stop), args.max_samples)?
+        }
+        SourceArg::Ros2 => return super::not_built("infer --source ros2 (sim and mcap work)", 8),
+    };
+    let target = args.out.target();
+    let viewer = viewer::open("selfsense_infer", &target, args.out.save.as_deref())?;
+    if let Some(url) = &viewer.url {
+        println!("web viewer: {url}");
+    }
+    let mut session = Session::new(&viewer.rec, Some(&model), args.saliency_stride)?;
+    let started = Instant::now();
+    for sample in &source.samples {
+        session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+    }
+    let skipped = source.skipped.load(Ordering::Relaxed);
+    source.finish()?;
+    session.log_disagreements()?;
+    viewer.rec.flush_blocking()?;
+    eprintln!(
+        "{} samples in {:.1} s, {skipped} skipped; latency p50 {:.1} ms, p95 {:.1} ms",
+        session.count,
+        started.elapsed().as_secs_f64(),
+        1000.0 * percentile(&session.latencies, 0.5),
+        1000.0 * percentile(&session.latencies, 0.95)
+    );
+    print!("{}", session.confusion_markdown());
+    if let (Some(url), true) = (&viewer.url, args.out.keep_serving()) {
+        serve_until_stopped(url, &stop);
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -1,15 +1,76 @@
 //! `selfsense review`.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
 
-/// `selfsense review session.mcap --model runs/group1/best.safetensors`: the recording, its labels and the model's predictions as one recording in the Rerun viewer, with the disagreements listed by time.
+use selfsense_model::checkpoint::Model;
+
+use super::infer::{OutputArgs, Session, serve_until_stopped};
+use crate::live::{self, Pace};
+use crate::viewer;
+
+/// `selfsense review session.mcap --model runs/g1`: the recording, its
+/// labels, its ground truth (simulator sessions) and, with `--model`, the
+/// network's predictions, as one recording in Rerun (the web viewer by
+/// default); the samples where they disagree are listed with their times in
+/// the `disagreements` text view, so you can jump to them.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Arguments of the finished command (not built yet).
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    rest: Vec<String>,
+    /// The session file (its `.labels.ndjson` sidecar is used when present).
+    session: PathBuf,
+    /// A checkpoint or run directory, to add predictions.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Saliency every Nth sample (0: never), with --model.
+    #[arg(long, default_value_t = 0)]
+    saliency_stride: u64,
+    #[command(flatten)]
+    out: OutputArgs,
 }
 
-pub fn run(_args: &Args) -> anyhow::Result<ExitCode> {
-    super::not_built("review", 8)
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let stop = super::args::stop_flag()?;
+    let model = args
+        .model
+        .as_ref()
+        .map(|m| Model::load(m, selfsense_model::default_device()))
+        .transpose()?;
+    let source = live::session(
+        &args.session,
+        Pace::AsFastAsPossible,
+        Arc::clone(&stop),
+        None,
+    )?;
+    let viewer = viewer::open(
+        "selfsense_review",
+        &args.out.target(),
+        args.out.save.as_deref(),
+    )?;
+    if let Some(url) = &viewer.url {
+        println!("web viewer: {url}");
+    }
+    let mut session = Session::new(&viewer.rec, model.as_ref(), args.saliency_stride)?;
+    for sample in &source.samples {
+        session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
+    }
+    source.finish()?;
+    session.log_disagreements()?;
+    viewer.rec.flush_blocking()?;
+    println!(
+        "{} samples, {} disagreement(s)",
+        session.count,
+        session.disagreements.len()
+    );
+    for (t, what) in session.disagreements.iter().take(20) {
+        println!("  {t:8.2} s  {what}");
+    }
+    if model.is_some() {
+        print!("{}", session.confusion_markdown());
+    }
+    if let (Some(url), true) = (&viewer.url, args.out.keep_serving()) {
+        serve_until_stopped(url, &stop);
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -55,6 +55,9 @@ pub struct TrainArgs {
     /// Do not mirror training images at random.
     #[arg(long)]
     pub no_flip: bool,
+    /// Colour jitter of training images, e.g. 0.3 (beyond the paper; 0: none).
+    #[arg(long, default_value_t = 0.0)]
+    pub jitter: f32,
     /// Refuse a dataset whose images are not SIZE×SIZE (the size is the dataset's, `selfsense dataset --size`).
     #[arg(long, value_name = "SIZE")]
     pub image_size: Option<u32>,
@@ -119,6 +122,7 @@ impl TrainArgs {
             },
             seed: self.seed,
             flip: !self.no_flip,
+            jitter: self.jitter,
             max_steps_per_epoch: self.max_steps,
         })
     }

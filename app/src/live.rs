@@ -1,0 +1,250 @@
+//! Sources of synchronised samples for live inference and review: the
+//! simulator (in-process), a recorded session, or ROS 2. Each runs on a
+//! named thread and hands samples over a bounded channel; a live source
+//! never waits for the consumer — when the channel is full the sample is
+//! skipped and counted.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+
+use selfsense_labeler::Tag;
+use selfsense_recorder::ros2msg::{GroundTruth, Image, JointState, SyncedSample};
+use selfsense_recorder::session::{RawMessage, SessionReader};
+use selfsense_recorder::sim::{SimConfig, SimEvent, SimSource};
+
+/// One synchronised sample.
+#[derive(Debug, Clone)]
+pub struct LiveSample {
+    /// 0, 1, 2, … in source order.
+    pub index: u64,
+    /// Image header stamp.
+    pub stamp_nanos: u64,
+    /// When the source produced it (frame arrival).
+    pub arrival: Instant,
+    /// The camera frame.
+    pub image: Image,
+    /// The paired joint state.
+    pub joints: JointState,
+    /// Ground truth (simulator sessions).
+    pub truth: Option<bool>,
+    /// The label store's tag, when the session is labelled.
+    pub label: Option<Tag>,
+}
+
+/// A running source.
+pub struct Source {
+    /// Samples, in order.
+    pub samples: Receiver<LiveSample>,
+    /// Samples skipped because the consumer was busy.
+    pub skipped: Arc<AtomicU64>,
+    worker: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
+}
+
+impl Source {
+    /// Waits for the source thread and returns its error, if any.
+    pub fn finish(mut self) -> anyhow::Result<()> {
+        match self.worker.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => anyhow::bail!("the sample source thread panicked"),
+            None => Ok(()),
+        }
+    }
+}
+
+/// How a source paces itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pace {
+    /// As the data arrived (live, or a recording replayed in real time);
+    /// samples are skipped when the consumer is busy.
+    RealTime,
+    /// As fast as the consumer takes them; nothing is skipped.
+    AsFastAsPossible,
+}
+
+struct Handoff {
+    tx: Sender<LiveSample>,
+    skipped: Arc<AtomicU64>,
+    pace: Pace,
+    stop: Arc<AtomicBool>,
+    started: Instant,
+    first_nanos: Option<u64>,
+    max_samples: Option<u64>,
+    sent: u64,
+}
+
+impl Handoff {
+    /// Waits until `nanos` (source time) in real time; `false` when stopping.
+    fn wait_until(&mut self, nanos: u64) -> bool {
+        if self.pace == Pace::RealTime {
+            let first = *self.first_nanos.get_or_insert(nanos);
+            let due = self.started + Duration::from_nanos(nanos.saturating_sub(first));
+            while Instant::now() < due {
+                if self.stop.load(Ordering::Relaxed) {
+                    return false;
+                }
+                std::thread::sleep((due - Instant::now()).min(Duration::from_millis(20)));
+            }
+        }
+        !self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Hands a sample over; `false` when the source should stop.
+    fn send(&mut self, mut sample: LiveSample) -> bool {
+        if self.max_samples.is_some_and(|max| self.sent >= max) || self.stop.load(Ordering::Relaxed)
+        {
+            return false;
+        }
+        sample.index = self.sent;
+        sample.arrival = Instant::now();
+        self.sent += 1;
+        match self.pace {
+            Pace::AsFastAsPossible => self.tx.send(sample).is_ok(),
+            Pace::RealTime => match self.tx.try_send(sample) {
+                Ok(()) => true,
+                Err(TrySendError::Full(_)) => {
+                    self.skipped.fetch_add(1, Ordering::Relaxed);
+                    true
+                }
+                Err(TrySendError::Disconnected(_)) => false,
+            },
+        }
+    }
+}
+
+fn spawn(
+    name: &str,
+    pace: Pace,
+    stop: Arc<AtomicBool>,
+    max_samples: Option<u64>,
+    body: impl FnOnce(&mut Handoff) -> anyhow::Result<()> + Send + 'static,
+) -> anyhow::Result<Source> {
+    // Two samples in flight: enough to overlap, small enough that a busy
+    // consumer sees recent frames.
+    let (tx, rx) = crossbeam_channel::bounded(2);
+    let skipped = Arc::new(AtomicU64::new(0));
+    let mut handoff = Handoff {
+        tx,
+        skipped: Arc::clone(&skipped),
+        pace,
+        stop,
+        started: Instant::now(),
+        first_nanos: None,
+        max_samples,
+        sent: 0,
+    };
+    let worker = std::thread::Builder::new()
+        .name(name.to_owned())
+        .spawn(move || body(&mut handoff))?;
+    Ok(Source {
+        samples: rx,
+        skipped,
+        worker: Some(worker),
+    })
+}
+
+/// The simulator, pairing each frame with the latest full joint state.
+pub fn sim(
+    config: SimConfig,
+    pace: Pace,
+    stop: Arc<AtomicBool>,
+    max_samples: Option<u64>,
+) -> anyhow::Result<Source> {
+    let source = SimSource::new(config)?;
+    spawn("infer-sim", pace, stop, max_samples, move |h| {
+        let mut joints: Option<JointState> = None;
+        for event in source {
+            if !h.wait_until(event.receive_nanos()) {
+                break;
+            }
+            match event {
+                SimEvent::Joints(j) => joints = Some(j.message),
+                SimEvent::Gripper(_) => {}
+                SimEvent::Frame(frame) => {
+                    let Some(j) = joints.clone() else { continue };
+                    let sample = LiveSample {
+                        index: 0,
+                        stamp_nanos: frame.capture_nanos,
+                        arrival: Instant::now(),
+                        image: frame.left,
+                        joints: j,
+                        truth: Some(frame.ground_truth.is_self),
+                        label: None,
+                    };
+                    if !h.send(sample) {
+                        break;
+                    }
+                }
+            }
+        }
+        Ok(())
+    })
+}
+
+/// A recorded session: its synchronised samples with their labels (when a
+/// label sidecar exists) and ground truth (simulator sessions).
+pub fn session(
+    path: &std::path::Path,
+    pace: Pace,
+    stop: Arc<AtomicBool>,
+    max_samples: Option<u64>,
+) -> anyhow::Result<Source> {
+    let mut reader = SessionReader::open(path)?;
+    let _ = reader.require_description()?;
+    let labels = if selfsense_labeler::store::sidecar_path(path).exists() {
+        selfsense_labeler::store::LabelStore::open_for(path)?.current()
+    } else {
+        std::collections::BTreeMap::new()
+    };
+    spawn("infer-session", pace, stop, max_samples, move |h| {
+        let mut images: HashMap<(String, u32), RawMessage> = HashMap::new();
+        let mut joints: HashMap<(String, u32), JointState> = HashMap::new();
+        let mut truth: HashMap<u32, bool> = HashMap::new();
+        for m in reader.by_ref() {
+            let m = m?;
+            if m.is::<Image>() {
+                images.insert((m.channel.topic.clone(), m.sequence), m);
+            } else if m.is::<JointState>() {
+                joints.insert((m.channel.topic.clone(), m.sequence), m.decode()?);
+            } else if m.is::<GroundTruth>() {
+                let t: GroundTruth = m.decode()?;
+                truth.insert(t.image_sequence, t.is_self);
+            } else if m.is::<SyncedSample>() {
+                let s: SyncedSample = m.decode()?;
+                let (Some(image), Some(j)) = (
+                    images.remove(&(s.image_topic.clone(), s.image_sequence)),
+                    joints.remove(&(s.joint_topic.clone(), s.joint_sequence)),
+                ) else {
+                    continue;
+                };
+                if !h.wait_until(s.image_log_time) {
+                    break;
+                }
+                let stamp = s.header.stamp.as_nanos();
+                let sample = LiveSample {
+                    index: 0,
+                    stamp_nanos: stamp,
+                    arrival: Instant::now(),
+                    image: image.decode()?,
+                    joints: j,
+                    truth: truth.get(&s.image_sequence).copied(),
+                    label: labels.get(&stamp).map(|l| l.tag),
+                };
+                if !h.send(sample) {
+                    break;
+                }
+                // Unpaired messages older than the pairing window are never used.
+                if images.len() > 64 {
+                    images.retain(|(_, seq), _| *seq + 64 > s.image_sequence);
+                }
+                if joints.len() > 1024 {
+                    joints.retain(|(_, seq), _| *seq + 1024 > s.joint_sequence);
+                }
+            }
+        }
+        Ok(())
+    })
+}

@@ -1,0 +1,171 @@
+//! Everything selfsense sends to the Rerun viewer: where (web viewer,
+//! native viewer, a running viewer, an `.rrd` file), the blueprint, and the
+//! entity paths of a sample.
+//!
+//! Entity paths:
+//!
+//! * `camera/image` — the frame (JPEG); `camera/saliency` — the saliency
+//!   heat map over it (RGBA, alpha growing with saliency);
+//! * `lanes/p_self` — the network's probability of self; `lanes/predicted`,
+//!   `lanes/truth`, `lanes/label` — 1 self, 0 environment;
+//!   `lanes/agreement` — 1 when the prediction matches the truth (or label);
+//! * `state` — a text log line whenever the predicted state changes;
+//! * `joints/{position,velocity,effort}/NAME` — the 17 joints;
+//! * `metrics/{accuracy,latency_ms,skipped}`, `confusion` (Markdown table);
+//! * `disagreements` (review: the samples where prediction, label and truth
+//!   differ, with their times).
+
+use std::net::IpAddr;
+
+use rerun::blueprint::{
+    Blueprint, Horizontal, Spatial2DView, TextDocumentView, TextLogView, TimeSeriesView, Vertical,
+};
+
+/// Where the stream goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Target {
+    /// Serve the bundled web viewer and a gRPC proxy.
+    Web {
+        /// Address both servers bind (127.0.0.1 unless asked otherwise).
+        bind: IpAddr,
+        /// Web viewer port.
+        web_port: u16,
+        /// gRPC proxy port.
+        grpc_port: u16,
+        /// Server memory limit, e.g. `25%` or `2GB`.
+        memory_limit: String,
+    },
+    /// Start the native viewer (`rerun` on PATH) and stream to it.
+    Spawn,
+    /// Stream to a running viewer, `rerun+http://HOST:PORT/proxy`.
+    Connect(String),
+    /// Only write `--save`.
+    None,
+}
+
+/// A connected stream and what keeps its servers alive.
+pub struct Viewer {
+    /// The stream to log to.
+    pub rec: rerun::RecordingStream,
+    /// The URL to open, when serving the web viewer.
+    pub url: Option<String>,
+}
+
+/// The layout: frame and saliency beside the prediction lanes and the
+/// confusion matrix; the joint plots below; state changes and disagreements.
+#[must_use]
+pub fn blueprint() -> Blueprint {
+    Blueprint::new(
+        Vertical::new([
+            Horizontal::new([
+                Spatial2DView::new("Camera + saliency")
+                    .with_origin("camera")
+                    .into(),
+                Vertical::new([
+                    TimeSeriesView::new("Prediction vs truth")
+                        .with_origin("lanes")
+                        .into(),
+                    Horizontal::new([
+                        TextDocumentView::new("Confusion")
+                            .with_origin("confusion")
+                            .into(),
+                        TextLogView::new("State").with_origin("state").into(),
+                    ])
+                    .into(),
+                ])
+                .with_row_shares([3.0, 2.0])
+                .into(),
+            ])
+            .with_column_shares([3.0, 2.0])
+            .into(),
+            Horizontal::new([
+                TimeSeriesView::new("Joint position (rad)")
+                    .with_origin("joints/position")
+                    .into(),
+                TimeSeriesView::new("Joint velocity (rad/s)")
+                    .with_origin("joints/velocity")
+                    .into(),
+                TimeSeriesView::new("Joint effort (N·m)")
+                    .with_origin("joints/effort")
+                    .into(),
+                TimeSeriesView::new("Latency, accuracy, skipped")
+                    .with_origin("metrics")
+                    .into(),
+            ])
+            .into(),
+        ])
+        .with_row_shares([3.0, 2.0]),
+    )
+}
+
+/// Opens the stream to `target`, also saving to `save` when given.
+pub fn open(
+    app: &'static str,
+    target: &Target,
+    save: Option<&std::path::Path>,
+) -> anyhow::Result<Viewer> {
+    let builder = rerun::RecordingStreamBuilder::new(app).with_blueprint(blueprint());
+    let mut url = None;
+    let rec = match target {
+        Target::Web {
+            bind,
+            web_port,
+            grpc_port,
+            memory_limit,
+        } => {
+            let options = rerun::ServerOptions {
+                memory_limit: rerun::MemoryLimit::parse(memory_limit)
+                    .map_err(|e| anyhow::anyhow!("--server-memory-limit {memory_limit}: {e}"))?,
+                ..Default::default()
+            };
+            let rec = match save {
+                Some(path) => builder.set_sinks((
+                    rerun::grpc_server::GrpcServerSink::new(
+                        &bind.to_string(),
+                        *grpc_port,
+                        options,
+                    )?,
+                    rerun::sink::FileSink::new(path)?,
+                ))?,
+                None => builder.serve_grpc_opts(bind.to_string(), *grpc_port, options)?,
+            };
+            let proxy = format!("rerun+http://{}/proxy", socket(*bind, *grpc_port));
+            let server = rerun::serve_web_viewer(rerun::web_viewer::WebViewerConfig {
+                bind_ip: bind.to_string(),
+                web_port: (*web_port).into(),
+                connect_to: vec![proxy.clone()],
+                open_browser: false,
+                ..Default::default()
+            })?;
+            url = Some(format!(
+                "http://{}/?url={}",
+                socket(*bind, *web_port),
+                proxy.replace('+', "%2B")
+            ));
+            // It serves until the process exits (its handle is not nameable
+            // outside rerun, so it cannot be kept in `Viewer`).
+            server.detach();
+            rec
+        }
+        Target::Spawn | Target::Connect(_) if save.is_some() => {
+            anyhow::bail!(
+                "--save goes with --viewer web or --viewer none, not with spawn or connect"
+            )
+        }
+        Target::Spawn => builder.spawn()?,
+        Target::Connect(url) => builder.connect_grpc_opts(url.clone())?,
+        Target::None => match save {
+            Some(path) => builder.save(path)?,
+            None => anyhow::bail!("nowhere to send the stream: give --viewer or --save"),
+        },
+    };
+    Ok(Viewer { rec, url })
+}
+
+fn socket(ip: IpAddr, port: u16) -> String {
+    match ip {
+        IpAddr::V4(v4) if v4.is_unspecified() => format!("127.0.0.1:{port}"),
+        IpAddr::V4(v4) => format!("{v4}:{port}"),
+        IpAddr::V6(v6) => format!("[{v6}]:{port}"),
+    }
+}

@@ -1,0 +1,146 @@
+//! Measurements for `selfsense bench model`: the same steps the PyTorch
+//! baseline (`assets/bench/pytorch_model.py`) times, on random inputs
+//! (compute only), and training fed by the real [`Loader`] from a dataset.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tch::nn::OptimizerConfig as _;
+use tch::{Device, Kind, Tensor, nn};
+
+use selfsense_labeler::dataset::DatasetReader;
+use selfsense_recorder::sim::rng::Rng;
+
+use crate::checkpoint::Model;
+use crate::config::{Arch, CheckpointInfo, TrainConfig};
+use crate::data::{Loader, Normaliser, PROPRIO_LEN};
+use crate::error::Result;
+
+/// What one configuration reached.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Figures {
+    /// Median batch-1 inference latency, milliseconds.
+    pub latency_p50_ms: f64,
+    /// Batch-64 inference, samples per second.
+    pub inference_samples_per_sec: f64,
+    /// Batch-64 training steps (forward, loss, backward, Adam), samples per second.
+    pub train_samples_per_sec: f64,
+}
+
+fn model(arch: Arch, size: u32) -> Model {
+    let info = CheckpointInfo {
+        format: 1,
+        arch,
+        image_size: size,
+        proprio_mean: vec![0.0; PROPRIO_LEN],
+        proprio_std: vec![1.0; PROPRIO_LEN],
+        train: TrainConfig::default(),
+        epoch: 0,
+        validation_accuracy: 0.0,
+        test_scene: String::new(),
+    };
+    Model::new(info, Device::Cpu, 0)
+}
+
+fn repeat(budget: Duration, mut step: impl FnMut()) -> (usize, Duration) {
+    step(); // warm-up
+    let start = Instant::now();
+    let mut n = 0;
+    while start.elapsed() < budget || n < 2 {
+        step();
+        n += 1;
+    }
+    (n, start.elapsed())
+}
+
+/// Times batch-1 latency, batch-64 inference and batch-64 training on the
+/// CPU with the current thread setting, each for about `budget`.
+///
+/// # Errors
+/// libtorch fails.
+pub fn compute(arch: Arch, size: u32, budget: Duration) -> Result<Figures> {
+    let m = model(arch, size);
+    let s = i64::from(size);
+    let x1 = Tensor::randn([1, 3, s, s], (Kind::Float, Device::Cpu));
+    let p1 = Tensor::randn([1, PROPRIO_LEN as i64], (Kind::Float, Device::Cpu));
+    let x64 = Tensor::randn([64, 3, s, s], (Kind::Float, Device::Cpu));
+    let p64 = Tensor::randn([64, PROPRIO_LEN as i64], (Kind::Float, Device::Cpu));
+    let y64 = Tensor::randint(2, [64], (Kind::Int64, Device::Cpu));
+    let mut lat = Vec::new();
+    tch::no_grad(|| {
+        let _ = m.net.forward_t(&x1, &p1, false);
+        let start = Instant::now();
+        while start.elapsed() < budget || lat.len() < 5 {
+            let t = Instant::now();
+            let _ = m.net.forward_t(&x1, &p1, false);
+            lat.push(t.elapsed().as_secs_f64());
+        }
+    });
+    lat.sort_by(f64::total_cmp);
+    let (n, took) = tch::no_grad(|| {
+        repeat(budget, || {
+            let _ = m.net.forward_t(&x64, &p64, false);
+        })
+    });
+    let inference = 64.0 * n as f64 / took.as_secs_f64();
+    let mut opt = nn::Adam::default().build(&m.vs, 1e-3)?;
+    let (n, took) = repeat(budget, || {
+        let loss = m
+            .net
+            .forward_t(&x64, &p64, true)
+            .cross_entropy_for_logits(&y64);
+        opt.backward_step(&loss);
+    });
+    Ok(Figures {
+        latency_p50_ms: 1000.0 * lat[lat.len() / 2],
+        inference_samples_per_sec: inference,
+        train_samples_per_sec: 64.0 * n as f64 / took.as_secs_f64(),
+    })
+}
+
+/// Training samples per second when batches of 64 come from `dataset`
+/// through the prefetching [`Loader`] (with flips), for about `budget`.
+///
+/// # Errors
+/// The dataset cannot be read or has no items.
+pub fn train_from_dataset(arch: Arch, dataset: &std::path::Path, budget: Duration) -> Result<f64> {
+    let reader = Arc::new(DatasetReader::open(dataset)?);
+    let items: Vec<usize> = (0..reader.manifest().items.len()).collect();
+    let normaliser = Arc::new(Normaliser::fit(&reader, &items)?);
+    let m = model(arch, reader.manifest().size);
+    let mut opt = nn::Adam::default().build(&m.vs, 1e-3)?;
+    let mut epoch = 0u64;
+    let mut seen = 0usize;
+    let mut start: Option<Instant> = None;
+    loop {
+        epoch += 1;
+        let loader = Loader::start(
+            Arc::clone(&reader),
+            items.clone(),
+            64,
+            Arc::clone(&normaliser),
+            Some(Rng::new(1, epoch)),
+            true,
+            0.0,
+        )?;
+        for batch in loader {
+            let batch = batch?;
+            if batch.items.len() < 64 {
+                continue;
+            }
+            let (x, p, y) = batch.to(Device::Cpu);
+            let loss = m.net.forward_t(&x, &p, true).cross_entropy_for_logits(&y);
+            opt.backward_step(&loss);
+            // The first step warms up (as in `compute`).
+            match start {
+                None => start = Some(Instant::now()),
+                Some(t) => {
+                    seen += 64;
+                    if t.elapsed() >= budget && seen >= 128 {
+                        return Ok(seen as f64 / t.elapsed().as_secs_f64());
+                    }
+                }
+            }
+        }
+    }
+}

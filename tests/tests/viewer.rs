@@ -1,0 +1,180 @@
+//! Issue 8: live inference and review in Rerun — the served web viewer in a
+//! real headless browser, `.rrd` files `rerun rrd verify` accepts.
+
+#![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
+
+use std::time::Duration;
+
+use selfsense_tests::{
+    Cmd, TestDir, free_port, labelled_scene_sessions, rerun_cli, selfsense, tiny_checkpoint,
+    workspace_root,
+};
+
+/// Entity paths every inference stream must hold.
+const ENTITIES: [&str; 6] = [
+    "/camera/image",
+    "/camera/saliency",
+    "/lanes/p_self",
+    "/lanes/truth",
+    "/joints/position/left_s0",
+    "/metrics/latency_ms",
+];
+
+fn rrd_holds(path: &std::path::Path, entities: &[&str]) {
+    let verify = rerun_cli().args(["rrd", "verify"]).arg(path).run();
+    assert_eq!(
+        verify.code,
+        Some(0),
+        "rerun rrd verify: {}\n{}",
+        verify.stdout,
+        verify.stderr
+    );
+    let printed = rerun_cli().args(["rrd", "print"]).arg(path).run_ok();
+    for entity in entities {
+        assert!(
+            printed.stdout.contains(entity),
+            "{entity} is not in {}",
+            path.display()
+        );
+    }
+}
+
+#[test]
+fn infer_saves_an_rrd_that_rerun_verifies() {
+    let dir = TestDir::new();
+    let ckpt = tiny_checkpoint(&dir);
+    let rrd = dir.join("infer.rrd");
+    let out = selfsense()
+        .args([
+            "infer",
+            "--source",
+            "sim",
+            "--class",
+            "self",
+            "--resolution",
+            "160x90",
+            "--max-samples",
+            "9",
+            "--as-fast-as-possible",
+            "--save",
+        ])
+        .arg(&rrd)
+        .arg("--model")
+        .arg(&ckpt)
+        .run_ok();
+    assert!(out.stderr.contains("9 samples"), "{}", out.stderr);
+    rrd_holds(&rrd, &ENTITIES);
+}
+
+#[test]
+fn review_lists_disagreements_and_saves_one_recording() {
+    let dir = TestDir::new();
+    let ckpt = tiny_checkpoint(&dir);
+    let recordings = TestDir::new();
+    let session = labelled_scene_sessions(&recordings, "160x90", "8").remove(0);
+    let rrd = dir.join("review.rrd");
+    let out = selfsense()
+        .arg("review")
+        .arg(&session)
+        .arg("--model")
+        .arg(&ckpt)
+        .arg("--save")
+        .arg(&rrd)
+        .run_ok();
+    assert!(out.stdout.contains("disagreement"), "{}", out.stdout);
+    rrd_holds(
+        &rrd,
+        &[
+            "/camera/image",
+            "/lanes/label",
+            "/lanes/truth",
+            "/lanes/p_self",
+            "/disagreements",
+        ],
+    );
+}
+
+#[test]
+fn the_served_web_viewer_renders_in_headless_chromium() {
+    let chromium = std::path::Path::new("/usr/bin/chromium");
+    assert!(
+        chromium.exists(),
+        "/usr/bin/chromium is missing: install Debian's chromium (scripts/test does, as root)"
+    );
+    let browser = workspace_root().join("tests/browser");
+    assert!(
+        browser.join("node_modules/playwright-core").is_dir(),
+        "playwright-core is missing: run `npm ci` in tests/browser (scripts/test does)"
+    );
+    let dir = TestDir::new();
+    let ckpt = tiny_checkpoint(&dir);
+    let (web, grpc) = (free_port(), free_port());
+    let mut infer = selfsense()
+        .args([
+            "infer",
+            "--source",
+            "sim",
+            "--class",
+            "mixed",
+            "--resolution",
+            "320x180",
+            "--fps",
+            "10",
+            "--model",
+        ])
+        .arg(&ckpt)
+        .args([
+            "--web-port",
+            &web.to_string(),
+            "--grpc-port",
+            &grpc.to_string(),
+        ])
+        .spawn();
+    let line = infer.wait_for_line("web viewer: ", Duration::from_mins(1));
+    let url = line.trim_start_matches("web viewer: ").trim().to_owned();
+    assert!(
+        url.starts_with(&format!("http://127.0.0.1:{web}/")),
+        "{url}"
+    );
+    assert!(url.contains(&format!("127.0.0.1:{grpc}/proxy")), "{url}");
+    let shot = dir.join("web-viewer.png");
+    let out = Cmd::new("node")
+        .arg(browser.join("screenshot.js"))
+        .arg(&url)
+        .arg(&shot)
+        .arg("15")
+        .run_ok();
+    let seen: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
+    // The page loaded from the served viewer and connected to our gRPC
+    // proxy; whatever it asked of other hosts (fonts, telemetry) was blocked.
+    assert!(seen["viewer"].as_u64().unwrap() > 0, "{seen}");
+    assert!(
+        seen["proxy"].as_u64().unwrap() > 0,
+        "the viewer never reached the gRPC proxy: {seen}"
+    );
+    // Not blank: a rendered viewer has many colours and contrast.
+    let img = image::open(&shot).unwrap().to_rgb8();
+    let mut colours = std::collections::HashSet::new();
+    let (mut sum, mut sq, n) = (0f64, 0f64, f64::from(img.width() * img.height()));
+    for p in img.pixels() {
+        colours.insert(p.0);
+        let l = f64::from(p[0]) * 0.3 + f64::from(p[1]) * 0.59 + f64::from(p[2]) * 0.11;
+        sum += l;
+        sq += l * l;
+    }
+    let std = (sq / n - (sum / n).powi(2)).sqrt();
+    // Keep the screenshot where a person can look at it.
+    let keep = workspace_root().join("target/test-artifacts");
+    std::fs::create_dir_all(&keep).unwrap();
+    std::fs::copy(&shot, keep.join("web-viewer.png")).unwrap();
+    assert!(
+        colours.len() > 200 && std > 10.0,
+        "the screenshot looks blank: {} colours, σ {std:.1}; see target/test-artifacts/web-viewer.png",
+        colours.len()
+    );
+    assert_eq!(
+        infer.interrupt(),
+        Some(0),
+        "infer did not stop cleanly on Ctrl-C"
+    );
+}
