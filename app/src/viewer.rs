@@ -104,7 +104,17 @@ pub fn open(
     target: &Target,
     save: Option<&std::path::Path>,
 ) -> anyhow::Result<Viewer> {
-    let builder = rerun::RecordingStreamBuilder::new(app).with_blueprint(blueprint());
+    open_with(app, target, save, blueprint())
+}
+
+/// Opens the stream to `target` with `blueprint`, also saving to `save`.
+pub fn open_with(
+    app: &'static str,
+    target: &Target,
+    save: Option<&std::path::Path>,
+    blueprint: Blueprint,
+) -> anyhow::Result<Viewer> {
+    let builder = rerun::RecordingStreamBuilder::new(app).with_blueprint(blueprint);
     let mut url = None;
     let rec = match target {
         Target::Web {
@@ -168,4 +178,68 @@ fn socket(ip: IpAddr, port: u16) -> String {
         IpAddr::V4(v4) => format!("{v4}:{port}"),
         IpAddr::V6(v6) => format!("[{v6}]:{port}"),
     }
+}
+
+/// The recorder's live preview: the web viewer on 127.0.0.1 with the
+/// camera and the joint positions.
+pub fn open_preview(web_port: u16, grpc_port: u16) -> anyhow::Result<Viewer> {
+    let blueprint = Blueprint::new(
+        Horizontal::new([
+            Spatial2DView::new("Camera").with_origin("camera").into(),
+            TimeSeriesView::new("Joint position (rad)")
+                .with_origin("joints/position")
+                .into(),
+        ])
+        .with_column_shares([3.0, 2.0]),
+    );
+    let target = Target::Web {
+        bind: IpAddr::from([127, 0, 0, 1]),
+        web_port,
+        grpc_port,
+        memory_limit: "10%".to_owned(),
+    };
+    open_with("selfsense_record", &target, None, blueprint)
+}
+
+/// Logs what the recorder hands over until it stops sending.
+pub fn run_preview(
+    viewer: &Viewer,
+    rx: &crossbeam_channel::Receiver<selfsense_recorder::record::PreviewItem>,
+) -> anyhow::Result<()> {
+    use selfsense_recorder::record::PreviewItem;
+    let rec = &viewer.rec;
+    for item in rx {
+        match item {
+            PreviewItem::Image(log, image) => {
+                rec.set_timestamp_nanos_since_epoch("receive", log as i64);
+                let rgb = image::RgbImage::from_raw(image.width, image.height, image.to_rgb8()?)
+                    .ok_or_else(|| anyhow::anyhow!("frame size mismatch"))?;
+                // At most 640 wide: a preview, not the recording.
+                let rgb = if rgb.width() > 640 {
+                    let h = rgb.height() * 640 / rgb.width();
+                    image::imageops::resize(&rgb, 640, h, image::imageops::FilterType::Triangle)
+                } else {
+                    rgb
+                };
+                let mut jpeg = Vec::new();
+                image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 75)
+                    .encode_image(&rgb)?;
+                rec.log(
+                    "camera/image",
+                    &rerun::EncodedImage::new(jpeg).with_media_type(rerun::MediaType::JPEG),
+                )?;
+            }
+            PreviewItem::Joints(log, joints) => {
+                rec.set_timestamp_nanos_since_epoch("receive", log as i64);
+                for (name, position) in joints.name.iter().zip(&joints.position) {
+                    rec.log(
+                        format!("joints/position/{name}"),
+                        &rerun::Scalars::single(*position),
+                    )?;
+                }
+            }
+        }
+    }
+    rec.flush_blocking()?;
+    Ok(())
 }

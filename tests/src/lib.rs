@@ -184,15 +184,34 @@ impl Cmd {
     /// Starts in the background with stdout piped line by line to the
     /// returned [`Running`]; killed when that drops.
     #[must_use]
-    pub fn spawn(mut self) -> Running {
+    pub fn spawn(self) -> Running {
+        self.spawn_reading(false)
+    }
+
+    /// As [`Cmd::spawn`], reading stderr's lines instead of stdout's.
+    #[must_use]
+    pub fn spawn_with_stderr(self) -> Running {
+        self.spawn_reading(true)
+    }
+
+    fn spawn_reading(mut self, stderr: bool) -> Running {
         use std::io::BufRead as _;
+        let (out, err) = if stderr {
+            (std::process::Stdio::inherit(), std::process::Stdio::piped())
+        } else {
+            (std::process::Stdio::piped(), std::process::Stdio::inherit())
+        };
         let mut child = self
             .command
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::inherit())
+            .stdout(out)
+            .stderr(err)
             .spawn()
             .unwrap_or_else(|e| panic!("could not start `{}`: {e}", self.shown));
-        let stdout = child.stdout.take().expect("piped stdout");
+        let stdout: Box<dyn std::io::Read + Send> = if stderr {
+            Box::new(child.stderr.take().expect("piped stderr"))
+        } else {
+            Box::new(child.stdout.take().expect("piped stdout"))
+        };
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             for line in std::io::BufReader::new(stdout)
@@ -234,6 +253,12 @@ impl Running {
                 Err(e) => panic!("`{}` printed no line with {needle:?} ({e})", self.shown),
             }
         }
+    }
+
+    /// Waits for it to end by itself; returns the exit code.
+    #[must_use]
+    pub fn wait(mut self) -> Option<i32> {
+        self.child.wait().ok().and_then(|s| s.code())
     }
 
     /// Stops it with SIGINT and waits; returns the exit code.

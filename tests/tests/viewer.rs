@@ -178,3 +178,58 @@ fn the_served_web_viewer_renders_in_headless_chromium() {
         "infer did not stop cleanly on Ctrl-C"
     );
 }
+
+#[test]
+fn record_rerun_serves_a_live_preview_while_recording() {
+    use std::io::{Read as _, Write as _};
+    let dir = TestDir::new();
+    let (web, grpc) = (free_port(), free_port());
+    let out = dir.join("preview.mcap");
+    let mut record = selfsense()
+        .args([
+            "record",
+            "--source",
+            "sim",
+            "--resolution",
+            "320x180",
+            "--mono",
+            "--fps",
+            "15",
+            "--duration",
+            "6",
+            "--quiet",
+            "--rerun",
+        ])
+        .args([
+            "--rerun-web-port",
+            &web.to_string(),
+            "--rerun-grpc-port",
+            &grpc.to_string(),
+            "-o",
+        ])
+        .arg(&out)
+        .spawn_with_stderr();
+    let line = record.wait_for_line("live preview: ", Duration::from_secs(30));
+    assert!(line.contains(&format!("http://127.0.0.1:{web}/")), "{line}");
+    // The web viewer answers on loopback while the recording runs.
+    let mut stream = std::net::TcpStream::connect(("127.0.0.1", web)).unwrap();
+    stream
+        .write_all(b"GET / HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n")
+        .unwrap();
+    let mut page = String::new();
+    let _ = stream.read_to_string(&mut page);
+    assert!(
+        page.starts_with("HTTP/1.") && page.contains(" 200"),
+        "{}",
+        &page[..page.len().min(200)]
+    );
+    assert!(page.contains("re_viewer"), "not the Rerun web viewer");
+    assert_eq!(record.wait(), Some(0));
+    let info = selfsense().arg("info").arg(&out).run_ok();
+    // The preview took nothing from the recording.
+    assert!(
+        info.stdout.contains("recorder:  0 dropped"),
+        "{}",
+        info.stdout
+    );
+}

@@ -112,9 +112,17 @@ pub struct Args {
     /// No live status line.
     #[arg(long)]
     quiet: bool,
-    /// Live preview in the Rerun viewer.
+    /// Live preview in the Rerun web viewer (served on 127.0.0.1, URL
+    /// printed): the synchronised camera at up to 10 Hz and the joint
+    /// positions; it never slows the recording (it drops when behind).
     #[arg(long)]
     rerun: bool,
+    /// Web viewer port of `--rerun`.
+    #[arg(long, default_value_t = 9090)]
+    rerun_web_port: u16,
+    /// gRPC proxy port of `--rerun`.
+    #[arg(long, default_value_t = 9876)]
+    rerun_grpc_port: u16,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -126,13 +134,22 @@ enum SourceArg {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    if args.rerun {
-        return super::not_built(
-            "record --rerun (the live preview comes with the Rerun viewer work)",
-            8,
-        );
-    }
-    let config = config(args)?;
+    let mut config = config(args)?;
+    let preview = if args.rerun {
+        let (tx, rx) = crossbeam_channel::bounded(4);
+        config.preview = Some(tx);
+        let viewer = crate::viewer::open_preview(args.rerun_web_port, args.rerun_grpc_port)?;
+        if let Some(url) = &viewer.url {
+            eprintln!("live preview: {url}");
+        }
+        Some(
+            std::thread::Builder::new()
+                .name("rerun-preview".into())
+                .spawn(move || crate::viewer::run_preview(&viewer, &rx))?,
+        )
+    } else {
+        None
+    };
     let stop = super::args::stop_flag()?;
     let toggle = pause_toggle()?;
     let output = config.output.clone();
@@ -203,6 +220,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         previous = now;
     }
     let summary = recording.finish()?;
+    // The writer has dropped the preview's sender: the preview drains and ends.
+    if let Some(preview) = preview {
+        match preview.join() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => eprintln!("warning: the live preview stopped early: {e:#}"),
+            Err(_) => eprintln!("warning: the live preview thread panicked"),
+        }
+    }
     let source_result = source
         .join()
         .map_err(|_| anyhow::anyhow!("the source thread panicked"))?;

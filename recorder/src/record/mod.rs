@@ -124,6 +124,22 @@ pub struct RecordConfig {
     pub queue_depth: usize,
     /// Longest time between chunk flushes (what a crash can lose).
     pub flush_interval: Duration,
+    /// Where the live preview gets its messages, if there is one: the sync
+    /// topic's images (at most one every `preview_interval`) and the full
+    /// joint states, handed over after they are written — moved, not
+    /// copied — and dropped when the preview is behind, never waited for.
+    pub preview: Option<Sender<PreviewItem>>,
+    /// Least log time between two preview images.
+    pub preview_interval: Duration,
+}
+
+/// A message for the live preview (see [`RecordConfig::preview`]).
+#[derive(Debug)]
+pub enum PreviewItem {
+    /// An image of the sync topic, with its receive time.
+    Image(u64, crate::ros2msg::Image),
+    /// A full joint state, with its receive time.
+    Joints(u64, crate::ros2msg::JointState),
 }
 
 impl RecordConfig {
@@ -149,6 +165,8 @@ impl RecordConfig {
             min_free_bytes: 256 * 1024 * 1024,
             queue_depth: 128,
             flush_interval: Duration::from_secs(1),
+            preview: None,
+            preview_interval: Duration::from_millis(100),
         }
     }
 }

@@ -13,7 +13,7 @@ use crossbeam_channel::{Receiver, RecvTimeoutError};
 use crate::error::{Error, Result};
 use crate::record::stats::LiveStats;
 use crate::record::sync::{ApproximateSync, Pairing};
-use crate::record::{Incoming, Payload, RecordConfig, RecordSummary, StopReason};
+use crate::record::{Incoming, Payload, PreviewItem, RecordConfig, RecordSummary, StopReason};
 use crate::ros2msg::{GroundTruth, Header, JointState, SyncedSample};
 use crate::session::SessionWriter;
 use crate::topics;
@@ -57,6 +57,7 @@ pub(crate) struct Sink {
     pending_truth: Vec<(u64, GroundTruth)>,
     first_log: Option<u64>,
     file_first_log: Option<u64>,
+    last_preview_log: Option<u64>,
     last_flush: Instant,
     started: Instant,
     flushed_len: u64,
@@ -91,6 +92,7 @@ impl Sink {
             pending_truth: Vec::new(),
             first_log: None,
             file_first_log: None,
+            last_preview_log: None,
             last_flush: Instant::now(),
             started: Instant::now(),
             flushed_len: 0,
@@ -210,6 +212,23 @@ impl Sink {
         );
     }
 
+    /// Hands a written image to the live preview when one is due.
+    fn preview_image(&mut self, log: u64, image: crate::ros2msg::Image) {
+        let Some(tx) = &self.config.preview else {
+            return;
+        };
+        let interval = self.config.preview_interval.as_nanos() as u64;
+        if self
+            .last_preview_log
+            .is_some_and(|last| log.saturating_sub(last) < interval)
+        {
+            return;
+        }
+        if tx.try_send(PreviewItem::Image(log, image)).is_ok() {
+            self.last_preview_log = Some(log);
+        }
+    }
+
     /// Writes one message; `Some` when the recording must end before it.
     fn handle(&mut self, incoming: Incoming) -> Result<Option<StopReason>> {
         let log = incoming.receive_nanos;
@@ -243,6 +262,7 @@ impl Sink {
                     self.remember_image(r.publish_time_nanos, r.sequence)?;
                     let pairings = self.sync.push_image(r);
                     self.write_pairings(pairings)?;
+                    self.preview_image(log, image);
                 }
             }
             Payload::CompressedImage(image) => {
@@ -266,6 +286,9 @@ impl Sink {
                 if full && *topic == *self.config.joint_topic {
                     let pairings = self.sync.push_joint(r);
                     self.write_pairings(pairings)?;
+                    if let Some(tx) = &self.config.preview {
+                        let _dropped_when_behind = tx.try_send(PreviewItem::Joints(log, joints));
+                    }
                 }
             }
             Payload::GroundTruth(truth) => {
