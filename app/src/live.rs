@@ -100,11 +100,17 @@ impl Handoff {
         }
         sample.index = self.sent;
         sample.arrival = Instant::now();
-        self.sent += 1;
+        // `--max-samples` counts samples handed over, not skipped ones.
         match self.pace {
-            Pace::AsFastAsPossible => self.tx.send(sample).is_ok(),
+            Pace::AsFastAsPossible => {
+                self.sent += 1;
+                self.tx.send(sample).is_ok()
+            }
             Pace::RealTime => match self.tx.try_send(sample) {
-                Ok(()) => true,
+                Ok(()) => {
+                    self.sent += 1;
+                    true
+                }
                 Err(TrySendError::Full(_)) => {
                     self.skipped.fetch_add(1, Ordering::Relaxed);
                     true
@@ -246,5 +252,107 @@ pub fn session(
             }
         }
         Ok(())
+    })
+}
+
+/// What the ROS 2 readers hand to [`ros2`]: a bounded channel that drops
+/// (and counts) when full, so the DDS readers never wait.
+struct ChannelSink {
+    tx: Sender<selfsense_recorder::record::Incoming>,
+    /// Ctrl-C.
+    stop: Arc<AtomicBool>,
+    /// The pairing thread has finished (e.g. `--max-samples`).
+    done: Arc<AtomicBool>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl selfsense_recorder::record::dds::MessageSink for ChannelSink {
+    fn offer(&self, incoming: selfsense_recorder::record::Incoming) {
+        if self.tx.try_send(incoming).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    fn malformed(&self, topic: &str) {
+        tracing::warn!("a message on {topic} did not decode; skipped");
+    }
+
+    fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed) || self.done.load(Ordering::Relaxed)
+    }
+}
+
+/// Live ROS 2 topics, subscribed as `selfsense record` subscribes them
+/// (`options`, the left image and the joint states): each image of the
+/// sync topic is paired with the latest full joint state; ground truth is
+/// attached when the simulator publishes it.
+pub fn ros2(
+    options: selfsense_recorder::ros2::DdsOptions,
+    topics: selfsense_recorder::record::dds::DdsTopics,
+    stop: Arc<AtomicBool>,
+    max_samples: Option<u64>,
+) -> anyhow::Result<Source> {
+    use selfsense_recorder::record::Payload;
+    let (tx, rx) = crossbeam_channel::bounded(64);
+    let done = Arc::new(AtomicBool::new(false));
+    let sink = ChannelSink {
+        tx,
+        stop: Arc::clone(&stop),
+        done: Arc::clone(&done),
+        dropped: Arc::new(AtomicU64::new(0)),
+    };
+    let sync_topic = topics.images.first().cloned().unwrap_or_default();
+    let joint_topic = topics.joint_states.clone();
+    let readers = std::thread::Builder::new()
+        .name("dds-reader".into())
+        .spawn(move || selfsense_recorder::record::dds::feed(&options, &topics, &sink))?;
+    spawn("infer-ros2", Pace::RealTime, stop, max_samples, move |h| {
+        let mut joints: Option<JointState> = None;
+        let mut truth: HashMap<u64, bool> = HashMap::new();
+        loop {
+            let incoming = match rx.recv_timeout(Duration::from_millis(100)) {
+                Ok(m) => m,
+                Err(crossbeam_channel::RecvTimeoutError::Timeout) => {
+                    if h.stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    continue;
+                }
+                Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+            };
+            match incoming.payload {
+                Payload::JointState(j) if *incoming.topic == *joint_topic && j.name.len() >= 17 => {
+                    joints = Some(j);
+                }
+                Payload::GroundTruth(t) => {
+                    truth.insert(t.header.stamp.as_nanos(), t.is_self);
+                    if truth.len() > 256 {
+                        truth.clear();
+                    }
+                }
+                Payload::Image(image) if *incoming.topic == *sync_topic => {
+                    let Some(j) = joints.clone() else { continue };
+                    let stamp = image.header.stamp.as_nanos();
+                    let sample = LiveSample {
+                        index: 0,
+                        stamp_nanos: stamp,
+                        arrival: Instant::now(),
+                        image,
+                        joints: j,
+                        truth: truth.get(&stamp).copied(),
+                        label: None,
+                    };
+                    if !h.send(sample) {
+                        break;
+                    }
+                }
+                _ => {}
+            }
+        }
+        done.store(true, Ordering::Relaxed);
+        match readers.join() {
+            Ok(result) => Ok(result?),
+            Err(_) => anyhow::bail!("the DDS reader thread panicked"),
+        }
     })
 }

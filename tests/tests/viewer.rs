@@ -233,3 +233,34 @@ fn record_rerun_serves_a_live_preview_while_recording() {
         info.stdout
     );
 }
+
+#[test]
+fn infer_runs_on_live_ros2_topics_from_the_simulator() {
+    let dir = TestDir::new();
+    let ckpt = tiny_checkpoint(&dir);
+    let rrd = dir.join("ros2.rrd");
+    let log = dir.join("infer.log");
+    let script = format!(
+        r#"
+timeout 60 "$SELFSENSE" sim --scene in_lab --class self --duration 40 --resolution 320x180 --fps 15 > /dev/null 2>&1 &
+sim=$!
+timeout 60 "$SELFSENSE" infer --source ros2 --model "{ckpt}" --max-samples 20 --save "{rrd}" > "{log}" 2>&1
+kill $sim 2>/dev/null || true
+"#,
+        ckpt = ckpt.display(),
+        rrd = rrd.display(),
+        log = log.display()
+    );
+    let _ = selfsense_tests::in_private_network(&script).run_ok();
+    let log = std::fs::read_to_string(&log).unwrap();
+    assert!(log.contains("20 samples"), "{log}");
+    rrd_holds(
+        &rrd,
+        &[
+            "/camera/image",
+            "/lanes/p_self",
+            "/lanes/truth",
+            "/joints/position/left_s0",
+        ],
+    );
+}

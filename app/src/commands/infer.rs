@@ -28,7 +28,8 @@ use crate::viewer::{self, Target};
 ///
 /// Sources: `sim` (the simulated robot, in real time), `mcap FILE` (a
 /// recording, in real time or `--as-fast-as-possible`), `ros2` (live topics,
-/// as `selfsense record` subscribes them). When inference is slower than the
+/// as `selfsense record` subscribes them: loopback unless
+/// `--discovery-range subnet`). When inference is slower than the
 /// camera, frames are skipped and counted, never queued without bound.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -69,6 +70,14 @@ pub struct Args {
     /// Simulated seconds.
     #[arg(long, default_value_t = 600.0)]
     duration: f64,
+    /// Image topic to pair with joint states (`--source ros2`).
+    #[arg(long, default_value = selfsense_recorder::topics::LEFT_IMAGE)]
+    image_topic: String,
+    /// Joint-state topic (`--source ros2`).
+    #[arg(long, default_value = selfsense_recorder::topics::JOINT_STATES)]
+    joint_topic: String,
+    #[command(flatten)]
+    dds: super::args::DdsArgs,
 }
 
 /// Where the stream goes (shared with `review`).
@@ -432,7 +441,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 .ok_or_else(|| anyhow::anyhow!("--source mcap needs the recording: selfsense infer --model M --source mcap FILE"))?;
             live::session(&file, pace, Arc::clone(&stop), args.max_samples)?
         }
-        SourceArg::Ros2 => return super::not_built("infer --source ros2 (sim and mcap work)", 8),
+        SourceArg::Ros2 => {
+            let topics = selfsense_recorder::record::dds::DdsTopics {
+                images: vec![args.image_topic.clone()],
+                compressed_images: Vec::new(),
+                camera_infos: Vec::new(),
+                joint_states: args.joint_topic.clone(),
+                ground_truth: Some(selfsense_recorder::topics::GROUND_TRUTH.to_owned()),
+            };
+            live::ros2(
+                args.dds.options()?,
+                topics,
+                Arc::clone(&stop),
+                args.max_samples,
+            )?
+        }
     };
     let target = args.out.target();
     let viewer = viewer::open("selfsense_infer", &target, args.out.save.as_deref())?;

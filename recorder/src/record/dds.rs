@@ -47,6 +47,31 @@ impl Default for DdsTopics {
     }
 }
 
+/// Where the DDS readers hand messages: the recorder's [`Feeder`], or any
+/// other consumer (live inference) that must not block the readers either.
+pub trait MessageSink {
+    /// Takes a received message (dropping and counting it when full).
+    fn offer(&self, incoming: Incoming);
+    /// Counts a message that did not decode.
+    fn malformed(&self, topic: &str);
+    /// Whether the readers should stop.
+    fn stopping(&self) -> bool;
+}
+
+impl MessageSink for Feeder {
+    fn offer(&self, incoming: Incoming) {
+        Feeder::offer(self, incoming);
+    }
+
+    fn malformed(&self, topic: &str) {
+        Feeder::malformed(self, topic);
+    }
+
+    fn stopping(&self) -> bool {
+        Feeder::stopping(self)
+    }
+}
+
 struct Reader<M> {
     topic: Arc<str>,
     subscription: Subscription<M>,
@@ -55,7 +80,7 @@ struct Reader<M> {
 
 impl<M: 'static + DeserializeOwned> Reader<M> {
     /// Takes every waiting message; returns how many.
-    fn drain(&self, feeder: &Feeder) -> usize {
+    fn drain(&self, feeder: &dyn MessageSink) -> usize {
         let mut n = 0;
         loop {
             match self.subscription.take() {
@@ -102,8 +127,9 @@ fn reader<M: RosMessage + DeserializeOwned + 'static>(
     })
 }
 
-/// Subscribes and feeds the recorder until it stops.
-pub fn feed(options: &DdsOptions, wanted: &DdsTopics, feeder: &Feeder) -> Result<()> {
+/// Subscribes and feeds `feeder` (the recorder, or live inference) until it
+/// says stop.
+pub fn feed(options: &DdsOptions, wanted: &DdsTopics, feeder: &dyn MessageSink) -> Result<()> {
     let mut node = ros2::node("selfsense_recorder", options)?;
     let images = wanted
         .images
