@@ -208,31 +208,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         );
         let t = Instant::now();
         let rrd = out.join("predictions.rrd");
-        selfsense(
-            &[
-                "infer",
-                "--model",
-                path(&model),
-                "--source",
-                "sim",
-                "--scene",
-                "in_lab",
-                "--class",
-                "mixed",
-                "--seed",
-                "99",
-                "--resolution",
-                "320x180",
-                "--max-samples",
-                &live,
-                "--as-fast-as-possible",
-                "--viewer",
-                "none",
-                "--save",
-                path(&rrd),
-            ],
-            false,
-        )?;
+        let mut infer = live_session(&model, "320x180");
+        infer.extend([
+            "--max-samples",
+            &live,
+            "--as-fast-as-possible",
+            "--viewer",
+            "none",
+            "--save",
+            path(&rrd),
+        ]);
+        selfsense(&infer, false)?;
         timings.push(("inference", t.elapsed().as_secs_f64()));
         write_report(out, &table, &timings, started.elapsed().as_secs_f64())?;
         println!("\nheadless demo done: {}", out.join("report.md").display());
@@ -245,21 +231,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     let exe = std::env::current_exe()?;
     let status = Command::new(exe)
-        .args([
-            "infer",
-            "--model",
-            path(&model),
-            "--source",
-            "sim",
-            "--scene",
-            "in_lab",
-            "--class",
-            "mixed",
-            "--seed",
-            "99",
-            "--resolution",
-            "640x360",
-        ])
+        .args(live_session(&model, "640x360"))
         .args([
             "--web-port",
             &args.web_port.to_string(),
@@ -269,6 +241,26 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .status()?;
     anyhow::ensure!(status.success(), "live inference failed ({status})");
     Ok(ExitCode::SUCCESS)
+}
+
+/// `infer` on a fresh simulated in-lab session (a seed no recording used)
+/// with the model of group 3, whose unseen scene is the lab.
+fn live_session<'a>(model: &'a Path, resolution: &'a str) -> Vec<&'a str> {
+    vec![
+        "infer",
+        "--model",
+        path(model),
+        "--source",
+        "sim",
+        "--scene",
+        "in_lab",
+        "--class",
+        "mixed",
+        "--seed",
+        "99",
+        "--resolution",
+        resolution,
+    ]
 }
 
 fn write_report(
