@@ -22,8 +22,25 @@ fn span(i: usize, out: usize, len: usize) -> (usize, usize) {
 /// # Errors
 /// The image's encoding is not one we decode, or its data is short.
 pub fn area_resize_rgb(image: &Image, size: u32) -> Result<Vec<u8>, CdrError> {
+    area_resize_rgb_to(image, size, size)
+}
+
+/// Resizes `image` to `out_width × out_height` RGB (3 bytes a pixel, row-major).
+///
+/// # Errors
+/// The image's encoding is not one we decode, its data is short, or an
+/// output side is 0.
+pub fn area_resize_rgb_to(
+    image: &Image,
+    out_width: u32,
+    out_height: u32,
+) -> Result<Vec<u8>, CdrError> {
     let encoding = image.validate()?;
-    let (width, height, size) = (image.width as usize, image.height as usize, size as usize);
+    let (width, height) = (image.width as usize, image.height as usize);
+    let (out_w, out_h) = (out_width as usize, out_height as usize);
+    if out_w == 0 || out_h == 0 {
+        return Err(CdrError::Inconsistent("an output side is 0".to_owned()));
+    }
     if width == 0 || height == 0 {
         return Err(CdrError::Inconsistent("the image has no pixels".to_owned()));
     }
@@ -34,11 +51,11 @@ pub fn area_resize_rgb(image: &Image, size: u32) -> Result<Vec<u8>, CdrError> {
         PixelEncoding::Rgba8 | PixelEncoding::Rgb8 => [0, 1, 2],
         PixelEncoding::Mono8 => [0, 0, 0],
     };
-    let columns: Vec<(usize, usize)> = (0..size).map(|i| span(i, size, width)).collect();
-    let mut out = vec![0u8; size * size * 3];
-    let mut sums = vec![0u32; size * 3];
-    for (oy, out_row) in out.chunks_exact_mut(size * 3).enumerate() {
-        let (y0, y1) = span(oy, size, height);
+    let columns: Vec<(usize, usize)> = (0..out_w).map(|i| span(i, out_w, width)).collect();
+    let mut out = vec![0u8; out_w * out_h * 3];
+    let mut sums = vec![0u32; out_w * 3];
+    for (oy, out_row) in out.chunks_exact_mut(out_w * 3).enumerate() {
+        let (y0, y1) = span(oy, out_h, height);
         sums.fill(0);
         for y in y0..y1 {
             let row = &image.data[y * image.step as usize..][..width * bpp];
@@ -95,6 +112,18 @@ mod tests {
         }
         let out = area_resize_rgb(&image(4, 2, "bgra8", data), 2).unwrap();
         assert_eq!(out, vec![0, 0, 200, 100, 0, 0, 0, 0, 200, 100, 0, 0]);
+    }
+
+    #[test]
+    fn non_square_outputs_keep_the_layout() {
+        // 4×2 rgb8, pixel value = 10x + y in every channel → 2×1.
+        let data: Vec<u8> = (0..2)
+            .flat_map(|y| (0..4).flat_map(move |x| [10 * x + y; 3]))
+            .collect();
+        let out = area_resize_rgb_to(&image(4, 2, "rgb8", data), 2, 1).unwrap();
+        // Means of {0,10,1,11} = 5.5 → 6 and {20,30,21,31} = 25.5 → 26.
+        assert_eq!(out, vec![6, 6, 6, 26, 26, 26]);
+        assert!(area_resize_rgb_to(&image(1, 1, "rgb8", vec![0; 3]), 0, 1).is_err());
     }
 
     #[test]

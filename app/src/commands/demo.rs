@@ -18,7 +18,7 @@ use std::time::Instant;
 /// `predictions.rrd`, and `report.md` (the paper-style table, confusion
 /// matrices, timings), exit code 0. It needs no display, robot, GPU or network.
 ///
-/// Budget (defaults, 2 CPU cores: about 4 minutes): 8 sessions of 20 s at
+/// Budget (defaults, 2 CPU cores: about 2 minutes before the viewer opens): 8 sessions of 20 s at
 /// 15 fps, 320×180 → 2,400 samples; 64×64 images; 3 epochs a group, batch 32.
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use selfsense_labeler::Tag;
-use selfsense_labeler::resize::area_resize_rgb;
+use selfsense_labeler::resize::{area_resize_rgb, area_resize_rgb_to};
 use selfsense_model::checkpoint::Model;
 use selfsense_model::saliency::{Method, saliency};
 use selfsense_recorder::session::SessionClass;
@@ -227,9 +227,9 @@ impl<'a> Session<'a> {
         rec.set_timestamp_nanos_since_epoch("capture", s.stamp_nanos as i64);
         let first = *self.first_stamp.get_or_insert(s.stamp_nanos);
         let t_secs = s.stamp_nanos.saturating_sub(first) as f64 * 1e-9;
-        // The frame.
-        let (w, h) = (s.image.width, s.image.height);
-        let rgb = image::RgbImage::from_raw(w, h, s.image.to_rgb8()?)
+        // The frame, at most `VIEW_WIDTH` wide: the viewer's copy, not the recording.
+        let (w, h) = view_size(s.image.width, s.image.height);
+        let rgb = image::RgbImage::from_raw(w, h, area_resize_rgb_to(&s.image, w, h)?)
             .ok_or_else(|| anyhow::anyhow!("frame size mismatch"))?;
         let mut jpeg = Vec::new();
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 80).encode_image(&rgb)?;
@@ -383,6 +383,21 @@ impl<'a> Session<'a> {
         self.rec
             .log_static("disagreements", &rerun::TextDocument::from_markdown(md))?;
         Ok(())
+    }
+}
+
+/// Widest frame sent to the viewer (larger frames are scaled down for it).
+pub const VIEW_WIDTH: u32 = 640;
+
+/// The size a `width × height` frame is shown at.
+fn view_size(width: u32, height: u32) -> (u32, u32) {
+    if width <= VIEW_WIDTH {
+        (width, height)
+    } else {
+        (
+            VIEW_WIDTH,
+            (u64::from(height) * u64::from(VIEW_WIDTH) / u64::from(width)).max(1) as u32,
+        )
     }
 }
 
