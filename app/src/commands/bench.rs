@@ -603,9 +603,9 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
         args.threads.first().copied().unwrap_or(0)
     );
     println!(
-        "| rate | saliency | samples | skipped | latency p50 | p95 | goal p95 ≤ 50 ms (15 Hz, saliency every 4th) |"
+        "| rate | saliency | samples | skipped | frame logged p50 | p95 | overlays (left out) | overlay logged p50 | p95 | goal p95 ≤ 50 ms (15 Hz, saliency every 4th) |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for fps in [15u32, 30] {
         for stride in [0u64, 4] {
             let stop = std::sync::Arc::new(AtomicBool::new(false));
@@ -631,10 +631,12 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
             }
             let skipped = source.skipped.load(Ordering::Relaxed);
             source.finish()?;
+            let (overlays, busy) = session.finish_overlays()?;
             viewer.rec.flush_blocking()?;
             let p95 = 1000.0 * percentile(&session.latencies, 0.95);
+            let overlay_p95 = 1000.0 * percentile(&overlays, 0.95);
             let goal = if fps == 15 && stride == 4 {
-                if p95 <= 50.0 {
+                if p95 <= 50.0 && overlay_p95 <= 50.0 && busy == 0 {
                     "**met**"
                 } else {
                     "**not met**"
@@ -642,8 +644,15 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
             } else {
                 "—"
             };
+            let ms = |v: f64| {
+                if v.is_nan() {
+                    "—".to_owned()
+                } else {
+                    format!("{v:.1} ms")
+                }
+            };
             println!(
-                "| {fps} Hz | {} | {} | {skipped} | {:.1} ms | {p95:.1} ms | {goal} |",
+                "| {fps} Hz | {} | {} | {skipped} | {:.1} ms | {p95:.1} ms | {} ({busy}) | {} | {} | {goal} |",
                 if stride == 0 {
                     "off".to_owned()
                 } else {
@@ -651,6 +660,9 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
                 },
                 session.count,
                 1000.0 * percentile(&session.latencies, 0.5),
+                overlays.len(),
+                ms(1000.0 * percentile(&overlays, 0.5)),
+                ms(overlay_p95),
             );
         }
     }

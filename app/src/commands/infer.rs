@@ -174,6 +174,95 @@ pub struct Session<'a> {
     pub latencies: Vec<f64>,
     /// Samples logged.
     pub count: u64,
+    saliency_worker: Option<SaliencyWorker>,
+}
+
+/// One saliency overlay to compute.
+struct SaliencyJob {
+    index: u64,
+    stamp_nanos: u64,
+    arrival: Instant,
+    pixels: Vec<u8>,
+    proprio: Vec<f32>,
+    view: (u32, u32),
+}
+
+/// Saliency on its own thread with its own copy of the network, so the
+/// prediction path never waits for a backward pass: one job at a time; a
+/// frame due for an overlay while the last one is still being computed
+/// gets none (counted).
+struct SaliencyWorker {
+    tx: Option<crossbeam_channel::Sender<SaliencyJob>>,
+    handle: Option<std::thread::JoinHandle<anyhow::Result<Vec<f64>>>>,
+    /// Overlays not computed because the worker was busy.
+    busy: u64,
+}
+
+impl SaliencyWorker {
+    fn start(model: &Model, rec: rerun::RecordingStream) -> anyhow::Result<Self> {
+        let mut copy = Model::new(model.info.clone(), model.vs.device(), 0);
+        copy.vs.copy(&model.vs)?;
+        let (tx, rx) = crossbeam_channel::bounded::<SaliencyJob>(1);
+        let handle = std::thread::Builder::new().name("saliency".into()).spawn(
+            move || -> anyhow::Result<Vec<f64>> {
+                let mut latencies = Vec::new();
+                let size = copy.info.image_size;
+                for job in &rx {
+                    rec.set_time_sequence("sample", job.index as i64);
+                    rec.set_timestamp_nanos_since_epoch("capture", job.stamp_nanos as i64);
+                    let sal = saliency(&copy, &job.pixels, &job.proprio, Method::Vanilla);
+                    let overlay = selfsense_model::plot::saliency_rgba(&sal.map, sal.size, 1.0);
+                    let (w, h) = job.view;
+                    // Logged at the network's resolution and scaled onto the
+                    // frame by a transform: the viewer stretches it, we do not.
+                    rec.log(
+                        "camera/saliency",
+                        &rerun::Transform3D::from_scale([
+                            w as f32 / size as f32,
+                            h as f32 / size as f32,
+                            1.0,
+                        ]),
+                    )?;
+                    rec.log(
+                        "camera/saliency",
+                        &rerun::Image::from_rgba32(overlay.into_raw(), [size, size])
+                            .with_opacity(0.8)
+                            .with_draw_order(1.0),
+                    )?;
+                    let latency = job.arrival.elapsed().as_secs_f64();
+                    rec.log(
+                        "metrics/overlay_latency_ms",
+                        &rerun::Scalars::single(1000.0 * latency),
+                    )?;
+                    latencies.push(latency);
+                }
+                Ok(latencies)
+            },
+        )?;
+        Ok(Self {
+            tx: Some(tx),
+            handle: Some(handle),
+            busy: 0,
+        })
+    }
+
+    fn offer(&mut self, job: SaliencyJob) {
+        if let Some(tx) = &self.tx
+            && tx.try_send(job).is_err()
+        {
+            self.busy += 1;
+        }
+    }
+
+    /// Waits for the last overlay; returns each overlay's latency (arrival → logged).
+    fn finish(&mut self) -> anyhow::Result<Vec<f64>> {
+        drop(self.tx.take());
+        match self.handle.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => anyhow::bail!("the saliency thread panicked"),
+            None => Ok(Vec::new()),
+        }
+    }
 }
 
 impl<'a> Session<'a> {
@@ -217,6 +306,10 @@ impl<'a> Session<'a> {
             first_stamp: None,
             latencies: Vec::new(),
             count: 0,
+            saliency_worker: match model {
+                Some(m) if saliency_stride > 0 => Some(SaliencyWorker::start(m, rec.clone())?),
+                _ => None,
+            },
         })
     }
 
@@ -279,30 +372,19 @@ impl<'a> Session<'a> {
         if let Some(model) = self.model {
             let size = model.info.image_size;
             let pixels = area_resize_rgb(&s.image, size)?;
-            let p_self = if self.saliency_stride > 0 && s.index.is_multiple_of(self.saliency_stride)
+            let p_self = selfsense_model::saliency::p_self(model, &pixels, &proprio);
+            if let Some(worker) = &mut self.saliency_worker
+                && s.index.is_multiple_of(self.saliency_stride)
             {
-                let sal = saliency(model, &pixels, &proprio, Method::Vanilla);
-                let overlay = selfsense_model::plot::saliency_rgba(&sal.map, sal.size, 1.0);
-                // Logged at the network's resolution and scaled onto the
-                // frame by a transform: the viewer stretches it, we do not.
-                rec.log(
-                    "camera/saliency",
-                    &rerun::Transform3D::from_scale([
-                        w as f32 / size as f32,
-                        h as f32 / size as f32,
-                        1.0,
-                    ]),
-                )?;
-                rec.log(
-                    "camera/saliency",
-                    &rerun::Image::from_rgba32(overlay.into_raw(), [size, size])
-                        .with_opacity(0.8)
-                        .with_draw_order(1.0),
-                )?;
-                sal.p_self
-            } else {
-                selfsense_model::saliency::p_self(model, &pixels, &proprio)
-            };
+                worker.offer(SaliencyJob {
+                    index: s.index,
+                    stamp_nanos: s.stamp_nanos,
+                    arrival: s.arrival,
+                    pixels,
+                    proprio: proprio.to_vec(),
+                    view: (w, h),
+                });
+            }
             let predicted = p_self >= 0.5;
             rec.log("lanes/p_self", &rerun::Scalars::single(f64::from(p_self)))?;
             rec.log(
@@ -369,6 +451,15 @@ impl<'a> Session<'a> {
             "**accuracy {acc:.1} %** ({total} samples)\n\n| actual \\ predicted | self | environment |\n|---|---|---|\n| self | {} | {} |\n| environment | {} | {} |\n",
             c[0][0], c[0][1], c[1][0], c[1][1]
         )
+    }
+
+    /// Waits for the saliency thread; returns each overlay's latency
+    /// (arrival → logged) and how many were left out because it was busy.
+    pub fn finish_overlays(&mut self) -> anyhow::Result<(Vec<f64>, u64)> {
+        match &mut self.saliency_worker {
+            Some(worker) => Ok((worker.finish()?, worker.busy)),
+            None => Ok((Vec::new(), 0)),
+        }
     }
 
     /// Logs the list of disagreements (static, so it shows at any time).
@@ -487,6 +578,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let skipped = source.skipped.load(Ordering::Relaxed);
     source.finish()?;
+    let (overlays, busy) = session.finish_overlays()?;
     session.log_disagreements()?;
     viewer.rec.flush_blocking()?;
     eprintln!(
@@ -496,6 +588,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         1000.0 * percentile(&session.latencies, 0.5),
         1000.0 * percentile(&session.latencies, 0.95)
     );
+    if !overlays.is_empty() || busy > 0 {
+        eprintln!(
+            "{} saliency overlays ({busy} left out while the saliency thread was busy); overlay latency p50 {:.1} ms, p95 {:.1} ms",
+            overlays.len(),
+            1000.0 * percentile(&overlays, 0.5),
+            1000.0 * percentile(&overlays, 0.95)
+        );
+    }
     print!("{}", session.confusion_markdown());
     if let (Some(url), true) = (&viewer.url, args.out.keep_serving()) {
         serve_until_stopped(url, &stop);

@@ -56,6 +56,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
     }
     source.finish()?;
+    let _overlay_latencies = session.finish_overlays()?;
     session.log_disagreements()?;
     viewer.rec.flush_blocking()?;
     println!(
