@@ -126,12 +126,12 @@ fn spawn(
     pace: Pace,
     stop: Arc<AtomicBool>,
     max_samples: Option<u64>,
+    skipped: Arc<AtomicU64>,
     body: impl FnOnce(&mut Handoff) -> anyhow::Result<()> + Send + 'static,
 ) -> anyhow::Result<Source> {
     // Two samples in flight: enough to overlap, small enough that a busy
     // consumer sees recent frames.
     let (tx, rx) = crossbeam_channel::bounded(2);
-    let skipped = Arc::new(AtomicU64::new(0));
     let mut handoff = Handoff {
         tx,
         skipped: Arc::clone(&skipped),
@@ -160,34 +160,41 @@ pub fn sim(
     max_samples: Option<u64>,
 ) -> anyhow::Result<Source> {
     let source = SimSource::new(config)?;
-    spawn("infer-sim", pace, stop, max_samples, move |h| {
-        let mut joints: Option<JointState> = None;
-        for event in source {
-            if !h.wait_until(event.receive_nanos()) {
-                break;
-            }
-            match event {
-                SimEvent::Joints(j) => joints = Some(j.message),
-                SimEvent::Gripper(_) => {}
-                SimEvent::Frame(frame) => {
-                    let Some(j) = joints.clone() else { continue };
-                    let sample = LiveSample {
-                        index: 0,
-                        stamp_nanos: frame.capture_nanos,
-                        arrival: Instant::now(),
-                        image: frame.left,
-                        joints: j,
-                        truth: Some(frame.ground_truth.is_self),
-                        label: None,
-                    };
-                    if !h.send(sample) {
-                        break;
+    spawn(
+        "infer-sim",
+        pace,
+        stop,
+        max_samples,
+        Arc::default(),
+        move |h| {
+            let mut joints: Option<JointState> = None;
+            for event in source {
+                if !h.wait_until(event.receive_nanos()) {
+                    break;
+                }
+                match event {
+                    SimEvent::Joints(j) => joints = Some(j.message),
+                    SimEvent::Gripper(_) => {}
+                    SimEvent::Frame(frame) => {
+                        let Some(j) = joints.clone() else { continue };
+                        let sample = LiveSample {
+                            index: 0,
+                            stamp_nanos: frame.capture_nanos,
+                            arrival: Instant::now(),
+                            image: frame.left,
+                            joints: j,
+                            truth: Some(frame.ground_truth.is_self),
+                            label: None,
+                        };
+                        if !h.send(sample) {
+                            break;
+                        }
                     }
                 }
             }
-        }
-        Ok(())
-    })
+            Ok(())
+        },
+    )
 }
 
 /// A recorded session: its synchronised samples with their labels (when a
@@ -205,54 +212,61 @@ pub fn session(
     } else {
         std::collections::BTreeMap::new()
     };
-    spawn("infer-session", pace, stop, max_samples, move |h| {
-        let mut images: HashMap<(String, u32), RawMessage> = HashMap::new();
-        let mut joints: HashMap<(String, u32), JointState> = HashMap::new();
-        let mut truth: HashMap<u32, bool> = HashMap::new();
-        for m in reader.by_ref() {
-            let m = m?;
-            if m.is::<Image>() {
-                images.insert((m.channel.topic.clone(), m.sequence), m);
-            } else if m.is::<JointState>() {
-                joints.insert((m.channel.topic.clone(), m.sequence), m.decode()?);
-            } else if m.is::<GroundTruth>() {
-                let t: GroundTruth = m.decode()?;
-                truth.insert(t.image_sequence, t.is_self);
-            } else if m.is::<SyncedSample>() {
-                let s: SyncedSample = m.decode()?;
-                let (Some(image), Some(j)) = (
-                    images.remove(&(s.image_topic.clone(), s.image_sequence)),
-                    joints.remove(&(s.joint_topic.clone(), s.joint_sequence)),
-                ) else {
-                    continue;
-                };
-                if !h.wait_until(s.image_log_time) {
-                    break;
-                }
-                let stamp = s.header.stamp.as_nanos();
-                let sample = LiveSample {
-                    index: 0,
-                    stamp_nanos: stamp,
-                    arrival: Instant::now(),
-                    image: image.decode()?,
-                    joints: j,
-                    truth: truth.get(&s.image_sequence).copied(),
-                    label: labels.get(&stamp).map(|l| l.tag),
-                };
-                if !h.send(sample) {
-                    break;
-                }
-                // Unpaired messages older than the pairing window are never used.
-                if images.len() > 64 {
-                    images.retain(|(_, seq), _| *seq + 64 > s.image_sequence);
-                }
-                if joints.len() > 1024 {
-                    joints.retain(|(_, seq), _| *seq + 1024 > s.joint_sequence);
+    spawn(
+        "infer-session",
+        pace,
+        stop,
+        max_samples,
+        Arc::default(),
+        move |h| {
+            let mut images: HashMap<(String, u32), RawMessage> = HashMap::new();
+            let mut joints: HashMap<(String, u32), JointState> = HashMap::new();
+            let mut truth: HashMap<u32, bool> = HashMap::new();
+            for m in reader.by_ref() {
+                let m = m?;
+                if m.is::<Image>() {
+                    images.insert((m.channel.topic.clone(), m.sequence), m);
+                } else if m.is::<JointState>() {
+                    joints.insert((m.channel.topic.clone(), m.sequence), m.decode()?);
+                } else if m.is::<GroundTruth>() {
+                    let t: GroundTruth = m.decode()?;
+                    truth.insert(t.image_sequence, t.is_self);
+                } else if m.is::<SyncedSample>() {
+                    let s: SyncedSample = m.decode()?;
+                    let (Some(image), Some(j)) = (
+                        images.remove(&(s.image_topic.clone(), s.image_sequence)),
+                        joints.remove(&(s.joint_topic.clone(), s.joint_sequence)),
+                    ) else {
+                        continue;
+                    };
+                    if !h.wait_until(s.image_log_time) {
+                        break;
+                    }
+                    let stamp = s.header.stamp.as_nanos();
+                    let sample = LiveSample {
+                        index: 0,
+                        stamp_nanos: stamp,
+                        arrival: Instant::now(),
+                        image: image.decode()?,
+                        joints: j,
+                        truth: truth.get(&s.image_sequence).copied(),
+                        label: labels.get(&stamp).map(|l| l.tag),
+                    };
+                    if !h.send(sample) {
+                        break;
+                    }
+                    // Unpaired messages older than the pairing window are never used.
+                    if images.len() > 64 {
+                        images.retain(|(_, seq), _| *seq + 64 > s.image_sequence);
+                    }
+                    if joints.len() > 1024 {
+                        joints.retain(|(_, seq), _| *seq + 1024 > s.joint_sequence);
+                    }
                 }
             }
-        }
-        Ok(())
-    })
+            Ok(())
+        },
+    )
 }
 
 /// What the ROS 2 readers hand to [`ros2`]: a bounded channel that drops
@@ -263,13 +277,14 @@ struct ChannelSink {
     stop: Arc<AtomicBool>,
     /// The pairing thread has finished (e.g. `--max-samples`).
     done: Arc<AtomicBool>,
-    dropped: Arc<AtomicU64>,
+    /// The source's skip count: a message dropped here is a skipped sample too.
+    skipped: Arc<AtomicU64>,
 }
 
 impl selfsense_recorder::record::dds::MessageSink for ChannelSink {
     fn offer(&self, incoming: selfsense_recorder::record::Incoming) {
         if self.tx.try_send(incoming).is_err() {
-            self.dropped.fetch_add(1, Ordering::Relaxed);
+            self.skipped.fetch_add(1, Ordering::Relaxed);
         }
     }
 
@@ -295,64 +310,74 @@ pub fn ros2(
     use selfsense_recorder::record::Payload;
     let (tx, rx) = crossbeam_channel::bounded(64);
     let done = Arc::new(AtomicBool::new(false));
+    let skipped = Arc::new(AtomicU64::new(0));
     let sink = ChannelSink {
         tx,
         stop: Arc::clone(&stop),
         done: Arc::clone(&done),
-        dropped: Arc::new(AtomicU64::new(0)),
+        skipped: Arc::clone(&skipped),
     };
     let sync_topic = topics.images.first().cloned().unwrap_or_default();
     let joint_topic = topics.joint_states.clone();
     let readers = std::thread::Builder::new()
         .name("dds-reader".into())
         .spawn(move || selfsense_recorder::record::dds::feed(&options, &topics, &sink))?;
-    spawn("infer-ros2", Pace::RealTime, stop, max_samples, move |h| {
-        let mut joints: Option<JointState> = None;
-        let mut truth: HashMap<u64, bool> = HashMap::new();
-        loop {
-            let incoming = match rx.recv_timeout(Duration::from_millis(100)) {
-                Ok(m) => m,
-                Err(crossbeam_channel::RecvTimeoutError::Timeout) => {
-                    if h.stop.load(Ordering::Relaxed) {
-                        break;
+    spawn(
+        "infer-ros2",
+        Pace::RealTime,
+        stop,
+        max_samples,
+        skipped,
+        move |h| {
+            let mut joints: Option<JointState> = None;
+            let mut truth: HashMap<u64, bool> = HashMap::new();
+            loop {
+                let incoming = match rx.recv_timeout(Duration::from_millis(100)) {
+                    Ok(m) => m,
+                    Err(crossbeam_channel::RecvTimeoutError::Timeout) => {
+                        if h.stop.load(Ordering::Relaxed) {
+                            break;
+                        }
+                        continue;
                     }
-                    continue;
-                }
-                Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
-            };
-            match incoming.payload {
-                Payload::JointState(j) if *incoming.topic == *joint_topic && j.name.len() >= 17 => {
-                    joints = Some(j);
-                }
-                Payload::GroundTruth(t) => {
-                    truth.insert(t.header.stamp.as_nanos(), t.is_self);
-                    if truth.len() > 256 {
-                        truth.clear();
+                    Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+                };
+                match incoming.payload {
+                    Payload::JointState(j)
+                        if *incoming.topic == *joint_topic && j.name.len() >= 17 =>
+                    {
+                        joints = Some(j);
                     }
-                }
-                Payload::Image(image) if *incoming.topic == *sync_topic => {
-                    let Some(j) = joints.clone() else { continue };
-                    let stamp = image.header.stamp.as_nanos();
-                    let sample = LiveSample {
-                        index: 0,
-                        stamp_nanos: stamp,
-                        arrival: Instant::now(),
-                        image,
-                        joints: j,
-                        truth: truth.get(&stamp).copied(),
-                        label: None,
-                    };
-                    if !h.send(sample) {
-                        break;
+                    Payload::GroundTruth(t) => {
+                        truth.insert(t.header.stamp.as_nanos(), t.is_self);
+                        if truth.len() > 256 {
+                            truth.clear();
+                        }
                     }
+                    Payload::Image(image) if *incoming.topic == *sync_topic => {
+                        let Some(j) = joints.clone() else { continue };
+                        let stamp = image.header.stamp.as_nanos();
+                        let sample = LiveSample {
+                            index: 0,
+                            stamp_nanos: stamp,
+                            arrival: Instant::now(),
+                            image,
+                            joints: j,
+                            truth: truth.get(&stamp).copied(),
+                            label: None,
+                        };
+                        if !h.send(sample) {
+                            break;
+                        }
+                    }
+                    _ => {}
                 }
-                _ => {}
             }
-        }
-        done.store(true, Ordering::Relaxed);
-        match readers.join() {
-            Ok(result) => Ok(result?),
-            Err(_) => anyhow::bail!("the DDS reader thread panicked"),
-        }
-    })
+            done.store(true, Ordering::Relaxed);
+            match readers.join() {
+                Ok(result) => Ok(result?),
+                Err(_) => anyhow::bail!("the DDS reader thread panicked"),
+            }
+        },
+    )
 }

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use tch::{Device, Kind, Tensor, nn};
 
-use crate::config::{Arch, CheckpointInfo};
+use crate::config::CheckpointInfo;
 use crate::data::Normaliser;
 use crate::error::{Error, Result};
 use crate::net::SelfNet;
@@ -158,11 +158,5 @@ impl Model {
                 .forward_t(images, proprio, false)
                 .softmax(-1, Kind::Float)
         })
-    }
-
-    /// Which architecture.
-    #[must_use]
-    pub fn arch(&self) -> Arch {
-        self.info.arch
     }
 }

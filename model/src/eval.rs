@@ -5,9 +5,8 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
-use tch::{Kind, Tensor};
+use tch::Kind;
 
-use selfsense_labeler::Tag;
 use selfsense_labeler::dataset::DatasetReader;
 
 use crate::checkpoint::Model;
@@ -246,15 +245,4 @@ pub fn confusion_markdown(c: &Confusion) -> String {
         "| actual \\ predicted | self | environment |\n|---|---|---|\n| self | {} | {} |\n| environment | {} | {} |\n",
         c.counts[0][0], c.counts[0][1], c.counts[1][0], c.counts[1][1]
     )
-}
-
-/// `Tag` as the class index the network uses (1 self, 0 environment).
-#[must_use]
-pub fn class_of(tag: Tag) -> i64 {
-    i64::from(tag == Tag::SelfInView)
-}
-
-/// The probability of self from logits `[N, 2]`.
-pub fn p_self(logits: &Tensor) -> Tensor {
-    logits.softmax(-1, Kind::Float).select(1, 1)
 }

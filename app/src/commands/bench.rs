@@ -592,7 +592,7 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
         selfsense_model::Device::Cpu,
         0,
     );
-    for &threads in args.threads.iter().take(1) {
+    if let Some(&threads) = args.threads.first() {
         selfsense_model::set_threads(threads);
     }
     let dir = tempfile_dir()?;
