@@ -6,7 +6,7 @@
 //! |---|---|
 //! | 0 | success |
 //! | 1 | error (message on stderr says what to do) |
-//! | 2 | usage error, or the subcommand is not built yet |
+//! | 2 | usage error |
 //! | 3 | `recover`: a file was rebuilt but something was lost |
 
 mod commands;
@@ -23,10 +23,6 @@ fn main() -> ExitCode {
     match commands::run(cli) {
         Ok(code) => code,
         Err(error) => {
-            if let Some(not_built) = error.downcast_ref::<commands::NotBuilt>() {
-                eprintln!("{not_built}");
-                return ExitCode::from(2);
-            }
             eprintln!("error: {error:#}");
             ExitCode::from(1)
         }

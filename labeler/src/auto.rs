@@ -96,7 +96,8 @@ impl AutoReport {
     }
 }
 
-fn camera_info_topic(image_topic: &str) -> String {
+/// The `camera_info` topic beside an image topic.
+pub(crate) fn camera_info_topic(image_topic: &str) -> String {
     match image_topic.rsplit_once('/') {
         Some((namespace, _)) => format!("{namespace}/camera_info"),
         None => "camera_info".to_owned(),
@@ -156,13 +157,7 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
     }
 
     let robot = RobotModel::baxter()?;
-    let mut camera = CameraModel::zed()?;
-    camera.width = info.width;
-    camera.height = info.height;
-    camera.fx = info.k[0];
-    camera.fy = info.k[4];
-    camera.cx = info.k[2];
-    camera.cy = info.k[5];
+    let camera = camera_from_info(info)?;
     let mut probe = RobotProbe::with_width(&robot, &camera, config.probe_width);
     let arm_links: Vec<usize> = robot
         .links()
@@ -237,6 +232,99 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
         labels,
         agreement: (agreement.compared > 0).then_some(agreement),
     })
+}
+
+/// The ZED's model with the recorded intrinsics.
+fn camera_from_info(info: &CameraInfo) -> Result<CameraModel> {
+    let mut camera = CameraModel::zed()?;
+    camera.width = info.width;
+    camera.height = info.height;
+    camera.fx = info.k[0];
+    camera.fy = info.k[4];
+    camera.cx = info.k[2];
+    camera.cy = info.k[5];
+    Ok(camera)
+}
+
+/// One projected link of an arm: `(left_arm, from, to)`, image pixels.
+pub type ArmSegment = (bool, [f64; 2], [f64; 2]);
+
+/// Draws the arms as the kinematics see them: each arm joint's parent and
+/// child link origins through the forward kinematics and the recorded
+/// camera model, as image-pixel segments (what the review window overlays).
+pub struct ArmProjector {
+    robot: RobotModel,
+    camera: CameraModel,
+    /// Joints of the arms and grippers, with their side.
+    arm_joints: Vec<usize>,
+}
+
+impl ArmProjector {
+    /// Baxter with the camera described by `info`.
+    pub fn new(info: &CameraInfo) -> Result<Self> {
+        let robot = RobotModel::baxter()?;
+        let camera = camera_from_info(info)?;
+        let is_arm = |name: &str| {
+            (name.starts_with("left_") || name.starts_with("right_"))
+                && !name.ends_with("arm_mount")
+        };
+        let arm_joints = robot
+            .joints()
+            .iter()
+            .enumerate()
+            .filter(|(_, j)| {
+                is_arm(&robot.links()[j.parent].name) && is_arm(&robot.links()[j.child].name)
+            })
+            .map(|(i, _)| i)
+            .collect();
+        Ok(Self {
+            robot,
+            camera,
+            arm_joints,
+        })
+    }
+
+    /// The image size the segments are in.
+    #[must_use]
+    pub fn image_size(&self) -> (u32, u32) {
+        (self.camera.width, self.camera.height)
+    }
+
+    /// Segments `(left_arm, from, to)` in pixels for the named joint
+    /// positions, only where both ends are in front of the camera.
+    pub fn segments<'a>(
+        &self,
+        positions: impl IntoIterator<Item = (&'a str, f64)>,
+    ) -> Result<Vec<ArmSegment>> {
+        let mut q = self.robot.zero_positions();
+        for (name, position) in positions {
+            if let Some(j) = self.robot.joint(name) {
+                q[j] = position;
+            }
+        }
+        let poses = self.robot.forward(&q);
+        let camera_from_base = self
+            .camera
+            .base_from_eye(&self.robot, &poses, Eye::Left)?
+            .inverse();
+        let project = |link: usize| {
+            let p = camera_from_base.transform_point(poses[link].transform_point(Vec3::default()));
+            if p.z > 0.05 {
+                self.camera.project(p).map(|(x, y)| [x, y])
+            } else {
+                None
+            }
+        };
+        Ok(self
+            .arm_joints
+            .iter()
+            .filter_map(|&j| {
+                let joint = &self.robot.joints()[j];
+                let left = self.robot.links()[joint.child].name.starts_with("left_");
+                Some((left, project(joint.parent)?, project(joint.child)?))
+            })
+            .collect())
+    }
 }
 
 /// 0.5 at the threshold, towards 1.0 an order of magnitude away; 0.99 with nothing in view.

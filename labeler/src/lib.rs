@@ -10,7 +10,8 @@
 //! * [`store`]: [`store::LabelStore`], an append-only journal beside the
 //!   session (`NAME.mcap.labels.ndjson`): every change kept with its
 //!   provenance and time, undo and redo, atomic appends;
-//! * [`exchange`]: CSV and NDJSON import and export.
+//! * [`exchange`]: CSV and NDJSON import and export;
+//! * [`ui`]: the keyboard-first review window (egui), `selfsense label SESSION`.
 //!
 //! ```no_run
 //! use selfsense_labeler::{auto, store::LabelStore};
@@ -30,6 +31,7 @@ pub mod exchange;
 pub mod label;
 pub mod resize;
 pub mod store;
+pub mod ui;
 
 pub use error::{Error, Result};
 pub use label::{Label, Provenance, Tag};

@@ -42,29 +42,10 @@ fn help_lists_every_subcommand_with_an_example() {
     }
 }
 
-/// Subcommands built so far; the others belong to later issues.
-const BUILT: [&str; 15] = [
-    "sim",
-    "record",
-    "info",
-    "recover",
-    "label",
-    "dataset",
-    "bench",
-    "train",
-    "eval",
-    "saliency",
-    "weights-mi",
-    "experiment",
-    "infer",
-    "review",
-    "demo",
-];
-
-/// An unbuilt subcommand says so in one line and exits 2; a built one
-/// rejects an unknown flag as a usage error naming it.
+/// Every subcommand rejects an unknown flag as a usage error that names
+/// it: exit code 2, nothing on stdout.
 #[test]
-fn unbuilt_subcommands_exit_2_in_one_line() {
+fn unknown_flags_are_usage_errors_naming_the_flag() {
     for name in SUBCOMMANDS {
         let out = selfsense().arg(name).arg("--some-flag").run();
         assert_eq!(out.code, Some(2), "`{name}`: {out:?}");
@@ -73,25 +54,11 @@ fn unbuilt_subcommands_exit_2_in_one_line() {
             "`{name}` printed on stdout: {}",
             out.stdout
         );
-        if BUILT.contains(&name) {
-            assert!(
-                out.stderr.contains("'--some-flag'"),
-                "`{name}`: {}",
-                out.stderr
-            );
-        } else {
-            assert_eq!(
-                out.stderr.trim().lines().count(),
-                1,
-                "`{name}`: {}",
-                out.stderr
-            );
-            assert!(
-                out.stderr.contains("not built yet"),
-                "`{name}`: {}",
-                out.stderr
-            );
-        }
+        assert!(
+            out.stderr.contains("'--some-flag'"),
+            "`{name}`: {}",
+            out.stderr
+        );
     }
 }
 

@@ -1,17 +1,27 @@
 //! `selfsense label`.
 
-use std::path::PathBuf;
-use std::process::ExitCode;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, Stdio};
+use std::time::Duration;
+
+use anyhow::Context;
 
 use selfsense_labeler::auto::{self, AutoConfig};
 use selfsense_labeler::exchange;
 use selfsense_labeler::store::{Change, LabelStore};
+use selfsense_labeler::ui;
 use selfsense_labeler::{Provenance, Tag};
 
 /// `selfsense label session.mcap --auto`: label every synchronised sample as
 /// self or environment from the robot's kinematics (headless), or open the
 /// keyboard-first review window without `--auto`; labels go to a sidecar,
 /// never into the recording.
+///
+/// The window: `S`/`E` tag, `Shift`+arrows extend and tag, arrows or `J`/`K`
+/// step, `[`/`]` jump between segments, `N` goes to the next sample to check,
+/// `Ctrl+Z`/`Ctrl+Shift+Z` undo/redo, `O` opens the session in Rerun, `?`
+/// shows every key. Each change is saved as it is made.
 ///
 /// The sidecar is `SESSION.labels.ndjson`: every change is appended with its
 /// provenance and time, so `--undo`/`--redo` step through the history.
@@ -38,14 +48,42 @@ pub struct Args {
     /// Redo the most recently undone change.
     #[arg(long)]
     redo: bool,
+    /// Window: a model's predictions to show beside the labels (.csv or
+    /// .ndjson in the export format, e.g. from `selfsense infer --predictions`).
+    #[arg(long, value_name = "FILE")]
+    predictions: Option<PathBuf>,
+    /// Window: `N` stops at automatic labels below this confidence.
+    #[arg(long, default_value_t = selfsense_labeler::ui::review::DEFAULT_LOW_CONFIDENCE)]
+    low_confidence: f32,
+    /// Window: `O` passes this checkpoint or run to `selfsense review`, so
+    /// Rerun shows the model's predictions too.
+    #[arg(long, value_name = "RUN")]
+    model: Option<PathBuf>,
+    /// Window: where `O` shows the session: `web` (served on 127.0.0.1, the
+    /// address shown in the window) or `spawn` (the native `rerun` viewer).
+    #[arg(long, value_enum, default_value_t = RerunViewer::Web)]
+    rerun_viewer: RerunViewer,
+    /// Window: start this many seconds into the session (default: where
+    /// the last review of it left off).
+    #[arg(long, value_name = "SECONDS")]
+    at: Option<f64>,
+    /// Window: save a screenshot of the window to this PNG once the first
+    /// frame is shown, then close (for CI and bug reports).
+    #[arg(long, value_name = "FILE.png")]
+    screenshot: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RerunViewer {
+    /// The bundled web viewer, served on 127.0.0.1.
+    Web,
+    /// The native viewer (`rerun` on PATH).
+    Spawn,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if !(args.auto || args.undo || args.redo || args.export.is_some() || args.import.is_some()) {
-        return super::not_built(
-            "label (the review window; --auto, --export, --import, --undo and --redo work)",
-            6,
-        );
+        return window(args);
     }
     let mut store = LabelStore::open_for(&args.session)?;
     if args.auto {
@@ -103,4 +141,118 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     println!("labels: {}", store.path().display());
     Ok(ExitCode::SUCCESS)
+}
+
+fn window(args: &Args) -> anyhow::Result<ExitCode> {
+    if !(args.low_confidence > 0.0 && args.low_confidence <= 1.0) {
+        anyhow::bail!(
+            "--low-confidence must be in (0, 1], got {}",
+            args.low_confidence
+        );
+    }
+    let rerun = ReviewProcess {
+        viewer: args.rerun_viewer,
+        model: args.model.clone(),
+        child: None,
+    };
+    let options = ui::LabelOptions {
+        predictions: args.predictions.clone(),
+        low_confidence: Some(args.low_confidence),
+        start_at_s: args.at,
+        window: ui::WindowOptions {
+            cache_frames: None,
+            open_in_rerun: Some(Box::new(rerun.into_opener())),
+            screenshot: args.screenshot.clone(),
+        },
+    };
+    ui::run(&args.session, options)?;
+    println!(
+        "labels: {}",
+        selfsense_labeler::store::sidecar_path(&args.session).display()
+    );
+    if let Some(shot) = &args.screenshot {
+        println!("screenshot: {}", shot.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `O` in the window: `selfsense review SESSION` in a child process (the
+/// labels it shows are the saved ones, which is every change made), stopped
+/// when the window closes or `O` is pressed again.
+struct ReviewProcess {
+    viewer: RerunViewer,
+    model: Option<PathBuf>,
+    child: Option<std::process::Child>,
+}
+
+impl ReviewProcess {
+    fn into_opener(mut self) -> impl FnMut(&Path) -> Result<String, String> {
+        move |session| self.open(session).map_err(|e| format!("{e:#}"))
+    }
+
+    fn open(&mut self, session: &Path) -> anyhow::Result<String> {
+        self.stop();
+        let exe = std::env::current_exe()?;
+        let mut command = Command::new(exe);
+        command.arg("review").arg(session);
+        if let Some(model) = &self.model {
+            command.arg("--model").arg(model);
+        }
+        match self.viewer {
+            RerunViewer::Web => {
+                command
+                    .args(["--viewer", "web", "--web-port"])
+                    .arg(free_port()?.to_string())
+                    .arg("--grpc-port")
+                    .arg(free_port()?.to_string());
+            }
+            RerunViewer::Spawn => {
+                command.args(["--viewer", "spawn"]);
+            }
+        }
+        let mut child = command
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .stdin(Stdio::null())
+            .spawn()?;
+        let stdout = child
+            .stdout
+            .take()
+            .context("no stdout from selfsense review")?;
+        self.child = Some(child);
+        if self.viewer == RerunViewer::Spawn {
+            return Ok("the native viewer".to_owned());
+        }
+        // The web viewer's address is the review's first line of output.
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if let Some(url) = line.strip_prefix("web viewer: ") {
+                    let _ = tx.send(url.to_owned());
+                }
+            }
+        });
+        rx.recv_timeout(Duration::from_secs(30))
+            .context("selfsense review did not start its web viewer within 30 s")
+    }
+
+    fn stop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+impl Drop for ReviewProcess {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
 }

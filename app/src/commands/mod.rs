@@ -73,18 +73,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// A subcommand that exists in the interface but is not built yet: exit code 2, one line.
-#[derive(Debug, thiserror::Error)]
-#[error("selfsense {command}: not built yet (tracked in issue {issue}); nothing was done")]
-pub struct NotBuilt {
-    command: &'static str,
-    issue: u32,
-}
-
-fn not_built(command: &'static str, issue: u32) -> anyhow::Result<ExitCode> {
-    Err(NotBuilt { command, issue }.into())
-}
-
 fn long_version() -> String {
     format!(
         "{}\n{}",

@@ -27,7 +27,7 @@ use std::collections::BTreeMap;
 
 pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
 pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
-pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout};
+pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout, read_summary};
 pub use recover::{RecoverReport, recover};
 pub use writer::{ChunkCompression, MessageRef, SessionWriter, WriterOptions};
 

@@ -304,9 +304,10 @@ pub struct FileLayout {
     pub uncompressed_bytes: u64,
 }
 
-/// Reads the summary section of `path`. `Ok(None)` when the file has none
-/// (it was not finished: see `selfsense recover`).
-pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
+/// Reads the summary section of `path` (channels, schemas, chunk indexes) by
+/// seeking to the footer; the data section is not read. `Ok(None)` when the
+/// file has none (it was not finished: see `selfsense recover`).
+pub fn read_summary(path: &Path) -> Result<Option<mcap::Summary>> {
     use std::io::Seek;
 
     use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
@@ -330,7 +331,13 @@ pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
             },
         }
     }
-    let Some(summary) = reader.finish() else {
+    Ok(reader.finish())
+}
+
+/// The chunk layout of `path`, from its summary section. `Ok(None)` when the
+/// file has none (it was not finished: see `selfsense recover`).
+pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
+    let Some(summary) = read_summary(path)? else {
         return Ok(None);
     };
     let mut compressions: Vec<String> = summary
