@@ -316,3 +316,125 @@ fn the_window_renders_under_xvfb() {
     std::fs::create_dir_all(&artifacts).unwrap();
     std::fs::copy(&shot, artifacts.join("label-window.png")).unwrap();
 }
+
+/// The window under Xvfb, its keys typed by `xdotool` (real X key events),
+/// killed with SIGKILL at moments spread over the typing; after each kill the
+/// label store opens and holds every change the window had reported saved.
+#[test]
+fn a_kill_while_saving_loses_no_saved_label() {
+    let dir = TestDir::new();
+    let session = labelled_session(&dir);
+    let mut reported_before = 1; // the automatic labels are change 1
+    for (round, delay) in [1.3, 2.1, 2.9].into_iter().enumerate() {
+        let log = dir.join(&format!("window-{round}.log"));
+        let script = format!(
+            r#"
+            {exe} -v label {session} 2> {log} &
+            pid=$!
+            win=$(xdotool search --sync --onlyvisible --name 'selfsense label' | head -n 1)
+            xdotool windowfocus --sync "$win" || true
+            xdotool mousemove --window "$win" 400 300
+            (for i in $(seq 1 2000); do xdotool key --delay 2 e shift+Right shift+Right s shift+Right Right; done) &
+            typist=$!
+            sleep {delay}
+            kill -KILL $pid
+            kill $typist
+            wait $pid
+            echo "window exit $?"
+            "#,
+            exe = selfsense_tests::selfsense_path().display(),
+            session = session.display(),
+            log = log.display(),
+        );
+        let out = under_xvfb(&script).run();
+        assert!(
+            out.stdout.contains("window exit 137"),
+            "round {round}: the window was not killed: {}\n{}",
+            out.stdout,
+            out.stderr
+        );
+        let reported: Vec<u64> = std::fs::read_to_string(&log)
+            .unwrap()
+            .lines()
+            .filter_map(|l| l.split("saved change ").nth(1))
+            .filter_map(|rest| rest.split(':').next()?.parse().ok())
+            .collect();
+        let last = *reported.last().unwrap_or_else(|| {
+            panic!(
+                "round {round}: the window reported no saved change:\n{}",
+                std::fs::read_to_string(&log).unwrap()
+            )
+        });
+        assert!(last > reported_before, "round {round}: no new change saved");
+        // The store opens (a torn last line is cut off) and has every
+        // reported change, in effect.
+        let store = LabelStore::open_for(&session).unwrap();
+        let history = store.history();
+        for id in reported_before + 1..=last {
+            let item = history.iter().find(|h| h.id == id).unwrap_or_else(|| {
+                panic!("round {round}: change {id} was reported saved but is lost")
+            });
+            assert!(item.applied, "change {id}");
+            assert_eq!(item.change.provenance, Provenance::Manual);
+        }
+        reported_before = history.last().unwrap().id;
+    }
+    // And the labels are still usable by everything else.
+    let export = dir.join("labels.csv");
+    let _ = selfsense()
+        .arg("label")
+        .arg(&session)
+        .arg("--export")
+        .arg(&export)
+        .run_ok();
+    assert!(std::fs::read_to_string(&export).unwrap().contains("manual"));
+}
+
+/// The recorder's sample table (read from the summary, so a long session
+/// opens without reading its data) lists exactly what a full read finds; a
+/// file without one (a recovered copy) is read the long way to the same.
+#[test]
+fn the_sample_table_lists_what_a_full_read_finds() {
+    use selfsense_labeler::ui::index::SampleIndex;
+    use selfsense_recorder::session::samples::read_sample_table;
+
+    let dir = TestDir::new();
+    let session = labelled_session(&dir);
+    let table = read_sample_table(&session)
+        .unwrap()
+        .expect("the recorder writes a sample table");
+    let fast = SampleIndex::build(&session).unwrap();
+    let slow = SampleIndex::scan(&session).unwrap();
+    assert_eq!(table.rows.len(), slow.len());
+    assert_eq!(fast.samples, slow.samples);
+    assert_eq!(fast.joint_names, slow.joint_names);
+    assert_eq!(fast.image_topic, slow.image_topic);
+    assert_eq!(fast.camera_info, slow.camera_info);
+    assert!(fast.camera_info.is_some());
+    for (a, b) in [
+        (&fast.position, &slow.position),
+        (&fast.velocity, &slow.velocity),
+        (&fast.effort, &slow.effort),
+    ] {
+        assert_eq!(a, b);
+    }
+    assert!(fast.position.iter().any(|p| *p != 0.0));
+    let with_truth = fast.samples.iter().filter(|s| s.truth.is_some()).count();
+    assert!(
+        with_truth + 2 >= fast.len(),
+        "{with_truth} of {} with ground truth",
+        fast.len()
+    );
+
+    let recovered = dir.join("recovered.mcap");
+    let _ = selfsense()
+        .arg("recover")
+        .arg(&session)
+        .arg(&recovered)
+        .run_ok();
+    assert!(read_sample_table(&recovered).unwrap().is_none());
+    assert_eq!(
+        SampleIndex::build(&recovered).unwrap().samples,
+        slow.samples
+    );
+}

@@ -6,7 +6,10 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use selfsense_recorder::ros2msg::{CameraInfo, GroundTruth, JointState, SyncedSample};
+use selfsense_recorder::ros2msg::{
+    CameraInfo, CompressedImage, GroundTruth, Image, JointState, RosMessage, SyncedSample,
+};
+use selfsense_recorder::session::samples::SampleTable;
 use selfsense_recorder::session::{SessionDescription, SessionReader};
 
 use crate::error::{Error, Result};
@@ -48,10 +51,53 @@ pub struct SampleIndex {
 }
 
 impl SampleIndex {
-    /// Reads `session` once.
+    /// The samples of `session`: from the sample table the recorder stores
+    /// in the file's summary when there is one (a few reads, whatever the
+    /// file's size), else by reading the file once.
     pub fn build(session: &Path) -> Result<Self> {
-        let mut reader = SessionReader::open(session)?;
+        match selfsense_recorder::session::samples::read_sample_table(session)? {
+            Some(table) if !table.rows.is_empty() => Self::from_table(session, table),
+            _ => Self::scan(session),
+        }
+    }
+
+    fn from_table(session: &Path, table: SampleTable) -> Result<Self> {
+        let description = SessionReader::open(session)?.require_description()?.clone();
+        let n = table.rows.len();
+        let width = table.joint_names.len();
+        let mut index = Self {
+            path: session.to_owned(),
+            description,
+            image_topic: table.image_topic,
+            samples: Vec::with_capacity(n),
+            position: Vec::with_capacity(n * width),
+            velocity: Vec::with_capacity(n * width),
+            effort: Vec::with_capacity(n * width),
+            camera_info: table.camera_info,
+            joint_names: table.joint_names,
+        };
+        for row in table.rows {
+            let (position, rest) = row.values.split_at(width);
+            let (velocity, effort) = rest.split_at(width);
+            index.position.extend_from_slice(position);
+            index.velocity.extend_from_slice(velocity);
+            index.effort.extend_from_slice(effort);
+            index.samples.push(Sample {
+                stamp_nanos: row.stamp_nanos,
+                image_log_time: row.image_log_time,
+                skew_nanos: row.skew_nanos,
+                truth: row.truth,
+            });
+        }
+        Ok(index)
+    }
+
+    /// Reads `session` once, decoding the small messages (what
+    /// [`Self::build`] does for files without a sample table).
+    pub fn scan(session: &Path) -> Result<Self> {
+        let reader = SessionReader::open(session)?;
         let description = reader.require_description()?.clone();
+        let mut reader = reader.skipping(&[Image::TYPE_NAME, CompressedImage::TYPE_NAME]);
         let mut joints: HashMap<(String, u32), JointState> = HashMap::new();
         let mut infos: HashMap<String, CameraInfo> = HashMap::new();
         let mut truth: HashMap<(String, u32), bool> = HashMap::new();

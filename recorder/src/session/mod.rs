@@ -10,7 +10,10 @@
 //!   stock ROS tools decode every channel;
 //! * the [`SessionDescription`] is MCAP metadata `selfsense.session`, written
 //!   first; the [`RecordingStatistics`] are metadata `selfsense.statistics`,
-//!   written at the end.
+//!   written at the end;
+//! * the [`samples::SampleTable`] (every synchronised sample's stamps, joint
+//!   values and ground truth) is the attachment `selfsense/samples`, written
+//!   at the end, so a reader can list the samples from the summary alone.
 //!
 //! [`SyncedSample`]: crate::ros2msg::SyncedSample
 //! [`GroundTruth`]: crate::ros2msg::GroundTruth
@@ -21,6 +24,7 @@ mod description;
 mod overview;
 mod reader;
 mod recover;
+pub mod samples;
 mod writer;
 
 use std::collections::BTreeMap;

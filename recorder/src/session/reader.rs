@@ -82,6 +82,8 @@ pub struct SessionReader<R: Read> {
     pending: Option<RawMessage>,
     bytes_read: u64,
     failed: bool,
+    /// Schema names whose messages are passed over without a copy.
+    skipped_schemas: Vec<String>,
 }
 
 impl SessionReader<BufReader<File>> {
@@ -111,6 +113,7 @@ impl<R: Read> SessionReader<R> {
             pending: None,
             bytes_read: 0,
             failed: false,
+            skipped_schemas: Vec::new(),
         };
         // The writer puts the description first; stop at the first message.
         if let Some(first) = reader.next_raw() {
@@ -156,6 +159,22 @@ impl<R: Read> SessionReader<R> {
     #[must_use]
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Passes over the messages of these schemas (e.g. images, when only the
+    /// small messages are wanted) without copying their payloads. The
+    /// message already read ahead for the description is dropped too.
+    #[must_use]
+    pub fn skipping(mut self, schema_names: &[&str]) -> Self {
+        self.skipped_schemas = schema_names.iter().map(|s| (*s).to_owned()).collect();
+        if self
+            .pending
+            .as_ref()
+            .is_some_and(|m| self.skipped_schemas.contains(&m.channel.schema_name))
+        {
+            self.pending = None;
+        }
+        self
     }
 
     /// Reads every remaining message, so that trailing metadata is known.
@@ -234,6 +253,9 @@ impl<R: Read> SessionReader<R> {
                                     ),
                                 )));
                             };
+                            if self.skipped_schemas.contains(&channel.schema_name) {
+                                continue;
+                            }
                             return Some(Ok(RawMessage {
                                 channel: Arc::clone(channel),
                                 sequence: header.sequence,

@@ -79,6 +79,7 @@ pub struct SessionWriter<W: Write + Seek> {
     channels: HashMap<String, ChannelState>,
     schemas: HashMap<&'static str, u16>,
     payload_bytes: u64,
+    samples: super::samples::SampleTableBuilder,
 }
 
 impl SessionWriter<BufWriter<File>> {
@@ -120,6 +121,7 @@ impl<W: Write + Seek> SessionWriter<W> {
             channels: HashMap::new(),
             schemas: HashMap::new(),
             payload_bytes: 0,
+            samples: super::samples::SampleTableBuilder::default(),
         };
         writer.write_metadata(topics::SESSION_METADATA, description.to_metadata())?;
         Ok(writer)
@@ -164,6 +166,7 @@ impl<W: Write + Seek> SessionWriter<W> {
             .write_to_known_channel(&header, payload)
             .map_err(|e| Error::mcap("writing a message", &self.path, e))?;
         self.payload_bytes += payload.len() as u64;
+        self.samples.observe(M::TYPE_NAME, topic, sequence, payload);
         Ok(MessageRef {
             topic: topic.to_owned(),
             sequence,
@@ -233,8 +236,21 @@ impl<W: Write + Seek> SessionWriter<W> {
             .map_err(|e| Error::mcap("flushing a chunk", &self.path, e))
     }
 
-    /// Writes the summary and footer and flushes the file.
+    /// Writes the sample table (see [`super::samples`]), the summary and
+    /// the footer, and flushes the file.
     pub fn finish(mut self) -> Result<W> {
+        if let Some(table) = std::mem::take(&mut self.samples).finish() {
+            let now = super::unix_nanos_now();
+            self.mcap
+                .attach(&mcap::Attachment {
+                    log_time: now,
+                    create_time: now,
+                    name: super::samples::SAMPLE_TABLE.to_owned(),
+                    media_type: "application/x-selfsense-samples".to_owned(),
+                    data: std::borrow::Cow::Owned(table),
+                })
+                .map_err(|e| Error::mcap("writing the sample table", &self.path, e))?;
+        }
         self.mcap
             .finish()
             .map_err(|e| Error::mcap("finishing the file", &self.path, e))?;
