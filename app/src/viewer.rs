@@ -166,7 +166,8 @@ pub fn open_with(
         Target::Connect(url) => builder.connect_grpc_opts(url.clone())?,
         Target::None => match save {
             Some(path) => builder.save(path)?,
-            None => anyhow::bail!("nowhere to send the stream: give --viewer or --save"),
+            // Only the command's own outputs (predictions file, report).
+            None => rerun::RecordingStream::disabled(),
         },
     };
     Ok(Viewer { rec, url })

@@ -57,6 +57,8 @@ pub enum Provenance {
     Manual,
     /// An imported CSV or NDJSON file.
     Imported,
+    /// A network's prediction (`selfsense infer --predictions`).
+    Model,
 }
 
 impl Provenance {
@@ -68,6 +70,7 @@ impl Provenance {
             Self::SessionClass => "session-class",
             Self::Manual => "manual",
             Self::Imported => "imported",
+            Self::Model => "model",
         }
     }
 }
@@ -81,8 +84,9 @@ impl FromStr for Provenance {
             "session-class" => Ok(Self::SessionClass),
             "manual" => Ok(Self::Manual),
             "imported" => Ok(Self::Imported),
+            "model" => Ok(Self::Model),
             other => Err(format!(
-                "unknown provenance {other:?}: use auto-kinematics, session-class, manual or imported"
+                "unknown provenance {other:?}: use auto-kinematics, session-class, manual, imported or model"
             )),
         }
     }

@@ -78,11 +78,22 @@ pub fn runtime_summary() -> String {
 /// The compute device type, re-exported so callers need not depend on tch.
 pub use tch::Device;
 
-/// Sets libtorch's intra-op threads (0 leaves libtorch's default).
+/// Sets libtorch's intra-op threads (0 leaves libtorch's default). The
+/// count is kept per thread once a thread has used libtorch: threads that
+/// already ran an operation (or called [`threads`]) keep theirs, so a
+/// worker thread can run with fewer than the main one.
 pub fn set_threads(threads: usize) {
     if threads > 0 {
         tch::set_num_threads(i32::try_from(threads).unwrap_or(i32::MAX));
     }
+    let _ = threads_here();
+}
+
+/// libtorch's intra-op thread count for the calling thread (fixing it for
+/// this thread if it had not used libtorch yet).
+#[must_use]
+pub fn threads_here() -> usize {
+    usize::try_from(tch::get_num_threads()).unwrap_or(1)
 }
 
 /// One line about where training runs.

@@ -38,9 +38,26 @@ pub struct Saliency {
 /// When `pixels` or `proprio` have the wrong length.
 #[must_use]
 pub fn saliency(model: &Model, pixels: &[u8], proprio: &[f32], method: Method) -> Saliency {
+    let p_self = p_self(model, pixels, proprio);
+    saliency_given(model, pixels, proprio, method, p_self)
+}
+
+/// [`saliency`] when the prediction is already known (`p_self` from
+/// [`p_self`] on the same inputs): one forward pass fewer, which live
+/// inference, having just predicted, saves.
+///
+/// # Panics
+/// When `pixels` or `proprio` have the wrong length.
+#[must_use]
+pub fn saliency_given(
+    model: &Model,
+    pixels: &[u8],
+    proprio: &[f32],
+    method: Method,
+    p_self: f32,
+) -> Saliency {
     let size = model.info.image_size;
     let (images, proprio) = inputs(model, pixels, proprio);
-    let p_self = model.probabilities(&images, &proprio).double_value(&[0, 1]) as f32;
     let class = i64::from(p_self >= 0.5);
     let grad = match method {
         Method::Vanilla => model.net.vanilla(&images, &proprio, class),

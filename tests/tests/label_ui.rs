@@ -438,3 +438,56 @@ fn the_sample_table_lists_what_a_full_read_finds() {
         slow.samples
     );
 }
+
+/// With a predictions file the timeline gains the model's row and `N`
+/// stops where the label and the model disagree.
+#[test]
+fn predictions_show_beside_the_labels_and_n_finds_disagreements() {
+    let dir = TestDir::new();
+    let session = labelled_session(&dir);
+    let labels: Vec<_> = LabelStore::open_for(&session)
+        .unwrap()
+        .current()
+        .into_values()
+        .collect();
+    // A model that always says environment.
+    let predictions: Vec<_> = labels
+        .iter()
+        .map(|l| selfsense_labeler::Label {
+            tag: Tag::Environment,
+            confidence: 0.8,
+            provenance: Provenance::Model,
+            ..l.clone()
+        })
+        .collect();
+    let file = dir.join("predictions.csv");
+    selfsense_labeler::exchange::export(&predictions, &file).unwrap();
+    let options = LabelOptions {
+        predictions: Some(file),
+        ..LabelOptions::default()
+    };
+    let (review, _) = ui::open(&session, &options).unwrap();
+    assert!(review.has_predictions());
+    let first_self = (0..review.len())
+        .find(|&i| review.label(i).unwrap().tag == Tag::SelfInView)
+        .expect("the arms come into view");
+    assert_eq!(review.prediction(first_self), Some((Tag::Environment, 0.8)));
+    let ctx = egui::Context::default();
+    let window = LabelWindow::new(&ctx, review, WindowOptions::default()).unwrap();
+    let mut h = Harness::builder()
+        .with_size(egui::vec2(1280.0, 800.0))
+        .build_ui_state(|ui, w: &mut LabelWindow| w.ui(ui), window);
+    h.step();
+    // N from the start stops at the first sample needing a look; the first
+    // self-labelled one disagrees with the model.
+    let expected = (1..h.state().review().len())
+        .find(|&i| h.state().review().attention(i).is_some())
+        .unwrap();
+    assert!(expected <= first_self);
+    press(&mut h, Key::N, 1);
+    assert_eq!(h.state().review().cursor(), expected);
+    assert_eq!(
+        h.state().review().attention(first_self),
+        Some(ui::review::Attention::Prediction)
+    );
+}

@@ -92,6 +92,49 @@ fn review_lists_disagreements_and_saves_one_recording() {
             "/disagreements",
         ],
     );
+
+    // The same predictions written by `infer --predictions` and shown by
+    // `review --predictions`, without the model.
+    let predictions = dir.join("predictions.ndjson");
+    let _ = selfsense()
+        .args(["infer", "--source", "mcap"])
+        .arg(&session)
+        .args(["--as-fast-as-possible", "--viewer", "none", "--model"])
+        .arg(&ckpt)
+        .arg("--predictions")
+        .arg(&predictions)
+        .run_ok();
+    let written = selfsense_labeler::exchange::import(&predictions).unwrap();
+    let samples = selfsense_labeler::store::LabelStore::open_for(&session)
+        .unwrap()
+        .current()
+        .len();
+    assert_eq!(written.len(), samples, "one prediction per sample");
+    assert!(written.iter().all(|p| (0.5..=1.0).contains(&p.confidence)));
+    let text = std::fs::read_to_string(&predictions).unwrap();
+    assert!(
+        text.lines().all(|l| l.contains(r#""provenance":"model""#)),
+        "{text}"
+    );
+    let from_file = dir.join("review-predictions.rrd");
+    let again = selfsense()
+        .arg("review")
+        .arg(&session)
+        .arg("--predictions")
+        .arg(&predictions)
+        .arg("--save")
+        .arg(&from_file)
+        .run_ok();
+    // Same predictions, same confusion matrix as with the model.
+    let confusion = |text: &str| {
+        text.lines()
+            .filter(|l| l.starts_with('|'))
+            .map(str::to_owned)
+            .collect::<Vec<_>>()
+    };
+    assert!(!confusion(&out.stdout).is_empty(), "{}", out.stdout);
+    assert_eq!(confusion(&again.stdout), confusion(&out.stdout));
+    rrd_holds(&from_file, &["/lanes/p_self", "/disagreements"]);
 }
 
 #[test]

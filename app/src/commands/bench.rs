@@ -36,6 +36,9 @@ pub struct Args {
     /// libtorch CPU thread counts to measure (`bench model`).
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     threads: Vec<usize>,
+    /// libtorch threads of the saliency thread (`bench infer`).
+    #[arg(long, default_value_t = 1)]
+    saliency_threads: usize,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -511,6 +514,16 @@ fn label(args: &Args) -> anyhow::Result<ExitCode> {
             bytes as f64 / 1e9,
             open / read_secs
         );
+        // Files without the recorder's sample table (recovered ones) are
+        // read once, image payloads passed over.
+        let started = Instant::now();
+        let scanned = selfsense_labeler::ui::index::SampleIndex::scan(&path)?;
+        let scan = started.elapsed().as_secs_f64();
+        println!(
+            "| the same without the sample table (read through once) | {scan:.2} s ({} samples) | sequential read of the file {read_secs:.2} s | {:.2}× |",
+            scanned.len(),
+            scan / read_secs
+        );
         std::fs::remove_file(&path)?;
         let _ = std::fs::remove_file(selfsense_labeler::store::sidecar_path(&path));
     }
@@ -759,15 +772,16 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let dir = tempfile_dir()?;
     println!(
-        "## selfsense bench infer — simulator 1280×720 in real time, network input {0}×{0}, {1} s each, libtorch threads {2}\n",
+        "## selfsense bench infer — simulator 1280×720 in real time, network input {0}×{0}, {1} s each, libtorch threads {2} (saliency thread {3})\n",
         args.size,
         args.seconds,
-        args.threads.first().copied().unwrap_or(0)
+        selfsense_model::threads_here(),
+        args.saliency_threads
     );
     println!(
-        "| rate | saliency | samples | skipped | frame logged p50 | p95 | overlays (left out) | overlay logged p50 | p95 | goal p95 ≤ 50 ms (15 Hz, saliency every 4th) |"
+        "| rate | saliency | samples | skipped | frame logged p50 | p95 | overlays (left out) | saliency compute p50 | overlay logged p50 | p95 | goal p95 ≤ 50 ms (15 Hz, saliency every 4th) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for fps in [15u32, 30] {
         for stride in [0u64, 4] {
             let stop = std::sync::Arc::new(AtomicBool::new(false));
@@ -787,7 +801,8 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
             )?;
             let rrd = dir.join(format!("infer-{fps}-{stride}.rrd"));
             let viewer = viewer::open("selfsense_bench", &Target::None, Some(&rrd))?;
-            let mut session = Session::new(&viewer.rec, Some(&model), stride)?;
+            let mut session =
+                Session::new(&viewer.rec, Some(&model), stride, args.saliency_threads)?;
             for sample in &source.samples {
                 session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
             }
@@ -814,7 +829,7 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
                 }
             };
             println!(
-                "| {fps} Hz | {} | {} | {skipped} | {:.1} ms | {p95:.1} ms | {} ({busy}) | {} | {} | {goal} |",
+                "| {fps} Hz | {} | {} | {skipped} | {:.1} ms | {p95:.1} ms | {} ({busy}) | {} | {} | {} | {goal} |",
                 if stride == 0 {
                     "off".to_owned()
                 } else {
@@ -823,6 +838,7 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
                 session.count,
                 1000.0 * percentile(&session.latencies, 0.5),
                 overlays.len(),
+                ms(1000.0 * percentile(&session.saliency_compute, 0.5)),
                 ms(1000.0 * percentile(&overlays, 0.5)),
                 ms(overlay_p95),
             );

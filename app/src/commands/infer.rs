@@ -1,5 +1,6 @@
 //! `selfsense infer` (and the engine `review` shares).
 
+use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::net::IpAddr;
 use std::path::PathBuf;
@@ -8,10 +9,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use selfsense_labeler::Tag;
 use selfsense_labeler::resize::{area_resize_rgb, area_resize_rgb_to};
+use selfsense_labeler::{Label, Provenance, Tag};
 use selfsense_model::checkpoint::Model;
-use selfsense_model::saliency::{Method, saliency};
+use selfsense_model::saliency::{Method, saliency_given};
 use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::SimConfig;
 use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
@@ -52,6 +53,15 @@ pub struct Args {
     /// Saliency every Nth sample (0: never).
     #[arg(long, default_value_t = 4)]
     saliency_stride: u64,
+    /// Also write every prediction to FILE (.csv or .ndjson, the label
+    /// export format: stamp, tag, confidence, provenance `model`), for
+    /// `selfsense label --predictions` and `selfsense review --predictions`.
+    #[arg(long, value_name = "FILE")]
+    predictions: Option<PathBuf>,
+    /// libtorch threads of the saliency thread (the prediction thread keeps
+    /// libtorch's default): on two cores one leaves a core to predictions.
+    #[arg(long, default_value_t = 1)]
+    saliency_threads: usize,
     /// Simulator scene.
     #[arg(long, value_enum, default_value_t = SceneArg::InLab)]
     scene: SceneArg,
@@ -175,6 +185,13 @@ pub struct Session<'a> {
     /// Samples logged.
     pub count: u64,
     saliency_worker: Option<SaliencyWorker>,
+    /// Seconds each overlay's saliency took to compute (after `finish_overlays`).
+    pub saliency_compute: Vec<f64>,
+    /// Predictions given from a file (p(self) by image stamp), used when
+    /// there is no model.
+    given: HashMap<u64, f32>,
+    /// Every prediction made or given, in the label exchange format.
+    pub predictions: Vec<Label>,
 }
 
 /// One saliency overlay to compute.
@@ -184,8 +201,13 @@ struct SaliencyJob {
     arrival: Instant,
     pixels: Vec<u8>,
     proprio: Vec<f32>,
+    /// The prediction thread's p(self) for it.
+    p_self: f32,
     view: (u32, u32),
 }
+
+/// (arrival → overlay logged, saliency computation), seconds.
+type OverlayTiming = (f64, f64);
 
 /// Saliency on its own thread with its own copy of the network, so the
 /// prediction path never waits for a backward pass: one job at a time; a
@@ -193,24 +215,37 @@ struct SaliencyJob {
 /// gets none (counted).
 struct SaliencyWorker {
     tx: Option<crossbeam_channel::Sender<SaliencyJob>>,
-    handle: Option<std::thread::JoinHandle<anyhow::Result<Vec<f64>>>>,
+    handle: Option<std::thread::JoinHandle<anyhow::Result<Vec<OverlayTiming>>>>,
     /// Overlays not computed because the worker was busy.
     busy: u64,
 }
 
 impl SaliencyWorker {
-    fn start(model: &Model, rec: rerun::RecordingStream) -> anyhow::Result<Self> {
+    fn start(model: &Model, rec: rerun::RecordingStream, threads: usize) -> anyhow::Result<Self> {
         let mut copy = Model::new(model.info.clone(), model.vs.device(), 0);
         copy.vs.copy(&model.vs)?;
+        // Gradients to the image only: none of the weights' are wanted.
+        copy.vs.freeze();
+        // The prediction thread keeps its own thread count.
+        let _ = selfsense_model::threads_here();
         let (tx, rx) = crossbeam_channel::bounded::<SaliencyJob>(1);
         let handle = std::thread::Builder::new().name("saliency".into()).spawn(
-            move || -> anyhow::Result<Vec<f64>> {
+            move || -> anyhow::Result<Vec<OverlayTiming>> {
+                selfsense_model::set_threads(threads);
                 let mut latencies = Vec::new();
                 let size = copy.info.image_size;
                 for job in &rx {
                     rec.set_time_sequence("sample", job.index as i64);
                     rec.set_timestamp_nanos_since_epoch("capture", job.stamp_nanos as i64);
-                    let sal = saliency(&copy, &job.pixels, &job.proprio, Method::Vanilla);
+                    let computing = Instant::now();
+                    let sal = saliency_given(
+                        &copy,
+                        &job.pixels,
+                        &job.proprio,
+                        Method::Vanilla,
+                        job.p_self,
+                    );
+                    let compute = computing.elapsed().as_secs_f64();
                     let overlay = selfsense_model::plot::saliency_rgba(&sal.map, sal.size, 1.0);
                     let (w, h) = job.view;
                     // Logged at the network's resolution and scaled onto the
@@ -234,7 +269,7 @@ impl SaliencyWorker {
                         "metrics/overlay_latency_ms",
                         &rerun::Scalars::single(1000.0 * latency),
                     )?;
-                    latencies.push(latency);
+                    latencies.push((latency, compute));
                 }
                 Ok(latencies)
             },
@@ -254,8 +289,9 @@ impl SaliencyWorker {
         }
     }
 
-    /// Waits for the last overlay; returns each overlay's latency (arrival → logged).
-    fn finish(&mut self) -> anyhow::Result<Vec<f64>> {
+    /// Waits for the last overlay; returns each overlay's latency (arrival →
+    /// logged) and its saliency computation time, seconds.
+    fn finish(&mut self) -> anyhow::Result<Vec<OverlayTiming>> {
         drop(self.tx.take());
         match self.handle.take().map(std::thread::JoinHandle::join) {
             Some(Ok(result)) => result,
@@ -271,6 +307,7 @@ impl<'a> Session<'a> {
         rec: &'a rerun::RecordingStream,
         model: Option<&'a Model>,
         saliency_stride: u64,
+        saliency_threads: usize,
     ) -> anyhow::Result<Self> {
         let series = |path: &str, name: &str, colour: [u8; 3]| {
             rec.log_static(
@@ -307,9 +344,14 @@ impl<'a> Session<'a> {
             latencies: Vec::new(),
             count: 0,
             saliency_worker: match model {
-                Some(m) if saliency_stride > 0 => Some(SaliencyWorker::start(m, rec.clone())?),
+                Some(m) if saliency_stride > 0 => {
+                    Some(SaliencyWorker::start(m, rec.clone(), saliency_threads)?)
+                }
                 _ => None,
             },
+            saliency_compute: Vec::new(),
+            given: HashMap::new(),
+            predictions: Vec::new(),
         })
     }
 
@@ -369,22 +411,42 @@ impl<'a> Session<'a> {
                 name_of(truth)
             ));
         }
-        if let Some(model) = self.model {
-            let size = model.info.image_size;
-            let pixels = area_resize_rgb(&s.image, size)?;
-            let p_self = selfsense_model::saliency::p_self(model, &pixels, &proprio);
-            if let Some(worker) = &mut self.saliency_worker
-                && s.index.is_multiple_of(self.saliency_stride)
-            {
-                worker.offer(SaliencyJob {
-                    index: s.index,
-                    stamp_nanos: s.stamp_nanos,
-                    arrival: s.arrival,
-                    pixels,
-                    proprio: proprio.to_vec(),
-                    view: (w, h),
-                });
+        let p_self = match self.model {
+            Some(model) => {
+                let size = model.info.image_size;
+                let pixels = area_resize_rgb(&s.image, size)?;
+                let p_self = selfsense_model::saliency::p_self(model, &pixels, &proprio);
+                if let Some(worker) = &mut self.saliency_worker
+                    && s.index.is_multiple_of(self.saliency_stride)
+                {
+                    worker.offer(SaliencyJob {
+                        index: s.index,
+                        stamp_nanos: s.stamp_nanos,
+                        arrival: s.arrival,
+                        pixels,
+                        proprio: proprio.to_vec(),
+                        p_self,
+                        view: (w, h),
+                    });
+                }
+                Some(p_self)
             }
+            None => self.given.get(&s.stamp_nanos).copied(),
+        };
+        if let Some(p_self) = p_self {
+            self.predictions.push(Label {
+                stamp_nanos: s.stamp_nanos,
+                tag: if p_self >= 0.5 {
+                    Tag::SelfInView
+                } else {
+                    Tag::Environment
+                },
+                confidence: p_self.max(1.0 - p_self),
+                provenance: Provenance::Model,
+                image_self: None,
+                proprio_self: None,
+                coverage: None,
+            });
             let predicted = p_self >= 0.5;
             rec.log("lanes/p_self", &rerun::Scalars::single(f64::from(p_self)))?;
             rec.log(
@@ -437,6 +499,23 @@ impl<'a> Session<'a> {
         Ok(())
     }
 
+    /// Shows these predictions (a file from `infer --predictions`) instead
+    /// of running a model.
+    pub fn with_predictions(mut self, predictions: &[Label]) -> Self {
+        self.given = predictions
+            .iter()
+            .map(|l| {
+                let p_self = if l.tag == Tag::SelfInView {
+                    l.confidence
+                } else {
+                    1.0 - l.confidence
+                };
+                (l.stamp_nanos, p_self)
+            })
+            .collect();
+        self
+    }
+
     /// The running confusion matrix as Markdown.
     #[must_use]
     pub fn confusion_markdown(&self) -> String {
@@ -457,7 +536,11 @@ impl<'a> Session<'a> {
     /// (arrival → logged) and how many were left out because it was busy.
     pub fn finish_overlays(&mut self) -> anyhow::Result<(Vec<f64>, u64)> {
         match &mut self.saliency_worker {
-            Some(worker) => Ok((worker.finish()?, worker.busy)),
+            Some(worker) => {
+                let done = worker.finish()?;
+                self.saliency_compute = done.iter().map(|(_, c)| *c).collect();
+                Ok((done.iter().map(|(l, _)| *l).collect(), worker.busy))
+            }
             None => Ok((Vec::new(), 0)),
         }
     }
@@ -516,6 +599,11 @@ pub fn serve_until_stopped(url: &str, stop: &AtomicBool) {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if args.out.target() == Target::None && args.out.save.is_none() && args.predictions.is_none() {
+        anyhow::bail!(
+            "nowhere to send the stream: give --viewer, --save FILE.rrd or --predictions FILE"
+        );
+    }
     let stop = super::args::stop_flag()?;
     let model = Model::load(&args.model, selfsense_model::default_device())?;
     let pace = if args.as_fast_as_possible {
@@ -568,7 +656,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(url) = &viewer.url {
         println!("web viewer: {url}");
     }
-    let mut session = Session::new(&viewer.rec, Some(&model), args.saliency_stride)?;
+    let mut session = Session::new(
+        &viewer.rec,
+        Some(&model),
+        args.saliency_stride,
+        args.saliency_threads,
+    )?;
     let started = Instant::now();
     for sample in &source.samples {
         session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
@@ -597,6 +690,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     print!("{}", session.confusion_markdown());
+    if let Some(file) = &args.predictions {
+        selfsense_labeler::exchange::export(&session.predictions, file)?;
+        println!(
+            "{} predictions written to {}",
+            session.predictions.len(),
+            file.display()
+        );
+    }
     if let (Some(url), true) = (&viewer.url, args.out.keep_serving()) {
         serve_until_stopped(url, &stop);
     }

@@ -13,7 +13,7 @@ use crate::viewer;
 
 /// `selfsense review session.mcap --model runs/g1`: the recording, its
 /// labels, its ground truth (simulator sessions) and, with `--model`, the
-/// network's predictions, as one recording in Rerun (the web viewer by
+/// network's predictions (or `--predictions FILE` from `selfsense infer`), as one recording in Rerun (the web viewer by
 /// default); the samples where they disagree are listed with their times in
 /// the `disagreements` text view, so you can jump to them.
 #[derive(Debug, clap::Args)]
@@ -23,6 +23,10 @@ pub struct Args {
     /// A checkpoint or run directory, to add predictions.
     #[arg(long)]
     model: Option<PathBuf>,
+    /// A predictions file (`selfsense infer --predictions`), instead of
+    /// running --model.
+    #[arg(long, value_name = "FILE", conflicts_with = "model")]
+    predictions: Option<PathBuf>,
     /// Saliency every Nth sample (0: never), with --model.
     #[arg(long, default_value_t = 0)]
     saliency_stride: u64,
@@ -51,7 +55,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(url) = &viewer.url {
         println!("web viewer: {url}");
     }
-    let mut session = Session::new(&viewer.rec, model.as_ref(), args.saliency_stride)?;
+    let mut session = Session::new(&viewer.rec, model.as_ref(), args.saliency_stride, 1)?;
+    let given = args.predictions.is_some();
+    if let Some(file) = &args.predictions {
+        let predictions = selfsense_labeler::exchange::import(file)?;
+        anyhow::ensure!(
+            !predictions.is_empty(),
+            "{} holds no predictions; write one with `selfsense infer --model RUN --source mcap {} --as-fast-as-possible --predictions {}`",
+            file.display(),
+            args.session.display(),
+            file.display()
+        );
+        session = session.with_predictions(&predictions);
+    }
     for sample in &source.samples {
         session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
     }
@@ -67,7 +83,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     for (t, what) in session.disagreements.iter().take(20) {
         println!("  {t:8.2} s  {what}");
     }
-    if model.is_some() {
+    if model.is_some() || given {
         print!("{}", session.confusion_markdown());
     }
     if let (Some(url), true) = (&viewer.url, args.out.keep_serving()) {
