@@ -440,7 +440,7 @@ fn the_sample_table_lists_what_a_full_read_finds() {
 }
 
 /// With a predictions file the timeline gains the model's row and `N`
-/// stops where the label and the model disagree.
+/// stops where the label and the model disagree; `O` opens Rerun.
 #[test]
 fn predictions_show_beside_the_labels_and_n_finds_disagreements() {
     let dir = TestDir::new();
@@ -472,12 +472,31 @@ fn predictions_show_beside_the_labels_and_n_finds_disagreements() {
         .find(|&i| review.label(i).unwrap().tag == Tag::SelfInView)
         .expect("the arms come into view");
     assert_eq!(review.prediction(first_self), Some((Tag::Environment, 0.8)));
+    // `O` hands the session to whatever opens Rerun (the app runs
+    // `selfsense review` there) and shows where it went.
+    let opened = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let seen = std::sync::Arc::clone(&opened);
+    let options = WindowOptions {
+        open_in_rerun: Some(Box::new(move |path: &Path| {
+            seen.lock().unwrap().push(path.to_owned());
+            Ok("http://127.0.0.1:9/?url=test".to_owned())
+        })),
+        ..WindowOptions::default()
+    };
     let ctx = egui::Context::default();
-    let window = LabelWindow::new(&ctx, review, WindowOptions::default()).unwrap();
+    let window = LabelWindow::new(&ctx, review, options).unwrap();
     let mut h = Harness::builder()
         .with_size(egui::vec2(1280.0, 800.0))
         .build_ui_state(|ui, w: &mut LabelWindow| w.ui(ui), window);
     h.step();
+    press(&mut h, Key::O, 1);
+    assert_eq!(*opened.lock().unwrap(), vec![session.clone()]);
+    assert!(
+        h.state().status().contains("http://127.0.0.1:9/"),
+        "{}",
+        h.state().status()
+    );
+    press(&mut h, Key::Home, 1);
     // N from the start stops at the first sample needing a look; the first
     // self-labelled one disagrees with the model.
     let expected = (1..h.state().review().len())
