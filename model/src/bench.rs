@@ -120,8 +120,10 @@ pub fn train_from_dataset(arch: Arch, dataset: &std::path::Path, budget: Duratio
             64,
             Arc::clone(&normaliser),
             Some(Rng::new(1, epoch)),
-            true,
-            0.0,
+            crate::data::AugmentSettings {
+                flip: true,
+                ..crate::data::AugmentSettings::default()
+            },
         )?;
         for batch in loader {
             let batch = batch?;

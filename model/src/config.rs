@@ -61,6 +61,14 @@ pub struct TrainConfig {
     /// brightness and contrast, ±15 % per channel).
     #[serde(default)]
     pub jitter: f32,
+    /// Random crops of training images: a square window of side
+    /// `1 - crop … 1` of the image, scaled back (0: none, the paper).
+    #[serde(default)]
+    pub crop: f32,
+    /// Weigh the cross-entropy of each class by the inverse of its share of
+    /// the training split, so both classes count alike (the paper: off).
+    #[serde(default)]
+    pub balance: bool,
     /// Steps per epoch cap (0: the whole split), for quick runs.
     pub max_steps_per_epoch: usize,
 }
@@ -77,6 +85,8 @@ impl Default for TrainConfig {
             seed: 0,
             flip: true,
             jitter: 0.0,
+            crop: 0.0,
+            balance: false,
             max_steps_per_epoch: 0,
         }
     }

@@ -108,6 +108,12 @@ pub struct Augment {
     pub gain: [f32; 3],
     /// Contrast about mid-grey, 1 for none.
     pub contrast: f32,
+    /// Side of the square window kept, as a fraction of the image (1: the
+    /// whole image); the window is scaled back to the full size.
+    pub zoom: f32,
+    /// Top-left corner of that window, as fractions of the image side,
+    /// each in `0..=1 - zoom`.
+    pub origin: [f32; 2],
 }
 
 impl Default for Augment {
@@ -116,31 +122,52 @@ impl Default for Augment {
             mirror: false,
             gain: [1.0; 3],
             contrast: 1.0,
+            zoom: 1.0,
+            origin: [0.0; 2],
         }
     }
 }
 
+/// How training images are varied (none of it is in the paper except the
+/// flips).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AugmentSettings {
+    /// Mirror half of the images left–right.
+    pub flip: bool,
+    /// Colour jitter, see [`Augment::sample`].
+    pub jitter: f32,
+    /// Random crops keeping a window of side `1 - crop … 1` of the image.
+    pub crop: f32,
+}
+
 impl Augment {
-    /// A random augmentation: a mirror with probability ½ when `flip`, and
+    /// A random augmentation: a mirror with probability ½ when `flip`;
     /// with `jitter` > 0 brightness × (1 ± jitter), each channel × (1 ± jitter/2)
-    /// and contrast × (1 ± jitter).
-    pub fn sample(rng: &mut Rng, flip: bool, jitter: f32) -> Self {
-        let mirror = flip && rng.chance(0.5);
-        if jitter <= 0.0 {
-            return Self {
-                mirror,
-                ..Self::default()
-            };
+    /// and contrast × (1 ± jitter); with `crop` > 0 a square window of side
+    /// `1 - crop … 1` of the image at a random place.
+    pub fn sample(rng: &mut Rng, settings: AugmentSettings) -> Self {
+        let mut a = Self {
+            mirror: settings.flip && rng.chance(0.5),
+            ..Self::default()
+        };
+        if settings.jitter > 0.0 {
+            let j = f64::from(settings.jitter);
+            let brightness = rng.range(1.0 - j, 1.0 + j) as f32;
+            a.gain = std::array::from_fn(|_| {
+                brightness * rng.range(1.0 - j / 2.0, 1.0 + j / 2.0) as f32
+            });
+            a.contrast = rng.range(1.0 - j, 1.0 + j) as f32;
         }
-        let j = f64::from(jitter);
-        let brightness = rng.range(1.0 - j, 1.0 + j) as f32;
-        let gain =
-            std::array::from_fn(|_| brightness * rng.range(1.0 - j / 2.0, 1.0 + j / 2.0) as f32);
-        Self {
-            mirror,
-            gain,
-            contrast: rng.range(1.0 - j, 1.0 + j) as f32,
+        if settings.crop > 0.0 {
+            let c = f64::from(settings.crop.min(0.9));
+            let zoom = rng.range(1.0 - c, 1.0);
+            a.zoom = zoom as f32;
+            a.origin = [
+                rng.range(0.0, 1.0 - zoom) as f32,
+                rng.range(0.0, 1.0 - zoom) as f32,
+            ];
         }
+        a
     }
 }
 
@@ -163,10 +190,19 @@ pub fn normalise_images(pixels: &[u8], n: usize, size: usize, augment: &[Augment
         let shift: [f32; 3] = std::array::from_fn(|c| {
             (IMAGENET_MEAN[c] - 0.5 * (1.0 - a.contrast) * a.gain[c]) / IMAGENET_STD[c]
         });
+        // Output pixel x samples the window's pixel nearest to its centre.
+        let step = a.zoom.clamp(0.0, 1.0) * size as f32;
+        let pick = |i: usize, origin: f32| -> usize {
+            let v = origin * size as f32 + (i as f32 + 0.5) * step / size as f32;
+            (v as usize).min(size - 1)
+        };
+        let columns: Vec<usize> = (0..size)
+            .map(|x| pick(if mirror { size - 1 - x } else { x }, a.origin[0]))
+            .collect();
         for y in 0..size {
-            for x in 0..size {
-                let sx = if mirror { size - 1 - x } else { x };
-                let s = &src[3 * (y * size + sx)..][..3];
+            let sy = pick(y, a.origin[1]);
+            for (x, &sx) in columns.iter().enumerate() {
+                let s = &src[3 * (sy * size + sx)..][..3];
                 for c in 0..3 {
                     dst[c * plane + y * size + x] = f32::from(s[c]) * scale[c] - shift[c];
                 }
@@ -210,7 +246,7 @@ pub struct Loader {
 impl Loader {
     /// Starts a pass: `items` shuffled with `rng` when given, in batches of
     /// `batch_size`, each image augmented by [`Augment::sample`] when `rng`
-    /// is given (`flip`, `jitter`).
+    /// is given (`augment`).
     ///
     /// # Errors
     /// The thread cannot start.
@@ -220,8 +256,7 @@ impl Loader {
         batch_size: usize,
         normaliser: Arc<Normaliser>,
         mut rng: Option<Rng>,
-        flip: bool,
-        jitter: f32,
+        augment: AugmentSettings,
     ) -> Result<Self> {
         if let Some(rng) = rng.as_mut() {
             selfsense_labeler::dataset::shuffle(&mut items, rng);
@@ -234,7 +269,7 @@ impl Loader {
                     let augment: Vec<Augment> = match &mut rng {
                         Some(rng) => chunk
                             .iter()
-                            .map(|_| Augment::sample(rng, flip, jitter))
+                            .map(|_| Augment::sample(rng, augment))
                             .collect(),
                         None => Vec::new(),
                     };
@@ -305,11 +340,65 @@ mod tests {
             1,
             2,
             &[Augment {
-                mirror: false,
                 gain: [2.0, 1.0, 1.0],
                 contrast: 0.0,
+                ..Augment::default()
             }],
         );
         assert!((grey[0] - (1.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0]).abs() < 1e-5);
+    }
+
+    #[test]
+    fn a_crop_scales_its_window_back_to_the_full_size() {
+        // 4×4 image, red = 10x + y; keep the bottom-right 2×2 quarter.
+        let mut px = Vec::new();
+        for y in 0..4u8 {
+            for x in 0..4u8 {
+                px.extend_from_slice(&[10 * x + y, 0, 0]);
+            }
+        }
+        let red = |v: f32| {
+            ((v + IMAGENET_MEAN[0] / IMAGENET_STD[0]) * 255.0 * IMAGENET_STD[0]).round() as u8
+        };
+        let crop = Augment {
+            zoom: 0.5,
+            origin: [0.5, 0.5],
+            ..Augment::default()
+        };
+        let out = normalise_images(&px, 1, 4, &[crop]);
+        let reds: Vec<u8> = out[..16].iter().map(|&v| red(v)).collect();
+        // Each kept pixel covers 2×2 output pixels.
+        assert_eq!(
+            reds,
+            [
+                22, 22, 32, 32, 22, 22, 32, 32, 23, 23, 33, 33, 23, 23, 33, 33
+            ]
+        );
+        let mirrored = normalise_images(
+            &px,
+            1,
+            4,
+            &[Augment {
+                mirror: true,
+                ..crop
+            }],
+        );
+        assert_eq!(red(mirrored[0]), 32);
+        // Sampled crops stay inside the image and within the asked range.
+        let mut rng = Rng::new(7, 0);
+        let settings = AugmentSettings {
+            crop: 0.3,
+            ..AugmentSettings::default()
+        };
+        for _ in 0..200 {
+            let a = Augment::sample(&mut rng, settings);
+            assert!((0.7..=1.0).contains(&a.zoom), "{a:?}");
+            assert!(
+                a.origin
+                    .iter()
+                    .all(|&o| o >= 0.0 && o + a.zoom <= 1.0 + 1e-6)
+            );
+            assert!(!a.mirror);
+        }
     }
 }

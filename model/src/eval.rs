@@ -56,8 +56,7 @@ pub fn predict(
         batch_size,
         Arc::new(model.normaliser()),
         None,
-        false,
-        0.0,
+        crate::data::AugmentSettings::default(),
     )?;
     let mut out = Vec::with_capacity(items.len());
     let mut loss_sum = 0.0;

@@ -15,11 +15,12 @@ use tch::nn::OptimizerConfig as _;
 use tch::{Device, nn};
 
 use selfsense_labeler::dataset::{DatasetReader, Group};
+use selfsense_labeler::label::Tag;
 use selfsense_recorder::sim::rng::Rng;
 
 use crate::checkpoint::Model;
 use crate::config::{CheckpointInfo, OptimiserKind, TrainConfig};
-use crate::data::{Loader, Normaliser};
+use crate::data::{AugmentSettings, Loader, Normaliser};
 use crate::error::{Error, Result};
 use crate::eval::predict;
 
@@ -111,6 +112,33 @@ pub fn learning_rate(config: &TrainConfig, epoch: usize) -> f64 {
         OptimiserKind::Adam => config.learning_rate,
         OptimiserKind::SgdStep => config.learning_rate * 0.1f64.powi(((epoch - 1) / 7) as i32),
     }
+}
+
+/// Cross-entropy weights that make both classes of `items` count alike:
+/// `n / (2 n_class)` each, environment first as the logits are (a class
+/// absent from the split gets 1).
+///
+/// # Errors
+/// An item index outside the dataset.
+pub fn class_weights(reader: &DatasetReader, items: &[usize]) -> Result<tch::Tensor> {
+    let mut counts = [0usize; 2];
+    for &i in items {
+        let item = reader
+            .manifest()
+            .items
+            .get(i)
+            .ok_or_else(|| Error::InvalidArgument(format!("item {i} out of range")))?;
+        counts[usize::from(item.tag == Tag::SelfInView)] += 1;
+    }
+    Ok(tch::Tensor::from_slice(&balanced_weights(counts)))
+}
+
+/// `n / (2 n_class)` for each class count (1 for an absent class): the
+/// weighted counts are then equal.
+#[must_use]
+pub fn balanced_weights(counts: [usize; 2]) -> [f32; 2] {
+    let n = counts.iter().sum::<usize>() as f32;
+    counts.map(|c| if c == 0 { 1.0 } else { n / (2.0 * c as f32) })
 }
 
 /// Trains `config.group` of the dataset in `dataset` into `run_dir`.
@@ -216,6 +244,11 @@ pub fn train(
         }
         .build(&model.vs, config.learning_rate)?,
     };
+    let class_weights = if config.balance {
+        Some(class_weights(&reader, &g.train)?.to_device(device))
+    } else {
+        None
+    };
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -236,15 +269,24 @@ pub fn train(
             config.batch_size,
             Arc::clone(&normaliser),
             Some(Rng::new(config.seed, 1000 + epoch as u64)),
-            config.flip,
-            config.jitter,
+            AugmentSettings {
+                flip: config.flip,
+                jitter: config.jitter,
+                crop: config.crop,
+            },
         )?;
         let (mut seen, mut correct, mut loss_sum) = (0usize, 0i64, 0f64);
         for (step, batch) in loader.enumerate() {
             let batch = batch?;
             let (images, proprio, labels) = batch.to(device);
             let logits = model.net.forward_t(&images, &proprio, true);
-            let loss = logits.cross_entropy_for_logits(&labels);
+            let loss = logits.cross_entropy_loss(
+                &labels,
+                class_weights.as_ref(),
+                tch::Reduction::Mean,
+                -100,
+                0.0,
+            );
             optimiser.backward_step(&loss);
             let n = batch.items.len();
             seen += n;
@@ -299,4 +341,20 @@ pub fn train(
         best_epoch: best.0,
         best_validation_accuracy: best.1,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    #[allow(clippy::float_cmp, reason = "the weights are exact binary fractions")]
+    fn balanced_weights_make_both_classes_count_alike() {
+        // A dataset with case 5: four environment items to one self item.
+        let w = balanced_weights([400, 100]);
+        assert_eq!(w, [0.625, 2.5]);
+        assert_eq!(w[0] * 400.0, w[1] * 100.0);
+        assert_eq!(balanced_weights([10, 10]), [1.0, 1.0]);
+        assert_eq!(balanced_weights([0, 7]), [1.0, 0.5]);
+    }
 }

@@ -69,6 +69,47 @@ fn same_seed_gives_the_same_bytes() {
     assert!(differs, "another seed must give other frames");
 }
 
+/// Sessions of one scene see the same place whatever their seed; only
+/// `layout_seed` moves the furniture and clutter. Compared on the first
+/// frame of environment sessions, where no arm is in view.
+#[test]
+fn sessions_of_a_scene_share_its_layout_until_it_is_changed() {
+    let first_frame = |config: SimConfig| -> Vec<u8> {
+        SimSource::new(config)
+            .unwrap()
+            .find_map(|e| match e {
+                SimEvent::Frame(f) => {
+                    assert_eq!(f.ground_truth.visible_pixels.iter().sum::<u32>(), 0);
+                    Some(f.left.data.clone())
+                }
+                _ => None,
+            })
+            .unwrap()
+    };
+    let mean_difference = |a: &[u8], b: &[u8]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| f64::from(x.abs_diff(*y)))
+            .sum::<f64>()
+            / a.len() as f64
+    };
+    let base = small(SceneKind::FrontComputers, SessionClass::Environment, 1, 0.5);
+    let a = first_frame(base.clone());
+    let other_session = first_frame(SimConfig {
+        seed: 2,
+        ..base.clone()
+    });
+    let other_layout = first_frame(SimConfig {
+        layout_seed: 5,
+        ..base
+    });
+    let same_place = mean_difference(&a, &other_session);
+    let moved = mean_difference(&a, &other_layout);
+    // Sensor noise alone (σ ≈ 2 grey levels) against moved clutter and light.
+    assert!(same_place < 3.0, "{same_place}");
+    assert!(moved > 2.0 * same_place, "{moved} vs {same_place}");
+}
+
 #[test]
 fn streams_have_baxter_rates_names_and_latency() {
     let config = small(SceneKind::FrontComputers, SessionClass::SelfInView, 1, 3.0);

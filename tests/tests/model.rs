@@ -166,3 +166,61 @@ fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
         .stderr;
     assert!(err.contains("--resume"), "{err}");
 }
+
+/// The recipe beyond the paper (balanced classes, random crops, no flips)
+/// trains and is kept in the checkpoint; out-of-range settings are refused
+/// with the flag named.
+#[test]
+fn balance_and_crops_train_and_are_recorded_in_the_checkpoint() {
+    let dir = TestDir::new();
+    let dataset = small_dataset(&dir);
+    let run = dir.join("run");
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args([
+            "--group",
+            "1",
+            "--epochs",
+            "2",
+            "--batch-size",
+            "16",
+            "--max-steps",
+            "3",
+            "--balance",
+            "--crop",
+            "0.4",
+            "--no-flip",
+            "--cpu",
+            "-o",
+        ])
+        .arg(&run)
+        .run_ok();
+    let last = json(&run.join("last.json"));
+    let train = &last["train"];
+    assert_eq!(train["balance"], true, "{train}");
+    assert_eq!(train["flip"], false, "{train}");
+    assert!(
+        (train["crop"].as_f64().unwrap() - 0.4).abs() < 1e-6,
+        "{train}"
+    );
+    assert_eq!(last["epoch"], 2);
+    let log = std::fs::read_to_string(run.join("train.jsonl")).unwrap();
+    for line in log.lines() {
+        let loss = serde_json::from_str::<serde_json::Value>(line).unwrap()["train_loss"]
+            .as_f64()
+            .unwrap();
+        assert!(loss.is_finite() && loss > 0.0, "{line}");
+    }
+    for (flag, value) in [("--crop", "0.95"), ("--jitter", "1.5")] {
+        let err = selfsense()
+            .arg("train")
+            .arg(&dataset)
+            .args([flag, value, "-o"])
+            .arg(dir.join("refused"))
+            .run_expecting(1)
+            .stderr;
+        assert!(err.contains(flag), "{err}");
+    }
+    assert!(!dir.join("refused").join("train.jsonl").exists());
+}

@@ -183,6 +183,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             &epochs,
             "--batch-size",
             "32",
+            // What raised unseen-scene accuracy on the simulator (BENCHMARKS.md).
+            "--balance",
+            "--crop",
+            "0.4",
+            "--no-flip",
             "--saliency",
             "2",
         ],

@@ -127,7 +127,7 @@ fn report(
     let mut s = String::from("# selfsense experiment — the paper's protocol\n\n");
     let _ = writeln!(
         s,
-        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; {}; total {:.0} s.\n",
+        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}; {}; total {:.0} s.\n",
         args.dataset.display(),
         m.samples.len(),
         m.items.len(),
@@ -139,6 +139,10 @@ fn report(
         args.train.lr,
         args.train.optimiser,
         args.train.seed,
+        if args.train.no_flip { "off" } else { "on" },
+        args.train.jitter,
+        args.train.crop,
+        if args.train.balance { "yes" } else { "no" },
         selfsense_model::runtime_summary_for(args.train.options(false).device),
         secs
     );

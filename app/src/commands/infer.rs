@@ -74,9 +74,12 @@ pub struct Args {
     /// Simulator frame size.
     #[arg(long, default_value = "640x360")]
     resolution: Resolution,
-    /// Simulator seed.
+    /// Simulator seed of the motion and noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Simulator scene layout (furniture, clutter, light).
+    #[arg(long, default_value_t = 0)]
+    layout_seed: u64,
     /// Simulated seconds.
     #[arg(long, default_value_t = 600.0)]
     duration: f64,
@@ -617,6 +620,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 scene: args.scene.into(),
                 class: SessionClass::from(args.class),
                 seed: args.seed,
+                layout_seed: args.layout_seed,
                 fps: args.fps,
                 duration_secs: args.duration,
                 width: args.resolution.width,

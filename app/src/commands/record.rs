@@ -94,9 +94,13 @@ pub struct Args {
     sync_topic: Option<String>,
     #[command(flatten)]
     dds: DdsArgs,
-    /// Simulator seed (`--source sim`).
+    /// Simulator seed of the motion and noise (`--source sim`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Simulator scene layout: furniture, clutter and light (`--source sim`;
+    /// the same for every session of a scene unless changed).
+    #[arg(long, default_value_t = 0)]
+    layout_seed: u64,
     /// Simulator frame rate (`--source sim`).
     #[arg(long, default_value_t = 30, value_parser = super::args::parse_fps)]
     fps: u32,
@@ -162,6 +166,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 scene: args.scene.into(),
                 class: args.class.into(),
                 seed: args.seed,
+                layout_seed: args.layout_seed,
                 fps: args.fps,
                 duration_secs: args.duration.unwrap_or(60.0),
                 width: args.resolution.width,
@@ -263,8 +268,12 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
         match args.source {
             SourceArg::Ros2 => "ros2".to_owned(),
             SourceArg::Sim => format!(
-                "sim seed={} fps={} {}x{}",
-                args.seed, args.fps, args.resolution.width, args.resolution.height
+                "sim seed={} layout={} fps={} {}x{}",
+                args.seed,
+                args.layout_seed,
+                args.fps,
+                args.resolution.width,
+                args.resolution.height
             ),
         },
     );

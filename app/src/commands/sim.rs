@@ -20,9 +20,13 @@ pub struct Args {
     /// Where the arms go: in view (self), out of view (environment), or both.
     #[arg(long, value_enum, default_value = "self")]
     class: ClassArg,
-    /// Seed: the same seed gives the same frames and joint streams.
+    /// Seed of the motion and noise: the same seeds give the same frames and joint streams.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Scene layout: furniture, clutter and light (the same for every session
+    /// of a scene unless changed).
+    #[arg(long, default_value_t = 0)]
+    layout_seed: u64,
     /// Camera frame rate.
     #[arg(long, default_value_t = 30, value_parser = super::args::parse_fps)]
     fps: u32,
@@ -95,6 +99,7 @@ fn config(args: &Args, scene: SceneKind, class: SessionClass, duration_secs: f64
         scene,
         class,
         seed: args.seed,
+        layout_seed: args.layout_seed,
         fps: args.fps,
         duration_secs,
         width: args.resolution.width,

@@ -58,6 +58,14 @@ pub struct TrainArgs {
     /// Colour jitter of training images, e.g. 0.3 (beyond the paper; 0: none).
     #[arg(long, default_value_t = 0.0)]
     pub jitter: f32,
+    /// Random crops of training images: keep a square window of side
+    /// 1 - CROP … 1 of the image, e.g. 0.3 (beyond the paper; 0: none).
+    #[arg(long, default_value_t = 0.0)]
+    pub crop: f32,
+    /// Weigh both classes alike in the loss (self items are a fifth of a
+    /// dataset built with case 5; beyond the paper).
+    #[arg(long)]
+    pub balance: bool,
     /// Refuse a dataset whose images are not SIZE×SIZE (the size is the dataset's, `selfsense dataset --size`).
     #[arg(long, value_name = "SIZE")]
     pub image_size: Option<u32>,
@@ -100,6 +108,14 @@ impl TrainArgs {
             self.lr > 0.0 && self.lr.is_finite(),
             "--lr must be positive"
         );
+        anyhow::ensure!(
+            (0.0..1.0).contains(&self.jitter),
+            "--jitter must be at least 0 and below 1, e.g. 0.3"
+        );
+        anyhow::ensure!(
+            (0.0..=0.9).contains(&self.crop),
+            "--crop must be between 0 and 0.9, e.g. 0.3"
+        );
         if let Some(file) = &self.pretrained {
             anyhow::ensure!(
                 file.is_file(),
@@ -123,6 +139,8 @@ impl TrainArgs {
             seed: self.seed,
             flip: !self.no_flip,
             jitter: self.jitter,
+            crop: self.crop,
+            balance: self.balance,
             max_steps_per_epoch: self.max_steps,
         })
     }

@@ -21,8 +21,14 @@ pub struct SimConfig {
     pub scene: SceneKind,
     /// Where the arms go: in view, out of view, or both.
     pub class: SessionClass,
-    /// Everything random follows from this.
+    /// Motion, timing and sensor noise follow from this.
     pub seed: u64,
+    /// The scene's layout: furniture jitter, optional objects, clutter and
+    /// light. Sessions recorded in one scene share it unless it is changed,
+    /// as a real place looks the same from one recording to the next (a
+    /// layout that followed the session seed would let a network tell self
+    /// sessions from environment sessions by their clutter alone).
+    pub layout_seed: u64,
     /// Camera frame rate.
     pub fps: u32,
     /// Length of the session.
@@ -45,6 +51,7 @@ impl Default for SimConfig {
             scene: SceneKind::FrontComputers,
             class: SessionClass::SelfInView,
             seed: 0,
+            layout_seed: 0,
             fps: 30,
             duration_secs: 10.0,
             width: 1280,
@@ -162,7 +169,7 @@ impl SimSource {
         }
         let robot = RobotModel::baxter()?;
         let camera = CameraModel::zed()?.scaled(config.width, config.height);
-        let scene = Scene::build(config.scene, config.seed)?;
+        let scene = Scene::build(config.scene, config.layout_seed)?;
         let renderer = Renderer::new(&robot, &camera, &scene, config.seed)?;
         let camera_from_base = renderer.camera_from_base(Eye::Left);
         let segments = plan(&robot, &camera, camera_from_base, &config);
