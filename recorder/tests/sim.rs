@@ -86,12 +86,20 @@ fn sessions_of_a_scene_share_its_layout_until_it_is_changed() {
             })
             .unwrap()
     };
-    let mean_difference = |a: &[u8], b: &[u8]| {
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| f64::from(x.abs_diff(*y)))
-            .sum::<f64>()
-            / a.len() as f64
+    // Pearson correlation of the pixels: blind to the exposure drift that
+    // differs between sessions, not to moved furniture and clutter.
+    let correlation = |a: &[u8], b: &[u8]| {
+        let n = a.len() as f64;
+        let mean = |v: &[u8]| v.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
+        let (ma, mb) = (mean(a), mean(b));
+        let (mut ab, mut aa, mut bb) = (0.0, 0.0, 0.0);
+        for (&x, &y) in a.iter().zip(b) {
+            let (x, y) = (f64::from(x) - ma, f64::from(y) - mb);
+            ab += x * y;
+            aa += x * x;
+            bb += y * y;
+        }
+        ab / (aa * bb).sqrt()
     };
     let base = small(SceneKind::FrontComputers, SessionClass::Environment, 1, 0.5);
     let a = first_frame(base.clone());
@@ -103,11 +111,14 @@ fn sessions_of_a_scene_share_its_layout_until_it_is_changed() {
         layout_seed: 5,
         ..base
     });
-    let same_place = mean_difference(&a, &other_session);
-    let moved = mean_difference(&a, &other_layout);
-    // Sensor noise alone (σ ≈ 2 grey levels) against moved clutter and light.
-    assert!(same_place < 3.0, "{same_place}");
-    assert!(moved > 2.0 * same_place, "{moved} vs {same_place}");
+    let same_place = correlation(&a, &other_session);
+    let moved = correlation(&a, &other_layout);
+    eprintln!("correlation: same layout {same_place:.4}, other layout {moved:.4}");
+    assert!(same_place > 0.98, "{same_place}");
+    assert!(
+        1.0 - moved > 10.0 * (1.0 - same_place),
+        "{moved} vs {same_place}"
+    );
 }
 
 #[test]

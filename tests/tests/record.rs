@@ -160,7 +160,9 @@ wait $recorder
     let images = counts.get(topics::LEFT_IMAGE).copied().unwrap_or(0);
     // 60 frames published; discovery may miss the very first ones.
     assert!(images >= 50, "{counts:?}\n{log}");
-    assert!(counts[topics::SAMPLES] >= images - 1, "{counts:?}");
+    // Images that arrive before the joint-state reader has matched its
+    // writer have nothing to pair with (the recorder counts them unpaired).
+    assert!(counts[topics::SAMPLES] >= images - 3, "{counts:?}\n{log}");
     assert_eq!(
         counts[topics::RIGHT_CAMERA_INFO],
         counts[topics::RIGHT_IMAGE]
