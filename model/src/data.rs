@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use selfsense_labeler::dataset::DatasetReader;
+use selfsense_labeler::dataset::{DatasetReader, Item};
 use selfsense_recorder::sim::rng::Rng;
 use tch::{Device, Kind, Tensor};
 
@@ -44,11 +44,7 @@ impl Normaliser {
         let mut sum = [0f64; PROPRIO_LEN];
         let mut sq = [0f64; PROPRIO_LEN];
         for &i in items {
-            let item = reader
-                .manifest()
-                .items
-                .get(i)
-                .ok_or_else(|| Error::InvalidArgument(format!("item {i} out of range")))?;
+            let item = item(reader, i)?;
             for (k, v) in reader.proprio(item.proprio).iter().enumerate() {
                 sum[k] += f64::from(*v);
                 sq[k] += f64::from(*v) * f64::from(*v);
@@ -97,6 +93,18 @@ impl Batch {
             self.labels.to_device(device),
         )
     }
+}
+
+/// Item `i` of the dataset.
+///
+/// # Errors
+/// `i` is outside the dataset.
+pub fn item(reader: &DatasetReader, i: usize) -> Result<&Item> {
+    reader
+        .manifest()
+        .items
+        .get(i)
+        .ok_or_else(|| Error::InvalidArgument(format!("item {i} out of range")))
 }
 
 /// What is done to one training image before normalisation.
@@ -190,11 +198,10 @@ pub fn normalise_images(pixels: &[u8], n: usize, size: usize, augment: &[Augment
         let shift: [f32; 3] = std::array::from_fn(|c| {
             (IMAGENET_MEAN[c] - 0.5 * (1.0 - a.contrast) * a.gain[c]) / IMAGENET_STD[c]
         });
-        // Output pixel x samples the window's pixel nearest to its centre.
-        let step = a.zoom.clamp(0.0, 1.0) * size as f32;
+        // Output pixel i samples the window's pixel under its centre.
+        let zoom = a.zoom.clamp(0.0, 1.0);
         let pick = |i: usize, origin: f32| -> usize {
-            let v = origin * size as f32 + (i as f32 + 0.5) * step / size as f32;
-            (v as usize).min(size - 1)
+            ((origin * size as f32 + (i as f32 + 0.5) * zoom) as usize).min(size - 1)
         };
         let columns: Vec<usize> = (0..size)
             .map(|x| pick(if mirror { size - 1 - x } else { x }, a.origin[0]))

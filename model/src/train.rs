@@ -123,12 +123,7 @@ pub fn learning_rate(config: &TrainConfig, epoch: usize) -> f64 {
 pub fn class_weights(reader: &DatasetReader, items: &[usize]) -> Result<tch::Tensor> {
     let mut counts = [0usize; 2];
     for &i in items {
-        let item = reader
-            .manifest()
-            .items
-            .get(i)
-            .ok_or_else(|| Error::InvalidArgument(format!("item {i} out of range")))?;
-        counts[usize::from(item.tag == Tag::SelfInView)] += 1;
+        counts[usize::from(crate::data::item(reader, i)?.tag == Tag::SelfInView)] += 1;
     }
     Ok(tch::Tensor::from_slice(&balanced_weights(counts)))
 }

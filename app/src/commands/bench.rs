@@ -305,15 +305,7 @@ fn dataset_build(args: &Args) -> anyhow::Result<ExitCode> {
             };
             run(
                 "recording",
-                std::process::Command::new(&exe)
-                    .args([
-                        "record",
-                        "--source",
-                        "sim",
-                        "--quiet",
-                        "--mono",
-                        "--as-fast-as-possible",
-                    ])
+                sim_record(&exe)
                     .args(["--scene", scene.name(), "--class", class])
                     .arg(format!("--fps={FPS}"))
                     .arg(format!(
@@ -426,15 +418,7 @@ fn recorded_session(
     compression: &str,
 ) -> anyhow::Result<()> {
     let exe = std::env::current_exe()?;
-    let status = std::process::Command::new(&exe)
-        .args([
-            "record",
-            "--source",
-            "sim",
-            "--quiet",
-            "--mono",
-            "--as-fast-as-possible",
-        ])
+    let status = sim_record(&exe)
         .args([
             "--scene",
             "in_lab",
@@ -846,4 +830,19 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
     }
     std::fs::remove_dir_all(&dir)?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// `selfsense record` of the in-process simulator, mono, as fast as possible
+/// and quietly: the bench recordings' common part.
+fn sim_record(exe: &std::path::Path) -> std::process::Command {
+    let mut cmd = std::process::Command::new(exe);
+    cmd.args([
+        "record",
+        "--source",
+        "sim",
+        "--quiet",
+        "--mono",
+        "--as-fast-as-possible",
+    ]);
+    cmd
 }
