@@ -75,8 +75,22 @@ fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
         .count();
     let majority = selfs.max(validation.len() - selfs) as f64 / validation.len() as f64;
     assert!(
-        best_acc >= majority + 0.08,
-        "validation accuracy {best_acc:.3} is not well above the majority rate {majority:.3}\n{log}"
+        best_acc > majority,
+        "validation accuracy {best_acc:.3} is not above the majority rate {majority:.3}\n{log}"
+    );
+    // Accuracy on a few dozen items moves in steps of one item; the loss is
+    // the steadier measure. No constant output does better than the entropy
+    // of the split's class prior, so a network that learned sits clearly
+    // below it.
+    let prior = selfs as f64 / validation.len() as f64;
+    let entropy = -(prior * prior.ln() + (1.0 - prior) * (1.0 - prior).ln());
+    let best_loss = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["validation_loss"].as_f64().unwrap())
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        best_loss <= 0.85 * entropy,
+        "best validation loss {best_loss:.3} is not clearly below the class-prior entropy {entropy:.3}\n{log}"
     );
 
     // Reloaded, the checkpoint gives exactly the validation accuracy it was kept for.

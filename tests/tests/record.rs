@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use selfsense_recorder::ros2msg::{GroundTruth, Image, SyncedSample};
+use selfsense_recorder::ros2msg::{GroundTruth, Image, JointState, SyncedSample};
 use selfsense_recorder::session::{SessionOverview, SessionReader};
 use selfsense_recorder::topics;
 use selfsense_tests::{TestDir, in_private_network, record_sim, selfsense};
@@ -17,6 +17,7 @@ fn check_samples(path: &Path) -> BTreeMap<String, u64> {
     let mut counts = BTreeMap::new();
     let mut image_seqs = std::collections::HashSet::new();
     let mut joint_seqs = std::collections::HashSet::new();
+    let mut full_joints = Vec::new();
     let mut samples = Vec::new();
     let mut truths = Vec::new();
     for m in reader.by_ref() {
@@ -30,6 +31,13 @@ fn check_samples(path: &Path) -> BTreeMap<String, u64> {
             }
             topics::JOINT_STATES => {
                 joint_seqs.insert((m.sequence, m.publish_time_nanos));
+                let joint: JointState = m.decode().unwrap();
+                let full = topics::BAXTER_JOINT_NAMES
+                    .iter()
+                    .all(|name| joint.name.iter().any(|n| n == name));
+                if full {
+                    full_joints.push((m.sequence, m.publish_time_nanos));
+                }
             }
             topics::SAMPLES => samples.push(m.decode::<SyncedSample>().unwrap()),
             topics::GROUND_TRUTH => truths.push(m.decode::<GroundTruth>().unwrap()),
@@ -56,6 +64,22 @@ fn check_samples(path: &Path) -> BTreeMap<String, u64> {
         samples.len(),
         "a joint state was used twice"
     );
+    // An image left unpaired had no unused full joint state within the
+    // interval (joint states arrive in stamp order, so the recorder saw every
+    // candidate before it decided).
+    let paired_images: std::collections::HashSet<(u32, u64)> = samples
+        .iter()
+        .map(|s| (s.image_sequence, s.header.stamp.as_nanos()))
+        .collect();
+    for (seq, stamp) in image_seqs.difference(&paired_images) {
+        let free = full_joints.iter().find(|(j, js)| {
+            !joint_uses.contains(j) && js.abs_diff(*stamp) <= 20_000_000
+        });
+        assert!(
+            free.is_none(),
+            "image {seq} at {stamp} ns is unpaired although joint state {free:?} was free"
+        );
+    }
     for t in &truths {
         assert!(image_seqs.iter().any(|(seq, stamp)| *seq == t.image_sequence && *stamp == t.header.stamp.as_nanos()));
     }
@@ -161,8 +185,9 @@ wait $recorder
     // 60 frames published; discovery may miss the very first ones.
     assert!(images >= 50, "{counts:?}\n{log}");
     // Images that arrive before the joint-state reader has matched its
-    // writer have nothing to pair with (the recorder counts them unpaired).
-    assert!(counts[topics::SAMPLES] >= images - 3, "{counts:?}\n{log}");
+    // writer have nothing to pair with (the recorder counts them unpaired;
+    // `check_samples` has checked that no pairable image was left out).
+    assert!(counts[topics::SAMPLES] >= images - 10, "{counts:?}\n{log}");
     assert_eq!(
         counts[topics::RIGHT_CAMERA_INFO],
         counts[topics::RIGHT_IMAGE]
