@@ -292,6 +292,10 @@ impl selfsense_recorder::record::dds::MessageSink for ChannelSink {
         tracing::warn!("a message on {topic} did not decode; skipped");
     }
 
+    fn lost(&self, topic: &str, messages: u64) {
+        tracing::debug!("{messages} message(s) on {topic} were published but never arrived");
+    }
+
     fn stopping(&self) -> bool {
         self.stop.load(Ordering::Relaxed) || self.done.load(Ordering::Relaxed)
     }

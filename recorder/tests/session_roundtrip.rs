@@ -84,6 +84,7 @@ fn write_session(path: &std::path::Path, compression: ChunkCompression) -> Sessi
             received: 18,
             dropped: 1,
             malformed: 0,
+            lost: 4,
         },
     );
     writer.write_statistics(&stats).unwrap();

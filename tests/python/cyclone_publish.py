@@ -73,7 +73,28 @@ def stamp(ns):
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def steady(count):
+    """Publishes `count` joint states at 100 Hz, best effort (the test takes
+    the network down for a while in the middle)."""
+    qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1))
+    dp = DomainParticipant(0)
+    writer = DataWriter(dp, Topic(dp, "rt/robot/joint_states", JointState), qos=qos)
+    time.sleep(3.0)  # discovery
+    start = time.time_ns()
+    for k in range(count):
+        writer.write(JointState(
+            header=Header(stamp=stamp(start + k * 10_000_000), frame_id=""),
+            name=NAMES, position=[0.0] * 17, velocity=[0.0] * 17, effort=[0.0] * 17,
+        ))
+        time.sleep(0.01)
+    time.sleep(1.0)
+    json.dump({"joints": count}, sys.stdout)
+
+
 def main():
+    if sys.argv[1] == "steady":
+        steady(int(sys.argv[2]))
+        return
     joints, images = int(sys.argv[1]), int(sys.argv[2])
     qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(64))
     dp = DomainParticipant(0)

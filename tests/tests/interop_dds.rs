@@ -96,3 +96,55 @@ wait $recorder
         "each image paired with a joint state"
     );
 }
+
+/// The network goes down for half a second while a best-effort publisher
+/// sends at 100 Hz: those messages never arrive. The recorder says so: what
+/// it did not receive is counted from the gaps in the publisher's sequence
+/// numbers, and received + lost is exactly what was published.
+#[test]
+fn messages_that_never_arrive_are_counted_as_lost() {
+    let dir = TestDir::new();
+    let out = dir.join("burst.mcap");
+    let python = std::env::var("SELFSENSE_PYTHON").unwrap_or_else(|_| {
+        selfsense_tests::workspace_root()
+            .join(".venv/bin/python")
+            .display()
+            .to_string()
+    });
+    let script = format!(
+        r#"
+ip link set lo multicast on
+timeout 60 "$SELFSENSE" record -o "{out}" --best-effort --duration 9 > "{dir}/record.log" 2>&1 &
+recorder=$!
+sleep 1
+timeout 60 "{python}" "{publisher}" steady 300 > "{dir}/sent.json" &
+python=$!
+sleep 4.5
+ip link set lo down
+sleep 0.5
+ip link set lo up
+wait $python
+wait $recorder
+"#,
+        out = out.display(),
+        dir = dir.path().display(),
+        publisher = python_script("cyclone_publish.py").display(),
+    );
+    let _ = in_private_network(&script).run_ok();
+    let log = std::fs::read_to_string(dir.join("record.log")).unwrap();
+    let overview = SessionOverview::scan(&out).unwrap();
+    let counts = overview.statistics.unwrap().topics[topics::JOINT_STATES];
+    assert!(
+        (20..=80).contains(&counts.lost),
+        "about 50 messages were sent while the network was down: {counts:?}\n{log}"
+    );
+    assert_eq!(
+        counts.received + counts.lost,
+        300,
+        "received and lost account for every published message\n{log}"
+    );
+    assert!(
+        log.contains("published but never received") && log.contains("warning:"),
+        "the summary says what was lost and what to do\n{log}"
+    );
+}

@@ -136,13 +136,10 @@ fn sim(budget: Duration) -> anyhow::Result<ExitCode> {
 fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     use std::io::Write as _;
     use std::sync::Arc;
-    use std::sync::atomic::AtomicBool;
 
-    use selfsense_recorder::record::dds::DdsTopics;
     use selfsense_recorder::record::{Incoming, Payload, RecordConfig, Recording};
-    use selfsense_recorder::ros2::DdsOptions;
-    use selfsense_recorder::session::{SessionDescription, unix_nanos_now};
-    use selfsense_recorder::sim::publish::{SimPublisher, run_realtime};
+    use selfsense_recorder::ros2::{DdsOptions, Reliability};
+    use selfsense_recorder::session::SessionDescription;
     use selfsense_recorder::topics;
 
     let dir = tempfile_dir()?;
@@ -200,14 +197,105 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         .get(topics::LEFT_IMAGE)
         .map_or(0, |t| t.written);
 
-    // 2. End to end: the simulator publishing 720p at 60 fps and joints at 100 Hz over DDS on loopback.
-    let options = DdsOptions::default();
+    println!("## selfsense bench record\n");
+    println!("| measurement | value | baseline (same run) | ratio |");
+    println!("|---|---|---|---|");
+    println!(
+        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB) | {writer_mb_s:.0} MB/s | raw sequential write of the same bytes: {raw_mb_s:.0} MB/s | {:.2}× |",
+        bytes as f64 / 1e6,
+        writer_mb_s / raw_mb_s
+    );
+
+    // 2. End to end over DDS, once with the recorder's default QoS and once
+    // with best-effort and a deep history (the publisher is reliable both times).
+    let publisher = DdsOptions::default();
+    let mut best_effort = publisher.clone();
+    best_effort.reliability = Reliability::BestEffort;
+    best_effort.depth = 100;
+    for (label, reader) in [
+        ("reliable, depth 10 (default)", publisher.clone()),
+        ("best-effort, depth 100", best_effort),
+    ] {
+        let run = dds_record_run(&dir, &description, seconds, &publisher, &reader)?;
+        println!(
+            "| DDS loopback, recorder {label}, 60 fps 720p + 100 Hz joints for {:.0} s: frames lost | {} of {} | 0 | — |",
+            seconds.as_secs_f64(),
+            run.lost_frames,
+            run.frames
+        );
+        println!(
+            "| … joint states lost | {} of {} | 0 | — |",
+            run.lost_joints, run.joints
+        );
+        println!(
+            "| … lost as the recorder counted them (DDS sequence gaps) | {} | the two lines above: {} | — |",
+            run.counted_lost,
+            run.lost_frames + run.lost_joints
+        );
+        println!(
+            "| … UDP datagrams the kernel dropped (receive buffers full) | {} | 0 | — |",
+            run.rcvbuf_errors.map_or_else(|| "unknown".to_owned(), |n| n.to_string())
+        );
+        println!("| … messages dropped by the recorder's queue | {} | 0 | — |", run.dropped);
+        println!("| … simulator events published late by more than a frame | {} | 0 | — |", run.late);
+        println!(
+            "| … sync skew p50 / p99 against true capture times | {:.2} / {:.2} ms | reference tolerance 100 ms | p99 {:.3}× |",
+            run.skew.p50_nanos as f64 / 1e6,
+            run.skew.p99_nanos as f64 / 1e6,
+            run.skew.p99_nanos as f64 / 1e8
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What one end-to-end DDS run measured.
+struct DdsRun {
+    frames: u64,
+    lost_frames: u64,
+    joints: u64,
+    lost_joints: u64,
+    counted_lost: u64,
+    rcvbuf_errors: Option<u64>,
+    dropped: u64,
+    late: u64,
+    skew: selfsense_recorder::session::SkewOverview,
+}
+
+/// The kernel's count of UDP datagrams dropped for full receive buffers
+/// (`RcvbufErrors` in `/proc/net/snmp`; this network namespace).
+fn udp_rcvbuf_errors() -> Option<u64> {
+    let snmp = std::fs::read_to_string("/proc/net/snmp").ok()?;
+    let mut udp = snmp.lines().filter(|l| l.starts_with("Udp:"));
+    let names: Vec<&str> = udp.next()?.split_whitespace().collect();
+    let values: Vec<&str> = udp.next()?.split_whitespace().collect();
+    let at = names.iter().position(|n| *n == "RcvbufErrors")?;
+    values.get(at)?.parse().ok()
+}
+
+/// The simulator publishing the left eye at 1280×720, 60 fps, and joint
+/// states at 100 Hz over DDS (`publisher` QoS) into a recorder subscribed
+/// with `reader` QoS, in this process, for `seconds`.
+fn dds_record_run(
+    dir: &std::path::Path,
+    description: &selfsense_recorder::session::SessionDescription,
+    seconds: Duration,
+    publisher_options: &selfsense_recorder::ros2::DdsOptions,
+    reader_options: &selfsense_recorder::ros2::DdsOptions,
+) -> anyhow::Result<DdsRun> {
+    use std::sync::atomic::AtomicBool;
+
+    use selfsense_recorder::record::dds::DdsTopics;
+    use selfsense_recorder::record::{RecordConfig, Recording};
+    use selfsense_recorder::session::unix_nanos_now;
+    use selfsense_recorder::sim::publish::{SimPublisher, run_realtime};
+    use selfsense_recorder::topics;
+
     let out = dir.join("dds.mcap");
-    let mut config = RecordConfig::new(out.clone(), description);
-    config.duration = Some(seconds + Duration::from_secs(4));
+    let mut config = RecordConfig::new(out.clone(), description.clone());
+    config.duration = Some(seconds + Duration::from_secs(30));
     let recording = Recording::start(config)?;
     let feeder = recording.feeder();
-    let reader_options = options.clone();
+    let reader_options = reader_options.clone();
     let reader = std::thread::Builder::new()
         .name("dds-reader".into())
         .spawn(move || {
@@ -218,8 +306,9 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
             };
             selfsense_recorder::record::dds::feed(&reader_options, &wanted, &feeder)
         })?;
-    let publisher = SimPublisher::new(&options)?;
+    let publisher = SimPublisher::new(publisher_options)?;
     std::thread::sleep(Duration::from_secs(2)); // discovery
+    let rcvbuf_before = udp_rcvbuf_errors();
     let source = SimSource::new(SimConfig {
         fps: 60,
         duration_secs: seconds.as_secs_f64(),
@@ -230,45 +319,29 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     let never = AtomicBool::new(false);
     let published = run_realtime(source, &publisher, &never, |_| {})?;
     std::thread::sleep(Duration::from_secs(2)); // let the last messages land
+    let rcvbuf_after = udp_rcvbuf_errors();
     recording.request_stop();
     let e2e = recording.finish()?;
     reader
         .join()
         .map_err(|_| anyhow::anyhow!("the DDS reader panicked"))??;
+    drop(publisher);
     std::fs::remove_file(&out)?;
     let got = |topic: &str| e2e.status.topics.get(topic).map_or(0, |t| t.written);
-    let dropped = e2e.status.dropped();
-    let lost_frames = published.frames.saturating_sub(got(topics::LEFT_IMAGE));
-    let lost_joints = (published.joint_states + published.gripper_states)
-        .saturating_sub(got(topics::JOINT_STATES));
-    let skew = e2e.status.skew.clone().unwrap_or_default();
-
-    println!("## selfsense bench record\n");
-    println!("| measurement | value | baseline (same run) | ratio |");
-    println!("|---|---|---|---|");
-    println!(
-        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB) | {writer_mb_s:.0} MB/s | raw sequential write of the same bytes: {raw_mb_s:.0} MB/s | {:.2}× |",
-        bytes as f64 / 1e6,
-        writer_mb_s / raw_mb_s
-    );
-    println!(
-        "| DDS loopback, 60 fps 720p + 100 Hz joints for {:.0} s: frames lost | {lost_frames} of {} | 0 | — |",
-        seconds.as_secs_f64(),
-        published.frames
-    );
-    println!(
-        "| … joint states lost | {lost_joints} of {} | 0 | — |",
-        published.joint_states + published.gripper_states
-    );
-    println!("| … messages dropped by the recorder's queue | {dropped} | 0 | — |");
-    println!("| … simulator frames late | {} | 0 | — |", published.late);
-    println!(
-        "| … sync skew p50 / p99 against true capture times | {:.2} / {:.2} ms | reference tolerance 100 ms | p99 {:.3}× |",
-        skew.p50_nanos as f64 / 1e6,
-        skew.p99_nanos as f64 / 1e6,
-        skew.p99_nanos as f64 / 1e8
-    );
-    Ok(ExitCode::SUCCESS)
+    let joints = published.joint_states + published.gripper_states;
+    Ok(DdsRun {
+        frames: published.frames,
+        lost_frames: published.frames.saturating_sub(got(topics::LEFT_IMAGE)),
+        joints,
+        lost_joints: joints.saturating_sub(got(topics::JOINT_STATES)),
+        counted_lost: e2e.status.lost(),
+        rcvbuf_errors: rcvbuf_before
+            .zip(rcvbuf_after)
+            .map(|(b, a)| a.saturating_sub(b)),
+        dropped: e2e.status.dropped(),
+        late: published.late,
+        skew: e2e.status.skew.clone().unwrap_or_default(),
+    })
 }
 
 fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {

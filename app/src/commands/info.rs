@@ -134,16 +134,17 @@ fn render(path: &std::path::Path, o: &SessionOverview) -> String {
         Some(stats) => {
             let _ = writeln!(
                 out,
-                "recorder:  {} dropped, {} malformed",
+                "recorder:  {} dropped, {} malformed, {} published but never received",
                 stats.total_dropped(),
-                stats.total_malformed()
+                stats.total_malformed(),
+                stats.total_lost()
             );
             for (topic, c) in &stats.topics {
-                if c.dropped > 0 || c.malformed > 0 {
+                if c.dropped > 0 || c.malformed > 0 || c.lost > 0 {
                     let _ = writeln!(
                         out,
-                        "  {topic}: {} received, {} dropped, {} malformed",
-                        c.received, c.dropped, c.malformed
+                        "  {topic}: {} received, {} dropped, {} malformed, {} lost upstream",
+                        c.received, c.dropped, c.malformed, c.lost
                     );
                 }
             }

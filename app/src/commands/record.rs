@@ -357,6 +357,9 @@ fn status_line(previous: &StatusSnapshot, now: &StatusSnapshot) -> String {
     let mb_s = (now.written_bytes.saturating_sub(previous.written_bytes)) as f64 / dt / 1e6;
     parts.push(format!("{mb_s:.1} MB/s"));
     parts.push(format!("dropped {}", now.dropped()));
+    if now.lost() > 0 {
+        parts.push(format!("LOST upstream {}", now.lost()));
+    }
     if now.malformed() > 0 {
         parts.push(format!("malformed {}", now.malformed()));
     }
@@ -391,11 +394,16 @@ fn print_summary(summary: &RecordSummary) {
     }
     for (topic, t) in &s.topics {
         println!(
-            "  {topic}: {} received, {} written, {} dropped, {} malformed{}",
+            "  {topic}: {} received, {} written, {} dropped, {} malformed{}{}",
             t.received,
             t.written,
             t.dropped,
             t.malformed,
+            if t.lost > 0 {
+                format!(", {} published but never received", t.lost)
+            } else {
+                String::new()
+            },
             if t.paused > 0 {
                 format!(", {} discarded while paused", t.paused)
             } else {
@@ -414,6 +422,16 @@ fn print_summary(summary: &RecordSummary) {
         "  {} synchronised samples ({} images unpaired){skew}",
         s.samples, s.unpaired
     );
+    if s.lost() > 0 {
+        eprintln!(
+            "warning: {} message(s) were published but never reached the recorder (gaps in the \
+             publishers' DDS sequence numbers: the network stack dropped them, or a history \
+             overwrote them before they were read). For large uncompressed images try \
+             --best-effort --qos-depth 100, raise net.core.rmem_max (see README, \"Recording \
+             large images over DDS\"), or record the compressed topic.",
+            s.lost()
+        );
+    }
 }
 
 /// Set by SIGUSR1 or a space typed on the terminal: pause or resume.

@@ -1,6 +1,7 @@
 //! Recording from ROS 2: one subscription per topic, drained by a named
 //! reader thread that never blocks on the writer.
 
+use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -54,6 +55,9 @@ pub trait MessageSink {
     fn offer(&self, incoming: Incoming);
     /// Counts a message that did not decode.
     fn malformed(&self, topic: &str);
+    /// Counts messages a publisher sent that never arrived (a gap in its
+    /// DDS sequence numbers).
+    fn lost(&self, topic: &str, messages: u64);
     /// Whether the readers should stop.
     fn stopping(&self) -> bool;
 }
@@ -67,6 +71,10 @@ impl MessageSink for Feeder {
         Feeder::malformed(self, topic);
     }
 
+    fn lost(&self, topic: &str, messages: u64) {
+        Feeder::lost(self, topic, messages);
+    }
+
     fn stopping(&self) -> bool {
         Feeder::stopping(self)
     }
@@ -76,15 +84,47 @@ struct Reader<M> {
     topic: Arc<str>,
     subscription: Subscription<M>,
     wrap: fn(M) -> Payload,
+    sequences: SequenceGaps,
+}
+
+/// The last DDS sequence number seen from each publisher of a topic: a jump
+/// means messages were published that never arrived (dropped by the network
+/// stack, or overwritten in a history before anyone read them).
+#[derive(Default)]
+struct SequenceGaps {
+    last: HashMap<ros2_client::Gid, i64>,
+}
+
+impl SequenceGaps {
+    /// Notes `sequence` from `publisher`; returns how many it skipped.
+    /// Messages published before this reader first heard from a publisher
+    /// are not counted (the recording had not started for them).
+    fn note(&mut self, publisher: ros2_client::Gid, sequence: i64) -> u64 {
+        match self.last.insert(publisher, sequence) {
+            Some(last) if sequence > last + 1 => (sequence - last - 1) as u64,
+            Some(last) if sequence <= last => {
+                // Older than what was seen (reordered): keep the newest.
+                self.last.insert(publisher, last);
+                0
+            }
+            _ => 0,
+        }
+    }
 }
 
 impl<M: 'static + DeserializeOwned> Reader<M> {
     /// Takes every waiting message; returns how many.
-    fn drain(&self, feeder: &dyn MessageSink) -> usize {
+    fn drain(&mut self, feeder: &dyn MessageSink) -> usize {
         let mut n = 0;
         loop {
             match self.subscription.take() {
-                Ok(Some((message, _info))) => {
+                Ok(Some((message, info))) => {
+                    let skipped = self
+                        .sequences
+                        .note(info.publisher_gid(), info.sequence_number());
+                    if skipped > 0 {
+                        feeder.lost(&self.topic, skipped);
+                    }
                     feeder.offer(Incoming {
                         topic: Arc::clone(&self.topic),
                         receive_nanos: unix_nanos_now(),
@@ -124,6 +164,7 @@ fn reader<M: RosMessage + DeserializeOwned + 'static>(
         topic: Arc::from(topic),
         subscription,
         wrap,
+        sequences: SequenceGaps::default(),
     })
 }
 
@@ -131,41 +172,59 @@ fn reader<M: RosMessage + DeserializeOwned + 'static>(
 /// says stop.
 pub fn feed(options: &DdsOptions, wanted: &DdsTopics, feeder: &dyn MessageSink) -> Result<()> {
     let mut node = ros2::node("selfsense_recorder", options)?;
-    let images = wanted
+    let mut images = wanted
         .images
         .iter()
         .map(|t| reader::<Image>(&mut node, t, options, Payload::Image))
         .collect::<Result<Vec<_>>>()?;
-    let compressed = wanted
+    let mut compressed = wanted
         .compressed_images
         .iter()
         .map(|t| reader::<CompressedImage>(&mut node, t, options, Payload::CompressedImage))
         .collect::<Result<Vec<_>>>()?;
-    let infos = wanted
+    let mut infos = wanted
         .camera_infos
         .iter()
         .map(|t| reader::<CameraInfo>(&mut node, t, options, Payload::CameraInfo))
         .collect::<Result<Vec<_>>>()?;
-    let joints = reader::<JointState>(
+    let mut joints = reader::<JointState>(
         &mut node,
         &wanted.joint_states,
         options,
         Payload::JointState,
     )?;
-    let truth = wanted
+    let mut truth = wanted
         .ground_truth
         .as_deref()
         .map(|t| reader::<GroundTruth>(&mut node, t, options, Payload::GroundTruth))
         .transpose()?;
     while !feeder.stopping() {
         let mut taken = joints.drain(feeder);
-        taken += images.iter().map(|r| r.drain(feeder)).sum::<usize>();
-        taken += compressed.iter().map(|r| r.drain(feeder)).sum::<usize>();
-        taken += infos.iter().map(|r| r.drain(feeder)).sum::<usize>();
-        taken += truth.as_ref().map_or(0, |r| r.drain(feeder));
+        taken += images.iter_mut().map(|r| r.drain(feeder)).sum::<usize>();
+        taken += compressed.iter_mut().map(|r| r.drain(feeder)).sum::<usize>();
+        taken += infos.iter_mut().map(|r| r.drain(feeder)).sum::<usize>();
+        taken += truth.as_mut().map_or(0, |r| r.drain(feeder));
         if taken == 0 {
             std::thread::sleep(Duration::from_micros(500));
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sequence_gaps_count_what_never_arrived() {
+        let a = ros2_client::Gid::ZERO;
+        let mut gaps = SequenceGaps::default();
+        // The first message of a publisher starts the count, whatever its number.
+        assert_eq!(gaps.note(a, 40), 0);
+        assert_eq!(gaps.note(a, 41), 0);
+        assert_eq!(gaps.note(a, 45), 3);
+        // A late, reordered message is not a gap and does not move the mark back.
+        assert_eq!(gaps.note(a, 44), 0);
+        assert_eq!(gaps.note(a, 46), 0);
+    }
 }

@@ -226,6 +226,11 @@ impl Feeder {
         self.stats.malformed(topic);
     }
 
+    /// Counts messages a publisher sent that never arrived.
+    pub fn lost(&self, topic: &str, messages: u64) {
+        self.stats.lost(topic, messages);
+    }
+
     /// Whether the recording is ending (sources should stop).
     #[must_use]
     pub fn stopping(&self) -> bool {

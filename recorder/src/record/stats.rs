@@ -17,6 +17,9 @@ pub struct TopicStatus {
     pub dropped: u64,
     /// Did not decode or failed validation; skipped.
     pub malformed: u64,
+    /// Never arrived: gaps in the publishers' DDS sequence numbers (lost in
+    /// the network stack or overwritten in a history before it was read).
+    pub lost: u64,
     /// Discarded while paused.
     pub paused: u64,
     /// Bytes received.
@@ -59,6 +62,12 @@ impl StatusSnapshot {
         self.topics.values().map(|t| t.malformed).sum()
     }
 
+    /// Total lost upstream over all topics.
+    #[must_use]
+    pub fn lost(&self) -> u64 {
+        self.topics.values().map(|t| t.lost).sum()
+    }
+
     /// The counts stored in the file.
     #[must_use]
     pub fn statistics(&self) -> RecordingStatistics {
@@ -73,6 +82,7 @@ impl StatusSnapshot {
                             received: t.received,
                             dropped: t.dropped,
                             malformed: t.malformed,
+                            lost: t.lost,
                         },
                     )
                 })
@@ -150,6 +160,10 @@ impl LiveStats {
 
     pub(crate) fn malformed(&self, topic: &str) {
         self.topic(topic, |t| t.malformed += 1);
+    }
+
+    pub(crate) fn lost(&self, topic: &str, messages: u64) {
+        self.topic(topic, |t| t.lost += messages);
     }
 
     pub(crate) fn paused(&self, topic: &str) {

@@ -57,7 +57,8 @@ pub(crate) fn create_new(
 }
 
 /// What the recorder counted per topic: received, dropped (queue full or
-/// disk too slow), malformed (did not decode, skipped).
+/// disk too slow), malformed (did not decode, skipped), lost (published but
+/// never received: gaps in the publishers' DDS sequence numbers).
 #[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RecordingStatistics {
     /// Counts by topic.
@@ -73,6 +74,8 @@ pub struct TopicCounts {
     pub dropped: u64,
     /// Messages that did not decode and were skipped.
     pub malformed: u64,
+    /// Messages published but never received (DDS sequence gaps).
+    pub lost: u64,
 }
 
 impl RecordingStatistics {
@@ -88,12 +91,19 @@ impl RecordingStatistics {
         self.topics.values().map(|c| c.malformed).sum()
     }
 
+    /// Total lost upstream over all topics.
+    #[must_use]
+    pub fn total_lost(&self) -> u64 {
+        self.topics.values().map(|c| c.lost).sum()
+    }
+
     fn to_metadata(&self) -> BTreeMap<String, String> {
         let mut out = BTreeMap::new();
         for (topic, counts) in &self.topics {
             out.insert(format!("received:{topic}"), counts.received.to_string());
             out.insert(format!("dropped:{topic}"), counts.dropped.to_string());
             out.insert(format!("malformed:{topic}"), counts.malformed.to_string());
+            out.insert(format!("lost:{topic}"), counts.lost.to_string());
         }
         out
     }
@@ -110,6 +120,7 @@ impl RecordingStatistics {
                 "received" => counts.received = value,
                 "dropped" => counts.dropped = value,
                 "malformed" => counts.malformed = value,
+                "lost" => counts.lost = value,
                 _ => {}
             }
         }

@@ -104,36 +104,57 @@ impl SimPublisher {
     }
 }
 
+/// Events rendered ahead of their due time: about a quarter of a second
+/// at 60 fps and 200 joint messages a second (at most 16 frames in memory).
+const RENDER_AHEAD_EVENTS: usize = 64;
+
 /// Runs `source` in real time: each event is published when a subscriber
 /// would receive it, relative to now. Stops at the end of the session or
 /// when `stop` is set; `progress` is called after every frame.
+///
+/// Frames are rendered ahead on a `sim-render` thread, so the publishing
+/// thread only waits and publishes: joint states go out on time while a
+/// frame renders, and a frame's rendering never delays its own publication.
 pub fn run_realtime(
-    mut source: SimSource,
+    source: SimSource,
     publisher: &SimPublisher,
     stop: &AtomicBool,
     mut progress: impl FnMut(&PublishCounts),
 ) -> Result<PublishCounts> {
     let start_nanos = source.config().start_nanos;
     let frame_period = Duration::from_secs_f64(1.0 / f64::from(source.config().fps));
-    let wall_start = Instant::now();
-    let mut counts = PublishCounts::default();
-    for event in source.by_ref() {
-        if stop.load(Ordering::Relaxed) {
-            break;
+    let (events, rendered) = std::sync::mpsc::sync_channel::<SimEvent>(RENDER_AHEAD_EVENTS);
+    std::thread::scope(|scope| {
+        std::thread::Builder::new()
+            .name("sim-render".into())
+            .spawn_scoped(scope, move || {
+                for event in source {
+                    if stop.load(Ordering::Relaxed) || events.send(event).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| Error::InvalidArgument(format!("starting the render thread: {e}")))?;
+        let wall_start = Instant::now();
+        let mut counts = PublishCounts::default();
+        for event in rendered {
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+            let due =
+                wall_start + Duration::from_nanos(event.receive_nanos().saturating_sub(start_nanos));
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            } else if now - due > frame_period {
+                counts.late += 1;
+            }
+            let is_frame = matches!(event, SimEvent::Frame(_));
+            publisher.publish(event, &mut counts)?;
+            if is_frame {
+                progress(&counts);
+            }
         }
-        let due =
-            wall_start + Duration::from_nanos(event.receive_nanos().saturating_sub(start_nanos));
-        let now = Instant::now();
-        if due > now {
-            std::thread::sleep(due - now);
-        } else if now - due > frame_period {
-            counts.late += 1;
-        }
-        let is_frame = matches!(event, SimEvent::Frame(_));
-        publisher.publish(event, &mut counts)?;
-        if is_frame {
-            progress(&counts);
-        }
-    }
-    Ok(counts)
+        Ok(counts)
+    })
 }

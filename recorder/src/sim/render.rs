@@ -153,28 +153,40 @@ impl Renderer {
         let offset = (crate::session::splitmix64(noise_seed) % 8192) as usize;
         let noise = &self.noise[offset..offset + n * 4];
         let gain = self.channel_gain.map(|g| g * exposure);
-        let background = &self.backgrounds[eye].color;
-        let mut bgra = vec![0u8; n * 4];
-        let mut counts = [0u32; 5];
-        for (i, (out, noise)) in bgra
-            .chunks_exact_mut(4)
+        // Scene pixels are 8-bit, so their exposed value is a table lookup;
+        // `trunc(x + noise) == floor(x) + noise` for the integer noise once
+        // clamped at 0, so this gives the same bytes as the float path.
+        let lut: [[i16; 256]; 3] = std::array::from_fn(|c| {
+            std::array::from_fn(|v| (v as f32 * gain[c]).floor().min(512.0) as i16)
+        });
+        let level = |x: i16| x.clamp(0, 255) as u8;
+        // Collected from an iterator of whole pixels: this compiles to a
+        // tight loop in debug builds too (per-pixel slice copies do not).
+        let mut bgra: Vec<u8> = self.backgrounds[eye]
+            .color
+            .iter()
             .zip(noise.chunks_exact(4))
-            .enumerate()
-        {
-            let id = self.work.ids[i];
+            .flat_map(|(bg, noise)| {
+                [
+                    level(lut[2][usize::from(bg[2])] + i16::from(noise[0])),
+                    level(lut[1][usize::from(bg[1])] + i16::from(noise[1])),
+                    level(lut[0][usize::from(bg[0])] + i16::from(noise[2])),
+                    255,
+                ]
+            })
+            .collect();
+        // The robot's pixels (a minority) carry linear colour: drawn over.
+        let mut counts = [0u32; 5];
+        for (i, &id) in self.work.ids.iter().enumerate() {
+            if id == 0 {
+                continue;
+            }
             counts[usize::from(id).min(4)] += 1;
-            let rgb = if id == 0 {
-                background[i].map(f32::from)
-            } else {
-                self.work.color[i]
-            };
-            let px = |c: usize, k: usize| {
-                (rgb[c] * gain[c] + f32::from(noise[k])).clamp(0.0, 255.0) as u8
-            };
-            out[0] = px(2, 0);
-            out[1] = px(1, 1);
-            out[2] = px(0, 2);
-            out[3] = 255;
+            let rgb = self.work.color[i];
+            for (k, c) in [2, 1, 0].into_iter().enumerate() {
+                bgra[4 * i + k] =
+                    (rgb[c] * gain[c] + f32::from(noise[4 * i + k])).clamp(0.0, 255.0) as u8;
+            }
         }
         RenderedImage {
             bgra,
