@@ -47,6 +47,10 @@ pub struct DatasetConfig {
     /// Keep only samples whose arm joints all move slower than this (rad/s);
     /// `None` keeps every sample.
     pub stationary_max_speed: Option<f64>,
+    /// Leave out samples whose label is less certain than this (0.5 … 1):
+    /// automatic labels near the coverage threshold, an arm just entering or
+    /// leaving view. `None` keeps every sample.
+    pub min_confidence: Option<f32>,
     /// Whether confounding pairs may take their partner from another scene.
     pub cross_scene_pairs: bool,
     /// Build case 5 (self image with self proprioception of another pose → environment).
@@ -61,6 +65,7 @@ impl Default for DatasetConfig {
             size: 224,
             seed: 0,
             stationary_max_speed: None,
+            min_confidence: None,
             cross_scene_pairs: false,
             case5: false,
             validation_fraction: 0.2,
@@ -295,6 +300,7 @@ struct InOrder<'a> {
     path: &'a Path,
     labels: &'a BTreeMap<u64, crate::label::Label>,
     stationary_max_speed: Option<f64>,
+    min_confidence: Option<f32>,
     waiting: std::collections::VecDeque<Found>,
     ready: HashMap<usize, std::result::Result<Vec<u8>, String>>,
     next: usize,
@@ -315,12 +321,16 @@ impl InOrder<'_> {
             if self.stationary_max_speed.is_some_and(|max| f.speed > max) {
                 continue;
             }
+            let label = &self.labels[&f.stamp];
+            if self.min_confidence.is_some_and(|min| label.confidence < min) {
+                continue;
+            }
             images.write(&pixels)?;
             loaded.records.push(SampleRecord {
                 session: self.session,
                 image_stamp_nanos: f.stamp,
                 joint_stamp_nanos: f.joint_stamp,
-                tag: self.labels[&f.stamp].tag,
+                tag: label.tag,
             });
             loaded.proprio.push(f.proprio);
             loaded.positions.push(f.positions);
@@ -357,6 +367,7 @@ fn load_session(
         path,
         labels: &labels,
         stationary_max_speed: config.stationary_max_speed,
+        min_confidence: config.min_confidence,
         waiting: std::collections::VecDeque::new(),
         ready: HashMap::new(),
         next: 0,

@@ -145,7 +145,12 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     let dir = tempfile_dir()?;
     let description = SessionDescription::new("front_computers", SessionClass::SelfInView);
 
-    // 1. Writer throughput: 720p frames offered as fast as the writer takes them.
+    // 1. Writer throughput: 720p frames offered as fast as the writer takes
+    // them, against a raw sequential write of as many bytes to the same
+    // directory, both timed until the bytes are on the disk (fsync), so the
+    // page cache does not decide. Five rounds, alternating which goes first;
+    // the median of each.
+    const ROUNDS: usize = 5;
     let mut sim = SimSource::new(SimConfig {
         width: 1280,
         height: 720,
@@ -154,54 +159,90 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     })?;
     let frames: Vec<_> = (0..8).map(|i| sim.frame_at(f64::from(i) * 0.7)).collect();
     let frame_count = 300usize;
-    let path = dir.join("writer.mcap");
-    let recording = Recording::start(RecordConfig::new(path.clone(), description.clone()))?;
-    let feeder = recording.feeder();
-    let left: Arc<str> = Arc::from(topics::LEFT_IMAGE);
-    let started = Instant::now();
-    for i in 0..frame_count {
-        let mut image = frames[i % frames.len()].left.clone();
-        image.header.stamp =
-            selfsense_recorder::ros2msg::Time::from_nanos(1_000_000_000 + i as u64 * 16_666_667);
-        feeder.offer_waiting(Incoming {
-            topic: Arc::clone(&left),
-            receive_nanos: 1_000_000_000 + i as u64 * 16_666_667,
-            payload: Payload::Image(image),
-        });
-    }
-    drop(feeder);
-    let summary = recording.finish()?;
-    let writer_secs = started.elapsed().as_secs_f64();
-    let bytes = std::fs::metadata(&path)?.len();
-    std::fs::remove_file(&path)?;
-    let raw_path = dir.join("raw.bin");
-    let block = vec![0x5Au8; 1 << 20];
-    let started = Instant::now();
-    {
-        let mut file = std::fs::File::create(&raw_path)?;
-        let mut left_to_write = bytes as usize;
-        while left_to_write > 0 {
-            let n = left_to_write.min(block.len());
-            file.write_all(&block[..n])?;
-            left_to_write -= n;
+    let writer_run = || -> anyhow::Result<(u64, f64, u64)> {
+        let path = dir.join("writer.mcap");
+        let recording = Recording::start(RecordConfig::new(path.clone(), description.clone()))?;
+        let feeder = recording.feeder();
+        let left: Arc<str> = Arc::from(topics::LEFT_IMAGE);
+        // Copied before the clock starts: what is timed is the writer alone.
+        let images: Vec<_> = (0..frame_count)
+            .map(|i| {
+                let mut image = frames[i % frames.len()].left.clone();
+                image.header.stamp = selfsense_recorder::ros2msg::Time::from_nanos(
+                    1_000_000_000 + i as u64 * 16_666_667,
+                );
+                image
+            })
+            .collect();
+        let started = Instant::now();
+        for (i, image) in images.into_iter().enumerate() {
+            feeder.offer_waiting(Incoming {
+                topic: Arc::clone(&left),
+                receive_nanos: 1_000_000_000 + i as u64 * 16_666_667,
+                payload: Payload::Image(image),
+            });
         }
-        file.flush()?;
+        drop(feeder);
+        let summary = recording.finish()?;
+        std::fs::File::open(&path)?.sync_all()?;
+        let secs = started.elapsed().as_secs_f64();
+        let bytes = std::fs::metadata(&path)?.len();
+        std::fs::remove_file(&path)?;
+        let written = summary
+            .status
+            .topics
+            .get(topics::LEFT_IMAGE)
+            .map_or(0, |t| t.written);
+        Ok((bytes, secs, written))
+    };
+    let raw_run = |bytes: u64| -> anyhow::Result<f64> {
+        // The frames' own pixel buffers, one write each, as a recorder that
+        // did nothing but write what it receives would.
+        let raw_path = dir.join("raw.bin");
+        let started = Instant::now();
+        {
+            let mut file = std::fs::File::create(&raw_path)?;
+            let mut left_to_write = bytes as usize;
+            for frame in frames.iter().cycle() {
+                if left_to_write == 0 {
+                    break;
+                }
+                let n = left_to_write.min(frame.left.data.len());
+                file.write_all(&frame.left.data[..n])?;
+                left_to_write -= n;
+            }
+            file.sync_all()?;
+        }
+        let secs = started.elapsed().as_secs_f64();
+        std::fs::remove_file(&raw_path)?;
+        Ok(secs)
+    };
+    let (mut writer_rates, mut raw_rates) = (Vec::new(), Vec::new());
+    let (mut bytes, mut written) = (0, 0);
+    for round in 0..ROUNDS {
+        // Alternate which goes first, so neither always follows the other's flush.
+        if round % 2 == 1 && bytes > 0 {
+            raw_rates.push(bytes as f64 / raw_run(bytes)? / 1e6);
+        }
+        let (b, secs, w) = writer_run()?;
+        (bytes, written) = (b, w);
+        writer_rates.push(b as f64 / secs / 1e6);
+        if round % 2 == 0 {
+            raw_rates.push(b as f64 / raw_run(b)? / 1e6);
+        }
     }
-    let raw_secs = started.elapsed().as_secs_f64();
-    std::fs::remove_file(&raw_path)?;
-    let writer_mb_s = bytes as f64 / writer_secs / 1e6;
-    let raw_mb_s = bytes as f64 / raw_secs / 1e6;
-    let written = summary
-        .status
-        .topics
-        .get(topics::LEFT_IMAGE)
-        .map_or(0, |t| t.written);
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let writer_mb_s = median(&mut writer_rates);
+    let raw_mb_s = median(&mut raw_rates);
 
     println!("## selfsense bench record\n");
     println!("| measurement | value | baseline (same run) | ratio |");
     println!("|---|---|---|---|");
     println!(
-        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB) | {writer_mb_s:.0} MB/s | raw sequential write of the same bytes: {raw_mb_s:.0} MB/s | {:.2}× |",
+        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {ROUNDS} | {writer_mb_s:.0} MB/s | raw sequential write of as many bytes (the frames' buffers) to disk, median of {ROUNDS}: {raw_mb_s:.0} MB/s | {:.2}× |",
         bytes as f64 / 1e6,
         writer_mb_s / raw_mb_s
     );

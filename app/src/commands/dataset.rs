@@ -32,6 +32,12 @@ pub struct Args {
     /// the paper's samples taken at motion goals.
     #[arg(long)]
     stationary: Option<f64>,
+    /// Leave out samples whose label confidence is below this (0.5 … 1).
+    /// Automatic labels are least certain near the coverage threshold (a
+    /// gripper tip at the edge of the frame); 0.95 drops coverage between
+    /// about 0.06 % and 1.5 % of the image.
+    #[arg(long)]
+    min_confidence: Option<f32>,
     /// Let confounding pairs take their partner from another scene.
     #[arg(long)]
     cross_scene_pairs: bool,
@@ -41,10 +47,17 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if let Some(c) = args.min_confidence {
+        anyhow::ensure!(
+            (0.5..=1.0).contains(&c),
+            "--min-confidence {c} is outside 0.5 … 1 (label confidences run from a coin toss to certain)"
+        );
+    }
     let config = DatasetConfig {
         size: args.size,
         seed: args.seed,
         stationary_max_speed: args.stationary,
+        min_confidence: args.min_confidence,
         cross_scene_pairs: args.cross_scene_pairs,
         case5: args.case5,
         ..DatasetConfig::default()

@@ -75,8 +75,12 @@ pub struct Args {
     #[arg(long, default_value_t = 20.0)]
     max_interval_ms: f64,
     /// Messages buffered between the source and the writer; beyond, messages are dropped and counted.
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 4096)]
     queue_depth: usize,
+    /// Memory the queue may hold, MB (what a briefly slow disk can borrow
+    /// before messages are dropped; 512 MB is about 2 s of raw 720p at 60 fps).
+    #[arg(long, default_value_t = 512)]
+    queue_mb: u64,
     /// `sensor_msgs/Image` topics (repeatable) [default: both ZED eyes].
     #[arg(long = "image-topic")]
     image_topics: Vec<String>,
@@ -307,6 +311,8 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
     config.min_free_bytes = args.min_free_space;
     config.max_interval_nanos = (args.max_interval_ms * 1e6) as u64;
     config.queue_depth = args.queue_depth;
+    anyhow::ensure!(args.queue_mb > 0, "--queue-mb must be at least 1");
+    config.queue_bytes = args.queue_mb * 1_000_000;
     config.joint_topic.clone_from(&args.joint_topic);
     config.sync_image_topic = args
         .sync_topic
@@ -356,6 +362,9 @@ fn status_line(previous: &StatusSnapshot, now: &StatusSnapshot) -> String {
     }
     let mb_s = (now.written_bytes.saturating_sub(previous.written_bytes)) as f64 / dt / 1e6;
     parts.push(format!("{mb_s:.1} MB/s"));
+    if now.queued_bytes > 0 {
+        parts.push(format!("queue {:.0} MB", now.queued_bytes as f64 / 1e6));
+    }
     parts.push(format!("dropped {}", now.dropped()));
     if now.lost() > 0 {
         parts.push(format!("LOST upstream {}", now.lost()));

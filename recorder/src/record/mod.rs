@@ -53,7 +53,7 @@ pub enum Payload {
 }
 
 impl Payload {
-    fn approx_bytes(&self) -> u64 {
+    pub(crate) fn approx_bytes(&self) -> u64 {
         match self {
             Self::Image(m) => m.data.len() as u64 + 64,
             Self::CompressedImage(m) => m.data.len() as u64 + 64,
@@ -122,6 +122,10 @@ pub struct RecordConfig {
     pub min_free_bytes: u64,
     /// Messages the queue between source and writer holds.
     pub queue_depth: usize,
+    /// Bytes of payload the queue may hold (the memory a slow disk may
+    /// borrow before messages are dropped): about 2 s of raw 720p at 60 fps
+    /// by default.
+    pub queue_bytes: u64,
     /// Longest time between chunk flushes (what a crash can lose).
     pub flush_interval: Duration,
     /// Where the live preview gets its messages, if there is one: the sync
@@ -163,7 +167,8 @@ impl RecordConfig {
             split_size_bytes: None,
             split_duration: None,
             min_free_bytes: 256 * 1024 * 1024,
-            queue_depth: 128,
+            queue_depth: 4096,
+            queue_bytes: 512 * 1024 * 1024,
             flush_interval: Duration::from_secs(1),
             preview: None,
             preview_interval: Duration::from_millis(100),
@@ -186,6 +191,7 @@ pub struct RecordSummary {
 #[derive(Clone)]
 pub struct Feeder {
     tx: Sender<Incoming>,
+    queue_bytes: u64,
     stats: Arc<LiveStats>,
     paused: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
@@ -201,9 +207,14 @@ impl Feeder {
             return;
         }
         let topic = Arc::clone(&incoming.topic);
+        if !self.stats.reserve_queue(bytes, self.queue_bytes) {
+            self.stats.dropped(&topic);
+            return;
+        }
         match self.tx.try_send(incoming) {
             Ok(()) => {}
             Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                self.stats.release_queue(bytes);
                 self.stats.dropped(&topic);
             }
         }
@@ -215,7 +226,17 @@ impl Feeder {
         let bytes = incoming.payload.approx_bytes();
         self.stats.received(&incoming.topic, bytes);
         let topic = Arc::clone(&incoming.topic);
+        // Wait for room in the byte budget too (a message larger than the
+        // whole budget goes when the queue is empty).
+        while !self.stats.reserve_queue(bytes, self.queue_bytes.max(bytes)) {
+            if self.stopping() {
+                self.stats.dropped(&topic);
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
         if self.tx.send(incoming).is_err() {
+            self.stats.release_queue(bytes);
             self.stats.dropped(&topic);
         }
     }
@@ -250,11 +271,12 @@ pub struct Recording {
 impl Recording {
     /// Creates the first file (so a bad path fails now) and starts the writer thread.
     pub fn start(config: RecordConfig) -> Result<Self> {
-        if config.queue_depth == 0 {
+        if config.queue_depth == 0 || config.queue_bytes == 0 {
             return Err(Error::InvalidArgument(
-                "the queue depth must be at least 1".to_owned(),
+                "the queue must hold at least one message and one byte".to_owned(),
             ));
         }
+        let queue_bytes = config.queue_bytes;
         let (tx, rx) = crossbeam_channel::bounded(config.queue_depth);
         let stats = Arc::new(LiveStats::default());
         let stop = Arc::new(AtomicBool::new(false));
@@ -268,6 +290,7 @@ impl Recording {
         Ok(Self {
             feeder: Feeder {
                 tx,
+                queue_bytes,
                 stats: Arc::clone(&stats),
                 paused: Arc::clone(&paused),
                 stop: Arc::clone(&stop),

@@ -2,6 +2,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use crate::session::{RecordingStatistics, SkewOverview, TopicCounts, skew_overview};
@@ -47,6 +48,8 @@ pub struct StatusSnapshot {
     pub files: usize,
     /// Whether paused.
     pub paused: bool,
+    /// Payload bytes waiting for the writer.
+    pub queued_bytes: u64,
 }
 
 impl StatusSnapshot {
@@ -105,6 +108,8 @@ struct Inner {
 pub struct LiveStats {
     started: Instant,
     inner: Mutex<Inner>,
+    /// Payload bytes waiting in the queue for the writer.
+    queued_bytes: AtomicU64,
 }
 
 impl Default for LiveStats {
@@ -120,6 +125,7 @@ impl Default for LiveStats {
                 written_bytes: 0,
                 files: 0,
             }),
+            queued_bytes: AtomicU64::new(0),
         }
     }
 }
@@ -128,6 +134,25 @@ impl Default for LiveStats {
 const RECENT_SKEWS: usize = 2000;
 
 impl LiveStats {
+    /// Takes `bytes` of the queue's budget; false (nothing taken) when they
+    /// would go over `budget`.
+    pub(crate) fn reserve_queue(&self, bytes: u64, budget: u64) -> bool {
+        self.queued_bytes
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |queued| {
+                (queued.saturating_add(bytes) <= budget).then(|| queued + bytes)
+            })
+            .is_ok()
+    }
+
+    /// Gives back what [`Self::reserve_queue`] took (the writer took the message).
+    pub(crate) fn release_queue(&self, bytes: u64) {
+        let _ = self
+            .queued_bytes
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |queued| {
+                Some(queued.saturating_sub(bytes))
+            });
+    }
+
     fn with<T>(&self, f: impl FnOnce(&mut Inner) -> T) -> T {
         let mut guard = self
             .inner
@@ -215,7 +240,26 @@ impl LiveStats {
                 written_bytes: inner.written_bytes,
                 files: inner.files,
                 paused,
+                queued_bytes: self.queued_bytes.load(Ordering::Acquire),
             }
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_queue_budget_refuses_what_would_go_over_and_takes_it_back() {
+        let stats = LiveStats::default();
+        assert!(stats.reserve_queue(600, 1000));
+        assert!(!stats.reserve_queue(600, 1000), "600 + 600 is over 1000");
+        assert_eq!(stats.snapshot(false).queued_bytes, 600, "a refusal takes nothing");
+        assert!(stats.reserve_queue(400, 1000));
+        stats.release_queue(600);
+        assert!(stats.reserve_queue(600, 1000));
+        stats.release_queue(5000);
+        assert_eq!(stats.snapshot(false).queued_bytes, 0, "never below empty");
     }
 }

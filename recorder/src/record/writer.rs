@@ -231,6 +231,7 @@ impl Sink {
 
     /// Writes one message; `Some` when the recording must end before it.
     fn handle(&mut self, incoming: Incoming) -> Result<Option<StopReason>> {
+        self.stats.release_queue(incoming.payload.approx_bytes());
         let log = incoming.receive_nanos;
         let first = *self.first_log.get_or_insert(log);
         let file_first = *self.file_first_log.get_or_insert(log);

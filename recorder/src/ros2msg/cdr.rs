@@ -33,6 +33,16 @@ impl CdrWriter {
         Self { buf }
     }
 
+    /// A writer that fills `buf` (emptied first), keeping its allocation:
+    /// serialising into one reused buffer spares a large image a fresh
+    /// allocation, and its growth, every message.
+    #[must_use]
+    pub fn reuse(mut buf: Vec<u8>) -> Self {
+        buf.clear();
+        buf.extend_from_slice(&CDR_LE_HEADER);
+        Self { buf }
+    }
+
     /// The finished payload.
     #[must_use]
     pub fn into_bytes(self) -> Vec<u8> {

@@ -80,6 +80,8 @@ pub struct SessionWriter<W: Write + Seek> {
     schemas: HashMap<&'static str, u16>,
     payload_bytes: u64,
     samples: super::samples::SampleTableBuilder,
+    /// The last message's CDR bytes, kept for its allocation.
+    scratch: Vec<u8>,
 }
 
 impl SessionWriter<BufWriter<File>> {
@@ -122,6 +124,7 @@ impl<W: Write + Seek> SessionWriter<W> {
             schemas: HashMap::new(),
             payload_bytes: 0,
             samples: super::samples::SampleTableBuilder::default(),
+            scratch: Vec::new(),
         };
         writer.write_metadata(topics::SESSION_METADATA, description.to_metadata())?;
         Ok(writer)
@@ -141,8 +144,12 @@ impl<W: Write + Seek> SessionWriter<W> {
         message: &M,
         log_time_nanos: u64,
     ) -> Result<MessageRef> {
-        let payload = message.to_cdr();
-        self.write_cdr::<M>(topic, &payload, log_time_nanos, message.stamp_nanos())
+        let mut w = crate::ros2msg::CdrWriter::reuse(std::mem::take(&mut self.scratch));
+        message.encode_fields(&mut w);
+        let payload = w.into_bytes();
+        let written = self.write_cdr::<M>(topic, &payload, log_time_nanos, message.stamp_nanos());
+        self.scratch = payload;
+        written
     }
 
     /// Writes an already serialised CDR payload of type `M` (as received off the wire).
