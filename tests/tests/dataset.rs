@@ -9,16 +9,19 @@ use selfsense_tests::{SCENES, TestDir, labelled_scene_sessions, record_sim, self
 fn builds_groups_and_cases_deterministically() {
     let dir = TestDir::new();
     let sessions = labelled_scene_sessions(&dir, "160x90", "8");
-    let build = |name: &str| {
+    let build_with = |name: &str, extra: &[&str]| {
         let out = dir.join(name);
         let _ = selfsense()
             .arg("dataset")
             .args(&sessions)
-            .args(["--size", "32", "--seed", "5", "--case5", "-o"])
+            .args(["--size", "32", "--seed", "5", "--case5"])
+            .args(extra)
+            .arg("-o")
             .arg(&out)
             .run_ok();
         out
     };
+    let build = |name: &str| build_with(name, &[]);
     let a = build("a");
     let b = build("b");
     for file in ["images.u8", "proprio.f32", "manifest.json"] {
@@ -94,6 +97,36 @@ fn builds_groups_and_cases_deterministically() {
             .values()
             .all(|cases| cases.contains_key("case1") && cases.contains_key("case4"))
     );
+
+    // --min-confidence keeps exactly the samples whose label is at least that certain.
+    let c = build_with("c", &["--min-confidence", "0.95"]);
+    let curated: Manifest =
+        serde_json::from_slice(&std::fs::read(c.join("manifest.json")).unwrap()).unwrap();
+    let kept: std::collections::HashSet<(std::path::PathBuf, u64)> = curated
+        .samples
+        .iter()
+        .map(|s| (curated.sessions[s.session].path.clone(), s.image_stamp_nanos))
+        .collect();
+    let mut left_out = 0;
+    for s in &manifest.samples {
+        let path = &manifest.sessions[s.session].path;
+        let labels = selfsense_labeler::store::LabelStore::open_for(path).unwrap().current();
+        let certain = labels[&s.image_stamp_nanos].confidence >= 0.95;
+        assert_eq!(
+            kept.contains(&(path.clone(), s.image_stamp_nanos)),
+            certain,
+            "kept if and only if confidence >= 0.95"
+        );
+        left_out += usize::from(!certain);
+    }
+    assert!(left_out > 0, "these sessions have arms entering and leaving view");
+    let refused = selfsense()
+        .arg("dataset")
+        .args(&sessions)
+        .args(["--min-confidence", "0.3", "-o"])
+        .arg(dir.join("d"))
+        .run_expecting(1);
+    assert!(refused.stderr.contains("--min-confidence"), "{}", refused.stderr);
 }
 
 #[test]
