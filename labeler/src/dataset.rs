@@ -322,7 +322,10 @@ impl InOrder<'_> {
                 continue;
             }
             let label = &self.labels[&f.stamp];
-            if self.min_confidence.is_some_and(|min| label.confidence < min) {
+            if self
+                .min_confidence
+                .is_some_and(|min| label.confidence < min)
+            {
                 continue;
             }
             images.write(&pixels)?;

@@ -105,12 +105,19 @@ fn builds_groups_and_cases_deterministically() {
     let kept: std::collections::HashSet<(std::path::PathBuf, u64)> = curated
         .samples
         .iter()
-        .map(|s| (curated.sessions[s.session].path.clone(), s.image_stamp_nanos))
+        .map(|s| {
+            (
+                curated.sessions[s.session].path.clone(),
+                s.image_stamp_nanos,
+            )
+        })
         .collect();
     let mut left_out = 0;
     for s in &manifest.samples {
         let path = &manifest.sessions[s.session].path;
-        let labels = selfsense_labeler::store::LabelStore::open_for(path).unwrap().current();
+        let labels = selfsense_labeler::store::LabelStore::open_for(path)
+            .unwrap()
+            .current();
         let certain = labels[&s.image_stamp_nanos].confidence >= 0.95;
         assert_eq!(
             kept.contains(&(path.clone(), s.image_stamp_nanos)),
@@ -119,14 +126,21 @@ fn builds_groups_and_cases_deterministically() {
         );
         left_out += usize::from(!certain);
     }
-    assert!(left_out > 0, "these sessions have arms entering and leaving view");
+    assert!(
+        left_out > 0,
+        "these sessions have arms entering and leaving view"
+    );
     let refused = selfsense()
         .arg("dataset")
         .args(&sessions)
         .args(["--min-confidence", "0.3", "-o"])
         .arg(dir.join("d"))
         .run_expecting(1);
-    assert!(refused.stderr.contains("--min-confidence"), "{}", refused.stderr);
+    assert!(
+        refused.stderr.contains("--min-confidence"),
+        "{}",
+        refused.stderr
+    );
 }
 
 #[test]

@@ -86,7 +86,11 @@ fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
     let entropy = -(prior * prior.ln() + (1.0 - prior) * (1.0 - prior).ln());
     let best_loss = log
         .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["validation_loss"].as_f64().unwrap())
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["validation_loss"]
+                .as_f64()
+                .unwrap()
+        })
         .fold(f64::INFINITY, f64::min);
     assert!(
         best_loss <= 0.85 * entropy,

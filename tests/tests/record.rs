@@ -72,9 +72,9 @@ fn check_samples(path: &Path) -> BTreeMap<String, u64> {
         .map(|s| (s.image_sequence, s.header.stamp.as_nanos()))
         .collect();
     for (seq, stamp) in image_seqs.difference(&paired_images) {
-        let free = full_joints.iter().find(|(j, js)| {
-            !joint_uses.contains(j) && js.abs_diff(*stamp) <= 20_000_000
-        });
+        let free = full_joints
+            .iter()
+            .find(|(j, js)| !joint_uses.contains(j) && js.abs_diff(*stamp) <= 20_000_000);
         assert!(
             free.is_none(),
             "image {seq} at {stamp} ns is unpaired although joint state {free:?} was free"

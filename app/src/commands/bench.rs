@@ -133,6 +133,9 @@ fn sim(budget: Duration) -> anyhow::Result<ExitCode> {
 
 /// Writer throughput against a raw sequential write of the same bytes, then
 /// the simulator over DDS (loopback) into the recorder: losses and skew.
+/// Rounds of the writer-throughput comparison.
+const WRITE_ROUNDS: usize = 5;
+
 fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     use std::io::Write as _;
     use std::sync::Arc;
@@ -150,7 +153,6 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     // directory, both timed until the bytes are on the disk (fsync), so the
     // page cache does not decide. Five rounds, alternating which goes first;
     // the median of each.
-    const ROUNDS: usize = 5;
     let mut sim = SimSource::new(SimConfig {
         width: 1280,
         height: 720,
@@ -219,7 +221,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     };
     let (mut writer_rates, mut raw_rates) = (Vec::new(), Vec::new());
     let (mut bytes, mut written) = (0, 0);
-    for round in 0..ROUNDS {
+    for round in 0..WRITE_ROUNDS {
         // Alternate which goes first, so neither always follows the other's flush.
         if round % 2 == 1 && bytes > 0 {
             raw_rates.push(bytes as f64 / raw_run(bytes)? / 1e6);
@@ -242,7 +244,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     println!("| measurement | value | baseline (same run) | ratio |");
     println!("|---|---|---|---|");
     println!(
-        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {ROUNDS} | {writer_mb_s:.0} MB/s | raw sequential write of as many bytes (the frames' buffers) to disk, median of {ROUNDS}: {raw_mb_s:.0} MB/s | {:.2}× |",
+        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {WRITE_ROUNDS} | {writer_mb_s:.0} MB/s | raw sequential write of as many bytes (the frames' buffers) to disk, median of {WRITE_ROUNDS}: {raw_mb_s:.0} MB/s | {:.2}× |",
         bytes as f64 / 1e6,
         writer_mb_s / raw_mb_s
     );
@@ -275,10 +277,17 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         );
         println!(
             "| … UDP datagrams the kernel dropped (receive buffers full) | {} | 0 | — |",
-            run.rcvbuf_errors.map_or_else(|| "unknown".to_owned(), |n| n.to_string())
+            run.rcvbuf_errors
+                .map_or_else(|| "unknown".to_owned(), |n| n.to_string())
         );
-        println!("| … messages dropped by the recorder's queue | {} | 0 | — |", run.dropped);
-        println!("| … simulator events published late by more than a frame | {} | 0 | — |", run.late);
+        println!(
+            "| … messages dropped by the recorder's queue | {} | 0 | — |",
+            run.dropped
+        );
+        println!(
+            "| … simulator events published late by more than a frame | {} | 0 | — |",
+            run.late
+        );
         println!(
             "| … sync skew p50 / p99 against true capture times | {:.2} / {:.2} ms | reference tolerance 100 ms | p99 {:.3}× |",
             run.skew.p50_nanos as f64 / 1e6,
@@ -314,8 +323,8 @@ fn udp_rcvbuf_errors() -> Option<u64> {
 }
 
 /// The simulator publishing the left eye at 1280×720, 60 fps, and joint
-/// states at 100 Hz over DDS (`publisher` QoS) into a recorder subscribed
-/// with `reader` QoS, in this process, for `seconds`.
+/// states at 100 Hz over DDS (with `publisher_options`) into a recorder
+/// subscribed with `reader_options`, in this process, for `seconds`.
 fn dds_record_run(
     dir: &std::path::Path,
     description: &selfsense_recorder::session::SessionDescription,

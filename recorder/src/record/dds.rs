@@ -201,7 +201,10 @@ pub fn feed(options: &DdsOptions, wanted: &DdsTopics, feeder: &dyn MessageSink) 
     while !feeder.stopping() {
         let mut taken = joints.drain(feeder);
         taken += images.iter_mut().map(|r| r.drain(feeder)).sum::<usize>();
-        taken += compressed.iter_mut().map(|r| r.drain(feeder)).sum::<usize>();
+        taken += compressed
+            .iter_mut()
+            .map(|r| r.drain(feeder))
+            .sum::<usize>();
         taken += infos.iter_mut().map(|r| r.drain(feeder)).sum::<usize>();
         taken += truth.as_mut().map_or(0, |r| r.drain(feeder));
         if taken == 0 {

@@ -255,7 +255,11 @@ mod tests {
         let stats = LiveStats::default();
         assert!(stats.reserve_queue(600, 1000));
         assert!(!stats.reserve_queue(600, 1000), "600 + 600 is over 1000");
-        assert_eq!(stats.snapshot(false).queued_bytes, 600, "a refusal takes nothing");
+        assert_eq!(
+            stats.snapshot(false).queued_bytes,
+            600,
+            "a refusal takes nothing"
+        );
         assert!(stats.reserve_queue(400, 1000));
         stats.release_queue(600);
         assert!(stats.reserve_queue(600, 1000));

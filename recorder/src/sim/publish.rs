@@ -141,8 +141,8 @@ pub fn run_realtime(
             if stop.load(Ordering::Relaxed) {
                 break;
             }
-            let due =
-                wall_start + Duration::from_nanos(event.receive_nanos().saturating_sub(start_nanos));
+            let due = wall_start
+                + Duration::from_nanos(event.receive_nanos().saturating_sub(start_nanos));
             let now = Instant::now();
             if due > now {
                 std::thread::sleep(due - now);
