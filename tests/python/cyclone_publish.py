@@ -73,9 +73,10 @@ def stamp(ns):
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def steady(count):
+def steady(count, marker):
     """Publishes `count` joint states at 100 Hz, best effort (the test takes
-    the network down for a while in the middle)."""
+    the network down for a while in the middle); creates the file `marker`
+    when the first one is out."""
     qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1))
     dp = DomainParticipant(0)
     writer = DataWriter(dp, Topic(dp, "rt/robot/joint_states", JointState), qos=qos)
@@ -86,6 +87,8 @@ def steady(count):
             header=Header(stamp=stamp(start + k * 10_000_000), frame_id=""),
             name=NAMES, position=[0.0] * 17, velocity=[0.0] * 17, effort=[0.0] * 17,
         ))
+        if k == 0:
+            open(marker, "w").close()
         time.sleep(0.01)
     time.sleep(1.0)
     json.dump({"joints": count}, sys.stdout)
@@ -93,7 +96,7 @@ def steady(count):
 
 def main():
     if sys.argv[1] == "steady":
-        steady(int(sys.argv[2]))
+        steady(int(sys.argv[2]), sys.argv[3])
         return
     joints, images = int(sys.argv[1]), int(sys.argv[2])
     qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(64))

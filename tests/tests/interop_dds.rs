@@ -114,16 +114,19 @@ fn messages_that_never_arrive_are_counted_as_lost() {
     let script = format!(
         r#"
 ip link set lo multicast on
-timeout 60 "$SELFSENSE" record -o "{out}" --best-effort --duration 9 > "{dir}/record.log" 2>&1 &
+timeout 90 "$SELFSENSE" record -o "{out}" --best-effort > "{dir}/record.log" 2>&1 &
 recorder=$!
 sleep 1
-timeout 60 "{python}" "{publisher}" steady 300 > "{dir}/sent.json" &
+timeout 60 "{python}" "{publisher}" steady 300 "{dir}/publishing" > "{dir}/sent.json" &
 python=$!
-sleep 4.5
+for i in $(seq 1 300); do [ -f "{dir}/publishing" ] && break; sleep 0.1; done
+sleep 1
 ip link set lo down
 sleep 0.5
 ip link set lo up
 wait $python
+sleep 1
+kill -INT $recorder
 wait $recorder
 "#,
         out = out.display(),
