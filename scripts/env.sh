@@ -42,5 +42,9 @@ selfsense_ensure_python() {
 selfsense_ensure_python
 export VIRTUAL_ENV="$selfsense_venv"
 export PATH="$selfsense_venv/bin:$PATH"
-export LIBTORCH_USE_PYTORCH=1
+# torch-sys only checks that LIBTORCH_USE_PYTORCH is set, but cargo reruns
+# its build script when the value changes: naming this checkout's .venv makes
+# a build directory shared between clones (CARGO_TARGET_DIR) relink against
+# the right libtorch instead of a path cached from another clone.
+export LIBTORCH_USE_PYTORCH="$selfsense_venv"
 export SELFSENSE_PYTHON="$selfsense_venv/bin/python"
