@@ -13,16 +13,21 @@ use selfsense_recorder::topics;
 use selfsense_tests::{TestDir, in_private_network, python_script};
 use serde_json::Value;
 
-#[test]
-fn cyclone_dds_publisher_is_recorded() {
-    let dir = TestDir::new();
-    let out = dir.join("cyclone.mcap");
-    let python = std::env::var("SELFSENSE_PYTHON").unwrap_or_else(|_| {
+/// The project's Python (with `cyclonedds`), as `scripts/env.sh` exports it.
+fn venv_python() -> String {
+    std::env::var("SELFSENSE_PYTHON").unwrap_or_else(|_| {
         selfsense_tests::workspace_root()
             .join(".venv/bin/python")
             .display()
             .to_string()
-    });
+    })
+}
+
+#[test]
+fn cyclone_dds_publisher_is_recorded() {
+    let dir = TestDir::new();
+    let out = dir.join("cyclone.mcap");
+    let python = venv_python();
     let script = format!(
         r#"
 ip link set lo multicast on
@@ -105,12 +110,7 @@ wait $recorder
 fn messages_that_never_arrive_are_counted_as_lost() {
     let dir = TestDir::new();
     let out = dir.join("burst.mcap");
-    let python = std::env::var("SELFSENSE_PYTHON").unwrap_or_else(|_| {
-        selfsense_tests::workspace_root()
-            .join(".venv/bin/python")
-            .display()
-            .to_string()
-    });
+    let python = venv_python();
     let script = format!(
         r#"
 ip link set lo multicast on

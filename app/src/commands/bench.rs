@@ -223,7 +223,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     let (mut bytes, mut written) = (0, 0);
     for round in 0..WRITE_ROUNDS {
         // Alternate which goes first, so neither always follows the other's flush.
-        if round % 2 == 1 && bytes > 0 {
+        if round % 2 == 1 {
             raw_rates.push(bytes as f64 / raw_run(bytes)? / 1e6);
         }
         let (b, secs, w) = writer_run()?;
@@ -233,12 +233,8 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
             raw_rates.push(b as f64 / raw_run(b)? / 1e6);
         }
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    let writer_mb_s = median(&mut writer_rates);
-    let raw_mb_s = median(&mut raw_rates);
+    let writer_mb_s = super::infer::percentile(&writer_rates, 0.5);
+    let raw_mb_s = super::infer::percentile(&raw_rates, 0.5);
 
     println!("## selfsense bench record\n");
     println!("| measurement | value | baseline (same run) | ratio |");

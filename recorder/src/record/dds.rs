@@ -100,15 +100,14 @@ impl SequenceGaps {
     /// Messages published before this reader first heard from a publisher
     /// are not counted (the recording had not started for them).
     fn note(&mut self, publisher: ros2_client::Gid, sequence: i64) -> u64 {
-        match self.last.insert(publisher, sequence) {
-            Some(last) if sequence > last + 1 => (sequence - last - 1) as u64,
-            Some(last) if sequence <= last => {
-                // Older than what was seen (reordered): keep the newest.
-                self.last.insert(publisher, last);
-                0
-            }
-            _ => 0,
+        let last = self.last.entry(publisher).or_insert(sequence);
+        // An older, reordered message neither counts nor moves the mark back.
+        if sequence <= *last {
+            return 0;
         }
+        let skipped = (sequence - *last - 1) as u64;
+        *last = sequence;
+        skipped
     }
 }
 
