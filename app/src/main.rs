@@ -18,6 +18,9 @@ use std::process::ExitCode;
 use clap::Parser as _;
 
 fn main() -> ExitCode {
+    // 720p frames are allocated and freed dozens of times a second by the
+    // DDS stack and the writer: keep them in the heap.
+    selfsense_recorder::tuning::keep_large_blocks_in_heap();
     let cli = commands::Cli::parse();
     init_logging(cli.verbose);
     match commands::run(cli) {

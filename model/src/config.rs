@@ -69,6 +69,12 @@ pub struct TrainConfig {
     /// the training split, so both classes count alike (the paper: off).
     #[serde(default)]
     pub balance: bool,
+    /// Keep an exponential moving average of the weights with this decay per
+    /// step (0: off, the paper; 0.99 averages over about the last 100
+    /// steps); validation, the best checkpoint and evaluation use the
+    /// average.
+    #[serde(default)]
+    pub ema: f64,
     /// Steps per epoch cap (0: the whole split), for quick runs.
     pub max_steps_per_epoch: usize,
 }
@@ -87,6 +93,7 @@ impl Default for TrainConfig {
             jitter: 0.0,
             crop: 0.0,
             balance: false,
+            ema: 0.0,
             max_steps_per_epoch: 0,
         }
     }

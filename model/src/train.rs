@@ -2,7 +2,8 @@
 //! defaults, best-by-validation checkpoint, resume, a JSON-lines log.
 //!
 //! A run directory holds `best.safetensors` (+ `.json`), `last.safetensors`
-//! (+ `.json`, for `--resume`), `train.jsonl` (one line an epoch) and
+//! (+ `.json`, for `--resume`; with a weight average also
+//! `last-average.safetensors`), `train.jsonl` (one line an epoch) and
 //! `curves.png`.
 
 use std::io::Write as _;
@@ -136,6 +137,60 @@ pub fn balanced_weights(counts: [usize; 2]) -> [f32; 2] {
     counts.map(|c| if c == 0 { 1.0 } else { n / (2.0 * c as f32) })
 }
 
+/// An exponential moving average of a model's variables (Polyak
+/// averaging, batch-norm statistics included): after every step
+/// `average ← d·average + (1 − d)·weights`, with the decay warmed up as
+/// `min(decay, (1 + t) / (10 + t))` at step `t`, so the average forgets the
+/// random start and spans about the last tenth of a short run.
+struct WeightAverage {
+    model: Model,
+    pairs: Vec<(tch::Tensor, tch::Tensor)>,
+    decay: f64,
+    steps: u64,
+}
+
+impl WeightAverage {
+    /// Averages `source` into `average` (same network), `steps` already taken.
+    fn new(source: &Model, average: Model, decay: f64, steps: u64) -> Result<Self> {
+        let mut from = source.vs.variables();
+        let mut names: Vec<_> = average.vs.variables().into_iter().collect();
+        names.sort_by(|a, b| a.0.cmp(&b.0));
+        let pairs = names
+            .into_iter()
+            .map(|(name, avg)| {
+                from.remove(&name).map(|w| (w, avg)).ok_or_else(|| {
+                    Error::InvalidArgument(format!(
+                        "{name} is missing from the network being averaged"
+                    ))
+                })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            model: average,
+            pairs,
+            decay,
+            steps,
+        })
+    }
+
+    /// The decay of the next step.
+    fn next_decay(&self) -> f64 {
+        let t = self.steps as f64;
+        self.decay.min((1.0 + t) / (10.0 + t))
+    }
+
+    /// Folds the current weights into the average.
+    fn update(&mut self) {
+        let d = self.next_decay();
+        tch::no_grad(|| {
+            for (weights, average) in &mut self.pairs {
+                let _ = average.lerp_(weights, 1.0 - d);
+            }
+        });
+        self.steps += 1;
+    }
+}
+
 /// Trains `config.group` of the dataset in `dataset` into `run_dir`.
 /// With `resume`, continues from `run_dir/last.safetensors` and its log
 /// (the optimiser's moments restart; weights, epoch count and best
@@ -163,6 +218,12 @@ pub fn train(
             "epochs, batch size and learning rate must be positive".to_owned(),
         ));
     }
+    if !(0.0..1.0).contains(&config.ema) {
+        return Err(Error::InvalidArgument(format!(
+            "the weight average's decay must be at least 0 and below 1 (0.99 is typical), not {}",
+            config.ema
+        )));
+    }
     let reader = Arc::new(DatasetReader::open(dataset)?);
     if let Some(size) = image_size_check
         && size != reader.manifest().size
@@ -186,6 +247,7 @@ pub fn train(
     let log_path = run_dir.join("train.jsonl");
     let last_path = run_dir.join("last.safetensors");
     let best_path = run_dir.join("best.safetensors");
+    let last_average_path = run_dir.join("last-average.safetensors");
     let (mut model, mut epochs) = if resume {
         let model = Model::load(&last_path, device)?;
         let text = std::fs::read_to_string(&log_path)
@@ -230,6 +292,25 @@ pub fn train(
         .iter()
         .map(|e| (e.epoch, e.validation_accuracy))
         .fold((0, -1.0), |a, b| if b.1 > a.1 { b } else { a });
+    let mut average = if config.ema > 0.0 {
+        let copy = if resume && last_average_path.exists() {
+            Model::load(&last_average_path, device)?
+        } else {
+            let mut copy = Model::new(model.info.clone(), device, config.seed);
+            copy.vs.copy(&model.vs)?;
+            copy
+        };
+        let steps_done =
+            epochs.len() * limit_items(g.train.len(), config).div_ceil(config.batch_size);
+        Some(WeightAverage::new(
+            &model,
+            copy,
+            config.ema,
+            steps_done as u64,
+        )?)
+    } else {
+        None
+    };
     let normaliser = Arc::new(model.normaliser());
     let mut optimiser = match config.optimiser {
         OptimiserKind::Adam => nn::Adam::default().build(&model.vs, config.learning_rate)?,
@@ -254,9 +335,7 @@ pub fn train(
         let lr = learning_rate(config, epoch);
         optimiser.set_lr(lr);
         let mut items = g.train.clone();
-        if config.max_steps_per_epoch > 0 {
-            items.truncate(config.max_steps_per_epoch * config.batch_size);
-        }
+        items.truncate(limit_items(items.len(), config));
         let steps = items.len().div_ceil(config.batch_size);
         let loader = Loader::start(
             Arc::clone(&reader),
@@ -283,6 +362,9 @@ pub fn train(
                 0.0,
             );
             optimiser.backward_step(&loss);
+            if let Some(average) = &mut average {
+                average.update();
+            }
             let n = batch.items.len();
             seen += n;
             loss_sum += loss.double_value(&[]) * n as f64;
@@ -301,8 +383,9 @@ pub fn train(
             });
         }
         let train_secs = started.elapsed().as_secs_f64();
+        let judged = average.as_ref().map_or(&model, |a| &a.model);
         let (predictions, validation_loss) =
-            predict(&model, &reader, &g.validation, config.batch_size)?;
+            predict(judged, &reader, &g.validation, config.batch_size)?;
         let validation_accuracy =
             predictions.iter().filter(|p| p.correct()).count() as f64 / predictions.len() as f64;
         let entry = EpochLog {
@@ -318,9 +401,17 @@ pub fn train(
         model.info.epoch = epoch;
         model.info.validation_accuracy = validation_accuracy;
         model.save(&last_path)?;
+        if let Some(average) = &mut average {
+            average.model.info.epoch = epoch;
+            average.model.info.validation_accuracy = validation_accuracy;
+            average.model.save(&last_average_path)?;
+        }
         if validation_accuracy > best.1 {
             best = (epoch, validation_accuracy);
-            model.save(&best_path)?;
+            average
+                .as_ref()
+                .map_or(&model, |a| &a.model)
+                .save(&best_path)?;
         }
         let line =
             serde_json::to_string(&entry).map_err(|e| Error::InvalidArgument(e.to_string()))?;
@@ -338,6 +429,15 @@ pub fn train(
     })
 }
 
+/// Items of the training split used an epoch (`max_steps_per_epoch`).
+fn limit_items(available: usize, config: &TrainConfig) -> usize {
+    if config.max_steps_per_epoch > 0 {
+        available.min(config.max_steps_per_epoch * config.batch_size)
+    } else {
+        available
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -351,5 +451,45 @@ mod tests {
         assert_eq!(w[0] * 400.0, w[1] * 100.0);
         assert_eq!(balanced_weights([10, 10]), [1.0, 1.0]);
         assert_eq!(balanced_weights([0, 7]), [1.0, 0.5]);
+    }
+
+    fn tiny_model(seed: u64) -> Model {
+        let info = CheckpointInfo {
+            format: 1,
+            arch: crate::config::Arch::Paper,
+            image_size: 32,
+            proprio_mean: vec![0.0; 51],
+            proprio_std: vec![1.0; 51],
+            train: TrainConfig::default(),
+            epoch: 0,
+            validation_accuracy: 0.0,
+            test_scene: "in_lab".to_owned(),
+        };
+        Model::new(info, Device::Cpu, seed)
+    }
+
+    #[test]
+    fn the_weight_average_follows_the_weights_with_a_warmed_up_decay() {
+        let source = tiny_model(1);
+        let start = tiny_model(2);
+        let name = "fc2.weight";
+        let before = start.vs.variables()[name].copy();
+        let mut average = WeightAverage::new(&source, start, 0.99, 0).unwrap();
+        // Batch-norm statistics are averaged too.
+        assert!(
+            average.pairs.len() > source.vs.trainable_variables().len(),
+            "running means and variances are among the averaged variables"
+        );
+        // Step 0: decay min(0.99, 1/10) = 0.1, so the average is mostly the weights.
+        let weights = source.vs.variables()[name].copy();
+        average.update();
+        let expected = &before * 0.1 + &weights * 0.9;
+        let got = average.model.vs.variables()[name].copy();
+        assert!(got.allclose(&expected, 1e-6, 1e-6, false));
+        // Far into a run the decay is the configured one.
+        average.steps = 10_000;
+        assert!((average.next_decay() - 0.99).abs() < 1e-12);
+        // The source's weights are untouched.
+        assert!(source.vs.variables()[name].equal(&weights));
     }
 }

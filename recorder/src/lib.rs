@@ -8,7 +8,9 @@
 //!   `.msg` definitions;
 //! * [`session`]: [`session::SessionWriter`] writes a session file,
 //!   [`session::SessionReader`] streams it back in bounded memory;
-//! * [`topics`]: topic names and metadata keys.
+//! * [`topics`]: topic names and metadata keys;
+//! * [`tuning`]: allocator and thread-priority settings that keep the DDS
+//!   receive thread fed on a busy machine.
 //!
 //! ```
 //! use selfsense_recorder::ros2msg::{Header, JointState};
@@ -59,5 +61,6 @@ pub mod ros2msg;
 pub mod session;
 pub mod sim;
 pub mod topics;
+pub mod tuning;
 
 pub use error::{Error, Result};

@@ -113,9 +113,16 @@ fn dds_error(what: &str, e: impl std::fmt::Display) -> Error {
     Error::InvalidArgument(format!("ROS 2 {what} failed: {e}"))
 }
 
+/// Receive buffer each participant asks the kernel for: about 150 ms of raw
+/// 720p at 60 fps. Linux grants at most twice `net.core.rmem_max` (4 MiB
+/// on many systems, so 8 MiB); raising that ceiling is what lets the request
+/// through (README, "Recording large images over DDS").
+pub const SOCKET_RECEIVE_BUFFER_BYTES: usize = 32 << 20;
+
 /// A ROS 2 node on a participant restricted as `options` says.
 pub fn node(name: &str, options: &DdsOptions) -> Result<Node> {
-    let mut builder = DomainParticipantBuilder::new(options.domain_id);
+    let mut builder = DomainParticipantBuilder::new(options.domain_id)
+        .socket_receive_buffer_size(SOCKET_RECEIVE_BUFFER_BYTES);
     if options.discovery == DiscoveryRange::Localhost {
         builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
     }

@@ -185,11 +185,12 @@ fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
     assert!(err.contains("--resume"), "{err}");
 }
 
-/// The recipe beyond the paper (balanced classes, random crops, no flips)
-/// trains and is kept in the checkpoint; out-of-range settings are refused
-/// with the flag named.
+/// The recipe beyond the paper (balanced classes, random crops, no flips, a
+/// weight average) trains and is kept in the checkpoint; the best checkpoint
+/// holds the averaged weights and a resumed run carries the average on;
+/// out-of-range settings are refused with the flag named.
 #[test]
-fn balance_and_crops_train_and_are_recorded_in_the_checkpoint() {
+fn balance_crops_and_weight_average_train_and_are_recorded_in_the_checkpoint() {
     let dir = TestDir::new();
     let dataset = small_dataset(&dir);
     let run = dir.join("run");
@@ -209,12 +210,56 @@ fn balance_and_crops_train_and_are_recorded_in_the_checkpoint() {
             "--crop",
             "0.4",
             "--no-flip",
+            "--ema",
+            "0.9",
             "--cpu",
             "-o",
         ])
         .arg(&run)
         .run_ok();
     let last = json(&run.join("last.json"));
+    assert!((last["train"]["ema"].as_f64().unwrap() - 0.9).abs() < 1e-9);
+    // The average is saved beside the raw weights and differs from them;
+    // the best checkpoint is an average (the last one when the last epoch
+    // validated best).
+    let average = std::fs::read(run.join("last-average.safetensors")).unwrap();
+    let raw = std::fs::read(run.join("last.safetensors")).unwrap();
+    assert_ne!(
+        average, raw,
+        "three steps an epoch move the weights away from their average"
+    );
+    assert_eq!(json(&run.join("last-average.json"))["epoch"], 2);
+    if json(&run.join("best.json"))["epoch"] == 2 {
+        assert_eq!(
+            std::fs::read(run.join("best.safetensors")).unwrap(),
+            average
+        );
+    }
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args([
+            "--group",
+            "1",
+            "--epochs",
+            "3",
+            "--batch-size",
+            "16",
+            "--max-steps",
+            "3",
+            "--balance",
+            "--crop",
+            "0.4",
+            "--no-flip",
+            "--ema",
+            "0.9",
+            "--cpu",
+            "--resume",
+            "-o",
+        ])
+        .arg(&run)
+        .run_ok();
+    assert_eq!(json(&run.join("last-average.json"))["epoch"], 3);
     let train = &last["train"];
     assert_eq!(train["balance"], true, "{train}");
     assert_eq!(train["flip"], false, "{train}");
@@ -230,7 +275,7 @@ fn balance_and_crops_train_and_are_recorded_in_the_checkpoint() {
             .unwrap();
         assert!(loss.is_finite() && loss > 0.0, "{line}");
     }
-    for (flag, value) in [("--crop", "0.95"), ("--jitter", "1.5")] {
+    for (flag, value) in [("--crop", "0.95"), ("--jitter", "1.5"), ("--ema", "1")] {
         let err = selfsense()
             .arg("train")
             .arg(&dataset)

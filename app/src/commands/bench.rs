@@ -141,7 +141,6 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     use std::sync::Arc;
 
     use selfsense_recorder::record::{Incoming, Payload, RecordConfig, Recording};
-    use selfsense_recorder::ros2::{DdsOptions, Reliability};
     use selfsense_recorder::session::SessionDescription;
     use selfsense_recorder::topics;
 
@@ -161,13 +160,12 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     })?;
     let frames: Vec<_> = (0..8).map(|i| sim.frame_at(f64::from(i) * 0.7)).collect();
     let frame_count = 300usize;
-    let writer_run = || -> anyhow::Result<(u64, f64, u64)> {
-        let path = dir.join("writer.mcap");
-        let recording = Recording::start(RecordConfig::new(path.clone(), description.clone()))?;
-        let feeder = recording.feeder();
-        let left: Arc<str> = Arc::from(topics::LEFT_IMAGE);
-        // Copied before the clock starts: what is timed is the writer alone.
-        let images: Vec<_> = (0..frame_count)
+    // Each round gets its own copies of the frames, made before the clock
+    // starts, as a recorder gets a fresh buffer for every message it
+    // receives: both sides read the same amount of memory that is not in
+    // the cache.
+    let fresh_images = || -> Vec<selfsense_recorder::ros2msg::Image> {
+        (0..frame_count)
             .map(|i| {
                 let mut image = frames[i % frames.len()].left.clone();
                 image.header.stamp = selfsense_recorder::ros2msg::Time::from_nanos(
@@ -175,7 +173,14 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
                 );
                 image
             })
-            .collect();
+            .collect()
+    };
+    let writer_run = || -> anyhow::Result<(u64, f64, u64)> {
+        let path = dir.join("writer.mcap");
+        let recording = Recording::start(RecordConfig::new(path.clone(), description.clone()))?;
+        let feeder = recording.feeder();
+        let left: Arc<str> = Arc::from(topics::LEFT_IMAGE);
+        let images = fresh_images();
         let started = Instant::now();
         for (i, image) in images.into_iter().enumerate() {
             feeder.offer_waiting(Incoming {
@@ -198,19 +203,21 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         Ok((bytes, secs, written))
     };
     let raw_run = |bytes: u64| -> anyhow::Result<f64> {
-        // The frames' own pixel buffers, one write each, as a recorder that
-        // did nothing but write what it receives would.
+        // The frames' pixel buffers, one write each, as a recorder that did
+        // nothing but write what it receives would, until as many bytes as
+        // the writer's file holds are written.
         let raw_path = dir.join("raw.bin");
+        let images = fresh_images();
         let started = Instant::now();
         {
             let mut file = std::fs::File::create(&raw_path)?;
             let mut left_to_write = bytes as usize;
-            for frame in frames.iter().cycle() {
+            for image in images.iter().cycle() {
                 if left_to_write == 0 {
                     break;
                 }
-                let n = left_to_write.min(frame.left.data.len());
-                file.write_all(&frame.left.data[..n])?;
+                let n = left_to_write.min(image.data.len());
+                file.write_all(&image.data[..n])?;
                 left_to_write -= n;
             }
             file.sync_all()?;
@@ -245,19 +252,21 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         writer_mb_s / raw_mb_s
     );
 
-    // 2. End to end over DDS, once with the recorder's default QoS and once
-    // with best-effort and a deep history (the publisher is reliable both times).
-    let publisher = DdsOptions::default();
-    let mut best_effort = publisher.clone();
-    best_effort.reliability = Reliability::BestEffort;
-    best_effort.depth = 100;
-    for (label, reader) in [
-        ("reliable, depth 10 (default)", publisher.clone()),
-        ("best-effort, depth 100", best_effort),
+    // 2. End to end over DDS: `selfsense sim` publishing and `selfsense
+    // record` recording, two processes as on a robot (the camera driver and
+    // the recorder), once with the recorder's default subscription and once
+    // best-effort with a deep history (the publisher is reliable both times).
+    let exe = std::env::current_exe()?;
+    for (label, flags) in [
+        ("reliable, depth 10 (default)", &[][..]),
+        (
+            "best-effort, depth 100",
+            &["--best-effort", "--qos-depth", "100"][..],
+        ),
     ] {
-        let run = dds_record_run(&dir, &description, seconds, &publisher, &reader)?;
+        let run = dds_record_processes(&exe, &dir, seconds, flags)?;
         println!(
-            "| DDS loopback, recorder {label}, 60 fps 720p + 100 Hz joints for {:.0} s: frames lost | {} of {} | 0 | — |",
+            "| DDS loopback, `selfsense sim` → `selfsense record` {label}, 60 fps 720p + 100 Hz joints for {:.0} s: frames lost | {} of {} | 0 | — |",
             seconds.as_secs_f64(),
             run.lost_frames,
             run.frames
@@ -318,82 +327,129 @@ fn udp_rcvbuf_errors() -> Option<u64> {
     values.get(at)?.parse().ok()
 }
 
-/// The simulator publishing the left eye at 1280×720, 60 fps, and joint
-/// states at 100 Hz over DDS (with `publisher_options`) into a recorder
-/// subscribed with `reader_options`, in this process, for `seconds`.
-fn dds_record_run(
-    dir: &std::path::Path,
-    description: &selfsense_recorder::session::SessionDescription,
-    seconds: Duration,
-    publisher_options: &selfsense_recorder::ros2::DdsOptions,
-    reader_options: &selfsense_recorder::ros2::DdsOptions,
-) -> anyhow::Result<DdsRun> {
-    use std::sync::atomic::AtomicBool;
+/// What `selfsense sim` says it published: its last line,
+/// `published F frames, J joint states, G gripper states (L late)`.
+fn parse_published(stdout: &str) -> Option<(u64, u64, u64, u64)> {
+    let line = stdout.lines().rev().find(|l| l.starts_with("published "))?;
+    let numbers: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    match numbers[..] {
+        [frames, joints, grippers, late] => Some((frames, joints, grippers, late)),
+        _ => None,
+    }
+}
 
-    use selfsense_recorder::record::dds::DdsTopics;
-    use selfsense_recorder::record::{RecordConfig, Recording};
-    use selfsense_recorder::session::unix_nanos_now;
-    use selfsense_recorder::sim::publish::{SimPublisher, run_realtime};
+/// `selfsense record FLAGS` started, then `selfsense sim` publishing the
+/// left eye at 1280×720, 60 fps, and joint states at 100 Hz for `seconds`;
+/// the recorder is stopped with SIGINT 2 s after the simulator ends and its
+/// file is read back.
+fn dds_record_processes(
+    exe: &std::path::Path,
+    dir: &std::path::Path,
+    seconds: Duration,
+    recorder_flags: &[&str],
+) -> anyhow::Result<DdsRun> {
+    use std::process::{Command, Stdio};
+
+    use selfsense_recorder::session::SessionOverview;
     use selfsense_recorder::topics;
 
     let out = dir.join("dds.mcap");
-    let mut config = RecordConfig::new(out.clone(), description.clone());
-    config.duration = Some(seconds + Duration::from_secs(30));
-    let recording = Recording::start(config)?;
-    let feeder = recording.feeder();
-    let reader_options = reader_options.clone();
-    let reader = std::thread::Builder::new()
-        .name("dds-reader".into())
-        .spawn(move || {
-            let wanted = DdsTopics {
-                images: vec![topics::LEFT_IMAGE.to_owned()],
-                camera_infos: vec![topics::LEFT_CAMERA_INFO.to_owned()],
-                ..DdsTopics::default()
-            };
-            selfsense_recorder::record::dds::feed(&reader_options, &wanted, &feeder)
-        })?;
-    let publisher = SimPublisher::new(publisher_options)?;
-    std::thread::sleep(Duration::from_secs(2)); // discovery
+    let recorder = Command::new(exe)
+        .args(["record", "--quiet", "--scene", "front_computers", "-o"])
+        .arg(&out)
+        .args(recorder_flags)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    std::thread::sleep(Duration::from_secs(2)); // its participant is up
     let rcvbuf_before = udp_rcvbuf_errors();
-    let source = SimSource::new(SimConfig {
-        fps: 60,
-        duration_secs: seconds.as_secs_f64(),
-        stereo: false,
-        start_nanos: unix_nanos_now(),
-        ..SimConfig::default()
-    })?;
-    let never = AtomicBool::new(false);
-    let published = run_realtime(source, &publisher, &never, |_| {})?;
+    let sim = Command::new(exe)
+        .args([
+            "sim",
+            "--mono",
+            "--fps",
+            "60",
+            "--resolution",
+            "1280x720",
+            "--duration",
+        ])
+        .arg(seconds.as_secs_f64().to_string())
+        .stderr(Stdio::null())
+        .output()?;
     std::thread::sleep(Duration::from_secs(2)); // let the last messages land
     let rcvbuf_after = udp_rcvbuf_errors();
-    recording.request_stop();
-    let e2e = recording.finish()?;
-    reader
-        .join()
-        .map_err(|_| anyhow::anyhow!("the DDS reader panicked"))??;
-    drop(publisher);
+    rustix::process::kill_process(
+        rustix::process::Pid::from_child(&recorder),
+        rustix::process::Signal::INT,
+    )?;
+    let recorded = recorder.wait_with_output()?;
+    anyhow::ensure!(
+        sim.status.success() && recorded.status.success(),
+        "the simulator ({}) or the recorder ({}: {}) failed",
+        sim.status,
+        recorded.status,
+        String::from_utf8_lossy(&recorded.stderr).trim()
+    );
+    let (frames, joint_states, gripper_states, late) =
+        parse_published(&String::from_utf8_lossy(&sim.stdout))
+            .ok_or_else(|| anyhow::anyhow!("`selfsense sim` did not say what it published"))?;
+    let overview = SessionOverview::scan(&out)?;
     std::fs::remove_file(&out)?;
-    let got = |topic: &str| e2e.status.topics.get(topic).map_or(0, |t| t.written);
-    let joints = published.joint_states + published.gripper_states;
+    let got = |topic: &str| {
+        overview
+            .channels
+            .iter()
+            .find(|c| c.topic == topic)
+            .map_or(0, |c| c.count)
+    };
+    let statistics = overview.statistics.unwrap_or_default();
+    let joints = joint_states + gripper_states;
     Ok(DdsRun {
-        frames: published.frames,
-        lost_frames: published.frames.saturating_sub(got(topics::LEFT_IMAGE)),
+        frames,
+        lost_frames: frames.saturating_sub(got(topics::LEFT_IMAGE)),
         joints,
         lost_joints: joints.saturating_sub(got(topics::JOINT_STATES)),
-        counted_lost: e2e.status.lost(),
+        counted_lost: statistics.topics.values().map(|c| c.lost).sum(),
         rcvbuf_errors: rcvbuf_before
             .zip(rcvbuf_after)
             .map(|(b, a)| a.saturating_sub(b)),
-        dropped: e2e.status.dropped(),
-        late: published.late,
-        skew: e2e.status.skew.clone().unwrap_or_default(),
+        dropped: statistics.total_dropped(),
+        late,
+        skew: overview.skew.unwrap_or_default(),
     })
 }
 
-fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
+/// A bench's scratch directory, removed when the bench ends, also on an
+/// error (a failed 60 s recording leaves gigabytes behind otherwise).
+struct BenchDir(std::path::PathBuf);
+
+impl std::ops::Deref for BenchDir {
+    type Target = std::path::Path;
+
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for BenchDir {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for BenchDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn tempfile_dir() -> anyhow::Result<BenchDir> {
     let dir = std::env::temp_dir().join(format!("selfsense-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    Ok(dir)
+    Ok(BenchDir(dir))
 }
 
 /// Records `args.samples` simulator samples (eight sessions: four scenes,
@@ -964,4 +1020,17 @@ fn sim_record(exe: &std::path::Path) -> std::process::Command {
         "--as-fast-as-possible",
     ]);
     cmd
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_what_the_simulator_says_it_published() {
+        let stdout = "published 3600 frames, 6000 joint states, 1200 gripper states (17 late)\n";
+        assert_eq!(parse_published(stdout), Some((3600, 6000, 1200, 17)));
+        assert_eq!(parse_published("published 3 frames\n"), None);
+        assert_eq!(parse_published(""), None);
+    }
 }

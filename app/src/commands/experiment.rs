@@ -127,7 +127,7 @@ fn report(
     let mut s = String::from("# selfsense experiment — the paper's protocol\n\n");
     let _ = writeln!(
         s,
-        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}; {}; total {:.0} s.\n",
+        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}, weight average {}; {}; total {:.0} s.\n",
         args.dataset.display(),
         m.samples.len(),
         m.items.len(),
@@ -143,6 +143,11 @@ fn report(
         args.train.jitter,
         args.train.crop,
         if args.train.balance { "yes" } else { "no" },
+        if args.train.ema > 0.0 {
+            format!("decay {}", args.train.ema)
+        } else {
+            "off".to_owned()
+        },
         selfsense_model::runtime_summary_for(args.train.options(false).device),
         secs
     );

@@ -66,6 +66,10 @@ pub struct TrainArgs {
     /// dataset built with case 5; beyond the paper).
     #[arg(long)]
     pub balance: bool,
+    /// Judge, keep and evaluate an exponential moving average of the weights
+    /// with this decay a step, e.g. 0.99 (beyond the paper; 0: off).
+    #[arg(long, default_value_t = 0.0)]
+    pub ema: f64,
     /// Refuse a dataset whose images are not SIZE×SIZE (the size is the dataset's, `selfsense dataset --size`).
     #[arg(long, value_name = "SIZE")]
     pub image_size: Option<u32>,
@@ -116,6 +120,10 @@ impl TrainArgs {
             (0.0..=0.9).contains(&self.crop),
             "--crop must be between 0 and 0.9, e.g. 0.3"
         );
+        anyhow::ensure!(
+            (0.0..1.0).contains(&self.ema),
+            "--ema must be at least 0 and below 1, e.g. 0.99"
+        );
         if let Some(file) = &self.pretrained {
             anyhow::ensure!(
                 file.is_file(),
@@ -141,6 +149,7 @@ impl TrainArgs {
             jitter: self.jitter,
             crop: self.crop,
             balance: self.balance,
+            ema: self.ema,
             max_steps_per_epoch: self.max_steps,
         })
     }

@@ -128,6 +128,9 @@ pub fn run_realtime(
         std::thread::Builder::new()
             .name("sim-render".into())
             .spawn_scoped(scope, move || {
+                // Rendering runs ahead of the clock; publishing and the DDS
+                // threads must not wait behind it (see `tuning`).
+                crate::tuning::lower_thread_priority(crate::tuning::BACKGROUND_NICE);
                 for event in source {
                     if stop.load(Ordering::Relaxed) || events.send(event).is_err() {
                         break;
