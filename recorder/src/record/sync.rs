@@ -37,6 +37,12 @@ pub struct ApproximateSync {
 /// Images waiting longer than this many are decided with what is there.
 const MAX_PENDING_IMAGES: usize = 64;
 
+/// How long joint states are kept for images still to come: an image may
+/// arrive this much later than the joint states stamped with its time (a
+/// camera pipeline's latency, a large message's transfer on a busy
+/// machine). 2 s of 100 Hz joint states is 200 small references.
+const JOINT_HISTORY_NANOS: u64 = 2_000_000_000;
+
 impl ApproximateSync {
     /// Pairs within `max_interval_nanos` (default 20 ms).
     #[must_use]
@@ -124,7 +130,7 @@ impl ApproximateSync {
             .map_or(self.latest_joint_stamp, |i| {
                 i.publish_time_nanos.min(self.latest_joint_stamp)
             })
-            .saturating_sub(2 * self.max_interval_nanos);
+            .saturating_sub(JOINT_HISTORY_NANOS.max(2 * self.max_interval_nanos));
         while self.joints.front().is_some_and(|j| j.stamp < horizon) {
             self.joints.pop_front();
         }
@@ -170,6 +176,26 @@ mod tests {
         assert_eq!(decided.len(), 1, "{decided:?}");
         assert_eq!(decided[0].image.sequence, 0);
         assert_eq!(sync.unpaired(), 2);
+    }
+
+    #[test]
+    fn an_image_that_arrives_late_still_finds_its_joint_state() {
+        let mut sync = ApproximateSync::new(20_000_000);
+        // Joint states every 10 ms up to 1 s; the image stamped 500 ms
+        // arrives after all of them.
+        for i in 0..=100 {
+            assert!(sync.push_joint(msg("j", i, u64::from(i) * 10)).is_empty());
+        }
+        let decided = sync.push_image(msg("i", 0, 503));
+        assert_eq!(decided.len(), 1, "decided at once: later joints are in");
+        assert_eq!(decided[0].joint.sequence, 50);
+        assert_eq!(sync.unpaired(), 0);
+        // The history stays bounded: joint states 2 s older than the
+        // newest are gone.
+        for i in 101..=400 {
+            sync.push_joint(msg("j", i, u64::from(i) * 10));
+        }
+        assert!(sync.joints.len() <= 202, "{}", sync.joints.len());
     }
 
     #[test]
