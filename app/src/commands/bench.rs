@@ -45,7 +45,7 @@ pub struct Args {
 enum Target {
     /// The simulator's renderer at 1280×720, one core.
     Sim,
-    /// Recording the simulator over DDS (issue 4).
+    /// The writer against a raw write, and `selfsense sim` → `selfsense record` over DDS (issue 4).
     Record,
     /// Building and reading a dataset (issue 5).
     Dataset,
