@@ -194,27 +194,26 @@ fn balance_crops_and_weight_average_train_and_are_recorded_in_the_checkpoint() {
     let dir = TestDir::new();
     let dataset = small_dataset(&dir);
     let run = dir.join("run");
+    let recipe = [
+        "--group",
+        "1",
+        "--batch-size",
+        "16",
+        "--max-steps",
+        "3",
+        "--balance",
+        "--crop",
+        "0.4",
+        "--no-flip",
+        "--ema",
+        "0.9",
+        "--cpu",
+    ];
     let _ = selfsense()
         .arg("train")
         .arg(&dataset)
-        .args([
-            "--group",
-            "1",
-            "--epochs",
-            "2",
-            "--batch-size",
-            "16",
-            "--max-steps",
-            "3",
-            "--balance",
-            "--crop",
-            "0.4",
-            "--no-flip",
-            "--ema",
-            "0.9",
-            "--cpu",
-            "-o",
-        ])
+        .args(recipe)
+        .args(["--epochs", "2", "-o"])
         .arg(&run)
         .run_ok();
     let last = json(&run.join("last.json"));
@@ -238,25 +237,8 @@ fn balance_crops_and_weight_average_train_and_are_recorded_in_the_checkpoint() {
     let _ = selfsense()
         .arg("train")
         .arg(&dataset)
-        .args([
-            "--group",
-            "1",
-            "--epochs",
-            "3",
-            "--batch-size",
-            "16",
-            "--max-steps",
-            "3",
-            "--balance",
-            "--crop",
-            "0.4",
-            "--no-flip",
-            "--ema",
-            "0.9",
-            "--cpu",
-            "--resume",
-            "-o",
-        ])
+        .args(recipe)
+        .args(["--epochs", "3", "--resume", "-o"])
         .arg(&run)
         .run_ok();
     assert_eq!(json(&run.join("last-average.json"))["epoch"], 3);
