@@ -41,6 +41,9 @@ fn write_session(path: &std::path::Path, compression: ChunkCompression) -> Sessi
     let options = WriterOptions {
         compression,
         chunk_size_bytes: 1024,
+        // Several windows pushed to the disk and dropped from the cache
+        // while the writer still seeks back to fill in chunk headers.
+        stream_window_bytes: 4096,
     };
     let mut writer = SessionWriter::create(path, &description, &options).unwrap();
     writer

@@ -56,6 +56,7 @@ pub fn write_reference_session(path: &Path, compression: ChunkCompression) -> Fi
     let options = WriterOptions {
         compression,
         chunk_size_bytes: 64 * 1024,
+        ..WriterOptions::default()
     };
     let mut writer =
         SessionWriter::create(path, &description, &options).expect("creating the fixture");

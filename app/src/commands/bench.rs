@@ -131,17 +131,17 @@ fn sim(budget: Duration) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Writer throughput against a raw sequential write of the same bytes, then
-/// the simulator over DDS (loopback) into the recorder: losses and skew.
 /// Rounds of the writer-throughput comparison.
 const WRITE_ROUNDS: usize = 5;
 
+/// Writer throughput against a raw sequential write of the same bytes, then
+/// the simulator over DDS (loopback) into the recorder: losses and skew.
 fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     use std::io::Write as _;
     use std::sync::Arc;
 
     use selfsense_recorder::record::{Incoming, Payload, RecordConfig, Recording};
-    use selfsense_recorder::session::SessionDescription;
+    use selfsense_recorder::session::{DEFAULT_WINDOW_BYTES, SessionDescription, StreamingFile};
     use selfsense_recorder::topics;
 
     let dir = tempfile_dir()?;
@@ -149,8 +149,9 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
 
     // 1. Writer throughput: 720p frames offered as fast as the writer takes
     // them, against a raw sequential write of as many bytes to the same
-    // directory, both timed until the bytes are on the disk (fsync), so the
-    // page cache does not decide. Five rounds, alternating which goes first;
+    // directory (written plainly, and a window behind as the session writer
+    // streams), all timed until the bytes are on the disk (fsync), so the
+    // page cache does not decide. Five rounds, rotating which goes first;
     // the median of each.
     let mut sim = SimSource::new(SimConfig {
         width: 1280,
@@ -177,11 +178,11 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     };
     let writer_run = || -> anyhow::Result<(u64, f64, u64)> {
         let path = dir.join("writer.mcap");
+        let images = fresh_images();
+        let started = Instant::now();
         let recording = Recording::start(RecordConfig::new(path.clone(), description.clone()))?;
         let feeder = recording.feeder();
         let left: Arc<str> = Arc::from(topics::LEFT_IMAGE);
-        let images = fresh_images();
-        let started = Instant::now();
         for (i, image) in images.into_iter().enumerate() {
             feeder.offer_waiting(Incoming {
                 topic: Arc::clone(&left),
@@ -202,53 +203,68 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
             .map_or(0, |t| t.written);
         Ok((bytes, secs, written))
     };
-    let raw_run = |bytes: u64| -> anyhow::Result<f64> {
+    let raw_run = |bytes: u64, streamed: bool| -> anyhow::Result<f64> {
         // The frames' pixel buffers, one write each, as a recorder that did
         // nothing but write what it receives would, until as many bytes as
-        // the writer's file holds are written.
+        // the writer's file holds are written: plainly, or pushed to the
+        // disk and dropped from the page cache a window behind, as the
+        // session writer does.
         let raw_path = dir.join("raw.bin");
         let images = fresh_images();
         let started = Instant::now();
         {
-            let mut file = std::fs::File::create(&raw_path)?;
+            let file = std::fs::File::create(&raw_path)?;
+            let window = if streamed { DEFAULT_WINDOW_BYTES } else { 0 };
+            let mut out = StreamingFile::new(file, window);
             let mut left_to_write = bytes as usize;
             for image in images.iter().cycle() {
                 if left_to_write == 0 {
                     break;
                 }
                 let n = left_to_write.min(image.data.len());
-                file.write_all(&image.data[..n])?;
+                out.write_all(&image.data[..n])?;
                 left_to_write -= n;
             }
-            file.sync_all()?;
+            out.into_file()?.sync_all()?;
         }
         let secs = started.elapsed().as_secs_f64();
         std::fs::remove_file(&raw_path)?;
         Ok(secs)
     };
-    let (mut writer_rates, mut raw_rates) = (Vec::new(), Vec::new());
-    let (mut bytes, mut written) = (0, 0);
+    let (mut writer_rates, mut plain_rates, mut streamed_rates) =
+        (Vec::new(), Vec::new(), Vec::new());
+    let mut bytes = 0;
+    let mut written = 0;
     for round in 0..WRITE_ROUNDS {
-        // Alternate which goes first, so neither always follows the other's flush.
-        if round % 2 == 1 {
-            raw_rates.push(bytes as f64 / raw_run(bytes)? / 1e6);
-        }
-        let (b, secs, w) = writer_run()?;
-        (bytes, written) = (b, w);
-        writer_rates.push(b as f64 / secs / 1e6);
-        if round % 2 == 0 {
-            raw_rates.push(b as f64 / raw_run(b)? / 1e6);
+        // Rotate which goes first, so none always follows another's flush.
+        for turn in 0..3 {
+            match (round + turn) % 3 {
+                0 => {
+                    let (b, secs, w) = writer_run()?;
+                    (bytes, written) = (b, w);
+                    writer_rates.push(b as f64 / secs / 1e6);
+                }
+                1 if bytes > 0 => plain_rates.push(bytes as f64 / raw_run(bytes, false)? / 1e6),
+                2 if bytes > 0 => streamed_rates.push(bytes as f64 / raw_run(bytes, true)? / 1e6),
+                _ => {}
+            }
         }
     }
     let writer_mb_s = super::infer::percentile(&writer_rates, 0.5);
-    let raw_mb_s = super::infer::percentile(&raw_rates, 0.5);
+    let plain_mb_s = super::infer::percentile(&plain_rates, 0.5);
+    let streamed_mb_s = super::infer::percentile(&streamed_rates, 0.5);
+    // Against the faster way of writing the raw bytes.
+    let raw_mb_s = plain_mb_s.max(streamed_mb_s);
 
     println!("## selfsense bench record\n");
     println!("| measurement | value | baseline (same run) | ratio |");
     println!("|---|---|---|---|");
     println!(
-        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {WRITE_ROUNDS} | {writer_mb_s:.0} MB/s | raw sequential write of as many bytes (the frames' buffers) to disk, median of {WRITE_ROUNDS}: {raw_mb_s:.0} MB/s | {:.2}× |",
+        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {} | {writer_mb_s:.0} MB/s | raw sequential write of as many bytes (the frames' buffers) to disk, the faster of plain ({plain_mb_s:.0} MB/s, median of {}) and pushed to disk a window behind as the writer does ({streamed_mb_s:.0} MB/s, median of {}) | {:.2}× |",
         bytes as f64 / 1e6,
+        writer_rates.len(),
+        plain_rates.len(),
+        streamed_rates.len(),
         writer_mb_s / raw_mb_s
     );
 

@@ -2,7 +2,6 @@
 
 use std::collections::VecDeque;
 use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -15,7 +14,7 @@ use crate::record::stats::LiveStats;
 use crate::record::sync::{ApproximateSync, Pairing};
 use crate::record::{Incoming, Payload, PreviewItem, RecordConfig, RecordSummary, StopReason};
 use crate::ros2msg::{GroundTruth, Header, JointState, SyncedSample};
-use crate::session::SessionWriter;
+use crate::session::{SessionWriter, StreamingFile};
 use crate::topics;
 
 /// Free bytes on the filesystem holding `path` (for `--min-free-space`).
@@ -48,7 +47,7 @@ fn is_full_joint_state(message: &JointState) -> bool {
 pub(crate) struct Sink {
     config: RecordConfig,
     stats: Arc<LiveStats>,
-    writer: Option<SessionWriter<BufWriter<File>>>,
+    writer: Option<SessionWriter<StreamingFile>>,
     path: PathBuf,
     files: Vec<PathBuf>,
     sync: ApproximateSync,
@@ -120,7 +119,7 @@ impl Sink {
         Ok(())
     }
 
-    fn writer(&mut self) -> &mut SessionWriter<BufWriter<File>> {
+    fn writer(&mut self) -> &mut SessionWriter<StreamingFile> {
         self.writer
             .as_mut()
             .expect("a file is open while recording")

@@ -21,6 +21,7 @@
 //! [`topics::GROUND_TRUTH`]: crate::topics::GROUND_TRUTH
 
 mod description;
+mod disk;
 mod overview;
 mod reader;
 mod recover;
@@ -30,6 +31,7 @@ mod writer;
 use std::collections::BTreeMap;
 
 pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
+pub use disk::{DEFAULT_WINDOW_BYTES, StreamingFile};
 pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
 pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout, read_summary};
 pub use recover::{RecoverReport, recover};

@@ -1,15 +1,14 @@
 //! Writing sessions: rosbag2-compatible MCAP with CDR payloads.
 
 use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
-use std::io::{BufWriter, Seek, Write};
+use std::io::{Seek, Write};
 use std::path::{Path, PathBuf};
 
 use mcap::records::{MessageHeader, Metadata};
 
 use crate::error::{Error, Result};
 use crate::ros2msg::RosMessage;
-use crate::session::{RecordingStatistics, SessionDescription};
+use crate::session::{RecordingStatistics, SessionDescription, StreamingFile};
 use crate::topics;
 
 /// How chunks are compressed.
@@ -41,6 +40,10 @@ pub struct WriterOptions {
     pub compression: ChunkCompression,
     /// Target uncompressed chunk size; a chunk also ends at every [`SessionWriter::flush`].
     pub chunk_size_bytes: u64,
+    /// Written bytes are pushed to the disk and dropped from the page cache
+    /// this many bytes behind the writer (see [`super::StreamingFile`]); 0
+    /// leaves the page cache to the kernel.
+    pub stream_window_bytes: u64,
 }
 
 impl Default for WriterOptions {
@@ -48,6 +51,7 @@ impl Default for WriterOptions {
         Self {
             compression: ChunkCompression::Zstd,
             chunk_size_bytes: 4 * 1024 * 1024,
+            stream_window_bytes: super::DEFAULT_WINDOW_BYTES,
         }
     }
 }
@@ -84,7 +88,7 @@ pub struct SessionWriter<W: Write + Seek> {
     scratch: Vec<u8>,
 }
 
-impl SessionWriter<BufWriter<File>> {
+impl SessionWriter<StreamingFile> {
     /// Creates `path` (replacing nothing: an existing file is an error) and
     /// writes the header and the session description.
     pub fn create(
@@ -94,7 +98,7 @@ impl SessionWriter<BufWriter<File>> {
     ) -> Result<Self> {
         let file = crate::session::create_new(path, "creating the session file")?;
         Self::new(
-            BufWriter::with_capacity(1 << 20, file),
+            StreamingFile::new(file, options.stream_window_bytes),
             path,
             description,
             options,
