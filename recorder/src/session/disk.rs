@@ -25,9 +25,8 @@ pub const DEFAULT_WINDOW_BYTES: u64 = 16 << 20;
 /// Windows handed to the disk and not yet waited for: the writer waits for
 /// the oldest only when a third is handed over, so the disk works while the
 /// writer fills the next (at most three windows, 48 MiB by default, of the
-/// file in the page cache). With one, the writer waited for the disk about
-/// three times as long per file as a raw write did (`selfsense bench
-/// record`, 2 vCPU).
+/// file in the page cache). Against one in flight the difference was within
+/// the spread of `selfsense bench record` on the 2-vCPU test machine.
 const WINDOWS_IN_FLIGHT: usize = 2;
 
 /// A file written front to back (with short seeks back, as the MCAP writer
@@ -67,8 +66,8 @@ impl StreamingFile {
         }
     }
 
-    /// The bytes of the file that are still in the page cache, at most (a
-    /// window being written and the one before it, when streaming).
+    /// The bytes of the file that may still be in the page cache: the
+    /// windows in flight and the one being written, when streaming.
     #[must_use]
     pub fn cached_bytes(&self) -> u64 {
         self.end - self.released
@@ -122,9 +121,7 @@ impl StreamingFile {
             Err(e) => Err(e),
         }
     }
-}
 
-impl StreamingFile {
     /// Hands a window to the disk once `end - submitted` reaches `window`
     /// times `factor`.
     fn stream_out_after(&mut self, factor: u64) -> io::Result<()> {
