@@ -211,20 +211,24 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         // session writer does.
         let raw_path = dir.join("raw.bin");
         let images = fresh_images();
+        // The writer's file holds a little more than the pixels (CDR and
+        // MCAP framing, the summary): written from one more buffer.
+        let pixels: usize = images.iter().map(|image| image.data.len()).sum();
+        let tail = vec![0u8; (bytes as usize).saturating_sub(pixels)];
         let started = Instant::now();
         {
             let file = std::fs::File::create(&raw_path)?;
             let window = if streamed { DEFAULT_WINDOW_BYTES } else { 0 };
             let mut out = StreamingFile::new(file, window);
             let mut left_to_write = bytes as usize;
-            for image in images.iter().cycle() {
-                if left_to_write == 0 {
-                    break;
-                }
+            // Each buffer is freed once written, as the writer frees every
+            // message it has written.
+            for image in images {
                 let n = left_to_write.min(image.data.len());
                 out.write_all(&image.data[..n])?;
                 left_to_write -= n;
             }
+            out.write_all(&tail[..left_to_write.min(tail.len())])?;
             out.into_file()?.sync_all()?;
         }
         let secs = started.elapsed().as_secs_f64();
