@@ -147,6 +147,9 @@ fn splits_into_numbered_files() {
             "3",
             "--split-duration",
             "1",
+            // The other tests write through the page-cache streaming; this
+            // one the plain way.
+            "--keep-page-cache",
         ],
     );
     let parts: Vec<_> = (0..3)

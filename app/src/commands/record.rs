@@ -68,6 +68,12 @@ pub struct Args {
     /// Chunk compression: none keeps up with raw 720p stereo on two cores; lz4 and zstd cost CPU.
     #[arg(long, value_enum, default_value = "none")]
     compression: CompressionArg,
+    /// Leave the written file in the page cache for the kernel to flush when
+    /// it likes, instead of sending it to the disk 16 MiB at a time as it is
+    /// written: absorbs a burst faster than the disk for as long as memory
+    /// lasts, and costs memory and CPU on a long recording.
+    #[arg(long)]
+    keep_page_cache: bool,
     /// Stop cleanly when the disk has less free space than this.
     #[arg(long, value_parser = parse_bytes, default_value = "256MB")]
     min_free_space: u64,
@@ -304,6 +310,9 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
         compression: args.compression.into(),
         ..WriterOptions::default()
     };
+    if args.keep_page_cache {
+        config.writer.stream_window_bytes = 0;
+    }
     config.duration = positive("--duration", args.duration)?;
     config.split_duration = positive("--split-duration", args.split_duration)?;
     config.split_size_bytes = args.split_size;
