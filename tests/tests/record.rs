@@ -170,27 +170,32 @@ fn splits_into_numbered_files() {
 fn records_the_simulator_over_dds() {
     let dir = TestDir::new();
     let out = dir.join("dds.mcap");
+    // The simulator waits until the recorder has matched its image and
+    // joint-state writers, so nothing is published before anyone listens.
     let script = format!(
         r#"
-timeout 60 "$SELFSENSE" record -o "{out}" --duration 6 --quiet > "{log}" 2>&1 &
+timeout 60 "$SELFSENSE" record -o "{out}" --duration 9 --quiet > "{log}" 2>&1 &
 recorder=$!
 sleep 1.5
-timeout 60 "$SELFSENSE" sim --scene in_lab --class mixed --duration 4 --resolution 320x180 --fps 15 > /dev/null 2>&1
+timeout 60 "$SELFSENSE" sim --scene in_lab --class mixed --duration 4 --resolution 320x180 --fps 15 --wait-for-subscribers 20 > /dev/null 2> "{sim_log}"
 wait $recorder
 "#,
         out = out.display(),
-        log = dir.join("record.log").display()
+        log = dir.join("record.log").display(),
+        sim_log = dir.join("sim.log").display()
     );
     let _ = in_private_network(&script).run_ok();
     let log = std::fs::read_to_string(dir.join("record.log")).unwrap();
+    let sim_log = std::fs::read_to_string(dir.join("sim.log")).unwrap();
+    assert!(sim_log.contains("subscribers matched after"), "{sim_log}");
     let counts = check_samples(&out);
     let images = counts.get(topics::LEFT_IMAGE).copied().unwrap_or(0);
-    // 60 frames published; discovery may miss the very first ones.
-    assert!(images >= 50, "{counts:?}\n{log}");
-    // Images that arrive before the joint-state reader has matched its
-    // writer have nothing to pair with (the recorder counts them unpaired;
-    // `check_samples` has checked that no pairable image was left out).
-    assert!(counts[topics::SAMPLES] >= images - 10, "{counts:?}\n{log}");
+    // 4 s at 15 fps, every one published after the match: all of them.
+    assert_eq!(images, 60, "{counts:?}\n{log}");
+    assert_eq!(counts[topics::RIGHT_IMAGE], 60, "{counts:?}\n{log}");
+    // Each image pairs with its joint state (the last may find none within
+    // 20 ms if the joint states end just before it).
+    assert!(counts[topics::SAMPLES] >= images - 1, "{counts:?}\n{log}");
     assert_eq!(
         counts[topics::RIGHT_CAMERA_INFO],
         counts[topics::RIGHT_IMAGE]
@@ -203,6 +208,23 @@ wait $recorder
 
 /// SIGKILL mid-recording, then `recover`: everything older than the flush
 /// interval (1 s) plus a little slack is in the rebuilt file.
+#[test]
+fn a_simulator_that_waits_for_subscribers_says_which_are_missing() {
+    // No recorder: the wait ends with an error naming the topics, not a hang.
+    let out = in_private_network(
+        r#""$SELFSENSE" sim --mono --resolution 320x180 --duration 1 --wait-for-subscribers 1"#,
+    )
+    .run_expecting(1);
+    assert!(
+        out.stderr.contains(
+            "no subscriber on /zed/zed_node/left/image_rect_color, /robot/joint_states after 1 s"
+        ),
+        "{}",
+        out.stderr
+    );
+    assert!(!out.stdout.contains("published"), "{}", out.stdout);
+}
+
 #[test]
 fn sigkill_then_recover_loses_at_most_the_flush_interval() {
     for (i, kill_after) in [1.7f64, 2.9].into_iter().enumerate() {

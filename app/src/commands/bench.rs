@@ -394,6 +394,10 @@ fn dds_record_processes(
             "60",
             "--resolution",
             "1280x720",
+            // Nothing published before the recorder has matched the
+            // simulator's writers: what is missing afterwards was lost.
+            "--wait-for-subscribers",
+            "20",
             "--duration",
         ])
         .arg(seconds.as_secs_f64().to_string())

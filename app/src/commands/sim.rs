@@ -39,6 +39,12 @@ pub struct Args {
     /// Render only the left eye.
     #[arg(long)]
     mono: bool,
+    /// Wait up to SECONDS for a subscriber on the images and the joint
+    /// states before the clock starts, so a recorder started first gets
+    /// every message (a real camera driver publishes at once, and a reader
+    /// discovered later misses what went before).
+    #[arg(long, value_name = "SECONDS")]
+    wait_for_subscribers: Option<f64>,
     #[command(flatten)]
     dds: DdsArgs,
     /// Write PNG snapshots of all four scenes (self and environment) to DIR and exit.
@@ -57,10 +63,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 fn publish(args: &Args) -> anyhow::Result<ExitCode> {
     use selfsense_recorder::sim::publish::{SimPublisher, run_realtime};
     let options = args.dds.options()?;
+    let mut publisher = SimPublisher::new(&options)?;
+    if let Some(seconds) = args.wait_for_subscribers {
+        anyhow::ensure!(
+            seconds.is_finite() && seconds > 0.0,
+            "--wait-for-subscribers takes a positive number of seconds"
+        );
+        let waited = publisher
+            .wait_for_subscribers(!args.mono, std::time::Duration::from_secs_f64(seconds))?;
+        eprintln!(
+            "selfsense sim: subscribers matched after {:.2} s",
+            waited.as_secs_f64()
+        );
+    }
+    // The clock starts now, after any wait.
     let mut config = config(args, args.scene.into(), args.class.into(), args.duration);
     config.start_nanos = selfsense_recorder::session::unix_nanos_now();
     let source = SimSource::new(config)?;
-    let publisher = SimPublisher::new(&options)?;
     let stop = super::args::stop_flag()?;
     eprintln!(
         "selfsense sim: publishing {} ({}) at {} fps on ROS domain {} ({:?} discovery) for {} s; Ctrl-C stops",

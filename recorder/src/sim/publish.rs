@@ -15,7 +15,10 @@ use crate::topics;
 
 /// Publishers for every simulated topic.
 pub struct SimPublisher {
-    _node: Node,
+    node: Node,
+    /// Whether the node's spinner runs (it keeps the matched-subscriber
+    /// counts current; it stops when the node is dropped).
+    spinning: bool,
     images: [Publisher<Image>; 2],
     infos: [Publisher<CameraInfo>; 2],
     joints: Publisher<JointState>,
@@ -33,6 +36,13 @@ pub struct PublishCounts {
     pub gripper_states: u64,
     /// Events that were late by more than a frame period (the simulator could not keep up).
     pub late: u64,
+}
+
+/// A publisher's wait for its first subscriber, as one type for all topics.
+type SubscriberWait<'a> = std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send + 'a>>;
+
+fn boxed<'a>(wait: impl std::future::Future<Output = ()> + Send + 'a) -> SubscriberWait<'a> {
+    Box::pin(wait)
 }
 
 fn publish_error(topic: &str, e: impl std::fmt::Debug) -> Error {
@@ -55,12 +65,89 @@ impl SimPublisher {
         let ground_truth =
             ros2::publisher::<GroundTruth>(&mut node, topics::GROUND_TRUTH, options)?;
         Ok(Self {
-            _node: node,
+            node,
+            spinning: false,
             images,
             infos,
             joints,
             ground_truth,
         })
+    }
+
+    /// Waits until the left image and the joint states each have a matched
+    /// subscriber (and the right image too when `stereo`), so that a
+    /// recorder started first gets every message from the first on; a
+    /// reliable, volatile writer sends nothing to a reader it has not
+    /// matched yet. Returns the time it took; an error after `timeout`.
+    pub fn wait_for_subscribers(&mut self, stereo: bool, timeout: Duration) -> Result<Duration> {
+        if !self.spinning {
+            let spinner = self.node.spinner().map_err(|e| {
+                Error::InvalidArgument(format!("starting the ROS 2 node's spinner: {e:?}"))
+            })?;
+            std::thread::Builder::new()
+                .name("sim-spinner".into())
+                .spawn(move || {
+                    if let Err(e) = futures::executor::block_on(spinner.spin()) {
+                        tracing::warn!("the ROS 2 node's spinner stopped: {e:?}");
+                    }
+                })
+                .map_err(|e| Error::InvalidArgument(format!("starting the spinner thread: {e}")))?;
+            self.spinning = true;
+        }
+        let started = Instant::now();
+        let wanted = [
+            (
+                topics::LEFT_IMAGE,
+                boxed(self.images[Eye::Left as usize].wait_for_subscription(&self.node)),
+                true,
+            ),
+            (
+                topics::RIGHT_IMAGE,
+                boxed(self.images[Eye::Right as usize].wait_for_subscription(&self.node)),
+                stereo,
+            ),
+            (
+                topics::JOINT_STATES,
+                boxed(self.joints.wait_for_subscription(&self.node)),
+                true,
+            ),
+        ];
+        let matched = std::sync::Mutex::new(Vec::new());
+        let all = futures::future::join_all(wanted.into_iter().filter(|(_, _, w)| *w).map(
+            |(topic, wait, _)| {
+                let matched = &matched;
+                async move {
+                    wait.await;
+                    matched.lock().expect("not poisoned").push(topic);
+                }
+            },
+        ));
+        // No timer in `futures`: a thread that sleeps ends the wait.
+        let (expired, expiry) = futures::channel::oneshot::channel::<()>();
+        std::thread::spawn(move || {
+            std::thread::sleep(timeout);
+            let _ = expired.send(());
+        });
+        match futures::executor::block_on(futures::future::select(Box::pin(all), expiry)) {
+            futures::future::Either::Left(_) => Ok(started.elapsed()),
+            futures::future::Either::Right(_) => {
+                let matched = matched.lock().expect("not poisoned");
+                let missing: Vec<&str> = [
+                    (topics::LEFT_IMAGE, true),
+                    (topics::RIGHT_IMAGE, stereo),
+                    (topics::JOINT_STATES, true),
+                ]
+                .into_iter()
+                .filter(|(topic, wanted)| *wanted && !matched.contains(topic))
+                .map(|(topic, _)| topic)
+                .collect();
+                Err(Error::InvalidArgument(format!(
+                    "no subscriber on {} after {:.0} s: start the recorder first (same ROS_DOMAIN_ID and discovery range), or publish without --wait-for-subscribers",
+                    missing.join(", "),
+                    timeout.as_secs_f64()
+                )))
+            }
+        }
     }
 
     /// Publishes one event's messages.
