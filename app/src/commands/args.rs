@@ -139,6 +139,19 @@ impl DdsArgs {
 }
 
 /// A flag set by SIGINT or SIGTERM.
+/// An optional number of seconds from the command line, checked positive
+/// (`name` is the flag, for the message).
+pub fn positive_seconds(name: &str, v: Option<f64>) -> anyhow::Result<Option<std::time::Duration>> {
+    v.map(|s| {
+        anyhow::ensure!(
+            s.is_finite() && s > 0.0,
+            "{name} must be a positive number of seconds, got {s}"
+        );
+        Ok(std::time::Duration::from_secs_f64(s))
+    })
+    .transpose()
+}
+
 pub fn stop_flag() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

@@ -287,16 +287,7 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
             ),
         },
     );
-    let positive = |name: &str, v: Option<f64>| -> anyhow::Result<Option<Duration>> {
-        v.map(|s| {
-            anyhow::ensure!(
-                s.is_finite() && s > 0.0,
-                "{name} must be a positive number of seconds, got {s}"
-            );
-            Ok(Duration::from_secs_f64(s))
-        })
-        .transpose()
-    };
+    let positive = super::args::positive_seconds;
     anyhow::ensure!(
         args.max_interval_ms.is_finite() && args.max_interval_ms > 0.0,
         "--max-interval-ms must be positive"

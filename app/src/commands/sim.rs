@@ -63,14 +63,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 fn publish(args: &Args) -> anyhow::Result<ExitCode> {
     use selfsense_recorder::sim::publish::{SimPublisher, run_realtime};
     let options = args.dds.options()?;
+    let wait = super::args::positive_seconds("--wait-for-subscribers", args.wait_for_subscribers)?;
     let mut publisher = SimPublisher::new(&options)?;
-    if let Some(seconds) = args.wait_for_subscribers {
-        anyhow::ensure!(
-            seconds.is_finite() && seconds > 0.0,
-            "--wait-for-subscribers takes a positive number of seconds"
-        );
-        let waited = publisher
-            .wait_for_subscribers(!args.mono, std::time::Duration::from_secs_f64(seconds))?;
+    if let Some(timeout) = wait {
+        let waited = publisher.wait_for_subscribers(!args.mono, timeout)?;
         eprintln!(
             "selfsense sim: subscribers matched after {:.2} s",
             waited.as_secs_f64()

@@ -10,9 +10,9 @@
 //! (Firecracker, QEMU with free-page reporting) every new page also costs a
 //! fault in the host — measured here, about 290 MB/s for whoever writes.
 //! [`StreamingFile`] instead starts writeback of each window as soon as it
-//! is written and, one window later, waits for it and drops it from the
+//! is written and, two windows later, waits for it and drops it from the
 //! cache, so the file's pages are recycled while they are still warm and the
-//! data reaches the disk within two windows. (`selfsense bench record`
+//! data reaches the disk within three windows. (`selfsense bench record`
 //! measures it; BENCHMARKS.md, "Recorder".)
 
 use std::fs::File;
@@ -194,21 +194,20 @@ mod writeback {
     /// Waits until `len` bytes from `offset` are on the disk, then drops
     /// them from the page cache.
     pub(super) fn finish_and_drop(file: &File, offset: u64, len: u64) -> io::Result<()> {
+        // A length of 0 means "to the end of the file" to both calls.
+        let Some(len) = std::num::NonZeroU64::new(len) else {
+            return Ok(());
+        };
         sync_range(
             file,
             offset,
-            len,
+            len.get(),
             libc::SYNC_FILE_RANGE_WAIT_BEFORE
                 | libc::SYNC_FILE_RANGE_WRITE
                 | libc::SYNC_FILE_RANGE_WAIT_AFTER,
         )?;
-        rustix::fs::fadvise(
-            file,
-            offset,
-            std::num::NonZeroU64::new(len),
-            rustix::fs::Advice::DontNeed,
-        )
-        .map_err(io::Error::from)
+        rustix::fs::fadvise(file, offset, Some(len), rustix::fs::Advice::DontNeed)
+            .map_err(io::Error::from)
     }
 
     fn sync_range(file: &File, offset: u64, len: u64, flags: libc::c_uint) -> io::Result<()> {

@@ -95,33 +95,29 @@ impl SimPublisher {
             self.spinning = true;
         }
         let started = Instant::now();
-        let wanted = [
-            (
-                topics::LEFT_IMAGE,
-                boxed(self.images[Eye::Left as usize].wait_for_subscription(&self.node)),
-                true,
-            ),
-            (
+        let mut wanted = vec![(
+            topics::LEFT_IMAGE,
+            boxed(self.images[Eye::Left as usize].wait_for_subscription(&self.node)),
+        )];
+        if stereo {
+            wanted.push((
                 topics::RIGHT_IMAGE,
                 boxed(self.images[Eye::Right as usize].wait_for_subscription(&self.node)),
-                stereo,
-            ),
-            (
-                topics::JOINT_STATES,
-                boxed(self.joints.wait_for_subscription(&self.node)),
-                true,
-            ),
-        ];
-        let matched = std::sync::Mutex::new(Vec::new());
-        let all = futures::future::join_all(wanted.into_iter().filter(|(_, _, w)| *w).map(
-            |(topic, wait, _)| {
-                let matched = &matched;
-                async move {
-                    wait.await;
-                    matched.lock().expect("not poisoned").push(topic);
-                }
-            },
+            ));
+        }
+        wanted.push((
+            topics::JOINT_STATES,
+            boxed(self.joints.wait_for_subscription(&self.node)),
         ));
+        let names: Vec<&str> = wanted.iter().map(|(topic, _)| *topic).collect();
+        let matched = std::sync::Mutex::new(Vec::new());
+        let all = futures::future::join_all(wanted.into_iter().map(|(topic, wait)| {
+            let matched = &matched;
+            async move {
+                wait.await;
+                matched.lock().expect("not poisoned").push(topic);
+            }
+        }));
         // No timer in `futures`: a thread that sleeps ends the wait.
         let (expired, expiry) = futures::channel::oneshot::channel::<()>();
         std::thread::spawn(move || {
@@ -132,15 +128,10 @@ impl SimPublisher {
             futures::future::Either::Left(_) => Ok(started.elapsed()),
             futures::future::Either::Right(_) => {
                 let matched = matched.lock().expect("not poisoned");
-                let missing: Vec<&str> = [
-                    (topics::LEFT_IMAGE, true),
-                    (topics::RIGHT_IMAGE, stereo),
-                    (topics::JOINT_STATES, true),
-                ]
-                .into_iter()
-                .filter(|(topic, wanted)| *wanted && !matched.contains(topic))
-                .map(|(topic, _)| topic)
-                .collect();
+                let missing: Vec<&str> = names
+                    .into_iter()
+                    .filter(|topic| !matched.contains(topic))
+                    .collect();
                 Err(Error::InvalidArgument(format!(
                     "no subscriber on {} after {:.0} s: start the recorder first (same ROS_DOMAIN_ID and discovery range), or publish without --wait-for-subscribers",
                     missing.join(", "),
