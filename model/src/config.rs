@@ -75,6 +75,21 @@ pub struct TrainConfig {
     /// average.
     #[serde(default)]
     pub ema: f64,
+    /// Weight of an auxiliary image loss (0: off, the paper): during
+    /// training a linear head on the backbone's 19 features predicts
+    /// whether the item's *image* shows the arms (its sample's own label),
+    /// and its cross-entropy, times this weight, is added to the loss. Every
+    /// item then teaches the image pathway, not only those whose
+    /// proprioception says the arms are in view. The head is not part of
+    /// the network or its checkpoint.
+    #[serde(default)]
+    pub image_loss: f32,
+    /// Draw every training batch from one scene (the scene of its items'
+    /// images), so batch normalisation learns with one scene's statistics
+    /// at a time, as `eval --adapt-bn` later normalises with the unseen
+    /// scene's (the paper: off, batches mixed).
+    #[serde(default)]
+    pub scene_batches: bool,
     /// Steps per epoch cap (0: the whole split), for quick runs.
     pub max_steps_per_epoch: usize,
 }
@@ -94,6 +109,8 @@ impl Default for TrainConfig {
             crop: 0.0,
             balance: false,
             ema: 0.0,
+            image_loss: 0.0,
+            scene_batches: false,
             max_steps_per_epoch: 0,
         }
     }

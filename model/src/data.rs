@@ -243,6 +243,25 @@ pub fn load_batch(
     })
 }
 
+/// `items` cut into batches of `batch_size`, a lone item left at the end
+/// joining the batch before it: a training-mode batch norm fed one image
+/// whose last feature map is 1×1 (32² inputs) divides by zero in its
+/// unbiased variance and fills its running statistics with NaN.
+#[must_use]
+pub fn batches_of(items: &[usize], batch_size: usize) -> Vec<Vec<usize>> {
+    let mut batches: Vec<Vec<usize>> = items
+        .chunks(batch_size.max(1))
+        .map(<[usize]>::to_vec)
+        .collect();
+    if batch_size > 1 && batches.len() > 1 && batches.last().is_some_and(|b| b.len() == 1) {
+        let lone = batches.pop().unwrap_or_default();
+        if let Some(previous) = batches.last_mut() {
+            previous.extend(lone);
+        }
+    }
+    batches
+}
+
 /// Batches of one pass over `items`, read on a named background thread
 /// two batches ahead (a bounded channel), in order.
 pub struct Loader {
@@ -268,11 +287,27 @@ impl Loader {
         if let Some(rng) = rng.as_mut() {
             selfsense_labeler::dataset::shuffle(&mut items, rng);
         }
+        let batches = batches_of(&items, batch_size);
+        Self::start_batches(reader, batches, normaliser, rng, augment)
+    }
+
+    /// Starts a pass over `batches` as given (in that order), each image
+    /// augmented when `rng` is given, as [`Loader::start`] does.
+    ///
+    /// # Errors
+    /// The thread cannot start.
+    pub fn start_batches(
+        reader: Arc<DatasetReader>,
+        batches: Vec<Vec<usize>>,
+        normaliser: Arc<Normaliser>,
+        mut rng: Option<Rng>,
+        augment: AugmentSettings,
+    ) -> Result<Self> {
         let (tx, rx) = std::sync::mpsc::sync_channel(2);
         let worker = std::thread::Builder::new()
             .name("train-loader".to_owned())
             .spawn(move || {
-                for chunk in items.chunks(batch_size.max(1)) {
+                for chunk in &batches {
                     let augment: Vec<Augment> = match &mut rng {
                         Some(rng) => chunk
                             .iter()
@@ -315,6 +350,22 @@ impl Iterator for Loader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_lone_last_item_joins_the_batch_before_it() {
+        let lens = |n: usize, b: usize| -> Vec<usize> {
+            let items: Vec<usize> = (0..n).collect();
+            let batches = batches_of(&items, b);
+            assert_eq!(batches.concat(), items, "every item once, in order");
+            batches.iter().map(Vec::len).collect()
+        };
+        assert_eq!(lens(17, 8), [8, 9]);
+        assert_eq!(lens(18, 8), [8, 8, 2]);
+        assert_eq!(lens(16, 8), [8, 8]);
+        assert_eq!(lens(1, 8), [1], "a split of one item is still trained");
+        assert_eq!(lens(3, 1), [1, 1, 1], "batches of one asked for");
+        assert!(lens(0, 8).is_empty());
+    }
 
     #[test]
     fn images_become_normalised_chw_and_mirror() {

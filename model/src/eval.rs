@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
-use tch::Kind;
+use tch::{Kind, Tensor};
 
 use selfsense_labeler::dataset::DatasetReader;
 
@@ -85,6 +85,151 @@ pub fn predict(
         loss_sum / items.len() as f64
     };
     Ok((out, loss))
+}
+
+/// The unseen scene's other footage, for test-time adaptation: the
+/// samples of group `group`'s test scene that no test item shows (labels
+/// are not read), so the items scored stay unseen. Falls back to the test
+/// items' images when the scene has fewer than `at_least` others.
+///
+/// # Errors
+/// No such group.
+pub fn adaptation_samples(
+    reader: &DatasetReader,
+    group: u8,
+    at_least: usize,
+) -> Result<Vec<usize>> {
+    let g = crate::train::group(reader, group)?;
+    let m = reader.manifest();
+    let tested: std::collections::HashSet<usize> = g
+        .test
+        .iter()
+        .filter_map(|&i| m.items.get(i).map(|item| item.image))
+        .collect();
+    let others: Vec<usize> = (0..m.samples.len())
+        .filter(|&i| {
+            !tested.contains(&i)
+                && m.sessions
+                    .get(m.samples[i].session)
+                    .is_some_and(|s| s.scene == g.test_scene)
+        })
+        .collect();
+    if others.len() >= at_least {
+        Ok(others)
+    } else {
+        let mut images: Vec<usize> = tested.into_iter().collect();
+        images.sort_unstable();
+        Ok(images)
+    }
+}
+
+/// Re-estimates the network's batch-norm statistics from the images of
+/// dataset `samples` (labels are not read): test-time adaptation to a new
+/// scene (adaptive batch normalisation, Li et al. 2016). The samples are shuffled (seeded) so
+/// each batch mixes the footage, and only whole batches are used, so every
+/// batch weighs alike; at least one. Weights are untouched; returns the
+/// number of images used.
+///
+/// # Errors
+/// The dataset cannot be read or `samples` is empty.
+pub fn adapt_batch_norm(
+    model: &mut Model,
+    reader: &DatasetReader,
+    samples: &[usize],
+    batch_size: usize,
+) -> Result<usize> {
+    let batch_size = batch_size.max(1);
+    let mut samples = samples.to_vec();
+    selfsense_labeler::dataset::shuffle(
+        &mut samples,
+        &mut selfsense_recorder::sim::rng::Rng::new(0, 0xada),
+    );
+    let usable = (samples.len() / batch_size).max(1) * batch_size;
+    samples.truncate(usable);
+    let size = reader.manifest().size as usize;
+    let device = model.vs.device();
+    let batches = samples.chunks(batch_size).map(|chunk| -> Result<_> {
+        let len = reader.image_bytes();
+        let mut pixels = vec![0u8; chunk.len() * len];
+        for (k, &sample) in chunk.iter().enumerate() {
+            reader.read_image(sample, &mut pixels[k * len..(k + 1) * len])?;
+        }
+        let n = chunk.len() as i64;
+        let images = crate::data::normalise_images(&pixels, chunk.len(), size, &[]);
+        let images = Tensor::from_slice(&images)
+            .view([n, 3, size as i64, size as i64])
+            .to_device(device);
+        // Proprioception does not pass through a batch norm.
+        let proprio = Tensor::zeros([n, crate::data::PROPRIO_LEN as i64], (Kind::Float, device));
+        Ok((images, proprio, Tensor::zeros([n], (Kind::Int64, device))))
+    });
+    let _ = adapt_batch_norm_on(model, batches)?;
+    Ok(samples.len())
+}
+
+/// [`adapt_batch_norm`] over given `(images, proprioception, labels)`
+/// batches (labels ignored): each batch's statistics are measured by a
+/// training-mode pass from zeroed running statistics, and the batches' are
+/// averaged, as PyTorch's cumulative `momentum=None` does. Returns the
+/// number of batches.
+///
+/// # Errors
+/// A batch failed to load, or there was none.
+pub fn adapt_batch_norm_on(
+    model: &mut Model,
+    batches: impl Iterator<Item = Result<(tch::Tensor, tch::Tensor, tch::Tensor)>>,
+) -> Result<usize> {
+    // tch's batch norm moves its running statistics 0.1 of the way to each
+    // batch's, so from zero they hold a tenth of the batch's.
+    const MOMENTUM: f64 = 0.1;
+    let mut stats: Vec<(String, tch::Tensor)> = model
+        .vs
+        .variables()
+        .into_iter()
+        .filter(|(name, _)| name.ends_with(".running_mean") || name.ends_with(".running_var"))
+        .collect();
+    stats.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut sums: Vec<tch::Tensor> = stats.iter().map(|(_, t)| t.zeros_like()).collect();
+    let before: Vec<tch::Tensor> = stats.iter().map(|(_, t)| t.copy()).collect();
+    let restore = |stats: &mut Vec<(String, tch::Tensor)>| {
+        tch::no_grad(|| {
+            for ((_, t), old) in stats.iter_mut().zip(&before) {
+                t.copy_(old);
+            }
+        });
+    };
+    let mut count = 0usize;
+    for batch in batches {
+        let (images, proprio, _) = match batch {
+            Ok(b) => b,
+            Err(e) => {
+                // Leave the model as it came.
+                restore(&mut stats);
+                return Err(e);
+            }
+        };
+        tch::no_grad(|| {
+            for (_, t) in &mut stats {
+                let _ = t.zero_();
+            }
+            let _ = model.net.forward_t(&images, &proprio, true);
+            for ((_, t), sum) in stats.iter().zip(&mut sums) {
+                *sum += t / MOMENTUM;
+            }
+        });
+        count += 1;
+    }
+    if count == 0 {
+        return Err(crate::error::Error::InvalidArgument(
+            "no images to adapt the batch-norm statistics to".to_owned(),
+        ));
+    }
+    tch::no_grad(|| {
+        for ((_, t), sum) in stats.iter_mut().zip(&sums) {
+            t.copy_(&(sum / count as f64));
+        }
+    });
+    Ok(count)
 }
 
 /// A 2×2 confusion matrix: `[actual][predicted]`, index 0 self, 1 environment.

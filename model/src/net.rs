@@ -240,11 +240,16 @@ impl SelfNet {
         tape: &mut Tape,
     ) -> Tensor {
         let seen = self.backbone.forward(images, train, tape);
+        self.head(&seen, proprio, tape)
+    }
+
+    /// The heads on the image features: proprioception joined, `fc1`, `fc2`.
+    fn head(&self, seen: &Tensor, proprio: &Tensor, tape: &mut Tape) -> Tensor {
         let felt = match &self.fc0 {
             Some(fc0) => tape.relu(&proprio.apply(fc0)),
             None => proprio.shallow_clone(),
         };
-        let joined = Tensor::cat(&[seen, felt], 1);
+        let joined = Tensor::cat(&[seen.shallow_clone(), felt], 1);
         tape.relu(&joined.apply(&self.fc1)).apply(&self.fc2)
     }
 
@@ -255,6 +260,23 @@ impl SelfNet {
             cuts: Vec::new(),
         };
         self.forward_with(images, proprio, train, &mut tape)
+    }
+
+    /// The backbone's 19 image features `[N, 19]` and the logits `[N, 2]`
+    /// of one forward pass (training's auxiliary image loss reads both).
+    pub fn features_and_logits(
+        &self,
+        images: &Tensor,
+        proprio: &Tensor,
+        train: bool,
+    ) -> (Tensor, Tensor) {
+        let mut tape = Tape {
+            mode: Relu::Plain,
+            cuts: Vec::new(),
+        };
+        let seen = self.backbone.forward(images, train, &mut tape);
+        let logits = self.head(&seen, proprio, &mut tape);
+        (seen, logits)
     }
 
     /// Guided backpropagation (Springenberg et al.) of logit `class` of the

@@ -218,6 +218,12 @@ pub fn train(
             "epochs, batch size and learning rate must be positive".to_owned(),
         ));
     }
+    if !(config.image_loss >= 0.0 && config.image_loss.is_finite()) {
+        return Err(Error::InvalidArgument(format!(
+            "the image loss weight must be 0 (off) or positive, e.g. 0.5, not {}",
+            config.image_loss
+        )));
+    }
     if !(0.0..1.0).contains(&config.ema) {
         return Err(Error::InvalidArgument(format!(
             "the weight average's decay must be at least 0 and below 1 (0.99 is typical), not {}",
@@ -320,6 +326,32 @@ pub fn train(
         }
         .build(&model.vs, config.learning_rate)?,
     };
+    // The auxiliary image head (`TrainConfig::image_loss`): its own store
+    // and optimiser, so the network and its checkpoints stay as they are.
+    let image_head_path = run_dir.join("last-image-head.safetensors");
+    let mut image_head = if config.image_loss > 0.0 {
+        let mut vs = nn::VarStore::new(device);
+        let head = nn::linear(
+            vs.root() / "image_head",
+            crate::net::IMAGE_FEATURES,
+            crate::net::CLASSES,
+            nn::LinearConfig::default(),
+        );
+        if resume && image_head_path.exists() {
+            vs.load(&image_head_path)?;
+        }
+        let optimiser = match config.optimiser {
+            OptimiserKind::Adam => nn::Adam::default().build(&vs, config.learning_rate)?,
+            OptimiserKind::SgdStep => nn::Sgd {
+                momentum: 0.9,
+                ..nn::Sgd::default()
+            }
+            .build(&vs, config.learning_rate)?,
+        };
+        Some((vs, head, optimiser))
+    } else {
+        None
+    };
     let class_weights = if config.balance {
         Some(class_weights(&reader, &g.train)?.to_device(device))
     } else {
@@ -334,26 +366,46 @@ pub fn train(
         let started = Instant::now();
         let lr = learning_rate(config, epoch);
         optimiser.set_lr(lr);
+        if let Some((_, _, head_optimiser)) = &mut image_head {
+            head_optimiser.set_lr(lr);
+        }
         let mut items = g.train.clone();
         items.truncate(limit_items(items.len(), config));
-        let steps = items.len().div_ceil(config.batch_size);
-        let loader = Loader::start(
-            Arc::clone(&reader),
-            items,
-            config.batch_size,
-            Arc::clone(&normaliser),
-            Some(Rng::new(config.seed, 1000 + epoch as u64)),
-            AugmentSettings {
-                flip: config.flip,
-                jitter: config.jitter,
-                crop: config.crop,
-            },
-        )?;
+        let augment = AugmentSettings {
+            flip: config.flip,
+            jitter: config.jitter,
+            crop: config.crop,
+        };
+        let rng = Rng::new(config.seed, 1000 + epoch as u64);
+        let (steps, loader) = if config.scene_batches {
+            let mut order = Rng::new(config.seed, 2000 + epoch as u64);
+            let batches = scene_batches(&reader, &items, config.batch_size, &mut order)?;
+            let steps = batches.len();
+            let loader = Loader::start_batches(
+                Arc::clone(&reader),
+                batches,
+                Arc::clone(&normaliser),
+                Some(rng),
+                augment,
+            )?;
+            (steps, loader)
+        } else {
+            let steps = items.len().div_ceil(config.batch_size);
+            let loader = Loader::start(
+                Arc::clone(&reader),
+                items,
+                config.batch_size,
+                Arc::clone(&normaliser),
+                Some(rng),
+                augment,
+            )?;
+            (steps, loader)
+        };
         let (mut seen, mut correct, mut loss_sum) = (0usize, 0i64, 0f64);
         for (step, batch) in loader.enumerate() {
             let batch = batch?;
             let (images, proprio, labels) = batch.to(device);
-            let logits = model.net.forward_t(&images, &proprio, true);
+            let (features, logits) = model.net.features_and_logits(&images, &proprio, true);
             let loss = logits.cross_entropy_loss(
                 &labels,
                 class_weights.as_ref(),
@@ -361,7 +413,17 @@ pub fn train(
                 -100,
                 0.0,
             );
-            optimiser.backward_step(&loss);
+            if let Some((_, head, head_optimiser)) = &mut image_head {
+                let shown = image_labels(&reader, &batch.items)?.to_device(device);
+                let image_loss = features.apply(&*head).cross_entropy_for_logits(&shown);
+                optimiser.zero_grad();
+                head_optimiser.zero_grad();
+                (&loss + image_loss * f64::from(config.image_loss)).backward();
+                optimiser.step();
+                head_optimiser.step();
+            } else {
+                optimiser.backward_step(&loss);
+            }
             if let Some(average) = &mut average {
                 average.update();
             }
@@ -401,6 +463,9 @@ pub fn train(
         model.info.epoch = epoch;
         model.info.validation_accuracy = validation_accuracy;
         model.save(&last_path)?;
+        if let Some((vs, _, _)) = &image_head {
+            vs.save(&image_head_path)?;
+        }
         if let Some(average) = &mut average {
             average.model.info.epoch = epoch;
             average.model.info.validation_accuracy = validation_accuracy;
@@ -429,6 +494,84 @@ pub fn train(
     })
 }
 
+/// Batches of `items` that each hold one scene's items (the scene of the
+/// item's image): each scene's items shuffled and cut into batches of
+/// `batch_size` (its last one shorter), then the batches of all scenes
+/// shuffled together.
+///
+/// # Errors
+/// An item index outside the dataset.
+pub fn scene_batches(
+    reader: &DatasetReader,
+    items: &[usize],
+    batch_size: usize,
+    rng: &mut Rng,
+) -> Result<Vec<Vec<usize>>> {
+    let manifest = reader.manifest();
+    let keyed = items
+        .iter()
+        .map(|&i| {
+            let image = crate::data::item(reader, i)?.image;
+            manifest
+                .samples
+                .get(image)
+                .and_then(|s| manifest.sessions.get(s.session))
+                .map(|s| (s.scene.as_str(), i))
+                .ok_or_else(|| {
+                    Error::InvalidArgument(format!(
+                        "item {i} names image sample {image}, which the dataset does not have; rebuild the dataset"
+                    ))
+                })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(batches_by_key(keyed, batch_size, rng))
+}
+
+/// Items grouped by key, each group shuffled and cut into batches, the
+/// batches of all groups then shuffled together.
+fn batches_by_key<K: Ord>(
+    keyed: Vec<(K, usize)>,
+    batch_size: usize,
+    rng: &mut Rng,
+) -> Vec<Vec<usize>> {
+    let mut groups: std::collections::BTreeMap<K, Vec<usize>> = std::collections::BTreeMap::new();
+    for (key, item) in keyed {
+        groups.entry(key).or_default().push(item);
+    }
+    let mut batches = Vec::new();
+    for items in groups.values_mut() {
+        selfsense_labeler::dataset::shuffle(items, rng);
+        batches.extend(crate::data::batches_of(items, batch_size));
+    }
+    selfsense_labeler::dataset::shuffle(&mut batches, rng);
+    batches
+}
+
+/// Whether each item's image shows the arms (its image sample's own
+/// label: 1 self, 0 environment), for the auxiliary image loss. Cases 3
+/// and 4 differ here from the item's label.
+///
+/// # Errors
+/// An item index outside the dataset.
+pub fn image_labels(reader: &DatasetReader, items: &[usize]) -> Result<tch::Tensor> {
+    let samples = &reader.manifest().samples;
+    let shown = items
+        .iter()
+        .map(|&i| {
+            let image = crate::data::item(reader, i)?.image;
+            samples
+                .get(image)
+                .map(|s| i64::from(s.tag == Tag::SelfInView))
+                .ok_or_else(|| {
+                    Error::InvalidArgument(format!(
+                        "item {i} names image sample {image}, which the dataset does not have; rebuild the dataset"
+                    ))
+                })
+        })
+        .collect::<Result<Vec<i64>>>()?;
+    Ok(tch::Tensor::from_slice(&shown))
+}
+
 /// Items of the training split used an epoch (`max_steps_per_epoch`).
 fn limit_items(available: usize, config: &TrainConfig) -> usize {
     if config.max_steps_per_epoch > 0 {
@@ -451,6 +594,33 @@ mod tests {
         assert_eq!(w[0] * 400.0, w[1] * 100.0);
         assert_eq!(balanced_weights([10, 10]), [1.0, 1.0]);
         assert_eq!(balanced_weights([0, 7]), [1.0, 0.5]);
+    }
+
+    #[test]
+    fn scene_batches_hold_one_scene_each_and_every_item_once() {
+        // Items 0..50 in three "scenes" by item % 3.
+        let keyed: Vec<(usize, usize)> = (0..50).map(|i| (i % 3, i)).collect();
+        let batches = batches_by_key(keyed.clone(), 8, &mut Rng::new(7, 1));
+        for batch in &batches {
+            assert!(batch.iter().all(|&i| i % 3 == batch[0] % 3), "{batch:?}");
+            assert!(!batch.is_empty() && batch.len() <= 9);
+        }
+        let mut all: Vec<usize> = batches.iter().flatten().copied().collect();
+        all.sort_unstable();
+        assert_eq!(all, (0..50).collect::<Vec<_>>());
+        // Scenes of 17, 17 and 16 items: 8 + 9 (no lone item), 8 + 9 and
+        // 8 + 8, never one batch across two scenes.
+        assert_eq!(batches.len(), 6);
+        // Scenes are interleaved, not one after another, and the order is
+        // the seed's.
+        let scenes: Vec<usize> = batches.iter().map(|b| b[0] % 3).collect();
+        let changes = scenes.windows(2).filter(|w| w[0] != w[1]).count();
+        assert!(changes > 2, "scenes one after another: {scenes:?}");
+        assert_eq!(
+            batches,
+            batches_by_key(keyed.clone(), 8, &mut Rng::new(7, 1))
+        );
+        assert_ne!(batches, batches_by_key(keyed, 8, &mut Rng::new(8, 1)));
     }
 
     fn tiny_model(seed: u64) -> Model {

@@ -101,6 +101,57 @@ fn saliency_maps_cover_the_image_and_differ_by_method() {
     assert_ne!(vanilla.map, guided.map);
 }
 
+/// Test-time adaptation sets the first batch norm's statistics to those of
+/// `conv1`'s output over the given images (the mean of the batches'
+/// statistics), changes nothing trainable, and leaves the model as it was
+/// when a batch fails to load.
+#[test]
+fn batch_norm_adaptation_measures_the_new_images_statistics() {
+    use selfsense_model::eval::adapt_batch_norm_on;
+    let mut model = Model::new(info(Arch::Paper, 32), Device::Cpu, 2);
+    let (a, pa) = inputs(4, 32);
+    // A second batch shifted and scaled, as another scene's light would.
+    let b = &a * 2.0 + 0.5;
+    let labels = Tensor::zeros([4], (Kind::Int64, Device::Cpu));
+    let weights = model.vs.variables()["conv1.weight"].copy();
+    let trainable_before: Vec<Tensor> = model
+        .vs
+        .trainable_variables()
+        .iter()
+        .map(Tensor::copy)
+        .collect();
+    let batches = [&a, &b].map(|x| Ok((x.shallow_clone(), pa.shallow_clone(), labels.copy())));
+    assert_eq!(
+        adapt_batch_norm_on(&mut model, batches.into_iter()).unwrap(),
+        2
+    );
+    let conv = |x: &Tensor| x.conv2d(&weights, None::<Tensor>, [2, 2], [3, 3], [1, 1], 1);
+    let (ca, cb) = (conv(&a), conv(&b));
+    let mean = (ca.mean_dim([0i64, 2, 3].as_slice(), false, Kind::Float)
+        + cb.mean_dim([0i64, 2, 3].as_slice(), false, Kind::Float))
+        / 2.0;
+    // Unbiased per-batch variances, averaged.
+    let var = |c: &Tensor| c.var_correction([0i64, 2, 3].as_slice(), 1, false);
+    let variance = (var(&ca) + var(&cb)) / 2.0;
+    let vars = model.vs.variables();
+    assert!(vars["bn1.running_mean"].allclose(&mean, 1e-4, 1e-5, false));
+    assert!(vars["bn1.running_var"].allclose(&variance, 1e-3, 1e-5, false));
+    for (before, after) in trainable_before.iter().zip(model.vs.trainable_variables()) {
+        assert!(before.equal(&after), "adaptation changed a weight");
+    }
+    // A failing batch after a good one: the statistics are put back.
+    let adapted = vars["layer3.1.bn2.running_var"].copy();
+    let failing = vec![
+        Ok((a.shallow_clone(), pa.shallow_clone(), labels.copy())),
+        Err(selfsense_model::error::Error::InvalidArgument(
+            "unreadable".to_owned(),
+        )),
+    ];
+    assert!(adapt_batch_norm_on(&mut model, failing.into_iter()).is_err());
+    assert!(model.vs.variables()["layer3.1.bn2.running_var"].equal(&adapted));
+    assert!(adapt_batch_norm_on(&mut model, std::iter::empty()).is_err());
+}
+
 /// The workspace's Python (`SELFSENSE_PYTHON`, else `.venv/bin/python`).
 fn python() -> std::path::PathBuf {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");

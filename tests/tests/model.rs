@@ -269,3 +269,104 @@ fn balance_crops_and_weight_average_train_and_are_recorded_in_the_checkpoint() {
     }
     assert!(!dir.join("refused").join("train.jsonl").exists());
 }
+
+/// Beyond the paper, for unseen scenes: scene-by-scene batches and the
+/// auxiliary image loss train and are kept in the checkpoint (the image
+/// head beside it, carried on by `--resume`, never in it); `eval
+/// --adapt-bn` re-estimates the batch-norm statistics on the evaluated
+/// scene, which changes the predictions but not the checkpoint on disk.
+#[test]
+fn scene_batches_image_loss_and_batch_norm_adaptation() {
+    let dir = TestDir::new();
+    let dataset = small_dataset(&dir);
+    let run = dir.join("run");
+    let recipe = [
+        "--group",
+        "2",
+        "--batch-size",
+        "16",
+        "--max-steps",
+        "3",
+        "--scene-batches",
+        "--image-loss",
+        "0.5",
+        "--cpu",
+    ];
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args(recipe)
+        .args(["--epochs", "1", "-o"])
+        .arg(&run)
+        .run_ok();
+    let last = json(&run.join("last.json"));
+    assert_eq!(last["train"]["scene_batches"], true, "{last}");
+    assert!((last["train"]["image_loss"].as_f64().unwrap() - 0.5).abs() < 1e-6);
+    let head = run.join("last-image-head.safetensors");
+    let head_after_one = std::fs::read(&head).unwrap();
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args(recipe)
+        .args(["--epochs", "2", "--resume", "-o"])
+        .arg(&run)
+        .run_ok();
+    assert_eq!(json(&run.join("last.json"))["epoch"], 2);
+    assert_ne!(
+        std::fs::read(&head).unwrap(),
+        head_after_one,
+        "the resumed run trains the image head on"
+    );
+    // The head is training's alone: the checkpoint holds the network only.
+    let best = std::fs::read(run.join("best.safetensors")).unwrap();
+    assert!(!String::from_utf8_lossy(&best).contains("image_head"));
+
+    let eval = |adapt: bool, out: &str| {
+        let cmd = selfsense()
+            .arg("eval")
+            .arg(&dataset)
+            .arg("--model")
+            .arg(&run)
+            .args(["--cpu", "-o"])
+            .arg(dir.join(out));
+        let cmd = if adapt { cmd.arg("--adapt-bn") } else { cmd };
+        let output = cmd.run_ok();
+        if adapt {
+            assert!(
+                output.stderr.contains("re-estimated from"),
+                "{}",
+                output.stderr
+            );
+        }
+        json(&dir.join(out).join("eval.json"))
+    };
+    let plain = eval(false, "plain");
+    let adapted = eval(true, "adapted");
+    let p_self = |report: &serde_json::Value| -> Vec<f64> {
+        report["predictions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["p_self"].as_f64().unwrap())
+            .collect()
+    };
+    let (a, b) = (p_self(&plain), p_self(&adapted));
+    assert_eq!(a.len(), b.len());
+    assert!(
+        a.iter().zip(&b).any(|(x, y)| (x - y).abs() > 1e-4),
+        "adapting to the unseen scene's statistics changed no prediction"
+    );
+    assert_eq!(
+        std::fs::read(run.join("best.safetensors")).unwrap(),
+        best,
+        "eval --adapt-bn must not rewrite the checkpoint"
+    );
+    let err = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args(["--image-loss=-1", "-o"])
+        .arg(dir.join("refused"))
+        .run_expecting(1)
+        .stderr;
+    assert!(err.contains("--image-loss"), "{err}");
+}

@@ -29,10 +29,19 @@ pub struct Args {
     /// Output directory (default: `eval/` beside the checkpoint).
     #[arg(short, long)]
     output: Option<PathBuf>,
+    /// Re-estimate the batch-norm statistics before predicting, from the
+    /// unseen scene's other footage (its samples that no test item shows;
+    /// labels unread), or from the validation images with `--split
+    /// validation`: test-time adaptation to the scene (beyond the paper).
+    #[arg(long)]
+    adapt_bn: bool,
     /// Evaluate on the CPU even when a GPU is present.
     #[arg(long)]
     cpu: bool,
 }
+
+/// Images a batch when re-estimating batch-norm statistics.
+pub const ADAPT_BATCH: usize = 64;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SplitArg {
@@ -60,7 +69,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         selfsense_model::default_device()
     };
-    let model = Model::load(&args.model, device)?;
+    let mut model = Model::load(&args.model, device)?;
     let reader = Arc::new(DatasetReader::open(&args.dataset)?);
     anyhow::ensure!(
         reader.manifest().size == model.info.image_size,
@@ -73,6 +82,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         SplitArg::Test => Split::Test,
         SplitArg::Validation => Split::Validation,
     };
+    if args.adapt_bn {
+        let samples = match split {
+            Split::Test => selfsense_model::eval::adaptation_samples(&reader, group, ADAPT_BATCH)?,
+            Split::Validation => {
+                let g = selfsense_model::train::group(&reader, group)?;
+                g.validation
+                    .iter()
+                    .map(|&i| reader.manifest().items[i].image)
+                    .collect()
+            }
+        };
+        let used =
+            selfsense_model::eval::adapt_batch_norm(&mut model, &reader, &samples, ADAPT_BATCH)?;
+        eprintln!("batch-norm statistics re-estimated from {used} images (labels unread)");
+    }
     let report = evaluate(&model, &reader, group, split, 64)?;
     let dir = args.output.clone().unwrap_or_else(|| {
         let base = if args.model.is_dir() {

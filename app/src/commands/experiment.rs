@@ -33,6 +33,12 @@ pub struct Args {
     /// Saliency figures per group.
     #[arg(long, default_value_t = 2)]
     saliency: usize,
+    /// Also evaluate each group after re-estimating its batch-norm
+    /// statistics from the unseen scene's other footage, labels unread
+    /// (test-time adaptation, as `eval --adapt-bn`; beyond the paper). The
+    /// report gives both figures.
+    #[arg(long)]
+    adapt_bn: bool,
     #[command(flatten)]
     train: TrainArgs,
 }
@@ -51,6 +57,16 @@ pub struct GroupResult {
     pub train_secs: f64,
     /// Best epoch's validation accuracy.
     pub validation_accuracy: f64,
+    /// With the batch-norm statistics adapted to the unseen scene (`--adapt-bn`).
+    pub adapted: Option<Adapted>,
+}
+
+/// A group's figures after test-time batch-norm adaptation.
+pub struct Adapted {
+    /// Overall.
+    pub overall: Confusion,
+    /// Per case.
+    pub cases: std::collections::BTreeMap<String, Confusion>,
 }
 
 /// Runs the protocol; returns the report's Markdown (also written).
@@ -84,6 +100,32 @@ pub fn run_protocol(args: &Args) -> anyhow::Result<(String, Vec<GroupResult>)> {
             train_secs
         );
         let g = selfsense_model::train::group(&reader, group)?;
+        let adapted = if args.adapt_bn {
+            let mut adapted_model = Model::load(&run_dir, options.device)?;
+            let samples = selfsense_model::eval::adaptation_samples(
+                &reader,
+                group,
+                super::eval::ADAPT_BATCH,
+            )?;
+            let _ = selfsense_model::eval::adapt_batch_norm(
+                &mut adapted_model,
+                &reader,
+                &samples,
+                super::eval::ADAPT_BATCH,
+            )?;
+            let eval = evaluate(&adapted_model, &reader, group, Split::Test, 64)?;
+            super::eval::write_report(&eval, &run_dir.join("eval-adapted"))?;
+            eprintln!(
+                "group {group}, batch norm adapted to the unseen scene: {:.1} %",
+                100.0 * eval.overall.accuracy()
+            );
+            Some(Adapted {
+                overall: eval.overall,
+                cases: eval.cases,
+            })
+        } else {
+            None
+        };
         let items = super::saliency::spread(&g.test, args.saliency);
         super::saliency::write_saliency(
             &model,
@@ -100,6 +142,7 @@ pub fn run_protocol(args: &Args) -> anyhow::Result<(String, Vec<GroupResult>)> {
             cases: eval.cases.clone(),
             train_secs,
             validation_accuracy: report.best_validation_accuracy,
+            adapted,
         });
         models.push(model);
     }
@@ -127,7 +170,7 @@ fn report(
     let mut s = String::from("# selfsense experiment — the paper's protocol\n\n");
     let _ = writeln!(
         s,
-        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}, weight average {}; {}; total {:.0} s.\n",
+        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}, weight average {}, auxiliary image loss {}, scene-by-scene batches {}; {}; total {:.0} s.\n",
         args.dataset.display(),
         m.samples.len(),
         m.items.len(),
@@ -147,6 +190,16 @@ fn report(
             format!("decay {}", args.train.ema)
         } else {
             "off".to_owned()
+        },
+        if args.train.image_loss > 0.0 {
+            format!("weight {}", args.train.image_loss)
+        } else {
+            "off".to_owned()
+        },
+        if args.train.scene_batches {
+            "yes"
+        } else {
+            "no"
         },
         selfsense_model::runtime_summary_for(args.train.options(false).device),
         secs
@@ -172,27 +225,39 @@ fn report(
         "| mean | | | **{:.1} %** | {PAPER_MEAN:.1} % | | |\n",
         sum / results.len().max(1) as f64
     );
-    s.push_str("## Per confounding case (accuracy on the unseen scene)\n\n| case | what |");
-    for r in results {
-        let _ = write!(s, " group {} |", r.group);
-    }
-    s.push_str("\n|---|---|");
-    s.push_str(&"---|".repeat(results.len()));
-    s.push('\n');
-    let mut cases: Vec<&String> = results.iter().flat_map(|r| r.cases.keys()).collect();
-    cases.sort();
-    cases.dedup();
-    for case in cases {
-        let _ = write!(s, "| {case} | {} |", case_description(case));
-        for r in results {
-            match r.cases.get(case) {
-                Some(c) => {
-                    let _ = write!(s, " {:.1} % ({}) |", 100.0 * c.accuracy(), c.total());
-                }
-                None => s.push_str(" — |"),
-            }
+    s.push_str("## Per confounding case (accuracy on the unseen scene)\n\n");
+    let plain: Vec<_> = results.iter().map(|r| (r.group, &r.cases)).collect();
+    s.push_str(&case_table(&plain));
+    let adapted: Vec<_> = results
+        .iter()
+        .filter_map(|r| r.adapted.as_ref().map(|a| (r, a)))
+        .collect();
+    if !adapted.is_empty() {
+        s.push_str("\n## With the batch-norm statistics adapted to the unseen scene (`--adapt-bn`)\n\nEach group's network unchanged except its batch-norm statistics, re-estimated from the unseen scene's other footage (its samples that no test item shows; labels unread) — test-time adaptation, beyond the paper.\n\n| group | unseen scene | accuracy, adapted | without adaptation |\n|---|---|---|---|\n");
+        let mut sum = 0.0;
+        for (r, a) in &adapted {
+            let acc = 100.0 * a.overall.accuracy();
+            sum += acc;
+            let _ = writeln!(
+                s,
+                "| {} | {} | **{acc:.1} %** | {:.1} % |",
+                r.group,
+                r.scene,
+                100.0 * r.overall.accuracy()
+            );
         }
-        s.push('\n');
+        let _ = writeln!(
+            s,
+            "| mean | | **{:.1} %** | {:.1} % |\n",
+            sum / adapted.len() as f64,
+            adapted
+                .iter()
+                .map(|(r, _)| 100.0 * r.overall.accuracy())
+                .sum::<f64>()
+                / adapted.len() as f64
+        );
+        let per_case: Vec<_> = adapted.iter().map(|(r, a)| (r.group, &a.cases)).collect();
+        s.push_str(&case_table(&per_case));
     }
     s.push_str("\n## Confusion matrices\n\n");
     for r in results {
@@ -207,6 +272,33 @@ fn report(
     s.push_str("## Final-layer mutual information\n\n");
     s.push_str(mi);
     s.push_str("\nJoint histograms: `mi/hist-A-B.png`.\n\n## Saliency\n\nVanilla and guided gradients for a few test items of each group: `saliency/groupN/ITEM-{vanilla,guided}[-overlay].png`.\n\nTraining curves: `groupN/curves.png` (loss left, accuracy right; training blue, validation orange).\n");
+    s
+}
+
+/// Per-case accuracies, a column per group.
+fn case_table(groups: &[(u8, &std::collections::BTreeMap<String, Confusion>)]) -> String {
+    let mut s = String::from("| case | what |");
+    for (group, _) in groups {
+        let _ = write!(s, " group {group} |");
+    }
+    s.push_str("\n|---|---|");
+    s.push_str(&"---|".repeat(groups.len()));
+    s.push('\n');
+    let mut cases: Vec<&String> = groups.iter().flat_map(|(_, c)| c.keys()).collect();
+    cases.sort();
+    cases.dedup();
+    for case in cases {
+        let _ = write!(s, "| {case} | {} |", case_description(case));
+        for (_, by_case) in groups {
+            match by_case.get(case) {
+                Some(c) => {
+                    let _ = write!(s, " {:.1} % ({}) |", 100.0 * c.accuracy(), c.total());
+                }
+                None => s.push_str(" — |"),
+            }
+        }
+        s.push('\n');
+    }
     s
 }
 

@@ -33,6 +33,10 @@ pub struct Args {
 
 /// Training settings shared by `train` and `experiment`.
 #[derive(Debug, Clone, clap::Args)]
+#[expect(
+    clippy::struct_excessive_bools,
+    reason = "independent command-line switches"
+)]
 pub struct TrainArgs {
     /// Network layout.
     #[arg(long, value_enum, default_value_t = ArchArg::Paper)]
@@ -70,6 +74,14 @@ pub struct TrainArgs {
     /// with this decay a step, e.g. 0.99 (beyond the paper; 0: off).
     #[arg(long, default_value_t = 0.0)]
     pub ema: f64,
+    /// Weight of an auxiliary loss that teaches the image pathway whether
+    /// each item's image shows the arms, e.g. 0.5 (beyond the paper; 0: off).
+    #[arg(long, default_value_t = 0.0, value_name = "WEIGHT")]
+    pub image_loss: f32,
+    /// Draw each training batch from one scene, so batch normalisation
+    /// learns scene by scene (pairs with `eval --adapt-bn`; beyond the paper).
+    #[arg(long)]
+    pub scene_batches: bool,
     /// Refuse a dataset whose images are not SIZE×SIZE (the size is the dataset's, `selfsense dataset --size`).
     #[arg(long, value_name = "SIZE")]
     pub image_size: Option<u32>,
@@ -124,6 +136,10 @@ impl TrainArgs {
             (0.0..1.0).contains(&self.ema),
             "--ema must be at least 0 and below 1, e.g. 0.99"
         );
+        anyhow::ensure!(
+            self.image_loss >= 0.0 && self.image_loss.is_finite(),
+            "--image-loss must be 0 (off) or positive, e.g. 0.5"
+        );
         if let Some(file) = &self.pretrained {
             anyhow::ensure!(
                 file.is_file(),
@@ -150,6 +166,8 @@ impl TrainArgs {
             crop: self.crop,
             balance: self.balance,
             ema: self.ema,
+            image_loss: self.image_loss,
+            scene_batches: self.scene_batches,
             max_steps_per_epoch: self.max_steps,
         })
     }
