@@ -48,19 +48,26 @@ fn the_headless_demo_writes_every_output_and_exits_0() {
     }
     // The report's numbers are this run's: group 3's accuracy as its eval says.
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
-    let eval: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(out.join("experiment/group3/eval/eval.json")).unwrap(),
-    )
-    .unwrap();
-    let c = &eval["overall"]["counts"];
-    let right = c[0][0].as_f64().unwrap() + c[1][1].as_f64().unwrap();
-    let total = right + c[0][1].as_f64().unwrap() + c[1][0].as_f64().unwrap();
-    let acc = format!("**{:.1} %**", 100.0 * right / total);
-    let row = report
-        .lines()
-        .find(|l| l.starts_with("| 3 | in_lab"))
-        .unwrap_or_default();
+    let accuracy = |eval: &str| {
+        let eval: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join(eval)).unwrap()).unwrap();
+        let c = &eval["overall"]["counts"];
+        let right = c[0][0].as_f64().unwrap() + c[1][1].as_f64().unwrap();
+        let total = right + c[0][1].as_f64().unwrap() + c[1][0].as_f64().unwrap();
+        format!("**{:.1} %**", 100.0 * right / total)
+    };
+    let acc = accuracy("experiment/group3/eval/eval.json");
+    let mut rows = report.lines().filter(|l| l.starts_with("| 3 | in_lab"));
+    let row = rows.next().unwrap_or_default();
     assert!(row.contains(&acc), "group 3 row {row:?} lacks {acc}");
+    // The demo also scores each group with its batch norm adapted to the
+    // unseen scene: the second table's row is that evaluation's.
+    let adapted = accuracy("experiment/group3/eval-adapted/eval.json");
+    let row = rows.next().unwrap_or_default();
+    assert!(
+        row.contains(&adapted),
+        "adapted group 3 row {row:?} lacks {adapted}"
+    );
     assert!(
         report.contains("## Timings") && report.contains("| total |"),
         "{report}"

@@ -186,8 +186,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             // What raised unseen-scene accuracy on the simulator (BENCHMARKS.md).
             "--balance",
             "--crop",
-            "0.4",
+            "0.2",
             "--no-flip",
+            "--scene-batches",
+            "--adapt-bn",
             "--saliency",
             "2",
         ],
