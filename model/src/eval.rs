@@ -146,16 +146,39 @@ pub fn adapt_batch_norm(
     );
     let usable = (samples.len() / batch_size).max(1) * batch_size;
     samples.truncate(usable);
-    let size = reader.manifest().size as usize;
+    let size = reader.manifest().size;
+    let _ = adapt_batch_norm_to_images(model, size, samples.len(), batch_size, |k, out| {
+        Ok(reader.read_image(samples[k], out)?)
+    })?;
+    Ok(samples.len())
+}
+
+/// [`adapt_batch_norm`] from `count` RGB images of `size`² (row-major, 3
+/// bytes a pixel), image `k` written into the buffer by `read(k, buffer)`,
+/// in batches of `batch_size` (the last may be shorter; give whole batches
+/// for equal weights). Returns the number of batches.
+///
+/// # Errors
+/// `read` failed, or `count` is 0.
+pub fn adapt_batch_norm_to_images(
+    model: &mut Model,
+    size: u32,
+    count: usize,
+    batch_size: usize,
+    mut read: impl FnMut(usize, &mut [u8]) -> Result<()>,
+) -> Result<usize> {
+    let size = size as usize;
+    let len = size * size * 3;
     let device = model.vs.device();
-    let batches = samples.chunks(batch_size).map(|chunk| -> Result<_> {
-        let len = reader.image_bytes();
-        let mut pixels = vec![0u8; chunk.len() * len];
-        for (k, &sample) in chunk.iter().enumerate() {
-            reader.read_image(sample, &mut pixels[k * len..(k + 1) * len])?;
+    let starts: Vec<usize> = (0..count).step_by(batch_size.max(1)).collect();
+    let batches = starts.into_iter().map(|start| -> Result<_> {
+        let n = batch_size.max(1).min(count - start);
+        let mut pixels = vec![0u8; n * len];
+        for (k, buffer) in pixels.chunks_exact_mut(len).enumerate() {
+            read(start + k, buffer)?;
         }
-        let n = chunk.len() as i64;
-        let images = crate::data::normalise_images(&pixels, chunk.len(), size, &[]);
+        let images = crate::data::normalise_images(&pixels, n, size, &[]);
+        let n = n as i64;
         let images = Tensor::from_slice(&images)
             .view([n, 3, size as i64, size as i64])
             .to_device(device);
@@ -163,8 +186,7 @@ pub fn adapt_batch_norm(
         let proprio = Tensor::zeros([n, crate::data::PROPRIO_LEN as i64], (Kind::Float, device));
         Ok((images, proprio, Tensor::zeros([n], (Kind::Int64, device))))
     });
-    let _ = adapt_batch_norm_on(model, batches)?;
-    Ok(samples.len())
+    adapt_batch_norm_on(model, batches)
 }
 
 /// [`adapt_batch_norm`] over given `(images, proprioception, labels)`

@@ -66,6 +66,63 @@ fn infer_saves_an_rrd_that_rerun_verifies() {
     rrd_holds(&rrd, &ENTITIES);
 }
 
+/// `infer --adapt-bn N` re-estimates the batch norm on the stream's first
+/// N frames, then predicts every frame, those included: as many
+/// predictions as without it, and different ones.
+#[test]
+fn infer_adapts_to_the_streams_first_frames_and_predicts_them_too() {
+    let dir = TestDir::new();
+    let ckpt = tiny_checkpoint(&dir);
+    let recordings = TestDir::new();
+    let session = labelled_scene_sessions(&recordings, "160x90", "8").remove(0);
+    let predict = |adapt: &str, name: &str| {
+        let file = dir.join(name);
+        let out = selfsense()
+            .args(["infer", "--source", "mcap"])
+            .arg(&session)
+            .args([
+                "--as-fast-as-possible",
+                "--viewer",
+                "none",
+                "--saliency-stride",
+                "0",
+            ])
+            .args(["--adapt-bn", adapt, "--model"])
+            .arg(&ckpt)
+            .arg("--predictions")
+            .arg(&file)
+            .run_ok();
+        (
+            out.stderr,
+            selfsense_labeler::exchange::import(&file).unwrap(),
+        )
+    };
+    let (_, plain) = predict("0", "plain.ndjson");
+    let (stderr, adapted) = predict("16", "adapted.ndjson");
+    assert!(
+        stderr.contains("adapted to the first 16 frames"),
+        "{stderr}"
+    );
+    assert_eq!(
+        adapted.len(),
+        plain.len(),
+        "the 16 frames are predicted too"
+    );
+    assert!(
+        plain
+            .iter()
+            .zip(&adapted)
+            .all(|(a, b)| a.stamp_nanos == b.stamp_nanos)
+    );
+    assert!(
+        plain
+            .iter()
+            .zip(&adapted)
+            .any(|(a, b)| (a.confidence - b.confidence).abs() > 1e-4),
+        "adapting changed no prediction"
+    );
+}
+
 #[test]
 fn review_lists_disagreements_and_saves_one_recording() {
     let dir = TestDir::new();

@@ -58,6 +58,12 @@ pub struct Args {
     /// `selfsense label --predictions` and `selfsense review --predictions`.
     #[arg(long, value_name = "FILE")]
     predictions: Option<PathBuf>,
+    /// Adapt the network to the scene first: re-estimate its batch-norm
+    /// statistics from the first N frames of the stream (labels unread;
+    /// as `eval --adapt-bn`, beyond the paper), then predict every frame,
+    /// those N included. E.g. 64 (about 4 s at 15 fps).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    adapt_bn: usize,
     /// libtorch threads of the saliency thread (the prediction thread keeps
     /// libtorch's default): on two cores one leaves a core to predictions.
     #[arg(long, default_value_t = 1)]
@@ -601,6 +607,43 @@ pub fn serve_until_stopped(url: &str, stop: &AtomicBool) {
     }
 }
 
+/// Takes the first `frames` samples of `source`, re-estimates `model`'s
+/// batch-norm statistics from their images and returns them, to be
+/// predicted like the rest.
+fn adapt_to_stream(
+    model: &mut Model,
+    source: &live::Source,
+    frames: usize,
+) -> anyhow::Result<Vec<LiveSample>> {
+    let size = model.info.image_size;
+    let mut first = Vec::with_capacity(frames);
+    let mut pixels = Vec::with_capacity(frames);
+    while first.len() < frames {
+        let Ok(sample) = source.samples.recv() else {
+            break;
+        };
+        pixels.push(area_resize_rgb(&sample.image, size)?);
+        first.push(sample);
+    }
+    anyhow::ensure!(
+        first.len() >= 2,
+        "the stream ended after {} frames, too few to adapt to (--adapt-bn {frames}); record longer or lower --adapt-bn",
+        first.len()
+    );
+    // Whole batches, so each weighs alike.
+    let batch = first.len().min(super::eval::ADAPT_BATCH);
+    let count = first.len() / batch * batch;
+    let _ =
+        selfsense_model::eval::adapt_batch_norm_to_images(model, size, count, batch, |k, out| {
+            out.copy_from_slice(&pixels[k]);
+            Ok(())
+        })?;
+    eprintln!(
+        "batch-norm statistics adapted to the first {count} frames of the stream (labels unread)"
+    );
+    Ok(first)
+}
+
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if args.out.target() == Target::None && args.out.save.is_none() && args.predictions.is_none() {
         anyhow::bail!(
@@ -608,7 +651,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     let stop = super::args::stop_flag()?;
-    let model = Model::load(&args.model, selfsense_model::default_device())?;
+    let mut model = Model::load(&args.model, selfsense_model::default_device())?;
     let pace = if args.as_fast_as_possible {
         Pace::AsFastAsPossible
     } else {
@@ -655,6 +698,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             )?
         }
     };
+    let first = if args.adapt_bn > 0 {
+        adapt_to_stream(&mut model, &source, args.adapt_bn)?
+    } else {
+        Vec::new()
+    };
     let target = args.out.target();
     let viewer = viewer::open("selfsense_infer", &target, args.out.save.as_deref())?;
     if let Some(url) = &viewer.url {
@@ -667,6 +715,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         args.saliency_threads,
     )?;
     let started = Instant::now();
+    for sample in &first {
+        session.log(sample, source.skipped.load(Ordering::Relaxed))?;
+    }
+    // Their latency is the adaptation's wait, not inference's.
+    session.latencies.clear();
     for sample in &source.samples {
         session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
         if stop.load(Ordering::Relaxed) {
