@@ -318,14 +318,7 @@ pub fn train(
         None
     };
     let normaliser = Arc::new(model.normaliser());
-    let mut optimiser = match config.optimiser {
-        OptimiserKind::Adam => nn::Adam::default().build(&model.vs, config.learning_rate)?,
-        OptimiserKind::SgdStep => nn::Sgd {
-            momentum: 0.9,
-            ..nn::Sgd::default()
-        }
-        .build(&model.vs, config.learning_rate)?,
-    };
+    let mut optimiser = optimiser_for(config, &model.vs)?;
     // The auxiliary image head (`TrainConfig::image_loss`): its own store
     // and optimiser, so the network and its checkpoints stay as they are.
     let image_head_path = run_dir.join("last-image-head.safetensors");
@@ -340,14 +333,7 @@ pub fn train(
         if resume && image_head_path.exists() {
             vs.load(&image_head_path)?;
         }
-        let optimiser = match config.optimiser {
-            OptimiserKind::Adam => nn::Adam::default().build(&vs, config.learning_rate)?,
-            OptimiserKind::SgdStep => nn::Sgd {
-                momentum: 0.9,
-                ..nn::Sgd::default()
-            }
-            .build(&vs, config.learning_rate)?,
-        };
+        let optimiser = optimiser_for(config, &vs)?;
         Some((vs, head, optimiser))
     } else {
         None
@@ -494,10 +480,22 @@ pub fn train(
     })
 }
 
+/// The configured optimiser over `vs`'s trainable variables.
+fn optimiser_for(config: &TrainConfig, vs: &nn::VarStore) -> Result<nn::Optimizer> {
+    Ok(match config.optimiser {
+        OptimiserKind::Adam => nn::Adam::default().build(vs, config.learning_rate)?,
+        OptimiserKind::SgdStep => nn::Sgd {
+            momentum: 0.9,
+            ..nn::Sgd::default()
+        }
+        .build(vs, config.learning_rate)?,
+    })
+}
+
 /// Batches of `items` that each hold one scene's items (the scene of the
 /// item's image): each scene's items shuffled and cut into batches of
-/// `batch_size` (its last one shorter), then the batches of all scenes
-/// shuffled together.
+/// `batch_size` ([`crate::data::batches_of`]: a lone last item joins the
+/// batch before it), then the batches of all scenes shuffled together.
 ///
 /// # Errors
 /// An item index outside the dataset.
