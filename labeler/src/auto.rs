@@ -18,6 +18,7 @@ use selfsense_recorder::sim::{CameraModel, Eye, RobotModel};
 
 use crate::error::{Error, Result};
 use crate::label::{Label, Provenance, Tag};
+use crate::resize::span;
 use crate::store::Change;
 
 /// Settings of the automatic labeller.
@@ -324,6 +325,82 @@ impl ArmProjector {
                 Some((left, project(joint.parent)?, project(joint.child)?))
             })
             .collect())
+    }
+}
+
+/// The arms' silhouettes as the kinematics see them, at a training image's
+/// size: the robot rendered alone through the recorded camera model (from
+/// the ZED's left eye, as the labeller renders it), each output pixel the
+/// share of its box the arms and grippers cover, 0 to 255. The dataset
+/// builder stores them (`selfsense dataset --masks`) so that training can
+/// paste a self image's arms onto another scene's background.
+pub struct ArmMasks {
+    robot: RobotModel,
+    camera: CameraModel,
+    probe: RobotProbe,
+    size: usize,
+    /// The robot's joint for each of `topics::BAXTER_JOINT_NAMES`.
+    joints: Vec<Option<usize>>,
+}
+
+impl ArmMasks {
+    /// Masks of `size × size` for the camera described by `info`.
+    ///
+    /// # Errors
+    /// The robot description does not load.
+    pub fn new(info: &CameraInfo, size: u32) -> Result<Self> {
+        let robot = RobotModel::baxter()?;
+        let camera = camera_from_info(info)?;
+        // Twice the output's columns: the squeezed rows still get more than
+        // one probe row each at the ZED's 16:9.
+        let probe = RobotProbe::with_width(&robot, &camera, (2 * size).clamp(64, 1024));
+        let joints = selfsense_recorder::topics::BAXTER_JOINT_NAMES
+            .iter()
+            .map(|name| robot.joint(name))
+            .collect();
+        Ok(Self {
+            robot,
+            camera,
+            probe,
+            size: size as usize,
+            joints,
+        })
+    }
+
+    /// The mask (`size²` bytes, row-major) for joint `positions` given in
+    /// `topics::BAXTER_JOINT_NAMES` order.
+    ///
+    /// # Errors
+    /// The camera's mount is not in the robot description.
+    pub fn mask(&mut self, positions: &[f64]) -> Result<Vec<u8>> {
+        let mut q = self.robot.zero_positions();
+        for (joint, &position) in self.joints.iter().zip(positions) {
+            if let Some(j) = *joint {
+                q[j] = position;
+            }
+        }
+        let poses = self.robot.forward(&q);
+        let camera_from_base = self
+            .camera
+            .base_from_eye(&self.robot, &poses, Eye::Left)?
+            .inverse();
+        let (width, height) = self.probe.size();
+        let parts = self.probe.parts(&camera_from_base, &poses);
+        let n = self.size;
+        let columns: Vec<(usize, usize)> = (0..n).map(|i| span(i, n, width)).collect();
+        let mut out = vec![0u8; n * n];
+        for (oy, row) in out.chunks_exact_mut(n).enumerate() {
+            let (y0, y1) = span(oy, n, height);
+            for (&(x0, x1), px) in columns.iter().zip(row.iter_mut()) {
+                let covered = (y0..y1)
+                    .flat_map(|y| &parts[y * width + x0..y * width + x1])
+                    .filter(|&&id| (1..=4).contains(&id))
+                    .count();
+                let total = (x1 - x0) * (y1 - y0);
+                *px = ((255 * covered + total / 2) / total) as u8;
+            }
+        }
+        Ok(out)
     }
 }
 

@@ -9,6 +9,9 @@
 //! * `proprio.f32` — 51 little-endian `f32` per sample: for each of Baxter's
 //!   17 joints in `topics::BAXTER_JOINT_NAMES` order, velocity, effort and
 //!   position (the reference code's 51 values);
+//! * `masks.u8` (built with [`DatasetConfig::masks`]) — every used sample's
+//!   arm silhouette from the kinematics ([`crate::auto::ArmMasks`]),
+//!   `size × size` bytes, 0 (no arm) to 255 (all arm);
 //! * `manifest.json` — the sessions, every sample's provenance (session,
 //!   image stamp, joint stamp, label), the items of each case (image sample,
 //!   proprioception sample, label), the four groups' train/validation/test
@@ -22,7 +25,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use selfsense_recorder::ros2msg::{Image, JointState, SyncedSample};
+use selfsense_recorder::ros2msg::{CameraInfo, Image, JointState, SyncedSample};
 use selfsense_recorder::session::{RawMessage, SessionReader};
 use selfsense_recorder::sim::SceneKind;
 use selfsense_recorder::sim::rng::Rng;
@@ -57,6 +60,9 @@ pub struct DatasetConfig {
     pub case5: bool,
     /// Fraction of each training group kept for validation.
     pub validation_fraction: f64,
+    /// Also write each sample's arm silhouette (`masks.u8`), for training
+    /// with pasted backgrounds (`train --paste`).
+    pub masks: bool,
 }
 
 impl Default for DatasetConfig {
@@ -69,6 +75,7 @@ impl Default for DatasetConfig {
             cross_scene_pairs: false,
             case5: false,
             validation_fraction: 0.2,
+            masks: false,
         }
     }
 }
@@ -134,6 +141,9 @@ pub struct Manifest {
     pub groups: Vec<Group>,
     /// Items per scene and case.
     pub statistics: BTreeMap<String, BTreeMap<String, usize>>,
+    /// Whether `masks.u8` holds every sample's arm silhouette.
+    #[serde(default)]
+    pub masks: bool,
 }
 
 /// A session in the manifest.
@@ -305,10 +315,17 @@ struct InOrder<'a> {
     ready: HashMap<usize, std::result::Result<Vec<u8>, String>>,
     next: usize,
     queued: usize,
+    /// Renders the samples' arm silhouettes, when the dataset keeps them.
+    masks: Option<crate::auto::ArmMasks>,
 }
 
 impl InOrder<'_> {
-    fn emit(&mut self, images: &mut PartialFile, loaded: &mut Loaded) -> Result<()> {
+    fn emit(
+        &mut self,
+        images: &mut PartialFile,
+        mut masks: Option<&mut PartialFile>,
+        loaded: &mut Loaded,
+    ) -> Result<()> {
         while let Some(out) = self.ready.remove(&self.next) {
             self.next += 1;
             let pixels = out.map_err(|problem| Error::Unlabellable {
@@ -329,6 +346,13 @@ impl InOrder<'_> {
                 continue;
             }
             images.write(&pixels)?;
+            if let Some(file) = masks.as_deref_mut() {
+                let renderer = self.masks.as_mut().ok_or_else(|| Error::Unlabellable {
+                    problem: "the arms' masks were asked for without a camera model".to_owned(),
+                    path: self.path.to_owned(),
+                })?;
+                file.write(&renderer.mask(&f.positions)?)?;
+            }
             loaded.records.push(SampleRecord {
                 session: self.session,
                 image_stamp_nanos: f.stamp,
@@ -351,6 +375,7 @@ fn load_session(
     path: &Path,
     config: &DatasetConfig,
     images: &mut PartialFile,
+    mut masks: Option<&mut PartialFile>,
     loaded: &mut Loaded,
 ) -> Result<(SessionEntry, Vec<String>)> {
     let store = LabelStore::open_for(path)?;
@@ -375,6 +400,7 @@ fn load_session(
         ready: HashMap::new(),
         next: 0,
         queued: 0,
+        masks: None,
     };
     let stopped = || {
         Error::io(
@@ -419,16 +445,30 @@ fn load_session(
         drop(done_tx);
         let mut pending_images: HashMap<(String, u32), (u64, RawMessage)> = HashMap::new();
         let mut pending_joints: HashMap<(String, u32), (u64, JointState)> = HashMap::new();
+        let mut infos: HashMap<String, CameraInfo> = HashMap::new();
         for m in reader.by_ref() {
             let m = m?;
             let log = m.log_time_nanos;
             if m.is::<Image>() {
                 pending_images.insert((m.channel.topic.clone(), m.sequence), (log, m));
+            } else if masks.is_some() && m.is::<CameraInfo>() {
+                if !infos.contains_key(&m.channel.topic) {
+                    infos.insert(m.channel.topic.clone(), m.decode()?);
+                }
             } else if m.is::<JointState>() {
                 pending_joints.insert((m.channel.topic.clone(), m.sequence), (log, m.decode()?));
             } else if m.is::<SyncedSample>() {
                 let sample: SyncedSample = m.decode()?;
                 let stamp = sample.header.stamp.as_nanos();
+                if masks.is_some() && order.masks.is_none() {
+                    // The camera beside the samples' image topic, as the labeller projects with.
+                    let topic = crate::auto::camera_info_topic(&sample.image_topic);
+                    let info = infos.get(&topic).ok_or_else(|| Error::Unlabellable {
+                        problem: format!("no camera info on {topic} comes before its first sample, and the arms' masks need it; record that topic too, or build without --masks"),
+                        path: path.to_owned(),
+                    })?;
+                    order.masks = Some(crate::auto::ArmMasks::new(info, size)?);
+                }
                 let missing = |what: &str| Error::Unlabellable {
                     problem: format!(
                         "sample at {stamp} names {what} missing from the file; run `selfsense recover`"
@@ -474,13 +514,13 @@ fn load_session(
                 pending_joints.retain(|_, (t, _)| *t >= horizon);
             }
             order.ready.extend(done_rx.try_iter());
-            order.emit(images, loaded)?;
+            order.emit(images, masks.as_deref_mut(), loaded)?;
         }
         drop(job_tx);
         // The workers finish what is queued, then their senders drop.
         for (i, out) in &done_rx {
             order.ready.insert(i, out);
-            order.emit(images, loaded)?;
+            order.emit(images, masks.as_deref_mut(), loaded)?;
         }
         Ok(())
     })?;
@@ -572,6 +612,11 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
     std::fs::create_dir_all(out)
         .map_err(|e| Error::io("creating the dataset directory", out, e))?;
     let mut images = PartialFile::create(out.join("images.u8"))?;
+    let mut masks = if config.masks {
+        Some(PartialFile::create(out.join("masks.u8"))?)
+    } else {
+        None
+    };
     let mut loaded = Loaded {
         records: Vec::new(),
         proprio: Vec::new(),
@@ -580,7 +625,8 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
     let mut entries: Vec<SessionEntry> = Vec::new();
     let mut first_names: Option<(Vec<String>, PathBuf)> = None;
     for (i, path) in sessions.iter().enumerate() {
-        let (entry, names) = load_session(i, path, config, &mut images, &mut loaded)?;
+        let (entry, names) =
+            load_session(i, path, config, &mut images, masks.as_mut(), &mut loaded)?;
         match &first_names {
             None => first_names = Some((sorted(names), path.clone())),
             Some((first, first_path)) => {
@@ -699,8 +745,19 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
         items,
         groups,
         statistics,
+        masks: config.masks,
     };
     images.commit()?;
+    if let Some(masks) = masks {
+        masks.commit()?;
+    } else {
+        // A stale file from an earlier build must not pass for this one's.
+        let stale = out.join("masks.u8");
+        if stale.exists() {
+            std::fs::remove_file(&stale)
+                .map_err(|e| Error::io("removing an earlier build's masks", &stale, e))?;
+        }
+    }
     let proprio_bytes: Vec<u8> = loaded
         .proprio
         .iter()
@@ -726,6 +783,7 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 pub struct DatasetReader {
     manifest: Manifest,
     images: std::fs::File,
+    masks: Option<std::fs::File>,
     proprio: Vec<f32>,
     dir: PathBuf,
 }
@@ -766,9 +824,31 @@ impl DatasetReader {
             .chunks_exact(4)
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect();
+        let masks = if manifest.masks {
+            let masks_path = dir.join("masks.u8");
+            let masks = std::fs::File::open(&masks_path)
+                .map_err(|e| Error::io("opening the dataset's masks", &masks_path, e))?;
+            let bytes = masks
+                .metadata()
+                .map_err(|e| Error::io("reading the dataset's masks", &masks_path, e))?
+                .len();
+            let expected = (n * manifest.size as usize * manifest.size as usize) as u64;
+            if bytes != expected {
+                return Err(Error::Unlabellable {
+                    problem: format!(
+                        "the masks do not match the manifest ({bytes} bytes for {expected}); rebuild the dataset with `selfsense dataset --masks`"
+                    ),
+                    path: masks_path,
+                });
+            }
+            Some(masks)
+        } else {
+            None
+        };
         Ok(Self {
             manifest,
             images,
+            masks,
             proprio,
             dir: dir.to_owned(),
         })
@@ -805,6 +885,37 @@ impl DatasetReader {
         self.images
             .read_exact_at(out, (sample * len) as u64)
             .map_err(|e| Error::io("reading a dataset image", self.dir.join("images.u8"), e))
+    }
+
+    /// Whether the dataset holds the samples' arm silhouettes.
+    #[must_use]
+    pub fn has_masks(&self) -> bool {
+        self.masks.is_some()
+    }
+
+    /// Reads the arm silhouette of sample `i` into `out` (`size²` bytes,
+    /// 0 no arm … 255 all arm).
+    ///
+    /// # Errors
+    /// The dataset was built without masks, or `sample` is out of range.
+    pub fn read_mask(&self, sample: usize, out: &mut [u8]) -> Result<()> {
+        use std::os::unix::fs::FileExt as _;
+        let masks = self.masks.as_ref().ok_or_else(|| {
+            Error::InvalidArgument(format!(
+                "the dataset {} has no arm masks; rebuild it with `selfsense dataset --masks`",
+                self.dir.display()
+            ))
+        })?;
+        let len = self.manifest.size as usize * self.manifest.size as usize;
+        if out.len() != len || sample >= self.manifest.samples.len() {
+            return Err(Error::InvalidArgument(format!(
+                "sample {sample} or buffer of {} bytes out of range",
+                out.len()
+            )));
+        }
+        masks
+            .read_exact_at(out, (sample * len) as u64)
+            .map_err(|e| Error::io("reading a dataset mask", self.dir.join("masks.u8"), e))
     }
 
     /// A batch of items: images (RGB, HWC, concatenated), proprioception

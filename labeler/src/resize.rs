@@ -11,7 +11,7 @@ use selfsense_recorder::ros2msg::sensor_msgs::PixelEncoding;
 use selfsense_recorder::ros2msg::{CdrError, Image};
 
 /// The source span `[start, end)` that output index `i` of `out` covers in `len`.
-fn span(i: usize, out: usize, len: usize) -> (usize, usize) {
+pub(crate) fn span(i: usize, out: usize, len: usize) -> (usize, usize) {
     let start = i * len / out;
     let end = ((i + 1) * len / out).max(start + 1).min(len);
     (start, end)

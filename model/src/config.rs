@@ -90,6 +90,13 @@ pub struct TrainConfig {
     /// scene's (the paper: off, batches mixed).
     #[serde(default)]
     pub scene_batches: bool,
+    /// Chance that a training item whose image shows the arms has them
+    /// pasted onto another training image that shows none (cut out by the
+    /// kinematic masks of a dataset built with `--masks`; 0: off, the
+    /// paper). The arms are then seen against every training background,
+    /// not only the one they were recorded over.
+    #[serde(default)]
+    pub paste: f32,
     /// Steps per epoch cap (0: the whole split), for quick runs.
     pub max_steps_per_epoch: usize,
 }
@@ -111,6 +118,7 @@ impl Default for TrainConfig {
             ema: 0.0,
             image_loss: 0.0,
             scene_batches: false,
+            paste: 0.0,
             max_steps_per_epoch: 0,
         }
     }

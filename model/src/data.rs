@@ -5,6 +5,7 @@
 
 use std::sync::Arc;
 
+use selfsense_labeler::Tag;
 use selfsense_labeler::dataset::{DatasetReader, Item};
 use selfsense_recorder::sim::rng::Rng;
 use tch::{Device, Kind, Tensor};
@@ -122,6 +123,9 @@ pub struct Augment {
     /// Top-left corner of that window, as fractions of the image side,
     /// each in `0..=1 - zoom`.
     pub origin: [f32; 2],
+    /// Paste the image's arms (by its mask) onto this sample's image, which
+    /// shows no arm: the arms seen against another background.
+    pub background: Option<usize>,
 }
 
 impl Default for Augment {
@@ -132,13 +136,25 @@ impl Default for Augment {
             contrast: 1.0,
             zoom: 1.0,
             origin: [0.0; 2],
+            background: None,
         }
     }
 }
 
+/// Background replacement: self images' arms, cut out by their kinematic
+/// masks, pasted onto environment images (`train --paste`).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Paste {
+    /// Chance that a training item whose image shows the arms gets a new
+    /// background.
+    pub probability: f32,
+    /// Samples whose images may serve as backgrounds (they show no arm).
+    pub backgrounds: Vec<usize>,
+}
+
 /// How training images are varied (none of it is in the paper except the
 /// flips).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct AugmentSettings {
     /// Mirror half of the images left–right.
     pub flip: bool,
@@ -146,6 +162,8 @@ pub struct AugmentSettings {
     pub jitter: f32,
     /// Random crops keeping a window of side `1 - crop … 1` of the image.
     pub crop: f32,
+    /// Arms pasted onto other backgrounds, see [`Paste`].
+    pub paste: Option<Arc<Paste>>,
 }
 
 impl Augment {
@@ -153,7 +171,7 @@ impl Augment {
     /// with `jitter` > 0 brightness × (1 ± jitter), each channel × (1 ± jitter/2)
     /// and contrast × (1 ± jitter); with `crop` > 0 a square window of side
     /// `1 - crop … 1` of the image at a random place.
-    pub fn sample(rng: &mut Rng, settings: AugmentSettings) -> Self {
+    pub fn sample(rng: &mut Rng, settings: &AugmentSettings) -> Self {
         let mut a = Self {
             mirror: settings.flip && rng.chance(0.5),
             ..Self::default()
@@ -219,6 +237,46 @@ pub fn normalise_images(pixels: &[u8], n: usize, size: usize, augment: &[Augment
     out
 }
 
+/// Where `augment[k].background` is set, replaces image `k`'s background:
+/// each pixel becomes `mask·image + (1 - mask)·background`, with the image
+/// sample's arm mask (read from the dataset).
+fn paste_backgrounds(
+    reader: &DatasetReader,
+    items: &[usize],
+    pixels: &mut [u8],
+    augment: &[Augment],
+) -> Result<()> {
+    if augment.iter().all(|a| a.background.is_none()) {
+        return Ok(());
+    }
+    let len = reader.image_bytes();
+    let mut mask = vec![0u8; len / 3];
+    let mut background = vec![0u8; len];
+    for ((a, &i), image) in augment.iter().zip(items).zip(pixels.chunks_exact_mut(len)) {
+        let Some(b) = a.background else {
+            continue;
+        };
+        reader.read_image(b, &mut background)?;
+        reader.read_mask(item(reader, i)?.image, &mut mask)?;
+        composite(image, &background, &mask);
+    }
+    Ok(())
+}
+
+/// `image = mask·image + (1 - mask)·background`, RGB bytes and one mask byte a pixel.
+pub fn composite(image: &mut [u8], background: &[u8], mask: &[u8]) {
+    for ((px, bg), &m) in image
+        .chunks_exact_mut(3)
+        .zip(background.chunks_exact(3))
+        .zip(mask)
+    {
+        let m = u32::from(m);
+        for c in 0..3 {
+            px[c] = ((m * u32::from(px[c]) + (255 - m) * u32::from(bg[c]) + 127) / 255) as u8;
+        }
+    }
+}
+
 /// Reads and converts the batch of `items`.
 ///
 /// # Errors
@@ -230,8 +288,9 @@ pub fn load_batch(
     augment: &[Augment],
 ) -> Result<Batch> {
     let size = reader.manifest().size as usize;
-    let (pixels, mut proprio, labels) = reader.batch(items)?;
+    let (mut pixels, mut proprio, labels) = reader.batch(items)?;
     let n = items.len();
+    paste_backgrounds(reader, items, &mut pixels, augment)?;
     let images = normalise_images(&pixels, n, size, augment);
     normaliser.apply(&mut proprio);
     let labels: Vec<i64> = labels.iter().map(|&l| i64::from(l)).collect();
@@ -260,6 +319,23 @@ pub fn batches_of(items: &[usize], batch_size: usize) -> Vec<Vec<usize>> {
         }
     }
     batches
+}
+
+/// A background for item `i` under `settings.paste`: only for items whose
+/// image shows the arms, with the paste's probability.
+fn background_for(
+    reader: &DatasetReader,
+    i: usize,
+    settings: &AugmentSettings,
+    rng: &mut Rng,
+) -> Option<usize> {
+    let paste = settings.paste.as_deref()?;
+    let image = reader.manifest().items.get(i)?.image;
+    let shows_arms = reader.manifest().samples.get(image)?.tag == Tag::SelfInView;
+    if !shows_arms || paste.backgrounds.is_empty() || !rng.chance(f64::from(paste.probability)) {
+        return None;
+    }
+    Some(paste.backgrounds[rng.below(paste.backgrounds.len())])
 }
 
 /// Batches of one pass over `items`, read on a named background thread
@@ -311,7 +387,11 @@ impl Loader {
                     let augment: Vec<Augment> = match &mut rng {
                         Some(rng) => chunk
                             .iter()
-                            .map(|_| Augment::sample(rng, augment))
+                            .map(|&i| {
+                                let mut a = Augment::sample(rng, &augment);
+                                a.background = background_for(&reader, i, &augment, rng);
+                                a
+                            })
                             .collect(),
                         None => Vec::new(),
                     };
@@ -350,6 +430,98 @@ impl Iterator for Loader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A 4×4 dataset of two samples: 0 shows the arms (all 200, its mask
+    /// the left half), 1 shows none (all 10); item 0 is case 1, item 1 case 2.
+    fn two_sample_dataset(dir: &std::path::Path) -> DatasetReader {
+        use selfsense_labeler::dataset::{Group, Manifest, SampleRecord};
+        let sample = |tag| SampleRecord {
+            session: 0,
+            image_stamp_nanos: 0,
+            joint_stamp_nanos: 0,
+            tag,
+        };
+        let item = |i, tag, case| Item {
+            image: i,
+            proprio: i,
+            tag,
+            case,
+        };
+        let manifest = Manifest {
+            format: 1,
+            size: 4,
+            seed: 0,
+            sessions: Vec::new(),
+            samples: vec![sample(Tag::SelfInView), sample(Tag::Environment)],
+            items: vec![item(0, Tag::SelfInView, 1), item(1, Tag::Environment, 2)],
+            groups: vec![Group {
+                number: 1,
+                test_scene: "front_computers".to_owned(),
+                train: vec![0, 1],
+                validation: Vec::new(),
+                test: Vec::new(),
+            }],
+            statistics: std::collections::BTreeMap::new(),
+            masks: true,
+        };
+        let images: Vec<u8> = [vec![200u8; 48], vec![10u8; 48]].concat();
+        let mask_row = [255u8, 255, 0, 0];
+        let masks: Vec<u8> = [mask_row.repeat(4), vec![0u8; 16]].concat();
+        std::fs::write(dir.join("images.u8"), images).unwrap();
+        std::fs::write(dir.join("masks.u8"), masks).unwrap();
+        std::fs::write(dir.join("proprio.f32"), vec![0u8; 2 * PROPRIO_LEN * 4]).unwrap();
+        std::fs::write(
+            dir.join("manifest.json"),
+            serde_json::to_vec(&manifest).unwrap(),
+        )
+        .unwrap();
+        DatasetReader::open(dir).unwrap()
+    }
+
+    #[test]
+    fn pasted_arms_keep_their_pixels_and_take_the_background_elsewhere() {
+        let dir = tempfile::tempdir().unwrap();
+        let reader = two_sample_dataset(dir.path());
+        let settings = AugmentSettings {
+            paste: Some(Arc::new(Paste {
+                probability: 1.0,
+                backgrounds: vec![1],
+            })),
+            ..AugmentSettings::default()
+        };
+        let mut rng = Rng::new(1, 0);
+        assert_eq!(background_for(&reader, 0, &settings, &mut rng), Some(1));
+        assert_eq!(
+            background_for(&reader, 1, &settings, &mut rng),
+            None,
+            "an image without arms keeps its own background"
+        );
+        let augment = [Augment {
+            background: Some(1),
+            ..Augment::default()
+        }];
+        let normaliser = Normaliser {
+            mean: vec![0.0; PROPRIO_LEN],
+            std: vec![1.0; PROPRIO_LEN],
+        };
+        let batch = load_batch(&reader, &[0], &normaliser, &augment).unwrap();
+        let red = |v: f32| (v / 255.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0];
+        let plane = Vec::<f32>::try_from(batch.images.flatten(0, -1)).unwrap();
+        for y in 0..4 {
+            for x in 0..4 {
+                let want = if x < 2 { red(200.0) } else { red(10.0) };
+                assert!(
+                    (plane[y * 4 + x] - want).abs() < 1e-4,
+                    "pixel ({x}, {y}): {} against {want}",
+                    plane[y * 4 + x]
+                );
+            }
+        }
+        // Partial coverage blends the two.
+        let mut px = [200u8, 100, 0];
+        composite(&mut px, &[0, 100, 200], &[128]);
+        assert_eq!(px, [100, 100, 100]);
+    }
 
     #[test]
     fn a_lone_last_item_joins_the_batch_before_it() {
@@ -449,7 +621,7 @@ mod tests {
             ..AugmentSettings::default()
         };
         for _ in 0..200 {
-            let a = Augment::sample(&mut rng, settings);
+            let a = Augment::sample(&mut rng, &settings);
             assert!((0.7..=1.0).contains(&a.zoom), "{a:?}");
             assert!(
                 a.origin

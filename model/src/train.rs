@@ -21,9 +21,27 @@ use selfsense_recorder::sim::rng::Rng;
 
 use crate::checkpoint::Model;
 use crate::config::{CheckpointInfo, OptimiserKind, TrainConfig};
-use crate::data::{AugmentSettings, Loader, Normaliser};
+use crate::data::{AugmentSettings, Loader, Normaliser, Paste};
 use crate::error::{Error, Result};
 use crate::eval::predict;
+
+/// The training split's environment images (each once), as backgrounds for
+/// `TrainConfig::paste`.
+fn paste_backgrounds(reader: &DatasetReader, train: &[usize], probability: f32) -> Paste {
+    let manifest = reader.manifest();
+    let mut backgrounds: Vec<usize> = train
+        .iter()
+        .filter_map(|&i| manifest.items.get(i))
+        .map(|item| item.image)
+        .filter(|&s| manifest.samples[s].tag == selfsense_labeler::Tag::Environment)
+        .collect();
+    backgrounds.sort_unstable();
+    backgrounds.dedup();
+    Paste {
+        probability,
+        backgrounds,
+    }
+}
 
 /// One epoch's figures, a line of `train.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -224,6 +242,12 @@ pub fn train(
             config.image_loss
         )));
     }
+    if !(0.0..=1.0).contains(&config.paste) {
+        return Err(Error::InvalidArgument(format!(
+            "the paste probability must be between 0 (off) and 1, e.g. 0.5, not {}",
+            config.paste
+        )));
+    }
     if !(0.0..1.0).contains(&config.ema) {
         return Err(Error::InvalidArgument(format!(
             "the weight average's decay must be at least 0 and below 1 (0.99 is typical), not {}",
@@ -237,6 +261,12 @@ pub fn train(
         return Err(Error::InvalidArgument(format!(
             "the dataset's images are {0}×{0}, not {size}×{size}; rebuild it with `selfsense dataset --size {size}` or leave --image-size out",
             reader.manifest().size
+        )));
+    }
+    if config.paste > 0.0 && !reader.has_masks() {
+        return Err(Error::InvalidArgument(format!(
+            "pasting arms onto other backgrounds needs the arms' masks, which {} lacks; rebuild it with `selfsense dataset --masks`, or leave --paste out",
+            dataset.display()
         )));
     }
     let g = group(&reader, config.group)?.clone();
@@ -318,6 +348,8 @@ pub fn train(
         None
     };
     let normaliser = Arc::new(model.normaliser());
+    let paste =
+        (config.paste > 0.0).then(|| Arc::new(paste_backgrounds(&reader, &g.train, config.paste)));
     let mut optimiser = optimiser_for(config, &model.vs)?;
     // The auxiliary image head (`TrainConfig::image_loss`): its own store
     // and optimiser, so the network and its checkpoints stay as they are.
@@ -361,6 +393,7 @@ pub fn train(
             flip: config.flip,
             jitter: config.jitter,
             crop: config.crop,
+            paste: paste.clone(),
         };
         let rng = Rng::new(config.seed, 1000 + epoch as u64);
         let (steps, loader) = if config.scene_batches {

@@ -144,6 +144,73 @@ fn builds_groups_and_cases_deterministically() {
 }
 
 #[test]
+fn masks_outline_the_arms_the_labels_counted() {
+    let dir = TestDir::new();
+    let sessions = labelled_scene_sessions(&dir, "160x90", "8");
+    let build = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        let _ = selfsense()
+            .arg("dataset")
+            .args(&sessions)
+            .args(["--size", "32"])
+            .args(extra)
+            .arg("-o")
+            .arg(&out)
+            .run_ok();
+        out
+    };
+    let plain = build("plain", &[]);
+    let masked = build("masked", &["--masks"]);
+    let read = |dir: &std::path::Path| -> Manifest {
+        serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap()
+    };
+    let (a, b) = (read(&plain), read(&masked));
+    assert!(!a.masks && b.masks);
+    assert!(!plain.join("masks.u8").exists());
+    assert_eq!(a.items, b.items, "masks change nothing else");
+    assert_eq!(
+        std::fs::read(plain.join("images.u8")).unwrap(),
+        std::fs::read(masked.join("images.u8")).unwrap()
+    );
+    let masks = std::fs::read(masked.join("masks.u8")).unwrap();
+    assert_eq!(masks.len(), b.samples.len() * 32 * 32);
+    // Each mask covers about as much of the image as the label's coverage,
+    // rendered at another resolution by the labeller.
+    let (mut compared, mut empty_without_arms, mut without_arms) = (0, 0, 0);
+    for (s, mask) in b.samples.iter().zip(masks.chunks_exact(32 * 32)) {
+        let path = &b.sessions[s.session].path;
+        let labels = selfsense_labeler::store::LabelStore::open_for(path)
+            .unwrap()
+            .current();
+        let coverage = labels[&s.image_stamp_nanos].coverage.unwrap();
+        let covered = mask.iter().map(|&m| f64::from(m)).sum::<f64>() / (255.0 * 1024.0);
+        if coverage == 0.0 {
+            without_arms += 1;
+            empty_without_arms += usize::from(mask.iter().all(|&m| m == 0));
+        } else if coverage > 0.05 {
+            compared += 1;
+            assert!(
+                (covered - coverage).abs() <= 0.25 * coverage,
+                "mask covers {covered:.3}, the label counted {coverage:.3}"
+            );
+        }
+    }
+    assert!(compared > 50, "{compared} samples with arms well in view");
+    assert!(
+        empty_without_arms * 100 >= without_arms * 99,
+        "{empty_without_arms} of {without_arms} samples without arms have empty masks"
+    );
+    // A rebuild without masks does not leave an earlier build's behind.
+    let _ = selfsense()
+        .arg("dataset")
+        .args(&sessions)
+        .args(["--size", "32", "-o"])
+        .arg(&masked)
+        .run_ok();
+    assert!(!read(&masked).masks && !masked.join("masks.u8").exists());
+}
+
+#[test]
 fn an_unlabelled_session_is_a_clear_error() {
     let dir = TestDir::new();
     let path = dir.join("raw.mcap");

@@ -13,14 +13,83 @@ fn json(path: &std::path::Path) -> serde_json::Value {
 /// A small dataset (32×32 images) from eight short simulator sessions.
 fn small_dataset(dir: &TestDir) -> std::path::PathBuf {
     let sessions = labelled_scene_sessions(dir, "160x90", "8");
-    let out = dir.join("dataset");
+    dataset_of(dir, &sessions, "dataset", &[])
+}
+
+fn dataset_of(
+    dir: &TestDir,
+    sessions: &[std::path::PathBuf],
+    name: &str,
+    extra: &[&str],
+) -> std::path::PathBuf {
+    let out = dir.join(name);
     let _ = selfsense()
         .arg("dataset")
-        .args(&sessions)
-        .args(["--size", "32", "--case5", "-o"])
+        .args(sessions)
+        .args(["--size", "32", "--case5"])
+        .args(extra)
+        .arg("-o")
         .arg(&out)
         .run_ok();
     out
+}
+
+#[test]
+fn pasted_backgrounds_train_and_need_a_dataset_with_masks() {
+    let dir = TestDir::new();
+    let sessions = labelled_scene_sessions(&dir, "160x90", "8");
+    let dataset = dataset_of(&dir, &sessions, "dataset", &["--masks"]);
+    let recipe = [
+        "--group",
+        "1",
+        "--batch-size",
+        "16",
+        "--max-steps",
+        "4",
+        "--epochs",
+        "1",
+        "--cpu",
+    ];
+    let train = |paste: &str, out: &str| {
+        let _ = selfsense()
+            .arg("train")
+            .arg(&dataset)
+            .args(recipe)
+            .args(["--paste", paste, "-o"])
+            .arg(dir.join(out))
+            .run_ok();
+        std::fs::read(dir.join(out).join("last.safetensors")).unwrap()
+    };
+    let pasted = train("1", "pasted");
+    let last = json(&dir.join("pasted").join("last.json"));
+    assert!(
+        (last["train"]["paste"].as_f64().unwrap() - 1.0).abs() < 1e-6,
+        "{last}"
+    );
+    assert_ne!(
+        pasted,
+        train("0", "plain"),
+        "the same seed trained on other images gives other weights"
+    );
+    // Without masks the option is refused before any training.
+    let plain = dataset_of(&dir, &sessions, "plain-dataset", &[]);
+    let err = selfsense()
+        .arg("train")
+        .arg(&plain)
+        .args(["--paste", "0.5", "-o"])
+        .arg(dir.join("refused"))
+        .run_expecting(1)
+        .stderr;
+    assert!(err.contains("--masks"), "{err}");
+    assert!(!dir.join("refused").join("train.jsonl").exists());
+    let err = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args(["--paste", "1.5", "-o"])
+        .arg(dir.join("refused"))
+        .run_expecting(1)
+        .stderr;
+    assert!(err.contains("--paste"), "{err}");
 }
 
 #[test]

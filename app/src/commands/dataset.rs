@@ -44,6 +44,10 @@ pub struct Args {
     /// Also build case 5: a self image with self proprioception of another pose (environment).
     #[arg(long)]
     case5: bool,
+    /// Also store each sample's arm silhouette from the kinematics
+    /// (`masks.u8`, one byte a pixel), for `train --paste`.
+    #[arg(long)]
+    masks: bool,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -60,6 +64,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         min_confidence: args.min_confidence,
         cross_scene_pairs: args.cross_scene_pairs,
         case5: args.case5,
+        masks: args.masks,
         ..DatasetConfig::default()
     };
     let started = std::time::Instant::now();

@@ -170,7 +170,7 @@ fn report(
     let mut s = String::from("# selfsense experiment — the paper's protocol\n\n");
     let _ = writeln!(
         s,
-        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}, weight average {}, auxiliary image loss {}, scene-by-scene batches {}; {}; total {:.0} s.\n",
+        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}, weight average {}, auxiliary image loss {}, scene-by-scene batches {}, arms pasted onto other backgrounds {}; {}; total {:.0} s.\n",
         args.dataset.display(),
         m.samples.len(),
         m.items.len(),
@@ -200,6 +200,11 @@ fn report(
             "yes"
         } else {
             "no"
+        },
+        if args.train.paste > 0.0 {
+            format!("with probability {}", args.train.paste)
+        } else {
+            "no".to_owned()
         },
         selfsense_model::runtime_summary_for(args.train.options(false).device),
         secs

@@ -82,6 +82,12 @@ pub struct TrainArgs {
     /// learns scene by scene (pairs with `eval --adapt-bn`; beyond the paper).
     #[arg(long)]
     pub scene_batches: bool,
+    /// Chance that a training image showing the arms has them pasted onto
+    /// another training image of no arm, cut out by the kinematic masks of
+    /// a dataset built with `selfsense dataset --masks`, e.g. 0.5 (beyond
+    /// the paper; 0: off).
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub paste: f32,
     /// Refuse a dataset whose images are not SIZE×SIZE (the size is the dataset's, `selfsense dataset --size`).
     #[arg(long, value_name = "SIZE")]
     pub image_size: Option<u32>,
@@ -140,6 +146,10 @@ impl TrainArgs {
             self.image_loss >= 0.0 && self.image_loss.is_finite(),
             "--image-loss must be 0 (off) or positive, e.g. 0.5"
         );
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&self.paste),
+            "--paste must be between 0 (off) and 1, e.g. 0.5"
+        );
         if let Some(file) = &self.pretrained {
             anyhow::ensure!(
                 file.is_file(),
@@ -168,6 +178,7 @@ impl TrainArgs {
             ema: self.ema,
             image_loss: self.image_loss,
             scene_batches: self.scene_batches,
+            paste: self.paste,
             max_steps_per_epoch: self.max_steps,
         })
     }

@@ -320,6 +320,25 @@ impl RobotProbe {
 
     /// Visible pixels per part (indexed like [`Part::ALL`]) and the probe's pixel count.
     pub fn visible(&mut self, camera_from_base: &Pose, link_poses: &[Pose]) -> ([u32; 4], u32) {
+        self.parts(camera_from_base, link_poses);
+        let mut counts = [0u32; 4];
+        for &id in &self.target.ids {
+            if (1..=4).contains(&id) {
+                counts[usize::from(id) - 1] += 1;
+            }
+        }
+        (counts, self.target.ids.len() as u32)
+    }
+
+    /// The probe's rows and columns.
+    #[must_use]
+    pub fn size(&self) -> (usize, usize) {
+        (self.target.width, self.target.height)
+    }
+
+    /// Renders the robot and returns each probe pixel's part id, row-major
+    /// (0: not the robot; see [`part_of_id`]).
+    pub fn parts(&mut self, camera_from_base: &Pose, link_poses: &[Pose]) -> &[u8] {
         self.target.inv_depth.fill(0.0);
         self.target.ids.fill(0);
         draw_robot(
@@ -330,13 +349,7 @@ impl RobotProbe {
             link_poses,
             None,
         );
-        let mut counts = [0u32; 4];
-        for &id in &self.target.ids {
-            if (1..=4).contains(&id) {
-                counts[usize::from(id) - 1] += 1;
-            }
-        }
-        (counts, self.target.ids.len() as u32)
+        &self.target.ids
     }
 }
 
