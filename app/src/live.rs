@@ -358,8 +358,13 @@ pub fn ros2(
                             truth.clear();
                         }
                     }
-                    Payload::Image(image) if *incoming.topic == *sync_topic => {
+                    Payload::EncodedImage(encoded) if *incoming.topic == *sync_topic => {
                         let Some(j) = joints.clone() else { continue };
+                        // Decoded here, off the DDS readers' thread; one that
+                        // does not decode was counted malformed nowhere else.
+                        let Ok(image) = encoded.decode() else {
+                            continue;
+                        };
                         let stamp = image.header.stamp.as_nanos();
                         let sample = LiveSample {
                             index: 0,

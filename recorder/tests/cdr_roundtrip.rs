@@ -10,7 +10,7 @@
 use proptest::collection::vec;
 use proptest::prelude::*;
 use selfsense_recorder::ros2msg::{
-    CameraInfo, CdrError, CompressedImage, GroundTruth, Header, Image, JointState,
+    CameraInfo, CdrError, CompressedImage, EncodedImage, GroundTruth, Header, Image, JointState,
     RegionOfInterest, RosMessage, SyncedSample, Time,
 };
 
@@ -272,6 +272,31 @@ mod against_rustdds {
         #[test]
         fn images_agree(header in header(), data in vec(any::<u8>(), 0..500), w in 0u32..100) {
             agree(&Image { header, height: 2, width: w, encoding: "bgra8".into(), is_bigendian: 0, step: w * 4, data });
+        }
+
+        /// What the recorder's DDS readers receive an image as: from the
+        /// wire (either byte order) straight to our CDR form, byte for byte
+        /// what our encoder writes for the same image.
+        #[test]
+        fn images_received_encoded_are_our_encoding(header in header(), data in vec(any::<u8>(), 0..500), w in 0u32..100, big in any::<bool>()) {
+            let image = Image { header, height: 3, width: w, encoding: "rgb8".into(), is_bigendian: 0, step: w * 3, data };
+            let received: EncodedImage = if big {
+                let wire = cdr_encoding::to_vec::<Image, byteorder::BigEndian>(&image).unwrap();
+                cdr_encoding::from_bytes::<EncodedImage, byteorder::BigEndian>(&wire).unwrap().0
+            } else {
+                let wire = cdr_encoding::to_vec::<Image, LittleEndian>(&image).unwrap();
+                cdr_encoding::from_bytes::<EncodedImage, LittleEndian>(&wire).unwrap().0
+            };
+            prop_assert_eq!(received.cdr(), &image.to_cdr()[..]);
+            prop_assert_eq!(received.data_len, image.data.len());
+            prop_assert_eq!(&received.header, &image.header);
+            prop_assert_eq!(received.decode().unwrap(), image.clone());
+            prop_assert_eq!(received.validate().is_ok(), image.validate().is_ok());
+            prop_assert_eq!(EncodedImage::from_image(&image), received);
+            // Cut short anywhere, it is an error, never a panic.
+            let wire = cdr_encoding::to_vec::<Image, LittleEndian>(&image).unwrap();
+            let cut = wire.len() / 2;
+            prop_assert!(cdr_encoding::from_bytes::<EncodedImage, LittleEndian>(&wire[..cut]).is_err() || cut == 0);
         }
 
         #[test]

@@ -4,6 +4,7 @@ use std::hint::black_box;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+use selfsense_recorder::ros2msg::EncodedImage;
 use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::{SceneKind, SimConfig, SimSource};
 
@@ -164,7 +165,8 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     // Each round gets its own copies of the frames, made before the clock
     // starts, as a recorder gets a fresh buffer for every message it
     // receives: both sides read the same amount of memory that is not in
-    // the cache.
+    // the cache. The writer's copies are what the recorder's DDS readers
+    // hand it, each message in its received CDR form.
     let fresh_images = || -> Vec<selfsense_recorder::ros2msg::Image> {
         (0..frame_count)
             .map(|i| {
@@ -178,7 +180,10 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     };
     let writer_run = || -> anyhow::Result<(u64, f64, u64)> {
         let path = dir.join("writer.mcap");
-        let images = fresh_images();
+        let images: Vec<EncodedImage> = fresh_images()
+            .iter()
+            .map(EncodedImage::from_image)
+            .collect();
         let started = Instant::now();
         let recording = Recording::start(RecordConfig::new(path.clone(), description.clone()))?;
         let feeder = recording.feeder();
@@ -187,7 +192,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
             feeder.offer_waiting(Incoming {
                 topic: Arc::clone(&left),
                 receive_nanos: 1_000_000_000 + i as u64 * 16_666_667,
-                payload: Payload::Image(image),
+                payload: Payload::EncodedImage(image),
             });
         }
         drop(feeder);

@@ -11,7 +11,9 @@ use serde::de::DeserializeOwned;
 use crate::error::{Error, Result};
 use crate::record::{Feeder, Incoming, Payload};
 use crate::ros2::{self, DdsOptions};
-use crate::ros2msg::{CameraInfo, CompressedImage, GroundTruth, Image, JointState, RosMessage};
+use crate::ros2msg::{
+    CameraInfo, CompressedImage, EncodedImage, GroundTruth, Image, JointState, RosMessage,
+};
 use crate::session::unix_nanos_now;
 use crate::topics;
 
@@ -142,7 +144,21 @@ impl<M: 'static + DeserializeOwned> Reader<M> {
     }
 }
 
-fn reader<M: RosMessage + DeserializeOwned + 'static>(
+/// A message type as a DDS reader receives it.
+trait Received: DeserializeOwned + 'static {
+    /// Its ROS 2 type, e.g. `sensor_msgs/msg/Image`.
+    const TYPE_NAME: &'static str;
+}
+
+impl<M: RosMessage + DeserializeOwned + 'static> Received for M {
+    const TYPE_NAME: &'static str = <M as RosMessage>::TYPE_NAME;
+}
+
+impl Received for EncodedImage {
+    const TYPE_NAME: &'static str = <Image as RosMessage>::TYPE_NAME;
+}
+
+fn reader<M: Received>(
     node: &mut ros2_client::Node,
     topic: &str,
     options: &DdsOptions,
@@ -152,7 +168,7 @@ fn reader<M: RosMessage + DeserializeOwned + 'static>(
     let t = node
         .create_topic(
             &ros2::topic_name(topic)?,
-            ros2::message_type(M::TYPE_NAME),
+            ros2::message_type(<M as Received>::TYPE_NAME),
             &qos,
         )
         .map_err(|e| Error::InvalidArgument(format!("ROS 2 topic {topic}: {e}")))?;
@@ -174,7 +190,7 @@ pub fn feed(options: &DdsOptions, wanted: &DdsTopics, feeder: &dyn MessageSink) 
     let mut images = wanted
         .images
         .iter()
-        .map(|t| reader::<Image>(&mut node, t, options, Payload::Image))
+        .map(|t| reader::<EncodedImage>(&mut node, t, options, Payload::EncodedImage))
         .collect::<Result<Vec<_>>>()?;
     let mut compressed = wanted
         .compressed_images

@@ -26,7 +26,7 @@ use std::time::Duration;
 use crossbeam_channel::{Sender, TrySendError};
 
 use crate::error::{Error, Result};
-use crate::ros2msg::{CameraInfo, CompressedImage, GroundTruth, Image, JointState};
+use crate::ros2msg::{CameraInfo, CompressedImage, EncodedImage, GroundTruth, Image, JointState};
 use crate::session::{SessionDescription, WriterOptions};
 use crate::topics;
 
@@ -42,6 +42,8 @@ pub use writer::free_bytes;
 pub enum Payload {
     /// `sensor_msgs/Image`.
     Image(Image),
+    /// `sensor_msgs/Image` as received over DDS, already in its CDR form.
+    EncodedImage(EncodedImage),
     /// `sensor_msgs/CompressedImage`.
     CompressedImage(CompressedImage),
     /// `sensor_msgs/CameraInfo`.
@@ -56,6 +58,7 @@ impl Payload {
     pub(crate) fn approx_bytes(&self) -> u64 {
         match self {
             Self::Image(m) => m.data.len() as u64 + 64,
+            Self::EncodedImage(m) => m.cdr().len() as u64,
             Self::CompressedImage(m) => m.data.len() as u64 + 64,
             Self::CameraInfo(_) => 350,
             Self::JointState(m) => m.name.len() as u64 * 40 + 32,

@@ -212,7 +212,8 @@ impl Sink {
     }
 
     /// Hands a written image to the live preview when one is due.
-    fn preview_image(&mut self, log: u64, image: crate::ros2msg::Image) {
+    /// Offers the preview an image (made by `image` only when one is due).
+    fn preview_image(&mut self, log: u64, image: impl FnOnce() -> Option<crate::ros2msg::Image>) {
         let Some(tx) = &self.config.preview else {
             return;
         };
@@ -223,6 +224,9 @@ impl Sink {
         {
             return;
         }
+        let Some(image) = image() else {
+            return;
+        };
         if tx.try_send(PreviewItem::Image(log, image)).is_ok() {
             self.last_preview_log = Some(log);
         }
@@ -262,7 +266,25 @@ impl Sink {
                     self.remember_image(r.publish_time_nanos, r.sequence)?;
                     let pairings = self.sync.push_image(r);
                     self.write_pairings(pairings)?;
-                    self.preview_image(log, image);
+                    self.preview_image(log, || Some(image));
+                }
+            }
+            Payload::EncodedImage(image) => {
+                if image.validate().is_err() {
+                    self.stats.malformed(&topic);
+                    return Ok(None);
+                }
+                let r = self.writer().write_cdr::<crate::ros2msg::Image>(
+                    &topic,
+                    image.cdr(),
+                    log,
+                    image.header.stamp.as_nanos(),
+                )?;
+                if *topic == *self.config.sync_image_topic {
+                    self.remember_image(r.publish_time_nanos, r.sequence)?;
+                    let pairings = self.sync.push_image(r);
+                    self.write_pairings(pairings)?;
+                    self.preview_image(log, || image.decode().ok());
                 }
             }
             Payload::CompressedImage(image) => {

@@ -14,7 +14,9 @@ pub mod std_msgs;
 pub use builtin_interfaces::Time;
 pub use cdr::{CdrReader, CdrWriter};
 pub use selfsense_msgs::{GroundTruth, SyncedSample};
-pub use sensor_msgs::{CameraInfo, CompressedImage, Image, JointState, RegionOfInterest};
+pub use sensor_msgs::{
+    CameraInfo, CompressedImage, EncodedImage, Image, JointState, RegionOfInterest,
+};
 pub use std_msgs::Header;
 
 /// Why a CDR payload could not be decoded.

@@ -62,28 +62,41 @@ impl PixelEncoding {
     }
 }
 
+/// Checks that `encoding` is one we decode and that `data_len` bytes hold
+/// `height` rows of `step` bytes, each long enough for `width` pixels.
+fn validate_layout(
+    encoding: &str,
+    width: u32,
+    height: u32,
+    step: u32,
+    data_len: usize,
+) -> Result<PixelEncoding, CdrError> {
+    let parsed = PixelEncoding::parse(encoding)
+        .ok_or_else(|| CdrError::Inconsistent(format!("unknown image encoding {encoding:?}")))?;
+    let row = width as usize * parsed.bytes_per_pixel();
+    if (step as usize) < row {
+        return Err(CdrError::Inconsistent(format!(
+            "step {step} is shorter than a row of {width} {encoding} pixels"
+        )));
+    }
+    if data_len < step as usize * height as usize {
+        return Err(CdrError::Inconsistent(format!(
+            "{data_len} data bytes for {height} rows of {step} bytes"
+        )));
+    }
+    Ok(parsed)
+}
+
 impl Image {
     /// Checks that the encoding is one we decode and that `data` holds every row.
     pub fn validate(&self) -> Result<PixelEncoding, CdrError> {
-        let encoding = PixelEncoding::parse(&self.encoding).ok_or_else(|| {
-            CdrError::Inconsistent(format!("unknown image encoding {:?}", self.encoding))
-        })?;
-        let row = self.width as usize * encoding.bytes_per_pixel();
-        if (self.step as usize) < row {
-            return Err(CdrError::Inconsistent(format!(
-                "step {} is shorter than a row of {} {} pixels",
-                self.step, self.width, self.encoding
-            )));
-        }
-        if self.data.len() < self.step as usize * self.height as usize {
-            return Err(CdrError::Inconsistent(format!(
-                "{} data bytes for {} rows of {} bytes",
-                self.data.len(),
-                self.height,
-                self.step
-            )));
-        }
-        Ok(encoding)
+        validate_layout(
+            &self.encoding,
+            self.width,
+            self.height,
+            self.step,
+            self.data.len(),
+        )
     }
 
     /// The pixels as tightly packed RGB, 3 bytes a pixel.
@@ -139,5 +152,161 @@ impl RosMessage for Image {
             step: r.u32()?,
             data: r.bytes()?,
         })
+    }
+}
+
+/// A `sensor_msgs/Image` as a DDS reader receives it: the fields the
+/// recorder looks at, and the whole message already in its CDR form. The
+/// form is built while the message is deserialised, the pixels copied once,
+/// from the DDS buffer straight behind the fields, so the writer stores the
+/// message without encoding it (and copying its pixels) again.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EncodedImage {
+    /// Capture stamp and camera frame.
+    pub header: Header,
+    /// Rows.
+    pub height: u32,
+    /// Columns.
+    pub width: u32,
+    /// Pixel layout.
+    pub encoding: String,
+    /// Bytes per row.
+    pub step: u32,
+    /// Bytes of pixels.
+    pub data_len: usize,
+    cdr: Vec<u8>,
+}
+
+impl EncodedImage {
+    /// Encodes `image` (a copy of its pixels).
+    #[must_use]
+    pub fn from_image(image: &Image) -> Self {
+        Self {
+            header: image.header.clone(),
+            height: image.height,
+            width: image.width,
+            encoding: image.encoding.clone(),
+            step: image.step,
+            data_len: image.data.len(),
+            cdr: image.to_cdr(),
+        }
+    }
+
+    /// The full CDR payload, encapsulation header included: what
+    /// [`Image::to_cdr`] gives for the same message.
+    #[must_use]
+    pub fn cdr(&self) -> &[u8] {
+        &self.cdr
+    }
+
+    /// Checks the encoding and the rows as [`Image::validate`] does.
+    pub fn validate(&self) -> Result<PixelEncoding, CdrError> {
+        validate_layout(
+            &self.encoding,
+            self.width,
+            self.height,
+            self.step,
+            self.data_len,
+        )
+    }
+
+    /// The image itself (a copy of its pixels).
+    pub fn decode(&self) -> Result<Image, CdrError> {
+        Image::from_cdr(&self.cdr)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for EncodedImage {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        const FIELDS: &[&str] = &[
+            "header",
+            "height",
+            "width",
+            "encoding",
+            "is_bigendian",
+            "step",
+            "data",
+        ];
+        deserializer.deserialize_struct("Image", FIELDS, EncodedImageVisitor)
+    }
+}
+
+struct EncodedImageVisitor;
+
+impl<'de> serde::de::Visitor<'de> for EncodedImageVisitor {
+    type Value = EncodedImage;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a sensor_msgs/Image")
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+        fn field<'de, T: serde::Deserialize<'de>, A: serde::de::SeqAccess<'de>>(
+            seq: &mut A,
+            index: usize,
+        ) -> Result<T, A::Error> {
+            seq.next_element()?
+                .ok_or_else(|| serde::de::Error::invalid_length(index, &EncodedImageVisitor))
+        }
+        let header: Header = field(&mut seq, 0)?;
+        let height: u32 = field(&mut seq, 1)?;
+        let width: u32 = field(&mut seq, 2)?;
+        let encoding: String = field(&mut seq, 3)?;
+        let is_bigendian: u8 = field(&mut seq, 4)?;
+        let step: u32 = field(&mut seq, 5)?;
+        // The fields before the pixels, then the pixels behind them.
+        let expected = step as usize * height as usize;
+        let mut w = CdrWriter::with_capacity(128 + encoding.len() + expected);
+        header.encode(&mut w);
+        w.u32(height);
+        w.u32(width);
+        w.string(&encoding);
+        w.u8(is_bigendian);
+        w.u32(step);
+        let data_len = seq
+            .next_element_seed(PixelsInto(&mut w))?
+            .ok_or_else(|| serde::de::Error::invalid_length(6, &EncodedImageVisitor))?;
+        Ok(EncodedImage {
+            header,
+            height,
+            width,
+            encoding,
+            step,
+            data_len,
+            cdr: w.into_bytes(),
+        })
+    }
+}
+
+/// Deserialises a byte sequence into the writer, as CDR's length and bytes;
+/// gives the length.
+struct PixelsInto<'w>(&'w mut CdrWriter);
+
+impl<'de> serde::de::DeserializeSeed<'de> for PixelsInto<'_> {
+    type Value = usize;
+
+    fn deserialize<D: serde::Deserializer<'de>>(self, deserializer: D) -> Result<usize, D::Error> {
+        deserializer.deserialize_bytes(self)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for PixelsInto<'_> {
+    type Value = usize;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("image bytes")
+    }
+
+    fn visit_bytes<E: serde::de::Error>(self, v: &[u8]) -> Result<usize, E> {
+        self.0.bytes(v);
+        Ok(v.len())
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<usize, A::Error> {
+        let mut bytes = Vec::with_capacity(seq.size_hint().unwrap_or(0));
+        while let Some(b) = seq.next_element::<u8>()? {
+            bytes.push(b);
+        }
+        self.visit_bytes(&bytes)
     }
 }

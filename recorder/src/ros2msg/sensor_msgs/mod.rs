@@ -7,5 +7,5 @@ mod joint_state;
 
 pub use camera_info::{CameraInfo, RegionOfInterest};
 pub use compressed_image::CompressedImage;
-pub use image::{Image, PixelEncoding};
+pub use image::{EncodedImage, Image, PixelEncoding};
 pub use joint_state::JointState;
