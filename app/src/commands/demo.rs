@@ -186,7 +186,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             // What raised unseen-scene accuracy on the simulator (BENCHMARKS.md).
             "--balance",
             "--crop",
-            "0.2",
+            "0.1",
             "--no-flip",
             "--scene-batches",
             "--adapt-bn",
