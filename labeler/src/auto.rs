@@ -12,7 +12,7 @@ use std::path::Path;
 
 use selfsense_recorder::ros2msg::{CameraInfo, GroundTruth, JointState, SyncedSample};
 use selfsense_recorder::session::SessionReader;
-use selfsense_recorder::sim::math::Vec3;
+use selfsense_recorder::sim::math::{Pose, Vec3};
 use selfsense_recorder::sim::render::RobotProbe;
 use selfsense_recorder::sim::{CameraModel, Eye, RobotModel};
 
@@ -190,8 +190,7 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
                 q[j] = *position;
             }
         }
-        let poses = robot.forward(&q);
-        let camera_from_base = camera.base_from_eye(&robot, &poses, Eye::Left)?.inverse();
+        let (poses, camera_from_base) = posed(&robot, &camera, &q)?;
         let (counts, total) = probe.visible(&camera_from_base, &poses);
         let coverage = f64::from(counts.iter().sum::<u32>()) / f64::from(total);
         let image_self = coverage >= config.coverage_threshold;
@@ -233,6 +232,14 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
         labels,
         agreement: (agreement.compared > 0).then_some(agreement),
     })
+}
+
+/// The links' poses for joint positions `q`, and the transform from the
+/// robot's base into the left eye's frame (what the labeller projects with).
+fn posed(robot: &RobotModel, camera: &CameraModel, q: &[f64]) -> Result<(Vec<Pose>, Pose)> {
+    let poses = robot.forward(q);
+    let camera_from_base = camera.base_from_eye(robot, &poses, Eye::Left)?.inverse();
+    Ok((poses, camera_from_base))
 }
 
 /// The ZED's model with the recorded intrinsics.
@@ -303,11 +310,7 @@ impl ArmProjector {
                 q[j] = position;
             }
         }
-        let poses = self.robot.forward(&q);
-        let camera_from_base = self
-            .camera
-            .base_from_eye(&self.robot, &poses, Eye::Left)?
-            .inverse();
+        let (poses, camera_from_base) = posed(&self.robot, &self.camera, &q)?;
         let project = |link: usize| {
             let p = camera_from_base.transform_point(poses[link].transform_point(Vec3::default()));
             if p.z > 0.05 {
@@ -379,11 +382,7 @@ impl ArmMasks {
                 q[j] = position;
             }
         }
-        let poses = self.robot.forward(&q);
-        let camera_from_base = self
-            .camera
-            .base_from_eye(&self.robot, &poses, Eye::Left)?
-            .inverse();
+        let (poses, camera_from_base) = posed(&self.robot, &self.camera, &q)?;
         let (width, height) = self.probe.size();
         let parts = self.probe.parts(&camera_from_base, &poses);
         let n = self.size;

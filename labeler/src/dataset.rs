@@ -874,17 +874,28 @@ impl DatasetReader {
 
     /// Reads the image of sample `i` into `out` (`image_bytes()` long).
     pub fn read_image(&self, sample: usize, out: &mut [u8]) -> Result<()> {
+        self.read_record(&self.images, "images.u8", self.image_bytes(), sample, out)
+    }
+
+    /// Reads record `sample` of `len` bytes from `file` (the dataset's
+    /// `name`) into `out`.
+    fn read_record(
+        &self,
+        file: &std::fs::File,
+        name: &str,
+        len: usize,
+        sample: usize,
+        out: &mut [u8],
+    ) -> Result<()> {
         use std::os::unix::fs::FileExt as _;
-        let len = self.image_bytes();
         if out.len() != len || sample >= self.manifest.samples.len() {
             return Err(Error::InvalidArgument(format!(
                 "sample {sample} or buffer of {} bytes out of range",
                 out.len()
             )));
         }
-        self.images
-            .read_exact_at(out, (sample * len) as u64)
-            .map_err(|e| Error::io("reading a dataset image", self.dir.join("images.u8"), e))
+        file.read_exact_at(out, (sample * len) as u64)
+            .map_err(|e| Error::io("reading the dataset", self.dir.join(name), e))
     }
 
     /// Whether the dataset holds the samples' arm silhouettes.
@@ -899,23 +910,14 @@ impl DatasetReader {
     /// # Errors
     /// The dataset was built without masks, or `sample` is out of range.
     pub fn read_mask(&self, sample: usize, out: &mut [u8]) -> Result<()> {
-        use std::os::unix::fs::FileExt as _;
         let masks = self.masks.as_ref().ok_or_else(|| {
             Error::InvalidArgument(format!(
                 "the dataset {} has no arm masks; rebuild it with `selfsense dataset --masks`",
                 self.dir.display()
             ))
         })?;
-        let len = self.manifest.size as usize * self.manifest.size as usize;
-        if out.len() != len || sample >= self.manifest.samples.len() {
-            return Err(Error::InvalidArgument(format!(
-                "sample {sample} or buffer of {} bytes out of range",
-                out.len()
-            )));
-        }
-        masks
-            .read_exact_at(out, (sample * len) as u64)
-            .map_err(|e| Error::io("reading a dataset mask", self.dir.join("masks.u8"), e))
+        let len = self.image_bytes() / 3;
+        self.read_record(masks, "masks.u8", len, sample, out)
     }
 
     /// A batch of items: images (RGB, HWC, concatenated), proprioception
