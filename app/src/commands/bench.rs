@@ -132,8 +132,10 @@ fn sim(budget: Duration) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Rounds of the writer-throughput comparison.
-const WRITE_ROUNDS: usize = 5;
+/// Rounds of the writer-throughput comparison: the machine's disk
+/// throughput drifts by a fifth within minutes, so each round's writer is
+/// compared with that round's raw writes, and the ratios' median reported.
+const WRITE_ROUNDS: usize = 9;
 
 /// Writer throughput against a raw sequential write of the same bytes, then
 /// the simulator over DDS (loopback) into the recorder: losses and skew.
@@ -167,22 +169,25 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     // receives: both sides read the same amount of memory that is not in
     // the cache. The writer's copies are what the recorder's DDS readers
     // hand it, each message in its received CDR form.
+    let fresh_image = |i: usize| {
+        let mut image = frames[i % frames.len()].left.clone();
+        image.header.stamp =
+            selfsense_recorder::ros2msg::Time::from_nanos(1_000_000_000 + i as u64 * 16_666_667);
+        image
+    };
     let fresh_images = || -> Vec<selfsense_recorder::ros2msg::Image> {
-        (0..frame_count)
-            .map(|i| {
-                let mut image = frames[i % frames.len()].left.clone();
-                image.header.stamp = selfsense_recorder::ros2msg::Time::from_nanos(
-                    1_000_000_000 + i as u64 * 16_666_667,
-                );
-                image
-            })
-            .collect()
+        (0..frame_count).map(fresh_image).collect()
     };
     let writer_run = || -> anyhow::Result<(u64, f64, u64)> {
         let path = dir.join("writer.mcap");
-        let images: Vec<EncodedImage> = fresh_images()
-            .iter()
-            .map(EncodedImage::from_image)
+        // Each image is encoded and its decoded copy freed at once, so the
+        // heap holds what the raw side's holds: freeing all decoded copies
+        // after encoding would leave twice the memory for the writer's last
+        // free to hand back to the system (glibc trims the heap's top then),
+        // which measured 0.14–0.18 s of the writer's 0.8 s against the raw
+        // side's 0.06–0.10 s (`strace -f -T`, 2026-12-13).
+        let images: Vec<EncodedImage> = (0..frame_count)
+            .map(|i| EncodedImage::from_image(&fresh_image(i)))
             .collect();
         let started = Instant::now();
         let recording = Recording::start(RecordConfig::new(path.clone(), description.clone()))?;
@@ -244,6 +249,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         (Vec::new(), Vec::new(), Vec::new());
     let mut bytes = 0;
     let mut written = 0;
+    let mut round_ratios = Vec::new();
     for round in 0..WRITE_ROUNDS {
         // Rotate which goes first, so none always follows another's flush.
         for turn in 0..3 {
@@ -258,22 +264,37 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
                 _ => {}
             }
         }
+        // Each round has all three: the writer goes first in round 0.
+        if let (Some(w), Some(p), Some(s)) = (
+            writer_rates.last(),
+            plain_rates.last(),
+            streamed_rates.last(),
+        ) {
+            round_ratios.push(w / p.max(*s));
+        }
     }
     let writer_mb_s = super::infer::percentile(&writer_rates, 0.5);
     let plain_mb_s = super::infer::percentile(&plain_rates, 0.5);
     let streamed_mb_s = super::infer::percentile(&streamed_rates, 0.5);
-    // Against the faster way of writing the raw bytes.
+    // Against the faster way of writing the raw bytes: round by round (the
+    // figure), and the medians' ratio (shown beside it).
     let raw_mb_s = plain_mb_s.max(streamed_mb_s);
+    let ratio = super::infer::percentile(&round_ratios, 0.5);
+    let (ratio_low, ratio_high) = (
+        super::infer::percentile(&round_ratios, 0.0),
+        super::infer::percentile(&round_ratios, 1.0),
+    );
 
     println!("## selfsense bench record\n");
     println!("| measurement | value | baseline (same run) | ratio |");
     println!("|---|---|---|---|");
     println!(
-        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {} | {writer_mb_s:.0} MB/s | raw sequential write of as many bytes (the frames' buffers) to disk, the faster of plain ({plain_mb_s:.0} MB/s, median of {}) and pushed to disk a window behind as the writer does ({streamed_mb_s:.0} MB/s, median of {}) | {:.2}× |",
+        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {} | {writer_mb_s:.0} MB/s | raw sequential write of as many bytes (the frames' buffers) to disk, the faster of plain ({plain_mb_s:.0} MB/s, median of {}) and pushed to disk a window behind as the writer does ({streamed_mb_s:.0} MB/s, median of {}) | {ratio:.2}× (median of {} rounds' ratios, {ratio_low:.2}–{ratio_high:.2}; the medians' ratio {:.2}×) |",
         bytes as f64 / 1e6,
         writer_rates.len(),
         plain_rates.len(),
         streamed_rates.len(),
+        round_ratios.len(),
         writer_mb_s / raw_mb_s
     );
 

@@ -52,6 +52,12 @@ pub struct Args {
     snapshot: Option<PathBuf>,
 }
 
+/// How long the publisher stays up after its last message, for reliable
+/// subscribers to receive the repairs of what they missed: `RustDDS` sends a
+/// heartbeat every 100 ms while something is unacknowledged, and a 720p
+/// frame is repaired 64 KB at a time.
+const DRAIN: std::time::Duration = std::time::Duration::from_secs(1);
+
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(dir) = &args.snapshot {
         snapshot(args, dir)?;
@@ -102,6 +108,12 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
         }
     })?;
     eprintln!();
+    // A reliable writer repairs what a subscriber missed only while it is
+    // alive: dropped at once, the last frames' missing fragments would never
+    // be sent (the subscriber sees no gap, since nothing follows them). RustDDS
+    // can wait for acknowledgments, but ros2-client does not expose it; the
+    // node stays up for a moment instead.
+    std::thread::sleep(DRAIN);
     println!(
         "published {} frames, {} joint states, {} gripper states ({} late)",
         counts.frames, counts.joint_states, counts.gripper_states, counts.late

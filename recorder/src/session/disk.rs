@@ -44,6 +44,10 @@ pub struct StreamingFile {
     in_flight: std::collections::VecDeque<u64>,
     /// Bytes before this are on the disk and out of the page cache.
     released: u64,
+    /// Whether the writer has ever gone back to fill something in; until
+    /// then the file is written front to back and each window goes to the
+    /// disk as soon as it is full.
+    sought_back: bool,
     /// `None`: the page cache is left to itself (not Linux, a window of 0,
     /// or a file system that does not take the requests).
     window: Option<u64>,
@@ -62,6 +66,7 @@ impl StreamingFile {
             submitted: 0,
             in_flight: std::collections::VecDeque::new(),
             released: 0,
+            sought_back: false,
             window,
         }
     }
@@ -139,10 +144,16 @@ impl Write for StreamingFile {
         let n = self.file.write(buf)?;
         self.position += n as u64;
         self.end = self.end.max(self.position);
-        // Normally a window goes when the writer returns to the end after
-        // filling in a header (see `seek`); a sink that never seeks back
-        // still streams, later.
-        self.stream_out_after(WINDOWS_WITHOUT_SEEKS)?;
+        // Once the writer goes back to fill in headers, a window goes when it
+        // returns to the end (see `seek`), and only a writer that stays away
+        // longer streams anyway, later; one that has never gone back writes
+        // front to back, and each window goes as soon as it is full.
+        let factor = if self.sought_back {
+            WINDOWS_WITHOUT_SEEKS
+        } else {
+            1
+        };
+        self.stream_out_after(factor)?;
         Ok(n)
     }
 
@@ -151,8 +162,8 @@ impl Write for StreamingFile {
     }
 }
 
-/// Windows written without a return to the end before one is handed to the
-/// disk anyway.
+/// Windows written without a return to the end, by a writer that goes back
+/// to fill in headers, before one is handed to the disk anyway.
 const WINDOWS_WITHOUT_SEEKS: u64 = 2;
 
 impl Seek for StreamingFile {
@@ -164,6 +175,7 @@ impl Seek for StreamingFile {
         }
         let back_at_end = self.position < self.end;
         self.position = self.file.seek(to)?;
+        self.sought_back |= self.position < self.end;
         self.end = self.end.max(self.position);
         // Back at the end after filling in a chunk's header: everything
         // before it is final, so this is when a window goes to the disk (a
@@ -294,6 +306,42 @@ mod tests {
         let mut back = Vec::new();
         File::open(&path).unwrap().read_to_end(&mut back).unwrap();
         assert_eq!(back, expected);
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn windows_go_as_they_fill_until_the_writer_goes_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut out = StreamingFile::new(File::create(dir.path().join("w.bin")).unwrap(), 1000);
+        // Front to back: every window goes once it is full.
+        for _ in 0..5 {
+            out.write_all(&[1u8; 1000]).unwrap();
+            assert_eq!(out.submitted, out.end, "a full window waits for nothing");
+        }
+        // Once the writer has gone back, it waits for the return to the end
+        // (or for two windows).
+        out.seek(SeekFrom::Start(10)).unwrap();
+        out.write_all(b"x").unwrap();
+        out.seek(SeekFrom::End(0)).unwrap();
+        out.write_all(&[2u8; 1000]).unwrap();
+        assert_eq!(
+            out.end - out.submitted,
+            1000,
+            "held until the writer returns"
+        );
+        out.write_all(&[3u8; 1000]).unwrap();
+        assert_eq!(out.submitted, out.end, "two windows go anyway");
+        out.seek(SeekFrom::Start(6000)).unwrap();
+        out.write_all(b"y").unwrap();
+        out.seek(SeekFrom::End(0)).unwrap();
+        out.write_all(&[4u8; 1000]).unwrap();
+        assert_eq!(out.end - out.submitted, 1000);
+        out.seek(SeekFrom::Start(7500)).unwrap();
+        out.seek(SeekFrom::End(0)).unwrap();
+        assert_eq!(
+            out.submitted, out.end,
+            "the return to the end hands it over"
+        );
     }
 
     #[cfg(target_os = "linux")]
