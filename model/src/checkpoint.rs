@@ -39,7 +39,7 @@ impl Model {
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         tch::manual_seed(seed as i64);
         let vs = nn::VarStore::new(device);
-        let net = SelfNet::new(&vs.root(), info.arch);
+        let net = SelfNet::new(&vs.root(), info.arch, info.image_channels());
         Self { vs, net, info }
     }
 
@@ -49,6 +49,7 @@ impl Model {
         Normaliser {
             mean: self.info.proprio_mean.clone(),
             std: self.info.proprio_std.clone(),
+            proprio_mask: self.info.train.proprio_mask,
         }
     }
 
@@ -126,6 +127,22 @@ impl Model {
                 };
                 if var.size() != value.size() {
                     if name.starts_with("fc.") {
+                        continue;
+                    }
+                    // RGB filters into a network that also sees the
+                    // proprioception's mask: the mask's filters start at 0.
+                    let (ours, theirs) = (var.size(), value.size());
+                    if name == "conv1.weight"
+                        && ours.len() == 4
+                        && theirs.len() == 4
+                        && ours[1] == 4
+                        && theirs[1] == 3
+                        && ours[0] == theirs[0]
+                        && ours[2..] == theirs[2..]
+                    {
+                        let _ = var.zero_();
+                        var.narrow(1, 0, 3).copy_(&value.to_kind(Kind::Float));
+                        copied += 1;
                         continue;
                     }
                     return Err(Error::Checkpoint {

@@ -97,6 +97,13 @@ pub struct TrainConfig {
     /// not only the one they were recorded over.
     #[serde(default)]
     pub paste: f32,
+    /// Give the network, as a fourth image channel, the arms where the
+    /// proprioception puts them: the kinematic mask (a dataset built with
+    /// `--masks`) of the sample the proprioception comes from, cropped as
+    /// the image is. It can then compare what it feels with what it sees
+    /// pixel by pixel, a forward model of its body (beyond the paper: off).
+    #[serde(default)]
+    pub proprio_mask: bool,
     /// Steps per epoch cap (0: the whole split), for quick runs.
     pub max_steps_per_epoch: usize,
 }
@@ -119,6 +126,7 @@ impl Default for TrainConfig {
             image_loss: 0.0,
             scene_batches: false,
             paste: 0.0,
+            proprio_mask: false,
             max_steps_per_epoch: 0,
         }
     }
@@ -146,4 +154,13 @@ pub struct CheckpointInfo {
     pub validation_accuracy: f64,
     /// The dataset's test scene for the group.
     pub test_scene: String,
+}
+
+impl CheckpointInfo {
+    /// Planes of the network's image input: RGB, and the proprioception's
+    /// arm mask when trained with it.
+    #[must_use]
+    pub fn image_channels(&self) -> i64 {
+        if self.train.proprio_mask { 4 } else { 3 }
+    }
 }

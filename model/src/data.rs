@@ -29,6 +29,9 @@ pub struct Normaliser {
     pub mean: Vec<f32>,
     /// Standard deviations (floored), 51.
     pub std: Vec<f32>,
+    /// Whether the network also takes the proprioception's arm mask as a
+    /// fourth image plane (`TrainConfig::proprio_mask`).
+    pub proprio_mask: bool,
 }
 
 impl Normaliser {
@@ -61,7 +64,11 @@ impl Normaliser {
                 ((q / n - m * m).max(0.0).sqrt() as f32).max(MIN_STD)
             })
             .collect();
-        Ok(Self { mean, std })
+        Ok(Self {
+            mean,
+            std,
+            proprio_mask: false,
+        })
     }
 
     /// Normalises one sample's values in place.
@@ -75,7 +82,8 @@ impl Normaliser {
 /// One batch, on the CPU, ready to move to the device.
 #[derive(Debug)]
 pub struct Batch {
-    /// `[N, 3, S, S]` float, ImageNet-normalised.
+    /// `[N, 3, S, S]` float, ImageNet-normalised (`[N, 4, S, S]` with the
+    /// proprioception's mask behind the colour planes).
     pub images: Tensor,
     /// `[N, 51]` float, normalised.
     pub proprio: Tensor,
@@ -197,6 +205,68 @@ impl Augment {
     }
 }
 
+impl Augment {
+    /// For each output column and row, the source column and row it
+    /// samples: the window's pixel under its centre, mirrored when asked.
+    fn source_pixels(&self, size: usize) -> (Vec<usize>, Vec<usize>) {
+        let zoom = self.zoom.clamp(0.0, 1.0);
+        let pick = |i: usize, origin: f32| -> usize {
+            ((origin * size as f32 + (i as f32 + 0.5) * zoom) as usize).min(size - 1)
+        };
+        let columns = (0..size)
+            .map(|x| pick(if self.mirror { size - 1 - x } else { x }, self.origin[0]))
+            .collect();
+        let rows = (0..size).map(|y| pick(y, self.origin[1])).collect();
+        (columns, rows)
+    }
+}
+
+/// Converts one-byte masks (`n` of `size²`, 0–255) to a float plane each,
+/// -1 (no arm) to 1 (all arm), with `augment[k]`'s crop and mirror applied
+/// to mask `k` as [`normalise_images`] applies them to image `k`.
+#[must_use]
+pub fn normalise_masks(masks: &[u8], n: usize, size: usize, augment: &[Augment]) -> Vec<f32> {
+    let plane = size * size;
+    let mut out = vec![0f32; n * plane];
+    for (k, (src, dst)) in masks
+        .chunks_exact(plane)
+        .zip(out.chunks_exact_mut(plane))
+        .enumerate()
+    {
+        let a = augment.get(k).copied().unwrap_or_default();
+        let (columns, rows) = a.source_pixels(size);
+        for (y, &sy) in rows.iter().enumerate() {
+            for (x, &sx) in columns.iter().enumerate() {
+                dst[y * size + x] = f32::from(src[sy * size + sx]) / 127.5 - 1.0;
+            }
+        }
+    }
+    out
+}
+
+/// `[N, 3, S, S]` images, with the masks' plane `[N, 1, S, S]` joined
+/// behind their colour planes when given.
+#[must_use]
+pub fn image_tensor(images: &[f32], masks: Option<&[f32]>, n: usize, size: usize) -> Tensor {
+    let (n, s) = (n as i64, size as i64);
+    let colour = Tensor::from_slice(images).view([n, 3, s, s]);
+    match masks {
+        Some(masks) => Tensor::cat(&[colour, Tensor::from_slice(masks).view([n, 1, s, s])], 1),
+        None => colour,
+    }
+}
+
+/// The proprioception masks of `items` (each item's proprioception
+/// sample's), as [`normalise_masks`] planes.
+fn proprio_masks(reader: &DatasetReader, items: &[usize], augment: &[Augment]) -> Result<Vec<f32>> {
+    let size = reader.manifest().size as usize;
+    let mut masks = vec![0u8; items.len() * size * size];
+    for (&i, mask) in items.iter().zip(masks.chunks_exact_mut(size * size)) {
+        reader.read_mask(item(reader, i)?.proprio, mask)?;
+    }
+    Ok(normalise_masks(&masks, items.len(), size, augment))
+}
+
 /// Converts RGB HWC bytes (`n` images of `size²`) to normalised CHW floats,
 /// applying `augment[k]` to image `k` (none where `augment` is short).
 #[must_use]
@@ -209,23 +279,14 @@ pub fn normalise_images(pixels: &[u8], n: usize, size: usize, augment: &[Augment
         .enumerate()
     {
         let a = augment.get(k).copied().unwrap_or_default();
-        let mirror = a.mirror;
         // v' = ((v/255 - ½)·contrast + ½)·gain, then (v' - mean)/std, as one multiply-add.
         let scale: [f32; 3] =
             std::array::from_fn(|c| a.contrast * a.gain[c] / (255.0 * IMAGENET_STD[c]));
         let shift: [f32; 3] = std::array::from_fn(|c| {
             (IMAGENET_MEAN[c] - 0.5 * (1.0 - a.contrast) * a.gain[c]) / IMAGENET_STD[c]
         });
-        // Output pixel i samples the window's pixel under its centre.
-        let zoom = a.zoom.clamp(0.0, 1.0);
-        let pick = |i: usize, origin: f32| -> usize {
-            ((origin * size as f32 + (i as f32 + 0.5) * zoom) as usize).min(size - 1)
-        };
-        let columns: Vec<usize> = (0..size)
-            .map(|x| pick(if mirror { size - 1 - x } else { x }, a.origin[0]))
-            .collect();
-        for y in 0..size {
-            let sy = pick(y, a.origin[1]);
+        let (columns, rows) = a.source_pixels(size);
+        for (y, &sy) in rows.iter().enumerate() {
             for (x, &sx) in columns.iter().enumerate() {
                 let s = &src[3 * (sy * size + sx)..][..3];
                 for c in 0..3 {
@@ -292,10 +353,15 @@ pub fn load_batch(
     let n = items.len();
     paste_backgrounds(reader, items, &mut pixels, augment)?;
     let images = normalise_images(&pixels, n, size, augment);
+    let masks = if normaliser.proprio_mask {
+        Some(proprio_masks(reader, items, augment)?)
+    } else {
+        None
+    };
     normaliser.apply(&mut proprio);
     let labels: Vec<i64> = labels.iter().map(|&l| i64::from(l)).collect();
     Ok(Batch {
-        images: Tensor::from_slice(&images).view([n as i64, 3, size as i64, size as i64]),
+        images: image_tensor(&images, masks.as_deref(), n, size),
         proprio: Tensor::from_slice(&proprio).view([n as i64, PROPRIO_LEN as i64]),
         labels: Tensor::from_slice(&labels).to_kind(Kind::Int64),
         items: items.to_vec(),
@@ -432,7 +498,8 @@ mod tests {
     use super::*;
 
     /// A 4×4 dataset of two samples: 0 shows the arms (all 200, its mask
-    /// the left half), 1 shows none (all 10); item 0 is case 1, item 1 case 2.
+    /// the left half), 1 shows none (all 10); item 0 is case 1, item 1 case 2,
+    /// item 2 case 4 (sample 1's image, sample 0's proprioception).
     fn two_sample_dataset(dir: &std::path::Path) -> DatasetReader {
         use selfsense_labeler::dataset::{Group, Manifest, SampleRecord};
         let sample = |tag| SampleRecord {
@@ -453,7 +520,15 @@ mod tests {
             seed: 0,
             sessions: Vec::new(),
             samples: vec![sample(Tag::SelfInView), sample(Tag::Environment)],
-            items: vec![item(0, Tag::SelfInView, 1), item(1, Tag::Environment, 2)],
+            items: vec![
+                item(0, Tag::SelfInView, 1),
+                item(1, Tag::Environment, 2),
+                // Case 4: sample 1's image with sample 0's proprioception.
+                Item {
+                    proprio: 0,
+                    ..item(1, Tag::Environment, 4)
+                },
+            ],
             groups: vec![Group {
                 number: 1,
                 test_scene: "front_computers".to_owned(),
@@ -503,6 +578,7 @@ mod tests {
         let normaliser = Normaliser {
             mean: vec![0.0; PROPRIO_LEN],
             std: vec![1.0; PROPRIO_LEN],
+            proprio_mask: false,
         };
         let batch = load_batch(&reader, &[0], &normaliser, &augment).unwrap();
         let red = |v: f32| (v / 255.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0];
@@ -521,6 +597,59 @@ mod tests {
         let mut px = [200u8, 100, 0];
         composite(&mut px, &[0, 100, 200], &[128]);
         assert_eq!(px, [100, 100, 100]);
+    }
+
+    #[test]
+    fn the_proprioceptions_mask_follows_its_sample_and_the_images_crop() {
+        let dir = tempfile::tempdir().unwrap();
+        let reader = two_sample_dataset(dir.path());
+        let normaliser = Normaliser {
+            mean: vec![0.0; PROPRIO_LEN],
+            std: vec![1.0; PROPRIO_LEN],
+            proprio_mask: true,
+        };
+        // Item 0: sample 0's image and proprioception (arms on the left
+        // half), mirrored; item 1: no arms anywhere; item 2: no arms in the
+        // image, the proprioception's on the left half.
+        let augment = [
+            Augment {
+                mirror: true,
+                ..Augment::default()
+            },
+            Augment::default(),
+            Augment::default(),
+        ];
+        let batch = load_batch(&reader, &[0, 1, 2], &normaliser, &augment).unwrap();
+        assert_eq!(
+            batch.images.size(),
+            [3, 4, 4, 4],
+            "colour planes and the mask"
+        );
+        let all = Vec::<f32>::try_from(batch.images.flatten(0, -1)).unwrap();
+        let mask = |item: usize| &all[(item * 4 + 3) * 16..][..16];
+        let arm = |left: bool| if left { 1.0 } else { -1.0 };
+        for y in 0..4 {
+            for x in 0..4 {
+                let at = y * 4 + x;
+                assert_eq!(mask(0)[at], arm(x >= 2), "item 0 at ({x}, {y}), mirrored");
+                assert_eq!(mask(1)[at], -1.0, "item 1 feels no arm in view");
+                assert_eq!(mask(2)[at], arm(x < 2), "item 2 feels sample 0's arms");
+            }
+        }
+        // The colour planes are what they are without the mask.
+        let plain = load_batch(
+            &reader,
+            &[0, 1, 2],
+            &Normaliser {
+                proprio_mask: false,
+                ..normaliser.clone()
+            },
+            &augment,
+        )
+        .unwrap();
+        let colour = Vec::<f32>::try_from(plain.images.flatten(0, -1)).unwrap();
+        assert_eq!(&all[..48], &colour[..48]);
+        assert_eq!(&all[64..112], &colour[48..96]);
     }
 
     #[test]

@@ -147,16 +147,23 @@ pub fn adapt_batch_norm(
     let usable = (samples.len() / batch_size).max(1) * batch_size;
     samples.truncate(usable);
     let size = reader.manifest().size;
-    let _ = adapt_batch_norm_to_images(model, size, samples.len(), batch_size, |k, out| {
-        Ok(reader.read_image(samples[k], out)?)
+    let _ = adapt_batch_norm_to_images(model, size, samples.len(), batch_size, |k, out, mask| {
+        reader.read_image(samples[k], out)?;
+        // Each sample with its own proprioception's arms.
+        if let Some(mask) = mask {
+            reader.read_mask(samples[k], mask)?;
+        }
+        Ok(())
     })?;
     Ok(samples.len())
 }
 
 /// [`adapt_batch_norm`] from `count` RGB images of `size`² (row-major, 3
-/// bytes a pixel), image `k` written into the buffer by `read(k, buffer)`,
-/// in batches of `batch_size` (the last may be shorter; give whole batches
-/// for equal weights). Returns the number of batches.
+/// bytes a pixel), image `k` written into the buffer by `read(k, buffer,
+/// mask)`, with its proprioception's arm mask (`size²` bytes) into `mask`
+/// when the model takes one, in batches of `batch_size` (the last may be
+/// shorter; give whole batches for equal weights). Returns the number of
+/// batches.
 ///
 /// # Errors
 /// `read` failed, or `count` is 0.
@@ -165,23 +172,30 @@ pub fn adapt_batch_norm_to_images(
     size: u32,
     count: usize,
     batch_size: usize,
-    mut read: impl FnMut(usize, &mut [u8]) -> Result<()>,
+    mut read: impl FnMut(usize, &mut [u8], Option<&mut [u8]>) -> Result<()>,
 ) -> Result<usize> {
     let size = size as usize;
     let len = size * size * 3;
+    let with_mask = model.info.train.proprio_mask;
     let device = model.vs.device();
     let starts: Vec<usize> = (0..count).step_by(batch_size.max(1)).collect();
     let batches = starts.into_iter().map(|start| -> Result<_> {
         let n = batch_size.max(1).min(count - start);
         let mut pixels = vec![0u8; n * len];
+        let mut masks = vec![0u8; if with_mask { n * size * size } else { 0 }];
+        let mut mask_chunks = masks.chunks_exact_mut(size * size);
         for (k, buffer) in pixels.chunks_exact_mut(len).enumerate() {
-            read(start + k, buffer)?;
+            read(
+                start + k,
+                buffer,
+                if with_mask { mask_chunks.next() } else { None },
+            )?;
         }
         let images = crate::data::normalise_images(&pixels, n, size, &[]);
+        let masks = with_mask.then(|| crate::data::normalise_masks(&masks, n, size, &[]));
+        let images =
+            crate::data::image_tensor(&images, masks.as_deref(), n, size).to_device(device);
         let n = n as i64;
-        let images = Tensor::from_slice(&images)
-            .view([n, 3, size as i64, size as i64])
-            .to_device(device);
         // Proprioception does not pass through a batch norm.
         let proprio = Tensor::zeros([n, crate::data::PROPRIO_LEN as i64], (Kind::Float, device));
         Ok((images, proprio, Tensor::zeros([n], (Kind::Int64, device))))

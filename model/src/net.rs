@@ -154,7 +154,7 @@ struct ResNet18 {
 }
 
 impl ResNet18 {
-    fn new(p: &nn::Path<'_>) -> Self {
+    fn new(p: &nn::Path<'_>, channels: i64) -> Self {
         let mut layers = Vec::new();
         let widths = [(64, 64, 1), (64, 128, 2), (128, 256, 2), (256, 512, 2)];
         for (i, (c_in, c_out, stride)) in widths.into_iter().enumerate() {
@@ -163,7 +163,7 @@ impl ResNet18 {
             layers.push(Block::new(&(&layer / "1"), c_out, c_out, 1));
         }
         Self {
-            conv1: conv(p / "conv1", 3, 64, 7, 2, 3),
+            conv1: conv(p / "conv1", channels, 64, 7, 2, 3),
             bn1: nn::batch_norm2d(p / "bn1", 64, nn::BatchNormConfig::default()),
             layers,
             fc: nn::linear(p / "fc", 512, IMAGE_FEATURES, nn::LinearConfig::default()),
@@ -200,9 +200,10 @@ impl std::fmt::Debug for SelfNet {
 
 impl SelfNet {
     /// Builds the network's variables under `root` (the store's root, so
-    /// names match torchvision's).
+    /// names match torchvision's), for images of `channels` planes: 3 (RGB)
+    /// or 4 (RGB and the proprioception's arm mask).
     #[must_use]
-    pub fn new(root: &nn::Path<'_>, arch: Arch) -> Self {
+    pub fn new(root: &nn::Path<'_>, arch: Arch, channels: i64) -> Self {
         let proprio = PROPRIO_LEN as i64;
         let linear = |name: &str, i, o| nn::linear(root / name, i, o, nn::LinearConfig::default());
         let (fc0, fc1, fc2) = match arch {
@@ -219,7 +220,7 @@ impl SelfNet {
         };
         Self {
             arch,
-            backbone: ResNet18::new(root),
+            backbone: ResNet18::new(root, channels),
             fc0,
             fc1,
             fc2,

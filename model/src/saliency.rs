@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
 use crate::checkpoint::Model;
-use crate::data::{PROPRIO_LEN, normalise_images};
+use crate::data::{PROPRIO_LEN, image_tensor, normalise_images, normalise_masks};
 
 /// Which gradients.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -31,15 +31,27 @@ pub struct Saliency {
     pub p_self: f32,
 }
 
-/// Saliency of one sample: `pixels` RGB HWC at the model's image size,
-/// `proprio` the 51 raw values.
+/// One sample as the network takes it.
+#[derive(Debug, Clone, Copy)]
+pub struct Input<'a> {
+    /// RGB HWC at the model's image size.
+    pub pixels: &'a [u8],
+    /// The 51 raw proprioception values.
+    pub proprio: &'a [f32],
+    /// The arms where the proprioception puts them (`size²` bytes, 0–255),
+    /// for a model trained with `--proprio-mask`; ignored otherwise.
+    pub mask: Option<&'a [u8]>,
+}
+
+/// Saliency of one sample.
 ///
 /// # Panics
-/// When `pixels` or `proprio` have the wrong length.
+/// When the input has the wrong lengths, or the model takes a mask and
+/// none is given.
 #[must_use]
-pub fn saliency(model: &Model, pixels: &[u8], proprio: &[f32], method: Method) -> Saliency {
-    let p_self = p_self(model, pixels, proprio);
-    saliency_given(model, pixels, proprio, method, p_self)
+pub fn saliency(model: &Model, input: Input<'_>, method: Method) -> Saliency {
+    let p_self = p_self(model, input);
+    saliency_given(model, input, method, p_self)
 }
 
 /// [`saliency`] when the prediction is already known (`p_self` from
@@ -47,23 +59,19 @@ pub fn saliency(model: &Model, pixels: &[u8], proprio: &[f32], method: Method) -
 /// inference, having just predicted, saves.
 ///
 /// # Panics
-/// When `pixels` or `proprio` have the wrong length.
+/// As [`saliency`].
 #[must_use]
-pub fn saliency_given(
-    model: &Model,
-    pixels: &[u8],
-    proprio: &[f32],
-    method: Method,
-    p_self: f32,
-) -> Saliency {
+pub fn saliency_given(model: &Model, input: Input<'_>, method: Method, p_self: f32) -> Saliency {
     let size = model.info.image_size;
-    let (images, proprio) = inputs(model, pixels, proprio);
+    let (images, proprio) = inputs(model, input);
     let class = i64::from(p_self >= 0.5);
     let grad = match method {
         Method::Vanilla => model.net.vanilla(&images, &proprio, class),
         Method::Guided => model.net.guided(&images, &proprio, class),
     };
+    // Over the colour planes: the mask plane is what the network felt, not saw.
     let map = grad
+        .narrow(1, 0, 3)
         .abs()
         .amax([1], false)
         .get(0)
@@ -74,25 +82,38 @@ pub fn saliency_given(
     Saliency { map, size, p_self }
 }
 
-/// The network's probability of self for one sample (`pixels` RGB HWC at
-/// the model's size, `proprio` the 51 raw values), without gradients.
+/// The network's probability of self for one sample, without gradients.
 ///
 /// # Panics
-/// When `pixels` or `proprio` have the wrong length.
+/// As [`saliency`].
 #[must_use]
-pub fn p_self(model: &Model, pixels: &[u8], proprio: &[f32]) -> f32 {
-    let (images, proprio) = inputs(model, pixels, proprio);
+pub fn p_self(model: &Model, input: Input<'_>) -> f32 {
+    let (images, proprio) = inputs(model, input);
     model.probabilities(&images, &proprio).double_value(&[0, 1]) as f32
 }
 
-fn inputs(model: &Model, pixels: &[u8], proprio: &[f32]) -> (Tensor, Tensor) {
+fn inputs(model: &Model, input: Input<'_>) -> (Tensor, Tensor) {
+    let Input {
+        pixels,
+        proprio,
+        mask,
+    } = input;
     let size = model.info.image_size as usize;
     assert_eq!(pixels.len(), size * size * 3, "image of the model's size");
     assert_eq!(proprio.len(), PROPRIO_LEN, "51 proprioception values");
     let device = model.vs.device();
-    let images = Tensor::from_slice(&normalise_images(pixels, 1, size, &[]))
-        .view([1, 3, size as i64, size as i64])
-        .to_device(device);
+    let mask = model.info.train.proprio_mask.then(|| {
+        let mask = mask.expect("a model trained with --proprio-mask takes the mask");
+        assert_eq!(mask.len(), size * size, "mask of the model's size");
+        normalise_masks(mask, 1, size, &[])
+    });
+    let images = image_tensor(
+        &normalise_images(pixels, 1, size, &[]),
+        mask.as_deref(),
+        1,
+        size,
+    )
+    .to_device(device);
     let mut values = proprio.to_vec();
     model.normaliser().apply(&mut values);
     let proprio = Tensor::from_slice(&values)

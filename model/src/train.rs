@@ -269,6 +269,12 @@ pub fn train(
             dataset.display()
         )));
     }
+    if config.proprio_mask && !reader.has_masks() {
+        return Err(Error::InvalidArgument(format!(
+            "showing the network where the proprioception puts the arms needs the arms' masks, which {} lacks; rebuild it with `selfsense dataset --masks`, or leave --proprio-mask out",
+            dataset.display()
+        )));
+    }
     let g = group(&reader, config.group)?.clone();
     if g.train.is_empty() || g.validation.is_empty() {
         return Err(Error::InvalidArgument(format!(

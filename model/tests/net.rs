@@ -2,7 +2,7 @@
 
 use selfsense_model::checkpoint::Model;
 use selfsense_model::config::{Arch, CheckpointInfo, TrainConfig};
-use selfsense_model::saliency::{Method, saliency};
+use selfsense_model::saliency::{Input, Method, p_self, saliency};
 use tch::{Device, Kind, Tensor};
 
 fn info(arch: Arch, size: u32) -> CheckpointInfo {
@@ -87,8 +87,13 @@ fn saliency_maps_cover_the_image_and_differ_by_method() {
     let model = Model::new(info(Arch::Paper, 32), Device::Cpu, 3);
     let pixels: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 13 % 256) as u8).collect();
     let proprio = vec![0.1f32; 51];
-    let vanilla = saliency(&model, &pixels, &proprio, Method::Vanilla);
-    let guided = saliency(&model, &pixels, &proprio, Method::Guided);
+    let input = Input {
+        pixels: &pixels,
+        proprio: &proprio,
+        mask: None,
+    };
+    let vanilla = saliency(&model, input, Method::Vanilla);
+    let guided = saliency(&model, input, Method::Guided);
     for s in [&vanilla, &guided] {
         assert_eq!(s.map.len(), 32 * 32);
         assert!(s.map.iter().all(|v| (0.0..=1.0).contains(v)));
@@ -188,5 +193,52 @@ fn the_backbone_loads_into_torchvision_resnet18_and_agrees_with_it() {
     assert!(
         out.status.success() && stdout.contains("torchvision agrees"),
         "{stdout}\n{stderr}"
+    );
+}
+
+/// A network trained with `--proprio-mask` takes a fourth image plane, its
+/// prediction depends on it, its saliency stays one map over the colour
+/// planes, and torchvision's RGB filters load into it with the mask's
+/// filters at zero.
+#[test]
+fn a_network_that_feels_where_its_arms_are_takes_their_mask() {
+    let mut with_mask = info(Arch::Paper, 32);
+    with_mask.train.proprio_mask = true;
+    assert_eq!(with_mask.image_channels(), 4);
+    let mut model = Model::new(with_mask, Device::Cpu, 3);
+    assert_eq!(model.vs.variables()["conv1.weight"].size(), [64, 4, 7, 7]);
+    let pixels: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 13 % 256) as u8).collect();
+    let proprio = vec![0.1f32; 51];
+    let none = vec![0u8; 32 * 32];
+    let left: Vec<u8> = (0..32 * 32)
+        .map(|i| if i % 32 < 16 { 255 } else { 0 })
+        .collect();
+    let input = |mask| Input {
+        pixels: &pixels,
+        proprio: &proprio,
+        mask: Some(mask),
+    };
+    assert_ne!(
+        p_self(&model, input(&none)),
+        p_self(&model, input(&left)),
+        "the mask changes the prediction"
+    );
+    let s = saliency(&model, input(&left), Method::Vanilla);
+    assert_eq!(s.map.len(), 32 * 32);
+    // ImageNet-style RGB filters: copied into the colour planes, mask plane zero.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("resnet18.safetensors");
+    let rgb = Tensor::ones([64, 3, 7, 7], (Kind::Float, Device::Cpu)) * 0.5;
+    Tensor::write_safetensors(&[("conv1.weight", &rgb)], &file).unwrap();
+    assert_eq!(model.load_backbone(&file).unwrap(), 1);
+    let conv1 = model.vs.variables()["conv1.weight"].copy();
+    assert!(conv1.narrow(1, 0, 3).allclose(&rgb, 0.0, 0.0, false));
+    assert_eq!(
+        conv1
+            .narrow(1, 3, 1)
+            .abs()
+            .sum(Kind::Float)
+            .double_value(&[]),
+        0.0
     );
 }

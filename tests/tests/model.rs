@@ -92,6 +92,107 @@ fn pasted_backgrounds_train_and_need_a_dataset_with_masks() {
     assert!(err.contains("--paste"), "{err}");
 }
 
+/// `train --proprio-mask`: the network sees, beside the image, the arms
+/// where the proprioception puts them. It trains on a dataset with masks
+/// (and says so in its checkpoint), is evaluated (adapted too) and explained
+/// with them, and is refused, with what to do, where masks are missing:
+/// a dataset without them, and live inference.
+#[test]
+fn a_network_shown_where_it_feels_its_arms_needs_their_masks_everywhere() {
+    let dir = TestDir::new();
+    let sessions = labelled_scene_sessions(&dir, "160x90", "8");
+    let dataset = dataset_of(&dir, &sessions, "dataset", &["--masks"]);
+    let run = dir.join("felt");
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args([
+            "--group",
+            "1",
+            "--batch-size",
+            "16",
+            "--max-steps",
+            "4",
+            "--epochs",
+            "1",
+            "--cpu",
+            "--proprio-mask",
+            "-o",
+        ])
+        .arg(&run)
+        .run_ok();
+    let last = json(&run.join("last.json"));
+    assert_eq!(last["train"]["proprio_mask"], true, "{last}");
+    let _ = selfsense()
+        .arg("eval")
+        .arg(&dataset)
+        .arg("--model")
+        .arg(&run)
+        .args(["--cpu", "--adapt-bn", "-o"])
+        .arg(dir.join("eval"))
+        .run_ok();
+    let report = json(&dir.join("eval").join("eval.json"));
+    let counted: f64 = (0..2)
+        .flat_map(|r| (0..2).map(move |k| (r, k)))
+        .map(|(r, k)| report["overall"]["counts"][r][k].as_f64().unwrap())
+        .sum();
+    assert!(counted > 0.0, "the test split was predicted: {report}");
+    let sal = dir.join("saliency");
+    let _ = selfsense()
+        .args(["saliency", "--count", "1", "--model"])
+        .arg(&run)
+        .arg(&dataset)
+        .arg("-o")
+        .arg(&sal)
+        .run_ok();
+    assert_eq!(
+        std::fs::read_dir(&sal).unwrap().count(),
+        4,
+        "1 item × 2 methods × (map, overlay)"
+    );
+    // Where the masks are missing, a clear refusal.
+    let plain = dataset_of(&dir, &sessions, "plain-dataset", &[]);
+    let err = selfsense()
+        .arg("train")
+        .arg(&plain)
+        .args(["--proprio-mask", "-o"])
+        .arg(dir.join("refused"))
+        .run_expecting(1)
+        .stderr;
+    assert!(
+        err.contains("--masks") && err.contains("--proprio-mask"),
+        "{err}"
+    );
+    assert!(!dir.join("refused").join("train.jsonl").exists());
+    let err = selfsense()
+        .arg("eval")
+        .arg(&plain)
+        .arg("--model")
+        .arg(&run)
+        .args(["--cpu", "-o"])
+        .arg(dir.join("refused-eval"))
+        .run_expecting(1)
+        .stderr;
+    assert!(err.contains("--masks"), "{err}");
+    let err = selfsense()
+        .args([
+            "infer",
+            "--source",
+            "sim",
+            "--max-samples",
+            "2",
+            "--as-fast-as-possible",
+            "--save",
+        ])
+        .arg(dir.join("live.rrd"))
+        .arg("--model")
+        .arg(&run)
+        .run_expecting(1)
+        .stderr;
+    assert!(err.contains("--proprio-mask"), "{err}");
+    assert!(!dir.join("live.rrd").exists());
+}
+
 #[test]
 fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
     let dir = TestDir::new();

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use selfsense_labeler::resize::{area_resize_rgb, area_resize_rgb_to};
 use selfsense_labeler::{Label, Provenance, Tag};
 use selfsense_model::checkpoint::Model;
-use selfsense_model::saliency::{Method, saliency_given};
+use selfsense_model::saliency::{Input, Method, saliency_given};
 use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::SimConfig;
 use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
@@ -247,13 +247,12 @@ impl SaliencyWorker {
                     rec.set_time_sequence("sample", job.index as i64);
                     rec.set_timestamp_nanos_since_epoch("capture", job.stamp_nanos as i64);
                     let computing = Instant::now();
-                    let sal = saliency_given(
-                        &copy,
-                        &job.pixels,
-                        &job.proprio,
-                        Method::Vanilla,
-                        job.p_self,
-                    );
+                    let input = Input {
+                        pixels: &job.pixels,
+                        proprio: &job.proprio,
+                        mask: None,
+                    };
+                    let sal = saliency_given(&copy, input, Method::Vanilla, job.p_self);
                     let compute = computing.elapsed().as_secs_f64();
                     let overlay = selfsense_model::plot::saliency_rgba(&sal.map, sal.size, 1.0);
                     let (w, h) = job.view;
@@ -424,7 +423,12 @@ impl<'a> Session<'a> {
             Some(model) => {
                 let size = model.info.image_size;
                 let pixels = area_resize_rgb(&s.image, size)?;
-                let p_self = selfsense_model::saliency::p_self(model, &pixels, &proprio);
+                let input = Input {
+                    pixels: &pixels,
+                    proprio: &proprio,
+                    mask: None,
+                };
+                let p_self = selfsense_model::saliency::p_self(model, input);
                 if let Some(worker) = &mut self.saliency_worker
                     && s.index.is_multiple_of(self.saliency_stride)
                 {
@@ -633,11 +637,16 @@ fn adapt_to_stream(
     // Whole batches, so each weighs alike.
     let batch = first.len().min(super::eval::ADAPT_BATCH);
     let count = first.len() / batch * batch;
-    let _ =
-        selfsense_model::eval::adapt_batch_norm_to_images(model, size, count, batch, |k, out| {
+    let _ = selfsense_model::eval::adapt_batch_norm_to_images(
+        model,
+        size,
+        count,
+        batch,
+        |k, out, _| {
             out.copy_from_slice(&pixels[k]);
             Ok(())
-        })?;
+        },
+    )?;
     eprintln!(
         "batch-norm statistics adapted to the first {count} frames of the stream (labels unread)"
     );
@@ -652,6 +661,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let stop = super::args::stop_flag()?;
     let mut model = Model::load(&args.model, selfsense_model::default_device())?;
+    anyhow::ensure!(
+        !model.info.train.proprio_mask,
+        "{} was trained with --proprio-mask: it needs each frame's arm mask drawn from the joint states through the camera model, which live inference does not draw yet; evaluate it with `selfsense eval` on a dataset built with --masks, or train without --proprio-mask for `selfsense infer`",
+        args.model.display()
+    );
     let pace = if args.as_fast_as_possible {
         Pace::AsFastAsPossible
     } else {

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use selfsense_labeler::dataset::DatasetReader;
 use selfsense_model::checkpoint::Model;
 use selfsense_model::plot;
-use selfsense_model::saliency::{Method, saliency};
+use selfsense_model::saliency::{Input, Method, saliency};
 
 /// `selfsense saliency --model runs/group1 dataset/ -o saliency/`: gradient
 /// saliency of the image for the predicted class, for test items of the
@@ -69,7 +69,19 @@ pub fn write_saliency(
         let mut pixels = vec![0u8; reader.image_bytes()];
         reader.read_image(item.image, &mut pixels)?;
         let proprio = reader.proprio(item.proprio).to_vec();
-        let frame = image::RgbImage::from_raw(size, size, pixels.clone())
+        let mask = if model.info.train.proprio_mask {
+            let mut mask = vec![0u8; reader.image_bytes() / 3];
+            reader.read_mask(item.proprio, &mut mask)?;
+            Some(mask)
+        } else {
+            None
+        };
+        let input = Input {
+            pixels: &pixels,
+            proprio: &proprio,
+            mask: mask.as_deref(),
+        };
+        let frame = image::RgbImage::from_raw(size, size, input.pixels.to_vec())
             .ok_or_else(|| anyhow::anyhow!("image size mismatch"))?;
         let scale = (448 / size).max(1);
         let frame = image::imageops::resize(
@@ -79,7 +91,7 @@ pub fn write_saliency(
             image::imageops::FilterType::Nearest,
         );
         for &method in methods {
-            let s = saliency(model, &pixels, &proprio, method);
+            let s = saliency(model, input, method);
             let name = match method {
                 Method::Vanilla => "vanilla",
                 Method::Guided => "guided",

@@ -88,6 +88,14 @@ pub struct TrainArgs {
     /// the paper; 0: off).
     #[arg(long, default_value_t = 0.0, value_name = "P")]
     pub paste: f32,
+    /// Give the network, beside the image, the arms where the
+    /// proprioception puts them (its kinematic mask from a dataset built
+    /// with `selfsense dataset --masks`, as a fourth image channel), so it
+    /// compares what it feels with what it sees pixel by pixel (beyond the
+    /// paper; such a model needs masks wherever it runs, so `selfsense infer`
+    /// does not take it yet).
+    #[arg(long)]
+    pub proprio_mask: bool,
     /// Refuse a dataset whose images are not SIZE×SIZE (the size is the dataset's, `selfsense dataset --size`).
     #[arg(long, value_name = "SIZE")]
     pub image_size: Option<u32>,
@@ -179,6 +187,7 @@ impl TrainArgs {
             image_loss: self.image_loss,
             scene_batches: self.scene_batches,
             paste: self.paste,
+            proprio_mask: self.proprio_mask,
             max_steps_per_epoch: self.max_steps,
         })
     }
