@@ -40,6 +40,10 @@ pub enum OptimiserKind {
 
 /// Training settings; defaults are the paper's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[expect(
+    clippy::struct_excessive_bools,
+    reason = "independent training switches, as on the command line"
+)]
 pub struct TrainConfig {
     /// Network.
     pub arch: Arch,

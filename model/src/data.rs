@@ -246,7 +246,6 @@ pub fn normalise_masks(masks: &[u8], n: usize, size: usize, augment: &[Augment])
 
 /// `[N, 3, S, S]` images, with the masks' plane `[N, 1, S, S]` joined
 /// behind their colour planes when given.
-#[must_use]
 pub fn image_tensor(images: &[f32], masks: Option<&[f32]>, n: usize, size: usize) -> Tensor {
     let (n, s) = (n as i64, size as i64);
     let colour = Tensor::from_slice(images).view([n, 3, s, s]);
@@ -631,9 +630,16 @@ mod tests {
         for y in 0..4 {
             for x in 0..4 {
                 let at = y * 4 + x;
-                assert_eq!(mask(0)[at], arm(x >= 2), "item 0 at ({x}, {y}), mirrored");
-                assert_eq!(mask(1)[at], -1.0, "item 1 feels no arm in view");
-                assert_eq!(mask(2)[at], arm(x < 2), "item 2 feels sample 0's arms");
+                let near = |v: f32, want: f32| (v - want).abs() < 1e-6;
+                assert!(
+                    near(mask(0)[at], arm(x >= 2)),
+                    "item 0 at ({x}, {y}), mirrored"
+                );
+                assert!(near(mask(1)[at], -1.0), "item 1 feels no arm in view");
+                assert!(
+                    near(mask(2)[at], arm(x < 2)),
+                    "item 2 feels sample 0's arms"
+                );
             }
         }
         // The colour planes are what they are without the mask.

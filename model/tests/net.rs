@@ -218,9 +218,8 @@ fn a_network_that_feels_where_its_arms_are_takes_their_mask() {
         proprio: &proprio,
         mask: Some(mask),
     };
-    assert_ne!(
-        p_self(&model, input(&none)),
-        p_self(&model, input(&left)),
+    assert!(
+        (p_self(&model, input(&none)) - p_self(&model, input(&left))).abs() > 1e-7,
         "the mask changes the prediction"
     );
     let s = saliency(&model, input(&left), Method::Vanilla);
@@ -233,12 +232,13 @@ fn a_network_that_feels_where_its_arms_are_takes_their_mask() {
     assert_eq!(model.load_backbone(&file).unwrap(), 1);
     let conv1 = model.vs.variables()["conv1.weight"].copy();
     assert!(conv1.narrow(1, 0, 3).allclose(&rgb, 0.0, 0.0, false));
-    assert_eq!(
-        conv1
-            .narrow(1, 3, 1)
-            .abs()
-            .sum(Kind::Float)
-            .double_value(&[]),
-        0.0
+    let mask_filters = conv1
+        .narrow(1, 3, 1)
+        .abs()
+        .sum(Kind::Float)
+        .double_value(&[]);
+    assert!(
+        mask_filters.abs() < f64::EPSILON,
+        "mask filters start at 0: {mask_filters}"
     );
 }
