@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
 use selfsense_labeler::Tag;
-use selfsense_recorder::ros2msg::{GroundTruth, Image, JointState, SyncedSample};
+use selfsense_labeler::auto::camera_info_topic;
+use selfsense_recorder::ros2msg::{CameraInfo, GroundTruth, Image, JointState, SyncedSample};
 use selfsense_recorder::session::{RawMessage, SessionReader};
 use selfsense_recorder::sim::{SimConfig, SimEvent, SimSource};
 
@@ -29,6 +30,9 @@ pub struct LiveSample {
     pub image: Image,
     /// The paired joint state.
     pub joints: JointState,
+    /// The image's camera model, when one has arrived (the camera info
+    /// beside the image topic; the simulator's own).
+    pub camera: Option<Arc<CameraInfo>>,
     /// Ground truth (simulator sessions).
     pub truth: Option<bool>,
     /// The label store's tag, when the session is labelled.
@@ -168,6 +172,7 @@ pub fn sim(
         Arc::default(),
         move |h| {
             let mut joints: Option<JointState> = None;
+            let mut camera: Option<Arc<CameraInfo>> = None;
             for event in source {
                 if !h.wait_until(event.receive_nanos()) {
                     break;
@@ -177,12 +182,18 @@ pub fn sim(
                     SimEvent::Gripper(_) => {}
                     SimEvent::Frame(frame) => {
                         let Some(j) = joints.clone() else { continue };
+                        let frame = *frame;
+                        let camera = match &camera {
+                            Some(c) if **c == frame.left_info => Arc::clone(c),
+                            _ => camera.insert(Arc::new(frame.left_info)).clone(),
+                        };
                         let sample = LiveSample {
                             index: 0,
                             stamp_nanos: frame.capture_nanos,
                             arrival: Instant::now(),
                             image: frame.left,
                             joints: j,
+                            camera: Some(camera),
                             truth: Some(frame.ground_truth.is_self),
                             label: None,
                         };
@@ -222,9 +233,12 @@ pub fn session(
             let mut images: HashMap<(String, u32), RawMessage> = HashMap::new();
             let mut joints: HashMap<(String, u32), JointState> = HashMap::new();
             let mut truth: HashMap<u32, bool> = HashMap::new();
+            let mut cameras: HashMap<String, Arc<CameraInfo>> = HashMap::new();
             for m in reader.by_ref() {
                 let m = m?;
-                if m.is::<Image>() {
+                if m.is::<CameraInfo>() {
+                    cameras.insert(m.channel.topic.clone(), Arc::new(m.decode()?));
+                } else if m.is::<Image>() {
                     images.insert((m.channel.topic.clone(), m.sequence), m);
                 } else if m.is::<JointState>() {
                     joints.insert((m.channel.topic.clone(), m.sequence), m.decode()?);
@@ -249,6 +263,7 @@ pub fn session(
                         arrival: Instant::now(),
                         image: image.decode()?,
                         joints: j,
+                        camera: cameras.get(&camera_info_topic(&s.image_topic)).cloned(),
                         truth: truth.get(&s.image_sequence).copied(),
                         label: labels.get(&stamp).map(|l| l.tag),
                     };
@@ -322,6 +337,7 @@ pub fn ros2(
         skipped: Arc::clone(&skipped),
     };
     let sync_topic = topics.images.first().cloned().unwrap_or_default();
+    let camera_topic = camera_info_topic(&sync_topic);
     let joint_topic = topics.joint_states.clone();
     let readers = std::thread::Builder::new()
         .name("dds-reader".into())
@@ -334,6 +350,7 @@ pub fn ros2(
         skipped,
         move |h| {
             let mut joints: Option<JointState> = None;
+            let mut camera: Option<Arc<CameraInfo>> = None;
             let mut truth: HashMap<u64, bool> = HashMap::new();
             loop {
                 let incoming = match rx.recv_timeout(Duration::from_millis(100)) {
@@ -351,6 +368,11 @@ pub fn ros2(
                         if *incoming.topic == *joint_topic && j.name.len() >= 17 =>
                     {
                         joints = Some(j);
+                    }
+                    Payload::CameraInfo(info) if *incoming.topic == *camera_topic => {
+                        if camera.as_deref() != Some(&info) {
+                            camera = Some(Arc::new(info));
+                        }
                     }
                     Payload::GroundTruth(t) => {
                         truth.insert(t.header.stamp.as_nanos(), t.is_self);
@@ -372,6 +394,7 @@ pub fn ros2(
                             arrival: Instant::now(),
                             image,
                             joints: j,
+                            camera: camera.clone(),
                             truth: truth.get(&stamp).copied(),
                             label: None,
                         };

@@ -98,7 +98,8 @@ impl AutoReport {
 }
 
 /// The `camera_info` topic beside an image topic.
-pub(crate) fn camera_info_topic(image_topic: &str) -> String {
+#[must_use]
+pub fn camera_info_topic(image_topic: &str) -> String {
     match image_topic.rsplit_once('/') {
         Some((namespace, _)) => format!("{namespace}/camera_info"),
         None => "camera_info".to_owned(),

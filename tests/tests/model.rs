@@ -95,10 +95,10 @@ fn pasted_backgrounds_train_and_need_a_dataset_with_masks() {
 /// `train --proprio-mask`: the network sees, beside the image, the arms
 /// where the proprioception puts them. It trains on a dataset with masks
 /// (and says so in its checkpoint), is evaluated (adapted too) and explained
-/// with them, and is refused, with what to do, where masks are missing:
-/// a dataset without them, and live inference.
+/// with them, is refused, with what to do, on a dataset without them, and
+/// runs live, drawing each frame's mask itself.
 #[test]
-fn a_network_shown_where_it_feels_its_arms_needs_their_masks_everywhere() {
+fn a_network_shown_where_it_feels_its_arms_trains_evaluates_and_runs_live() {
     let dir = TestDir::new();
     let sessions = labelled_scene_sessions(&dir, "160x90", "8");
     let dataset = dataset_of(&dir, &sessions, "dataset", &["--masks"]);
@@ -174,12 +174,19 @@ fn a_network_shown_where_it_feels_its_arms_needs_their_masks_everywhere() {
         .run_expecting(1)
         .stderr;
     assert!(err.contains("--masks"), "{err}");
-    let err = selfsense()
+    // Live, each frame's mask is drawn from its joint states through its
+    // camera model: from the simulator (after adapting to the first
+    // frames) and from a recording.
+    let out = selfsense()
         .args([
             "infer",
             "--source",
             "sim",
+            "--resolution",
+            "160x90",
             "--max-samples",
+            "4",
+            "--adapt-bn",
             "2",
             "--as-fast-as-possible",
             "--save",
@@ -187,10 +194,26 @@ fn a_network_shown_where_it_feels_its_arms_needs_their_masks_everywhere() {
         .arg(dir.join("live.rrd"))
         .arg("--model")
         .arg(&run)
-        .run_expecting(1)
-        .stderr;
-    assert!(err.contains("--proprio-mask"), "{err}");
-    assert!(!dir.join("live.rrd").exists());
+        .run_ok();
+    assert!(out.stderr.contains("4 samples"), "{}", out.stderr);
+    let predictions = dir.join("predictions.ndjson");
+    let out = selfsense()
+        .args(["infer", "--source", "mcap"])
+        .arg(&sessions[0])
+        .args([
+            "--max-samples",
+            "3",
+            "--as-fast-as-possible",
+            "--viewer",
+            "none",
+            "--predictions",
+        ])
+        .arg(&predictions)
+        .arg("--model")
+        .arg(&run)
+        .run_ok();
+    assert!(out.stderr.contains("3 samples"), "{}", out.stderr);
+    assert!(predictions.exists());
 }
 
 #[test]

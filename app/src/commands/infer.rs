@@ -201,6 +201,53 @@ pub struct Session<'a> {
     given: HashMap<u64, f32>,
     /// Every prediction made or given, in the label exchange format.
     pub predictions: Vec<Label>,
+    /// The arms' masks, for a model that takes them.
+    felt: Option<FeltArms>,
+}
+
+/// Draws each frame's arm mask, where its joint states put the arms,
+/// through its camera model: the fourth input of a model trained with
+/// `--proprio-mask`, as `selfsense dataset --masks` draws it.
+pub struct FeltArms {
+    size: u32,
+    /// The camera the renderer was made for.
+    camera: Option<Arc<selfsense_recorder::ros2msg::CameraInfo>>,
+    masks: Option<selfsense_labeler::auto::ArmMasks>,
+}
+
+impl FeltArms {
+    /// For `model`, when it takes masks.
+    #[must_use]
+    pub fn for_model(model: &Model) -> Option<Self> {
+        model.info.train.proprio_mask.then(|| Self {
+            size: model.info.image_size,
+            camera: None,
+            masks: None,
+        })
+    }
+
+    /// The mask of `sample` (`size²` bytes), whose 51 proprioception values are `proprio`.
+    ///
+    /// # Errors
+    /// No camera model has arrived for the frame, or the robot description
+    /// does not load.
+    pub fn mask(&mut self, sample: &LiveSample, proprio: &[f32]) -> anyhow::Result<Vec<u8>> {
+        let camera = sample.camera.as_ref().ok_or_else(|| {
+            anyhow::anyhow!(
+                "no camera info came with frame {} (the image's camera_info topic): a model trained with --proprio-mask draws the arms where the joint states put them through the camera model; publish or record that topic too",
+                sample.index
+            )
+        })?;
+        if self.camera.as_ref() != Some(camera) {
+            self.masks = Some(selfsense_labeler::auto::ArmMasks::new(camera, self.size)?);
+            self.camera = Some(Arc::clone(camera));
+        }
+        let positions: Vec<f64> = (0..BAXTER_JOINT_NAMES.len())
+            .map(|j| f64::from(proprio[3 * j + 2]))
+            .collect();
+        let masks = self.masks.as_mut().expect("made above");
+        Ok(masks.mask(&positions)?)
+    }
 }
 
 /// One saliency overlay to compute.
@@ -210,6 +257,8 @@ struct SaliencyJob {
     arrival: Instant,
     pixels: Vec<u8>,
     proprio: Vec<f32>,
+    /// The arms where the joint states put them, for a model that takes them.
+    mask: Option<Vec<u8>>,
     /// The prediction thread's p(self) for it.
     p_self: f32,
     view: (u32, u32),
@@ -250,7 +299,7 @@ impl SaliencyWorker {
                     let input = Input {
                         pixels: &job.pixels,
                         proprio: &job.proprio,
-                        mask: None,
+                        mask: job.mask.as_deref(),
                     };
                     let sal = saliency_given(&copy, input, Method::Vanilla, job.p_self);
                     let compute = computing.elapsed().as_secs_f64();
@@ -360,6 +409,7 @@ impl<'a> Session<'a> {
             saliency_compute: Vec::new(),
             given: HashMap::new(),
             predictions: Vec::new(),
+            felt: model.and_then(FeltArms::for_model),
         })
     }
 
@@ -423,10 +473,14 @@ impl<'a> Session<'a> {
             Some(model) => {
                 let size = model.info.image_size;
                 let pixels = area_resize_rgb(&s.image, size)?;
+                let mask = match &mut self.felt {
+                    Some(felt) => Some(felt.mask(s, &proprio)?),
+                    None => None,
+                };
                 let input = Input {
                     pixels: &pixels,
                     proprio: &proprio,
-                    mask: None,
+                    mask: mask.as_deref(),
                 };
                 let p_self = selfsense_model::saliency::p_self(model, input);
                 if let Some(worker) = &mut self.saliency_worker
@@ -438,6 +492,7 @@ impl<'a> Session<'a> {
                         arrival: s.arrival,
                         pixels,
                         proprio: proprio.to_vec(),
+                        mask,
                         p_self,
                         view: (w, h),
                     });
@@ -620,13 +675,20 @@ fn adapt_to_stream(
     frames: usize,
 ) -> anyhow::Result<Vec<LiveSample>> {
     let size = model.info.image_size;
+    let mut felt = FeltArms::for_model(model);
     let mut first = Vec::with_capacity(frames);
     let mut pixels = Vec::with_capacity(frames);
+    let mut masks = Vec::new();
     while first.len() < frames {
         let Ok(sample) = source.samples.recv() else {
             break;
         };
         pixels.push(area_resize_rgb(&sample.image, size)?);
+        if let Some(felt) = &mut felt {
+            let proprio = selfsense_labeler::dataset::proprio_values(&sample.joints)
+                .map_err(anyhow::Error::msg)?;
+            masks.push(felt.mask(&sample, &proprio)?);
+        }
         first.push(sample);
     }
     anyhow::ensure!(
@@ -642,8 +704,11 @@ fn adapt_to_stream(
         size,
         count,
         batch,
-        |k, out, _| {
+        |k, out, mask| {
             out.copy_from_slice(&pixels[k]);
+            if let Some(mask) = mask {
+                mask.copy_from_slice(&masks[k]);
+            }
             Ok(())
         },
     )?;
@@ -661,11 +726,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let stop = super::args::stop_flag()?;
     let mut model = Model::load(&args.model, selfsense_model::default_device())?;
-    anyhow::ensure!(
-        !model.info.train.proprio_mask,
-        "{} was trained with --proprio-mask: it needs each frame's arm mask drawn from the joint states through the camera model, which live inference does not draw yet; evaluate it with `selfsense eval` on a dataset built with --masks, or train without --proprio-mask for `selfsense infer`",
-        args.model.display()
-    );
     let pace = if args.as_fast_as_possible {
         Pace::AsFastAsPossible
     } else {
@@ -700,7 +760,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             let topics = selfsense_recorder::record::dds::DdsTopics {
                 images: vec![args.image_topic.clone()],
                 compressed_images: Vec::new(),
-                camera_infos: Vec::new(),
+                // The camera model, for a model that draws where it feels its arms.
+                camera_infos: vec![selfsense_labeler::auto::camera_info_topic(
+                    &args.image_topic,
+                )],
                 joint_states: args.joint_topic.clone(),
                 ground_truth: Some(selfsense_recorder::topics::GROUND_TRUTH.to_owned()),
             };
