@@ -369,10 +369,10 @@ pub fn ros2(
                     {
                         joints = Some(j);
                     }
-                    Payload::CameraInfo(info) if *incoming.topic == *camera_topic => {
-                        if camera.as_deref() != Some(&info) {
-                            camera = Some(Arc::new(info));
-                        }
+                    Payload::CameraInfo(info)
+                        if *incoming.topic == *camera_topic && camera.as_deref() != Some(&info) =>
+                    {
+                        camera = Some(Arc::new(info));
                     }
                     Payload::GroundTruth(t) => {
                         truth.insert(t.header.stamp.as_nanos(), t.is_self);

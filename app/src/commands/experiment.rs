@@ -170,7 +170,7 @@ fn report(
     let mut s = String::from("# selfsense experiment — the paper's protocol\n\n");
     let _ = writeln!(
         s,
-        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}, weight average {}, auxiliary image loss {}, scene-by-scene batches {}, arms pasted onto other backgrounds {}; {}; total {:.0} s.\n",
+        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}, weight average {}, auxiliary image loss {}, scene-by-scene batches {}, arms pasted onto other backgrounds {}, the arms where the proprioception puts them as a fourth image channel {}; {}; total {:.0} s.\n",
         args.dataset.display(),
         m.samples.len(),
         m.items.len(),
@@ -206,6 +206,7 @@ fn report(
         } else {
             "no".to_owned()
         },
+        if args.train.proprio_mask { "yes" } else { "no" },
         selfsense_model::runtime_summary_for(args.train.options(false).device),
         secs
     );

@@ -219,7 +219,7 @@ impl FeltArms {
     /// For `model`, when it takes masks.
     #[must_use]
     pub fn for_model(model: &Model) -> Option<Self> {
-        model.info.train.proprio_mask.then(|| Self {
+        model.info.train.proprio_mask.then_some(Self {
             size: model.info.image_size,
             camera: None,
             masks: None,
