@@ -163,7 +163,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let size = args.size.to_string();
     let mut build = vec!["dataset"];
     build.extend(files.iter().map(|f| path(f)));
-    build.extend(["--size", &size, "--case5", "-o", path(&dataset)]);
+    // With the arms' masks, which the network is shown (`--proprio-mask`).
+    build.extend(["--size", &size, "--case5", "--masks", "-o", path(&dataset)]);
     selfsense(&build, false)?;
     timings.push(("dataset", t.elapsed().as_secs_f64()));
 
@@ -189,6 +190,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             "0.1",
             "--no-flip",
             "--scene-batches",
+            "--proprio-mask",
             "--adapt-bn",
             "--saliency",
             "2",
