@@ -188,6 +188,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             "--balance",
             "--crop",
             "0.1",
+            "--paste",
+            "0.5",
             "--no-flip",
             "--scene-batches",
             "--proprio-mask",
