@@ -203,6 +203,8 @@ pub struct Session<'a> {
     pub predictions: Vec<Label>,
     /// The arms' masks, for a model that takes them.
     felt: Option<FeltArms>,
+    /// Frames such a model could not predict: no camera model had arrived.
+    pub without_camera: u64,
 }
 
 /// Draws each frame's arm mask, where its joint states put the arms,
@@ -410,6 +412,7 @@ impl<'a> Session<'a> {
             given: HashMap::new(),
             predictions: Vec::new(),
             felt: model.and_then(FeltArms::for_model),
+            without_camera: 0,
         })
     }
 
@@ -470,6 +473,19 @@ impl<'a> Session<'a> {
             ));
         }
         let p_self = match self.model {
+            // A model that takes the arms' mask cannot predict a frame whose
+            // camera model has not arrived yet (a ROS 2 camera_info a moment
+            // behind the first image): shown, not predicted.
+            Some(_) if self.felt.is_some() && s.camera.is_none() => {
+                if self.without_camera == 0 {
+                    eprintln!(
+                        "frame {}: no camera info yet (the image's camera_info topic); frames are shown without a prediction until one arrives",
+                        s.index
+                    );
+                }
+                self.without_camera += 1;
+                None
+            }
             Some(model) => {
                 let size = model.info.image_size;
                 let pixels = area_resize_rgb(&s.image, size)?;
@@ -683,22 +699,28 @@ fn adapt_to_stream(
         let Ok(sample) = source.samples.recv() else {
             break;
         };
-        pixels.push(area_resize_rgb(&sample.image, size)?);
-        if let Some(felt) = &mut felt {
-            let proprio = selfsense_labeler::dataset::proprio_values(&sample.joints)
-                .map_err(anyhow::Error::msg)?;
-            masks.push(felt.mask(&sample, &proprio)?);
+        match &mut felt {
+            // Without its camera model a frame has no mask: not adapted to.
+            Some(_) if sample.camera.is_none() => {}
+            Some(felt) => {
+                let proprio = selfsense_labeler::dataset::proprio_values(&sample.joints)
+                    .map_err(anyhow::Error::msg)?;
+                masks.push(felt.mask(&sample, &proprio)?);
+                pixels.push(area_resize_rgb(&sample.image, size)?);
+            }
+            None => pixels.push(area_resize_rgb(&sample.image, size)?),
         }
         first.push(sample);
     }
     anyhow::ensure!(
-        first.len() >= 2,
-        "the stream ended after {} frames, too few to adapt to (--adapt-bn {frames}); record longer or lower --adapt-bn",
-        first.len()
+        pixels.len() >= 2,
+        "the stream ended after {} frames ({} with a camera model where the model needs one), too few to adapt to (--adapt-bn {frames}); record longer or lower --adapt-bn",
+        first.len(),
+        pixels.len()
     );
     // Whole batches, so each weighs alike.
-    let batch = first.len().min(super::eval::ADAPT_BATCH);
-    let count = first.len() / batch * batch;
+    let batch = pixels.len().min(super::eval::ADAPT_BATCH);
+    let count = pixels.len() / batch * batch;
     let _ = selfsense_model::eval::adapt_batch_norm_to_images(
         model,
         size,
@@ -815,6 +837,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         1000.0 * percentile(&session.latencies, 0.5),
         1000.0 * percentile(&session.latencies, 0.95)
     );
+    if session.without_camera > 0 {
+        eprintln!(
+            "{} frames shown without a prediction: no camera info had arrived for them, and the model draws the arms through the camera model",
+            session.without_camera
+        );
+    }
     if !overlays.is_empty() || busy > 0 {
         eprintln!(
             "{} saliency overlays ({busy} left out while the saliency thread was busy); overlay latency p50 {:.1} ms, p95 {:.1} ms",
