@@ -190,6 +190,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             "0.1",
             "--paste",
             "0.5",
+            "--jitter",
+            "0.2",
             "--no-flip",
             "--scene-batches",
             "--proprio-mask",
