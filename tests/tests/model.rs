@@ -34,27 +34,30 @@ fn dataset_of(
     out
 }
 
+/// Four steps of one epoch on group 1, on the CPU: enough to write a
+/// checkpoint whose options can be checked.
+const QUICK_TRAINING: [&str; 9] = [
+    "--group",
+    "1",
+    "--batch-size",
+    "16",
+    "--max-steps",
+    "4",
+    "--epochs",
+    "1",
+    "--cpu",
+];
+
 #[test]
 fn pasted_backgrounds_train_and_need_a_dataset_with_masks() {
     let dir = TestDir::new();
     let sessions = labelled_scene_sessions(&dir, "160x90", "8");
     let dataset = dataset_of(&dir, &sessions, "dataset", &["--masks"]);
-    let recipe = [
-        "--group",
-        "1",
-        "--batch-size",
-        "16",
-        "--max-steps",
-        "4",
-        "--epochs",
-        "1",
-        "--cpu",
-    ];
     let train = |paste: &str, out: &str| {
         let _ = selfsense()
             .arg("train")
             .arg(&dataset)
-            .args(recipe)
+            .args(QUICK_TRAINING)
             .args(["--paste", paste, "-o"])
             .arg(dir.join(out))
             .run_ok();
@@ -106,19 +109,8 @@ fn a_network_shown_where_it_feels_its_arms_trains_evaluates_and_runs_live() {
     let _ = selfsense()
         .arg("train")
         .arg(&dataset)
-        .args([
-            "--group",
-            "1",
-            "--batch-size",
-            "16",
-            "--max-steps",
-            "4",
-            "--epochs",
-            "1",
-            "--cpu",
-            "--proprio-mask",
-            "-o",
-        ])
+        .args(QUICK_TRAINING)
+        .args(["--proprio-mask", "-o"])
         .arg(&run)
         .run_ok();
     let last = json(&run.join("last.json"));
