@@ -36,6 +36,14 @@ fn joints(stamp: u64) -> JointState {
 }
 
 fn write_session(path: &std::path::Path, compression: ChunkCompression) -> SessionDescription {
+    write_session_checked(path, compression, true)
+}
+
+fn write_session_checked(
+    path: &std::path::Path,
+    compression: ChunkCompression,
+    checksums: bool,
+) -> SessionDescription {
     let mut description = SessionDescription::new("front_towel", SessionClass::Mixed);
     description.meta.insert("operator".into(), "test".into());
     let options = WriterOptions {
@@ -44,6 +52,7 @@ fn write_session(path: &std::path::Path, compression: ChunkCompression) -> Sessi
         // Several windows pushed to the disk and dropped from the cache
         // while the writer still seeks back to fill in chunk headers.
         stream_window_bytes: 4096,
+        checksums,
     };
     let mut writer = SessionWriter::create(path, &description, &options).unwrap();
     writer
@@ -147,6 +156,72 @@ fn every_compression_reads_back() {
         };
         assert_eq!(layout.compressions, vec![expected.to_owned()]);
         assert!(layout.chunks >= 5, "flushes end chunks: {layout:?}");
+    }
+}
+
+#[test]
+fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
+    for checksums in [true, false] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.mcap");
+        write_session_checked(&path, ChunkCompression::None, checksums);
+        let mut bytes = std::fs::read(&path).unwrap();
+
+        let (mut chunk_crcs, mut data_section_crc) = (Vec::new(), None);
+        for record in mcap::read::LinearReader::new(&bytes).unwrap() {
+            match record.unwrap() {
+                mcap::records::Record::Chunk { header, .. } => {
+                    chunk_crcs.push(header.uncompressed_crc);
+                }
+                mcap::records::Record::DataEnd(end) => {
+                    data_section_crc = Some(end.data_section_crc);
+                }
+                _ => {}
+            }
+        }
+        assert!(chunk_crcs.len() >= 5, "{chunk_crcs:?}");
+        // 0 is the format's "not computed".
+        assert_eq!(
+            chunk_crcs.iter().all(|&crc| crc != 0),
+            checksums,
+            "{chunk_crcs:?}"
+        );
+        assert_eq!(
+            data_section_crc.map(|crc| crc != 0),
+            Some(checksums),
+            "{data_section_crc:?}"
+        );
+
+        // Every message reads back either way.
+        let messages = SessionReader::open(&path).unwrap().count();
+        assert_eq!(
+            messages,
+            1 + 50 + 17 + 17,
+            "camera info, joints, images, samples"
+        );
+
+        // One pixel of the first image flipped on the disk: with checksums
+        // `recover` reports the chunk lost; without, the damage goes through.
+        let pixels = image(1_000_000_000 + 2_000_000).data;
+        let at = bytes
+            .windows(pixels.len())
+            .position(|w| w == pixels.as_slice())
+            .expect("the first image's pixels are in the file");
+        bytes[at + 10] ^= 0xff;
+        let damaged = dir.path().join("damaged.mcap");
+        std::fs::write(&damaged, &bytes).unwrap();
+        let report =
+            selfsense_recorder::session::recover(&damaged, &dir.path().join("out.mcap")).unwrap();
+        assert_eq!(report.lost_data, checksums, "{report:?}");
+        if !checksums {
+            let first = SessionReader::open(&dir.path().join("out.mcap"))
+                .unwrap()
+                .map(Result::unwrap)
+                .find(|m| m.channel.topic == topics::LEFT_IMAGE)
+                .unwrap();
+            let first: Image = first.decode().unwrap();
+            assert_ne!(first.data, pixels, "the flipped byte is not noticed");
+        }
     }
 }
 

@@ -79,6 +79,7 @@ fn info_describes_a_session() {
     let text = selfsense().arg("info").arg(&path).run_ok().stdout;
     for expected in [
         "finished, zstd",
+        "chunks, with checksums",
         "scene front_computers",
         "class self",
         "fixture: known pattern",

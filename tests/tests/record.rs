@@ -132,6 +132,12 @@ fn records_the_simulator_in_process() {
     );
     let stats = overview.statistics.unwrap();
     assert_eq!(stats.total_dropped(), 0);
+    let layout = overview.layout.unwrap();
+    assert!(layout.chunks >= 4, "one a second at least: {layout:?}");
+    assert_eq!(
+        layout.checksummed_chunks, layout.chunks,
+        "checksums by default"
+    );
 }
 
 #[test]
@@ -147,9 +153,10 @@ fn splits_into_numbered_files() {
             "3",
             "--split-duration",
             "1",
-            // The other tests write through the page-cache streaming; this
-            // one the plain way.
+            // The other tests write through the page-cache streaming, with
+            // checksums; this one the plain way, without.
             "--keep-page-cache",
+            "--no-checksums",
         ],
     );
     let parts: Vec<_> = (0..3)
@@ -160,6 +167,9 @@ fn splits_into_numbered_files() {
         assert!(part.exists(), "{} missing", part.display());
         let overview = SessionOverview::scan(part).unwrap();
         assert!(overview.finished);
+        let layout = overview.layout.as_ref().unwrap();
+        assert!(layout.chunks >= 1, "{layout:?}");
+        assert_eq!(layout.checksummed_chunks, 0, "{layout:?}");
         images += check_samples(part)[topics::LEFT_IMAGE];
     }
     assert!(images >= 44, "{images}");

@@ -154,8 +154,8 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     // them, against a raw sequential write of as many bytes to the same
     // directory (written plainly, and a window behind as the session writer
     // streams), all timed until the bytes are on the disk (fsync), so the
-    // page cache does not decide. Five rounds, rotating which goes first;
-    // the median of each.
+    // page cache does not decide. `WRITE_ROUNDS` rounds, rotating which
+    // goes first; the median of each round's ratio.
     let mut sim = SimSource::new(SimConfig {
         width: 1280,
         height: 720,
@@ -178,7 +178,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     let fresh_images = || -> Vec<selfsense_recorder::ros2msg::Image> {
         (0..frame_count).map(fresh_image).collect()
     };
-    let writer_run = || -> anyhow::Result<(u64, f64, u64)> {
+    let writer_run = |checksums: bool| -> anyhow::Result<(u64, f64, u64)> {
         let path = dir.join("writer.mcap");
         // Each image is encoded and its decoded copy freed at once, so the
         // heap holds what the raw side's holds: freeing all decoded copies
@@ -189,8 +189,10 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         let images: Vec<EncodedImage> = (0..frame_count)
             .map(|i| EncodedImage::from_image(&fresh_image(i)))
             .collect();
+        let mut config = RecordConfig::new(path.clone(), description.clone());
+        config.writer.checksums = checksums;
         let started = Instant::now();
-        let recording = Recording::start(RecordConfig::new(path.clone(), description.clone()))?;
+        let recording = Recording::start(config)?;
         let feeder = recording.feeder();
         let left: Arc<str> = Arc::from(topics::LEFT_IMAGE);
         for (i, image) in images.into_iter().enumerate() {
@@ -245,45 +247,63 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         std::fs::remove_file(&raw_path)?;
         Ok(secs)
     };
-    let (mut writer_rates, mut plain_rates, mut streamed_rates) =
-        (Vec::new(), Vec::new(), Vec::new());
+    // Per round: the recorder's writer as it records by default, the same
+    // without checksums (`record --no-checksums`), and the two raw writes.
+    let (mut writer_rates, mut unchecked_rates, mut plain_rates, mut streamed_rates) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut bytes = 0;
     let mut written = 0;
-    let mut round_ratios = Vec::new();
+    let (mut round_ratios, mut unchecked_ratios) = (Vec::new(), Vec::new());
     for round in 0..WRITE_ROUNDS {
         // Rotate which goes first, so none always follows another's flush.
-        for turn in 0..3 {
-            match (round + turn) % 3 {
+        for turn in 0..4 {
+            match (round + turn) % 4 {
                 0 => {
-                    let (b, secs, w) = writer_run()?;
+                    let (b, secs, w) = writer_run(true)?;
                     (bytes, written) = (b, w);
                     writer_rates.push(b as f64 / secs / 1e6);
                 }
-                1 if bytes > 0 => plain_rates.push(bytes as f64 / raw_run(bytes, false)? / 1e6),
-                2 if bytes > 0 => streamed_rates.push(bytes as f64 / raw_run(bytes, true)? / 1e6),
+                1 => {
+                    let (b, secs, _) = writer_run(false)?;
+                    unchecked_rates.push(b as f64 / secs / 1e6);
+                }
+                2 if bytes > 0 => plain_rates.push(bytes as f64 / raw_run(bytes, false)? / 1e6),
+                3 if bytes > 0 => streamed_rates.push(bytes as f64 / raw_run(bytes, true)? / 1e6),
                 _ => {}
             }
         }
-        // Each round has all three: the writer goes first in round 0.
-        if let (Some(w), Some(p), Some(s)) = (
+        // A round has all four once the default writer has run (it gives
+        // the raw writes their size).
+        if let (Some(w), Some(u), Some(p), Some(s)) = (
             writer_rates.last(),
+            unchecked_rates.last(),
             plain_rates.last(),
             streamed_rates.last(),
-        ) {
+        ) && writer_rates.len() == streamed_rates.len()
+            && writer_rates.len() == plain_rates.len()
+        {
             round_ratios.push(w / p.max(*s));
+            unchecked_ratios.push(u / p.max(*s));
         }
     }
-    let writer_mb_s = super::infer::percentile(&writer_rates, 0.5);
-    let plain_mb_s = super::infer::percentile(&plain_rates, 0.5);
-    let streamed_mb_s = super::infer::percentile(&streamed_rates, 0.5);
+    let median = |rates: &[f64]| super::infer::percentile(rates, 0.5);
+    let range = |ratios: &[f64]| {
+        (
+            super::infer::percentile(ratios, 0.0),
+            super::infer::percentile(ratios, 1.0),
+        )
+    };
+    let writer_mb_s = median(&writer_rates);
+    let unchecked_mb_s = median(&unchecked_rates);
+    let plain_mb_s = median(&plain_rates);
+    let streamed_mb_s = median(&streamed_rates);
     // Against the faster way of writing the raw bytes: round by round (the
     // figure), and the medians' ratio (shown beside it).
     let raw_mb_s = plain_mb_s.max(streamed_mb_s);
-    let ratio = super::infer::percentile(&round_ratios, 0.5);
-    let (ratio_low, ratio_high) = (
-        super::infer::percentile(&round_ratios, 0.0),
-        super::infer::percentile(&round_ratios, 1.0),
-    );
+    let ratio = median(&round_ratios);
+    let (ratio_low, ratio_high) = range(&round_ratios);
+    let unchecked_ratio = median(&unchecked_ratios);
+    let (unchecked_low, unchecked_high) = range(&unchecked_ratios);
 
     println!("## selfsense bench record\n");
     println!("| measurement | value | baseline (same run) | ratio |");
@@ -296,6 +316,12 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         streamed_rates.len(),
         round_ratios.len(),
         writer_mb_s / raw_mb_s
+    );
+    println!(
+        "| … the same writer without checksums (`record --no-checksums`), median of {} | {unchecked_mb_s:.0} MB/s | the same raw writes | {unchecked_ratio:.2}× (median of {} rounds' ratios, {unchecked_low:.2}–{unchecked_high:.2}; the medians' ratio {:.2}×) |",
+        unchecked_rates.len(),
+        unchecked_ratios.len(),
+        unchecked_mb_s / raw_mb_s
     );
 
     // 2. End to end over DDS: `selfsense sim` publishing and `selfsense

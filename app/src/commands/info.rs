@@ -54,7 +54,15 @@ fn render(path: &std::path::Path, o: &SessionOverview) -> String {
                     .collect::<Vec<_>>()
                     .join("+")
             };
-            format!("finished, {compression}, {} chunks", layout.chunks)
+            let checksums = match layout.checksummed_chunks {
+                n if n == layout.chunks => "with checksums".to_owned(),
+                0 => "no checksums".to_owned(),
+                n => format!("{n} with checksums"),
+            };
+            format!(
+                "finished, {compression}, {} chunks, {checksums}",
+                layout.chunks
+            )
         }
         None => "NOT FINISHED (no summary: run `selfsense recover`)".to_owned(),
     };

@@ -74,6 +74,12 @@ pub struct Args {
     /// lasts, and costs memory and CPU on a long recording.
     #[arg(long)]
     keep_page_cache: bool,
+    /// Write no CRC-32 of the chunks and the data section: the writer no
+    /// longer reads every byte a second time (about a tenth of its CPU at
+    /// 720p), and a damaged chunk is no longer detected by readers or by
+    /// `selfsense recover` (rosbag2's `fastwrite` trade).
+    #[arg(long)]
+    no_checksums: bool,
     /// Stop cleanly when the disk has less free space than this.
     #[arg(long, value_parser = parse_bytes, default_value = "256MB")]
     min_free_space: u64,
@@ -299,6 +305,7 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
     let mut config = RecordConfig::new(args.output.clone(), description);
     config.writer = WriterOptions {
         compression: args.compression.into(),
+        checksums: !args.no_checksums,
         ..WriterOptions::default()
     };
     if args.keep_page_cache {

@@ -324,6 +324,9 @@ pub struct FileLayout {
     pub compressed_bytes: u64,
     /// Sum of the chunks' uncompressed sizes.
     pub uncompressed_bytes: u64,
+    /// Chunks whose header carries a CRC-32 of their records (0 is the
+    /// format's "not computed": `record --no-checksums`).
+    pub checksummed_chunks: usize,
 }
 
 /// Reads the summary section of `path` (channels, schemas, chunk indexes) by
@@ -369,6 +372,7 @@ pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
         .collect();
     compressions.sort();
     compressions.dedup();
+    let checksummed_chunks = count_checksummed_chunks(path, &summary.chunk_indexes)?;
     Ok(Some(FileLayout {
         chunks: summary.chunk_indexes.len(),
         compressions,
@@ -382,5 +386,27 @@ pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
             .iter()
             .map(|c| c.uncompressed_size)
             .sum(),
+        checksummed_chunks,
     }))
+}
+
+/// Reads the CRC field of each indexed chunk's header: opcode (1 byte),
+/// record length (8), message start and end times (8 + 8), uncompressed
+/// size (8), then the CRC (4).
+fn count_checksummed_chunks(path: &Path, chunks: &[mcap::records::ChunkIndex]) -> Result<usize> {
+    use std::io::{Seek, SeekFrom};
+
+    const CRC_AT: u64 = 1 + 8 + 8 + 8 + 8;
+    let mut file = File::open(path).map_err(|e| Error::io("opening the session file", path, e))?;
+    let mut checksummed = 0;
+    for chunk in chunks {
+        let mut crc = [0u8; 4];
+        file.seek(SeekFrom::Start(chunk.chunk_start_offset + CRC_AT))
+            .and_then(|_| file.read_exact(&mut crc))
+            .map_err(|e| Error::io("reading a chunk header", path, e))?;
+        if u32::from_le_bytes(crc) != 0 {
+            checksummed += 1;
+        }
+    }
+    Ok(checksummed)
 }

@@ -44,6 +44,13 @@ pub struct WriterOptions {
     /// this many bytes behind the writer (see [`super::StreamingFile`]); 0
     /// leaves the page cache to the kernel.
     pub stream_window_bytes: u64,
+    /// CRC-32 of every chunk and of the whole data section, which readers
+    /// and `selfsense recover` check. Off, the writer no longer reads every
+    /// byte it writes a second time (the MCAP crate makes two passes over an
+    /// uncompressed chunk: about a tenth of the writer thread's CPU at 720p,
+    /// BENCHMARKS.md "Recorder"), and corruption goes undetected: rosbag2's
+    /// `fastwrite` trade.
+    pub checksums: bool,
 }
 
 impl Default for WriterOptions {
@@ -52,6 +59,7 @@ impl Default for WriterOptions {
             compression: ChunkCompression::Zstd,
             chunk_size_bytes: 4 * 1024 * 1024,
             stream_window_bytes: super::DEFAULT_WINDOW_BYTES,
+            checksums: true,
         }
     }
 }
@@ -119,6 +127,8 @@ impl<W: Write + Seek> SessionWriter<W> {
             .library(concat!("selfsense ", env!("CARGO_PKG_VERSION")))
             .compression(options.compression.to_mcap())
             .chunk_size(Some(options.chunk_size_bytes))
+            .calculate_chunk_crcs(options.checksums)
+            .calculate_data_section_crc(options.checksums)
             .create(sink)
             .map_err(|e| Error::mcap("starting the file", path, e))?;
         let mut writer = Self {
