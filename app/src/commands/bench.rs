@@ -40,6 +40,10 @@ pub struct Args {
     /// libtorch threads of the saliency thread (`bench infer`).
     #[arg(long, default_value_t = 1)]
     saliency_threads: usize,
+    /// Rounds of `bench model`, each measuring both sides (taking turns at
+    /// going first); the figure is the median of the rounds' ratios.
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -879,6 +883,13 @@ fn dataset_reads(dir: &std::path::Path, budget: Duration) -> anyhow::Result<Exit
     Ok(ExitCode::SUCCESS)
 }
 
+/// A row of `bench model`: what, which figure, and whether lower is better.
+type ModelRow = (
+    &'static str,
+    fn(&selfsense_model::bench::Figures) -> f64,
+    bool,
+);
+
 /// The network against PyTorch eager (same torch, architecture, batch,
 /// image size and thread count), one after the other in the same run; then
 /// training fed by the data loader against compute alone.
@@ -906,11 +917,8 @@ fn model(args: &Args) -> anyhow::Result<ExitCode> {
     );
     println!("| threads | measurement | selfsense (tch) | PyTorch eager | ratio |");
     println!("|---|---|---|---|---|");
-    let mut best_train = (0usize, 0.0f64);
-    for &threads in &args.threads {
-        anyhow::ensure!(threads > 0, "--threads must be positive");
-        selfsense_model::set_threads(threads);
-        let ours: Figures = compute(Arch::Paper, args.size, budget)?;
+    anyhow::ensure!(args.rounds > 0, "--rounds must be positive");
+    let pytorch = |threads: usize| -> anyhow::Result<Figures> {
         let out = std::process::Command::new(&python)
             .arg(&script)
             .args(["--arch", "paper"])
@@ -925,31 +933,81 @@ fn model(args: &Args) -> anyhow::Result<ExitCode> {
         );
         let theirs: serde_json::Value = serde_json::from_slice(&out.stdout)?;
         let field = |k: &str| theirs[k].as_f64().unwrap_or(f64::NAN);
-        let rows = [
+        Ok(Figures {
+            latency_p50_ms: field("latency_p50_ms"),
+            inference_samples_per_sec: field("inference_samples_per_sec"),
+            train_samples_per_sec: field("train_samples_per_sec"),
+        })
+    };
+    let mut best_train = (0usize, 0.0f64);
+    for &threads in &args.threads {
+        anyhow::ensure!(threads > 0, "--threads must be positive");
+        selfsense_model::set_threads(threads);
+        // Both sides run the same libtorch kernels, so what separates them
+        // is small beside the machine's drift between windows: each round
+        // measures both, taking turns at going first, and the figure is the
+        // median of the rounds' ratios (the medians of each side beside it).
+        let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+        for round in 0..args.rounds {
+            if round % 2 == 0 {
+                ours.push(compute(Arch::Paper, args.size, budget)?);
+                theirs.push(pytorch(threads)?);
+            } else {
+                theirs.push(pytorch(threads)?);
+                ours.push(compute(Arch::Paper, args.size, budget)?);
+            }
+        }
+        let rows: [ModelRow; 3] = [
             (
                 "inference latency, batch 1 (p50 ms; ratio = PyTorch / ours)",
-                ours.latency_p50_ms,
-                field("latency_p50_ms"),
-                field("latency_p50_ms") / ours.latency_p50_ms,
+                |f| f.latency_p50_ms,
+                true,
             ),
             (
                 "inference, batch 64 (samples/s)",
-                ours.inference_samples_per_sec,
-                field("inference_samples_per_sec"),
-                ours.inference_samples_per_sec / field("inference_samples_per_sec"),
+                |f| f.inference_samples_per_sec,
+                false,
             ),
             (
                 "training, batch 64, Adam (samples/s)",
-                ours.train_samples_per_sec,
-                field("train_samples_per_sec"),
-                ours.train_samples_per_sec / field("train_samples_per_sec"),
+                |f| f.train_samples_per_sec,
+                false,
             ),
         ];
-        for (what, a, b, ratio) in rows {
-            println!("| {threads} | {what} | {a:.1} | {b:.1} | {ratio:.2}× |");
+        for (what, figure, lower_is_better) in rows {
+            let ratios: Vec<f64> = ours
+                .iter()
+                .zip(&theirs)
+                .map(|(a, b)| {
+                    if lower_is_better {
+                        figure(b) / figure(a)
+                    } else {
+                        figure(a) / figure(b)
+                    }
+                })
+                .collect();
+            let median = |values: Vec<f64>| super::infer::percentile(&values, 0.5);
+            let a = median(ours.iter().map(figure).collect());
+            let b = median(theirs.iter().map(figure).collect());
+            let (low, high) = (
+                super::infer::percentile(&ratios, 0.0),
+                super::infer::percentile(&ratios, 1.0),
+            );
+            println!(
+                "| {threads} | {what} | {a:.1} | {b:.1} | {:.2}× (median of {} rounds' ratios, {low:.2}–{high:.2}) |",
+                median(ratios.clone()),
+                ratios.len()
+            );
         }
-        if ours.train_samples_per_sec > best_train.1 {
-            best_train = (threads, ours.train_samples_per_sec);
+        let train = super::infer::percentile(
+            &ours
+                .iter()
+                .map(|f| f.train_samples_per_sec)
+                .collect::<Vec<_>>(),
+            0.5,
+        );
+        if train > best_train.1 {
+            best_train = (threads, train);
         }
     }
     if let Some(dataset) = &args.dataset {
