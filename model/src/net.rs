@@ -136,12 +136,16 @@ impl Block {
     fn forward(&self, x: &Tensor, train: bool, tape: &mut Tape) -> Tensor {
         let x = &tape.split(x);
         let y = tape.relu(&x.apply(&self.conv1).apply_t(&self.bn1, train));
-        let y = y.apply(&self.conv2).apply_t(&self.bn2, train);
+        let mut y = y.apply(&self.conv2).apply_t(&self.bn2, train);
         let shortcut = match &self.downsample {
             Some((c, b)) => x.apply(c).apply_t(b, train),
             None => x.shallow_clone(),
         };
-        tape.relu(&(y + shortcut))
+        // In place, as torchvision's `out += identity`: `y` is a temporary
+        // no one else reads, and a new tensor a block costs an allocation
+        // (measured on batch-1 latency, BENCHMARKS.md "Model").
+        y += shortcut;
+        tape.relu(&y)
     }
 }
 
