@@ -142,8 +142,8 @@ impl Block {
             None => x.shallow_clone(),
         };
         // In place, as torchvision's `out += identity`: `y` is a temporary
-        // no one else reads, and a new tensor a block costs an allocation
-        // (measured on batch-1 latency, BENCHMARKS.md "Model").
+        // no one else reads (batch norm's backward does not keep its
+        // output), so a block needs no new tensor for the sum.
         y += shortcut;
         tape.relu(&y)
     }
