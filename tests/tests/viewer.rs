@@ -220,6 +220,11 @@ fn the_served_web_viewer_renders_in_headless_chromium() {
             "320x180",
             "--fps",
             "10",
+            // A short stream, kept and served after it ends: infer then
+            // leaves the two cores to Chromium, whose start-up under load
+            // once took over two minutes (CI, 2026-12-16).
+            "--duration",
+            "8",
             "--model",
         ])
         .arg(&ckpt)
@@ -242,9 +247,13 @@ fn the_served_web_viewer_renders_in_headless_chromium() {
         .arg(browser.join("screenshot.js"))
         .arg(&url)
         .arg(&shot)
-        .arg("15")
+        // 15 s of streaming once the app has started; up to 300 s for the
+        // start itself (compiling the 40 MB module and SwiftShader's WebGL
+        // take minutes on a loaded two-core machine).
+        .args(["15", "300"])
         .run_ok();
     let seen: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
+    eprintln!("web viewer start-up, ms since launch: {}", seen["ms"]);
     // The page loaded from the served viewer and connected to our gRPC
     // proxy; whatever it asked of other hosts (fonts, telemetry) was blocked.
     assert!(seen["viewer"].as_u64().unwrap() > 0, "{seen}");
