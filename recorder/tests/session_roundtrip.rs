@@ -8,20 +8,30 @@
 
 use selfsense_recorder::ros2msg::{CameraInfo, Header, Image, JointState, SyncedSample};
 use selfsense_recorder::session::{
-    ChunkCompression, RecordingStatistics, SessionClass, SessionDescription, SessionOverview,
+    Checksums, ChunkCompression, PIECE_BYTES, RecordingStatistics, SessionClass, SessionDescription, SessionOverview,
     SessionReader, SessionWriter, TopicCounts, WriterOptions, read_layout,
 };
 use selfsense_recorder::topics;
 
+/// The first image's stamp. That image is frame-sized, over two of the
+/// session file's write pieces (`PIECE_BYTES`); the others are tiny.
+const FIRST_IMAGE: u64 = 1_000_000_000 + 2_000_000;
+
 fn image(stamp: u64) -> Image {
+    let (width, height) = if stamp == FIRST_IMAGE {
+        (480, 270)
+    } else {
+        (6, 4)
+    };
+    let len = width as usize * height as usize * 4;
     Image {
         header: Header::new(stamp, topics::LEFT_OPTICAL_FRAME),
-        height: 4,
-        width: 6,
+        height,
+        width,
         encoding: "bgra8".into(),
         is_bigendian: 0,
-        step: 24,
-        data: (0..96).map(|i| (i as u64 + stamp) as u8).collect(),
+        step: width * 4,
+        data: (0..len).map(|i| (i as u64 + stamp) as u8).collect(),
     }
 }
 
@@ -36,13 +46,13 @@ fn joints(stamp: u64) -> JointState {
 }
 
 fn write_session(path: &std::path::Path, compression: ChunkCompression) -> SessionDescription {
-    write_session_checked(path, compression, true)
+    write_session_checked(path, compression, Checksums::default())
 }
 
 fn write_session_checked(
     path: &std::path::Path,
     compression: ChunkCompression,
-    checksums: bool,
+    checksums: Checksums,
 ) -> SessionDescription {
     let mut description = SessionDescription::new("front_towel", SessionClass::Mixed);
     description.meta.insert("operator".into(), "test".into());
@@ -161,7 +171,8 @@ fn every_compression_reads_back() {
 
 #[test]
 fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
-    for checksums in [true, false] {
+    assert!(image(FIRST_IMAGE).data.len() > PIECE_BYTES);
+    for checksums in [Checksums::Chunks, Checksums::All, Checksums::None] {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("s.mcap");
         write_session_checked(&path, ChunkCompression::None, checksums);
@@ -183,14 +194,46 @@ fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
         // 0 is the format's "not computed".
         assert_eq!(
             chunk_crcs.iter().all(|&crc| crc != 0),
-            checksums,
-            "{chunk_crcs:?}"
+            checksums != Checksums::None,
+            "{checksums:?}: {chunk_crcs:?}"
         );
         assert_eq!(
             data_section_crc.map(|crc| crc != 0),
-            Some(checksums),
-            "{data_section_crc:?}"
+            Some(checksums == Checksums::All),
+            "{checksums:?}: {data_section_crc:?}"
         );
+        let layout = read_layout(&path).unwrap().unwrap();
+        assert_eq!(
+            (
+                layout.checksummed_chunks == layout.chunks,
+                layout.data_section_crc
+            ),
+            (
+                checksums != Checksums::None,
+                checksums == Checksums::All
+            ),
+            "{checksums:?}: {layout:?}"
+        );
+        // What the file carries is what the reader computes from its bytes
+        // (the frame went to the file in pieces, hashed piece by piece).
+        let mut reader = mcap::sans_io::LinearReader::new_with_options(
+            mcap::sans_io::LinearReaderOptions::default()
+                .with_validate_chunk_crcs(true)
+                .with_validate_data_section_crc(true)
+                .with_validate_summary_section_crc(true),
+        );
+        let mut fed = 0;
+        while let Some(event) = reader.next_event() {
+            match event.unwrap_or_else(|e| panic!("{checksums:?}: {e}")) {
+                mcap::sans_io::LinearReadEvent::ReadRequest(n) => {
+                    let n = n.min(bytes.len() - fed);
+                    reader.insert(n).copy_from_slice(&bytes[fed..fed + n]);
+                    reader.notify_read(n);
+                    fed += n;
+                }
+                mcap::sans_io::LinearReadEvent::Record { .. } => {}
+            }
+        }
 
         // Every message reads back either way.
         let messages = SessionReader::open(&path).unwrap().count();
@@ -200,27 +243,32 @@ fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
             "camera info, joints, images, samples"
         );
 
-        // One pixel of the first image flipped on the disk: with checksums
-        // `recover` reports the chunk lost; without, the damage goes through.
-        let pixels = image(1_000_000_000 + 2_000_000).data;
+        // One pixel of the frame flipped on the disk, in its second piece:
+        // with checksums `recover` reports the chunk lost; without, the
+        // damage goes through.
+        let pixels = image(FIRST_IMAGE).data;
         let at = bytes
             .windows(pixels.len())
             .position(|w| w == pixels.as_slice())
             .expect("the first image's pixels are in the file");
-        bytes[at + 10] ^= 0xff;
+        bytes[at + PIECE_BYTES + 10] ^= 0xff;
         let damaged = dir.path().join("damaged.mcap");
         std::fs::write(&damaged, &bytes).unwrap();
         let report =
             selfsense_recorder::session::recover(&damaged, &dir.path().join("out.mcap")).unwrap();
-        assert_eq!(report.lost_data, checksums, "{report:?}");
-        if !checksums {
+        assert_eq!(
+            report.lost_data,
+            checksums != Checksums::None,
+            "{checksums:?}: {report:?}"
+        );
+        if checksums == Checksums::None {
             let first = SessionReader::open(&dir.path().join("out.mcap"))
                 .unwrap()
                 .map(Result::unwrap)
                 .find(|m| m.channel.topic == topics::LEFT_IMAGE)
                 .unwrap();
             let first: Image = first.decode().unwrap();
-            assert_ne!(first.data, pixels, "the flipped byte is not noticed");
+            assert!(first.data != pixels, "the flipped byte is not noticed");
         }
     }
 }

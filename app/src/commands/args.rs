@@ -222,6 +222,27 @@ impl From<CompressionArg> for selfsense_recorder::session::ChunkCompression {
     }
 }
 
+/// The file's CRC-32s, as `--checksums` takes them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ChecksumsArg {
+    /// One per chunk.
+    Chunks,
+    /// The chunks' and the whole data section's.
+    All,
+    /// None.
+    None,
+}
+
+impl From<ChecksumsArg> for selfsense_recorder::session::Checksums {
+    fn from(c: ChecksumsArg) -> Self {
+        match c {
+            ChecksumsArg::Chunks => Self::Chunks,
+            ChecksumsArg::All => Self::All,
+            ChecksumsArg::None => Self::None,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

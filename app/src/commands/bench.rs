@@ -144,11 +144,13 @@ const WRITE_ROUNDS: usize = 9;
 /// Writer throughput against a raw sequential write of the same bytes, then
 /// the simulator over DDS (loopback) into the recorder: losses and skew.
 fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
-    use std::io::Write as _;
+    use std::io::Write;
     use std::sync::Arc;
 
     use selfsense_recorder::record::{Incoming, Payload, RecordConfig, Recording};
-    use selfsense_recorder::session::{DEFAULT_WINDOW_BYTES, SessionDescription, StreamingFile};
+    use selfsense_recorder::session::{
+        Checksums, DEFAULT_WINDOW_BYTES, SessionDescription, StreamingFile,
+    };
     use selfsense_recorder::topics;
 
     let dir = tempfile_dir()?;
@@ -182,7 +184,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     let fresh_images = || -> Vec<selfsense_recorder::ros2msg::Image> {
         (0..frame_count).map(fresh_image).collect()
     };
-    let writer_run = |checksums: bool| -> anyhow::Result<(u64, f64, u64)> {
+    let writer_run = |checksums: Checksums| -> anyhow::Result<(u64, f64, u64)> {
         let path = dir.join("writer.mcap");
         // Each image is encoded and its decoded copy freed at once, so the
         // heap holds what the raw side's holds: freeing all decoded copies
@@ -220,11 +222,12 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         Ok((bytes, secs, written))
     };
     let raw_run = |bytes: u64, streamed: bool| -> anyhow::Result<f64> {
-        // The frames' pixel buffers, one write each, as a recorder that did
-        // nothing but write what it receives would, until as many bytes as
-        // the writer's file holds are written: plainly, or pushed to the
-        // disk and dropped from the page cache a window behind, as the
-        // session writer does.
+        // The frames' pixel buffers, as a recorder that did nothing but
+        // write what it receives would, until as many bytes as the writer's
+        // file holds are written: plainly, one system call per buffer
+        // straight to the file, or through the session writer's file
+        // (pushed to the disk and dropped from the page cache a window
+        // behind, in pieces of `PIECE_BYTES`).
         let raw_path = dir.join("raw.bin");
         let images = fresh_images();
         // The writer's file holds a little more than the pixels (CDR and
@@ -234,8 +237,11 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         let started = Instant::now();
         {
             let file = std::fs::File::create(&raw_path)?;
-            let window = if streamed { DEFAULT_WINDOW_BYTES } else { 0 };
-            let mut out = StreamingFile::new(file, window);
+            let mut out: Box<dyn Write> = if streamed {
+                Box::new(StreamingFile::new(file, DEFAULT_WINDOW_BYTES))
+            } else {
+                Box::new(file)
+            };
             let mut left_to_write = bytes as usize;
             // Each buffer is freed once written, as the writer frees every
             // message it has written.
@@ -245,49 +251,58 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
                 left_to_write -= n;
             }
             out.write_all(&tail[..left_to_write.min(tail.len())])?;
-            out.into_file()?.sync_all()?;
+            out.flush()?;
+            drop(out);
+            std::fs::File::open(&raw_path)?.sync_all()?;
         }
         let secs = started.elapsed().as_secs_f64();
         std::fs::remove_file(&raw_path)?;
         Ok(secs)
     };
-    // Per round: the recorder's writer as it records by default, the same
-    // without checksums (`record --no-checksums`), and the two raw writes.
-    let (mut writer_rates, mut unchecked_rates, mut plain_rates, mut streamed_rates) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    // Per round: the recorder's writer with each `record --checksums`
+    // (the default first), and the two raw writes.
+    const WRITERS: [(Checksums, &str); 3] = [
+        (Checksums::Chunks, "the default, `--checksums chunks`"),
+        (Checksums::All, "`--checksums all`"),
+        (Checksums::None, "`--checksums none`"),
+    ];
+    let mut writer_rates = vec![Vec::new(); WRITERS.len()];
+    let mut ratios = vec![Vec::new(); WRITERS.len()];
+    let (mut plain_rates, mut streamed_rates) = (Vec::new(), Vec::new());
     let mut bytes = 0;
     let mut written = 0;
-    let (mut round_ratios, mut unchecked_ratios) = (Vec::new(), Vec::new());
+    let turns = WRITERS.len() + 2;
     for round in 0..WRITE_ROUNDS {
         // Rotate which goes first, so none always follows another's flush.
-        for turn in 0..4 {
-            match (round + turn) % 4 {
-                0 => {
-                    let (b, secs, w) = writer_run(true)?;
-                    (bytes, written) = (b, w);
-                    writer_rates.push(b as f64 / secs / 1e6);
+        let mut this_round = vec![None; WRITERS.len()];
+        let mut raw = (None, None);
+        for turn in 0..turns {
+            match (round + turn) % turns {
+                w if w < WRITERS.len() => {
+                    let (b, secs, n) = writer_run(WRITERS[w].0)?;
+                    if w == 0 {
+                        (bytes, written) = (b, n);
+                    }
+                    this_round[w] = Some(b as f64 / secs / 1e6);
                 }
-                1 => {
-                    let (b, secs, _) = writer_run(false)?;
-                    unchecked_rates.push(b as f64 / secs / 1e6);
+                // The raw writes take their size from the default writer's
+                // file: a round that starts with them skips them.
+                _ if bytes == 0 => {}
+                w if w == WRITERS.len() => {
+                    raw.0 = Some(bytes as f64 / raw_run(bytes, false)? / 1e6);
                 }
-                2 if bytes > 0 => plain_rates.push(bytes as f64 / raw_run(bytes, false)? / 1e6),
-                3 if bytes > 0 => streamed_rates.push(bytes as f64 / raw_run(bytes, true)? / 1e6),
-                _ => {}
+                _ => raw.1 = Some(bytes as f64 / raw_run(bytes, true)? / 1e6),
             }
         }
-        // A round has all four once the default writer has run (it gives
-        // the raw writes their size).
-        if let (Some(w), Some(u), Some(p), Some(s)) = (
-            writer_rates.last(),
-            unchecked_rates.last(),
-            plain_rates.last(),
-            streamed_rates.last(),
-        ) && writer_rates.len() == streamed_rates.len()
-            && writer_rates.len() == plain_rates.len()
-        {
-            round_ratios.push(w / p.max(*s));
-            unchecked_ratios.push(u / p.max(*s));
+        for (w, rate) in this_round.iter().enumerate() {
+            writer_rates[w].extend(*rate);
+        }
+        plain_rates.extend(raw.0);
+        streamed_rates.extend(raw.1);
+        if let (Some(plain), Some(streamed)) = raw {
+            for (w, rate) in this_round.iter().enumerate() {
+                ratios[w].push(rate.expect("every writer ran") / plain.max(streamed));
+            }
         }
     }
     let median = |rates: &[f64]| super::infer::percentile(rates, 0.5);
@@ -297,36 +312,43 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
             super::infer::percentile(ratios, 1.0),
         )
     };
-    let writer_mb_s = median(&writer_rates);
-    let unchecked_mb_s = median(&unchecked_rates);
     let plain_mb_s = median(&plain_rates);
     let streamed_mb_s = median(&streamed_rates);
     // Against the faster way of writing the raw bytes: round by round (the
     // figure), and the medians' ratio (shown beside it).
     let raw_mb_s = plain_mb_s.max(streamed_mb_s);
-    let ratio = median(&round_ratios);
-    let (ratio_low, ratio_high) = range(&round_ratios);
-    let unchecked_ratio = median(&unchecked_ratios);
-    let (unchecked_low, unchecked_high) = range(&unchecked_ratios);
 
     println!("## selfsense bench record\n");
     println!("| measurement | value | baseline (same run) | ratio |");
     println!("|---|---|---|---|");
-    println!(
-        "| writer throughput, {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {} | {writer_mb_s:.0} MB/s | raw sequential write of as many bytes (the frames' buffers) to disk, the faster of plain ({plain_mb_s:.0} MB/s, median of {}) and pushed to disk a window behind as the writer does ({streamed_mb_s:.0} MB/s, median of {}) | {ratio:.2}× (median of {} rounds' ratios, {ratio_low:.2}–{ratio_high:.2}; the medians' ratio {:.2}×) |",
-        bytes as f64 / 1e6,
-        writer_rates.len(),
-        plain_rates.len(),
-        streamed_rates.len(),
-        round_ratios.len(),
-        writer_mb_s / raw_mb_s
-    );
-    println!(
-        "| … the same writer without checksums (`record --no-checksums`), median of {} | {unchecked_mb_s:.0} MB/s | the same raw writes | {unchecked_ratio:.2}× (median of {} rounds' ratios, {unchecked_low:.2}–{unchecked_high:.2}; the medians' ratio {:.2}×) |",
-        unchecked_rates.len(),
-        unchecked_ratios.len(),
-        unchecked_mb_s / raw_mb_s
-    );
+    for (w, (_, name)) in WRITERS.iter().enumerate() {
+        let writer_mb_s = median(&writer_rates[w]);
+        let (low, high) = range(&ratios[w]);
+        let what = if w == 0 {
+            format!(
+                "writer throughput ({name}), {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {}",
+                bytes as f64 / 1e6,
+                writer_rates[w].len()
+            )
+        } else {
+            format!("… the same writer with {name}, median of {}", writer_rates[w].len())
+        };
+        let baseline = if w == 0 {
+            format!(
+                "raw sequential write of as many bytes (the frames' buffers) to disk, the faster of one `write` per buffer ({plain_mb_s:.0} MB/s, median of {}) and through the writer's file, pushed to disk a window behind ({streamed_mb_s:.0} MB/s, median of {})",
+                plain_rates.len(),
+                streamed_rates.len()
+            )
+        } else {
+            "the same raw writes".to_owned()
+        };
+        println!(
+            "| {what} | {writer_mb_s:.0} MB/s | {baseline} | {:.2}× (median of {} rounds' ratios, {low:.2}–{high:.2}; the medians' ratio {:.2}×) |",
+            median(&ratios[w]),
+            ratios[w].len(),
+            writer_mb_s / raw_mb_s
+        );
+    }
 
     // 2. End to end over DDS: `selfsense sim` publishing and `selfsense
     // record` recording, two processes as on a robot (the camera driver and

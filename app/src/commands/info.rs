@@ -54,11 +54,14 @@ fn render(path: &std::path::Path, o: &SessionOverview) -> String {
                     .collect::<Vec<_>>()
                     .join("+")
             };
-            let checksums = match layout.checksummed_chunks {
+            let mut checksums = match layout.checksummed_chunks {
                 n if n == layout.chunks => "with checksums".to_owned(),
-                0 => "no checksums".to_owned(),
+                0 => "no chunk checksums".to_owned(),
                 n => format!("{n} with checksums"),
             };
+            if layout.data_section_crc {
+                checksums.push_str(", data section checksummed");
+            }
             format!(
                 "finished, {compression}, {} chunks, {checksums}",
                 layout.chunks

@@ -12,12 +12,12 @@ use selfsense_recorder::record::sim::Pace;
 use selfsense_recorder::record::{
     RecordConfig, RecordSummary, Recording, StatusSnapshot, StopReason,
 };
-use selfsense_recorder::session::{SessionDescription, WriterOptions, unix_nanos_now};
+use selfsense_recorder::session::{Checksums, SessionDescription, WriterOptions, unix_nanos_now};
 use selfsense_recorder::sim::{SimConfig, SimSource};
 use selfsense_recorder::topics;
 
 use super::args::{
-    ClassArg, CompressionArg, DdsArgs, Resolution, SceneArg, parse_bytes, parse_key_value,
+    ChecksumsArg, ClassArg, CompressionArg, DdsArgs, Resolution, SceneArg, parse_bytes, parse_key_value,
 };
 
 /// `selfsense record -o session.mcap --scene in_lab --class self`: record the
@@ -74,11 +74,15 @@ pub struct Args {
     /// lasts, and costs memory and CPU on a long recording.
     #[arg(long)]
     keep_page_cache: bool,
-    /// Write no CRC-32 of the chunks and the data section: the writer no
-    /// longer reads every byte a second time (about a tenth of its CPU at
-    /// 720p), and a damaged chunk is no longer detected by readers or by
-    /// `selfsense recover` (rosbag2's `fastwrite` trade).
-    #[arg(long)]
+    /// CRC-32s in the file: `chunks` (one per chunk, covering every
+    /// message: readers and `selfsense recover` notice a damaged chunk; as
+    /// `ros2 bag record -s mcap` writes), `all` (also one over the whole
+    /// data section, which costs the writer another read of every byte), or
+    /// `none` (damage goes unnoticed: rosbag2's `fastwrite` trade).
+    #[arg(long, value_enum, default_value = "chunks")]
+    checksums: ChecksumsArg,
+    /// Shorthand for `--checksums none`.
+    #[arg(long, conflicts_with = "checksums")]
     no_checksums: bool,
     /// Stop cleanly when the disk has less free space than this.
     #[arg(long, value_parser = parse_bytes, default_value = "256MB")]
@@ -305,7 +309,11 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
     let mut config = RecordConfig::new(args.output.clone(), description);
     config.writer = WriterOptions {
         compression: args.compression.into(),
-        checksums: !args.no_checksums,
+        checksums: if args.no_checksums {
+            Checksums::None
+        } else {
+            args.checksums.into()
+        },
         ..WriterOptions::default()
     };
     if args.keep_page_cache {

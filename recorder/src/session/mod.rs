@@ -31,11 +31,11 @@ mod writer;
 use std::collections::BTreeMap;
 
 pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
-pub use disk::{DEFAULT_WINDOW_BYTES, StreamingFile};
+pub use disk::{DEFAULT_WINDOW_BYTES, PIECE_BYTES, StreamingFile};
 pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
 pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout, read_summary};
 pub use recover::{RecoverReport, recover};
-pub use writer::{ChunkCompression, MessageRef, SessionWriter, WriterOptions};
+pub use writer::{Checksums, ChunkCompression, MessageRef, SessionWriter, WriterOptions};
 
 /// Creates `path` for writing, refusing to replace an existing file.
 pub(crate) fn create_new(

@@ -325,8 +325,11 @@ pub struct FileLayout {
     /// Sum of the chunks' uncompressed sizes.
     pub uncompressed_bytes: u64,
     /// Chunks whose header carries a CRC-32 of their records (0 is the
-    /// format's "not computed": `record --no-checksums`).
+    /// format's "not computed": `record --checksums none`).
     pub checksummed_chunks: usize,
+    /// Whether the data section's end carries a CRC-32 of the whole data
+    /// section (`record --checksums all`).
+    pub data_section_crc: bool,
 }
 
 /// Reads the summary section of `path` (channels, schemas, chunk indexes) by
@@ -373,6 +376,7 @@ pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
     compressions.sort();
     compressions.dedup();
     let checksummed_chunks = count_checksummed_chunks(path, &summary.chunk_indexes)?;
+    let data_section_crc = read_data_section_crc(path)?.is_some_and(|crc| crc != 0);
     Ok(Some(FileLayout {
         chunks: summary.chunk_indexes.len(),
         compressions,
@@ -387,7 +391,57 @@ pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
             .map(|c| c.uncompressed_size)
             .sum(),
         checksummed_chunks,
+        data_section_crc,
     }))
+}
+
+/// The CRC field of the Data End record, found from the footer: the file
+/// ends with the footer (opcode, length, summary start, summary offset
+/// start, summary CRC: 29 bytes) and the magic (8); the data section ends
+/// where the summary starts (or at the footer, without one), and its last
+/// record is Data End (opcode, length, CRC: 13 bytes). `None` when the file
+/// does not end that way.
+fn read_data_section_crc(path: &Path) -> Result<Option<u32>> {
+    use std::io::{Seek, SeekFrom};
+
+    const FOOTER: u64 = 1 + 8 + 8 + 8 + 4;
+    const DATA_END: u64 = 1 + 8 + 4;
+    let read_at = |file: &mut File, at: u64, buf: &mut [u8]| {
+        file.seek(SeekFrom::Start(at))
+            .and_then(|_| file.read_exact(buf))
+            .map_err(|e| Error::io("reading the file's footer", path, e))
+    };
+    let mut file = File::open(path).map_err(|e| Error::io("opening the session file", path, e))?;
+    let len = file
+        .metadata()
+        .map_err(|e| Error::io("reading the file's size", path, e))?
+        .len();
+    let Some(footer_at) = len.checked_sub(mcap::MAGIC.len() as u64 + FOOTER) else {
+        return Ok(None);
+    };
+    let mut footer = [0u8; FOOTER as usize];
+    read_at(&mut file, footer_at, &mut footer)?;
+    if footer[0] != mcap::records::op::FOOTER {
+        return Ok(None);
+    }
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().expect("8 bytes"));
+    let data_end = if summary_start == 0 {
+        footer_at
+    } else {
+        summary_start
+    };
+    let Some(at) = data_end.checked_sub(DATA_END) else {
+        return Ok(None);
+    };
+    let mut record = [0u8; DATA_END as usize];
+    read_at(&mut file, at, &mut record)?;
+    let length = u64::from_le_bytes(record[1..9].try_into().expect("8 bytes"));
+    if record[0] != mcap::records::op::DATA_END || length != 4 {
+        return Ok(None);
+    }
+    Ok(Some(u32::from_le_bytes(
+        record[9..13].try_into().expect("4 bytes"),
+    )))
 }
 
 /// Reads the CRC field of each indexed chunk's header: opcode (1 byte),

@@ -44,13 +44,26 @@ pub struct WriterOptions {
     /// this many bytes behind the writer (see [`super::StreamingFile`]); 0
     /// leaves the page cache to the kernel.
     pub stream_window_bytes: u64,
-    /// CRC-32 of every chunk and of the whole data section, which readers
-    /// and `selfsense recover` check. Off, the writer no longer reads every
-    /// byte it writes a second time (the MCAP crate makes two passes over an
-    /// uncompressed chunk: about a tenth of the writer thread's CPU at 720p,
-    /// BENCHMARKS.md "Recorder"), and corruption goes undetected: rosbag2's
-    /// `fastwrite` trade.
-    pub checksums: bool,
+    /// Which CRC-32s the file carries (readers and `selfsense recover`
+    /// check them).
+    pub checksums: Checksums,
+}
+
+/// The CRC-32s a session file carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Checksums {
+    /// One per chunk, over its records: every message is covered, and
+    /// readers and `selfsense recover` notice a damaged chunk. As the MCAP
+    /// C++ writer, and so `ros2 bag record -s mcap`, writes by default.
+    #[default]
+    Chunks,
+    /// The chunks' and one over the whole data section (the records
+    /// between chunks too). The MCAP crate reads every written byte once
+    /// more for it.
+    All,
+    /// None: the writer no longer reads what it writes, and damage goes
+    /// unnoticed (rosbag2's `fastwrite` trade).
+    None,
 }
 
 impl Default for WriterOptions {
@@ -59,7 +72,7 @@ impl Default for WriterOptions {
             compression: ChunkCompression::Zstd,
             chunk_size_bytes: 4 * 1024 * 1024,
             stream_window_bytes: super::DEFAULT_WINDOW_BYTES,
-            checksums: true,
+            checksums: Checksums::default(),
         }
     }
 }
@@ -127,8 +140,8 @@ impl<W: Write + Seek> SessionWriter<W> {
             .library(concat!("selfsense ", env!("CARGO_PKG_VERSION")))
             .compression(options.compression.to_mcap())
             .chunk_size(Some(options.chunk_size_bytes))
-            .calculate_chunk_crcs(options.checksums)
-            .calculate_data_section_crc(options.checksums)
+            .calculate_chunk_crcs(options.checksums != Checksums::None)
+            .calculate_data_section_crc(options.checksums == Checksums::All)
             .create(sink)
             .map_err(|e| Error::mcap("starting the file", path, e))?;
         let mut writer = Self {
