@@ -8,8 +8,9 @@
 
 use selfsense_recorder::ros2msg::{CameraInfo, Header, Image, JointState, SyncedSample};
 use selfsense_recorder::session::{
-    Checksums, ChunkCompression, PIECE_BYTES, RecordingStatistics, SessionClass, SessionDescription, SessionOverview,
-    SessionReader, SessionWriter, TopicCounts, WriterOptions, read_layout,
+    Checksums, ChunkCompression, PIECE_BYTES, RecordingStatistics, SessionClass,
+    SessionDescription, SessionOverview, SessionReader, SessionWriter, TopicCounts, WriterOptions,
+    read_layout,
 };
 use selfsense_recorder::topics;
 
@@ -208,10 +209,7 @@ fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
                 layout.checksummed_chunks == layout.chunks,
                 layout.data_section_crc
             ),
-            (
-                checksums != Checksums::None,
-                checksums == Checksums::All
-            ),
+            (checksums != Checksums::None, checksums == Checksums::All),
             "{checksums:?}: {layout:?}"
         );
         // What the file carries is what the reader computes from its bytes

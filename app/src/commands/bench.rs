@@ -331,7 +331,10 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
                 writer_rates[w].len()
             )
         } else {
-            format!("… the same writer with {name}, median of {}", writer_rates[w].len())
+            format!(
+                "… the same writer with {name}, median of {}",
+                writer_rates[w].len()
+            )
         };
         let baseline = if w == 0 {
             format!(

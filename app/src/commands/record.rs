@@ -17,7 +17,8 @@ use selfsense_recorder::sim::{SimConfig, SimSource};
 use selfsense_recorder::topics;
 
 use super::args::{
-    ChecksumsArg, ClassArg, CompressionArg, DdsArgs, Resolution, SceneArg, parse_bytes, parse_key_value,
+    ChecksumsArg, ClassArg, CompressionArg, DdsArgs, Resolution, SceneArg, parse_bytes,
+    parse_key_value,
 };
 
 /// `selfsense record -o session.mcap --scene in_lab --class self`: record the

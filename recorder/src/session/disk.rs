@@ -331,7 +331,9 @@ mod tests {
         // one piece, after the buffered bytes.
         out.write_all(b"record header").unwrap();
         expected.extend_from_slice(b"record header");
-        let frame: Vec<u8> = (0..PIECE_BYTES * 3 + 123).map(|i| (i % 251) as u8).collect();
+        let frame: Vec<u8> = (0..PIECE_BYTES * 3 + 123)
+            .map(|i| (i % 251) as u8)
+            .collect();
         assert_eq!(out.write(&frame).unwrap(), PIECE_BYTES);
         assert_eq!(
             out.stream_position().unwrap(),

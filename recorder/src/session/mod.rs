@@ -20,6 +20,7 @@
 //! [`topics::SAMPLES`]: crate::topics::SAMPLES
 //! [`topics::GROUND_TRUTH`]: crate::topics::GROUND_TRUTH
 
+mod chunk_crc;
 mod description;
 mod disk;
 mod overview;
@@ -30,6 +31,7 @@ mod writer;
 
 use std::collections::BTreeMap;
 
+pub use chunk_crc::ChunkCrcs;
 pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
 pub use disk::{DEFAULT_WINDOW_BYTES, PIECE_BYTES, StreamingFile};
 pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};

@@ -8,7 +8,7 @@ use mcap::records::{MessageHeader, Metadata};
 
 use crate::error::{Error, Result};
 use crate::ros2msg::RosMessage;
-use crate::session::{RecordingStatistics, SessionDescription, StreamingFile};
+use crate::session::{ChunkCrcs, RecordingStatistics, SessionDescription, StreamingFile};
 use crate::topics;
 
 /// How chunks are compressed.
@@ -99,7 +99,7 @@ struct ChannelState {
 /// Writes one session file. Call [`Self::finish`]: dropping the writer
 /// without it leaves a file that only `selfsense recover` can read fully.
 pub struct SessionWriter<W: Write + Seek> {
-    mcap: mcap::Writer<W>,
+    mcap: mcap::Writer<ChunkCrcs<W>>,
     path: PathBuf,
     channels: HashMap<String, ChannelState>,
     schemas: HashMap<&'static str, u16>,
@@ -135,14 +135,26 @@ impl<W: Write + Seek> SessionWriter<W> {
         description: &SessionDescription,
         options: &WriterOptions,
     ) -> Result<Self> {
+        let ours =
+            options.checksums == Checksums::Chunks && options.compression == ChunkCompression::None;
         let mcap = mcap::WriteOptions::new()
             .profile(topics::ROS2_PROFILE)
             .library(concat!("selfsense ", env!("CARGO_PKG_VERSION")))
             .compression(options.compression.to_mcap())
             .chunk_size(Some(options.chunk_size_bytes))
-            .calculate_chunk_crcs(options.checksums != Checksums::None)
+            // Uncompressed chunks' CRCs are filled in by `ChunkCrcs`, which
+            // reads each byte once where the MCAP crate reads it twice; the
+            // crate computes the rest (compressed chunks' and, for `All`,
+            // the data section's, which covers the chunk headers as the
+            // crate writes them).
+            .calculate_chunk_crcs(
+                options.checksums == Checksums::All
+                    || (options.checksums == Checksums::Chunks && !ours),
+            )
             .calculate_data_section_crc(options.checksums == Checksums::All)
-            .create(sink)
+            .create(
+                ChunkCrcs::new(sink, ours).map_err(|e| Error::io("starting the file", path, e))?,
+            )
             .map_err(|e| Error::mcap("starting the file", path, e))?;
         let mut writer = Self {
             mcap,
@@ -288,7 +300,7 @@ impl<W: Write + Seek> SessionWriter<W> {
         self.mcap
             .finish()
             .map_err(|e| Error::mcap("finishing the file", &self.path, e))?;
-        let mut sink = self.mcap.into_inner();
+        let mut sink = self.mcap.into_inner().into_inner();
         sink.flush()
             .map_err(|e| Error::io("flushing the session file", &self.path, e))?;
         Ok(sink)
