@@ -8,19 +8,19 @@
 
 use selfsense_recorder::ros2msg::{CameraInfo, Header, Image, JointState, SyncedSample};
 use selfsense_recorder::session::{
-    Checksums, ChunkCompression, PIECE_BYTES, RecordingStatistics, SessionClass,
+    Checksums, ChunkCompression, PARALLEL_HASH_BYTES, RecordingStatistics, SessionClass,
     SessionDescription, SessionOverview, SessionReader, SessionWriter, TopicCounts, WriterOptions,
     read_layout,
 };
 use selfsense_recorder::topics;
 
-/// The first image's stamp. That image is frame-sized, over two of the
-/// session file's write pieces (`PIECE_BYTES`); the others are tiny.
+/// The first image's stamp. That image is frame-sized, large enough to be
+/// hashed beside its write (`PARALLEL_HASH_BYTES`); the others are tiny.
 const FIRST_IMAGE: u64 = 1_000_000_000 + 2_000_000;
 
 fn image(stamp: u64) -> Image {
     let (width, height) = if stamp == FIRST_IMAGE {
-        (480, 270)
+        (640, 480)
     } else {
         (6, 4)
     };
@@ -172,7 +172,7 @@ fn every_compression_reads_back() {
 
 #[test]
 fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
-    assert!(image(FIRST_IMAGE).data.len() > PIECE_BYTES);
+    assert!(image(FIRST_IMAGE).data.len() > PARALLEL_HASH_BYTES);
     for checksums in [Checksums::Chunks, Checksums::All, Checksums::None] {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("s.mcap");
@@ -213,7 +213,7 @@ fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
             "{checksums:?}: {layout:?}"
         );
         // What the file carries is what the reader computes from its bytes
-        // (the frame went to the file in pieces, hashed piece by piece).
+        // (the frame was hashed on a second thread as it was written).
         let mut reader = mcap::sans_io::LinearReader::new_with_options(
             mcap::sans_io::LinearReaderOptions::default()
                 .with_validate_chunk_crcs(true)
@@ -241,7 +241,7 @@ fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
             "camera info, joints, images, samples"
         );
 
-        // One pixel of the frame flipped on the disk, in its second piece:
+        // One pixel of the frame flipped on the disk, past its first MiB:
         // with checksums `recover` reports the chunk lost; without, the
         // damage goes through.
         let pixels = image(FIRST_IMAGE).data;
@@ -249,7 +249,7 @@ fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
             .windows(pixels.len())
             .position(|w| w == pixels.as_slice())
             .expect("the first image's pixels are in the file");
-        bytes[at + PIECE_BYTES + 10] ^= 0xff;
+        bytes[at + (1 << 20) + 10] ^= 0xff;
         let damaged = dir.path().join("damaged.mcap");
         std::fs::write(&damaged, &bytes).unwrap();
         let report =

@@ -1,6 +1,10 @@
 """Read a selfsense session with an independent reader and print a JSON summary.
 
-usage: read_session.py mcap-ros2|rosbags SESSION.mcap
+usage: read_session.py mcap-ros2|rosbags|crcs SESSION.mcap
+
+`crcs` reads every record with the MCAP library's stream reader checking the
+chunk and data-section CRCs (a mismatch is an error) and prints what the
+file carries.
 
 The Rust suite compares the summary with what it wrote. Nothing here knows
 selfsense's code: these are the stock readers a ROS user would reach for.
@@ -74,11 +78,31 @@ def with_rosbags(path):
     return {"counts": counts, "images": images, "joints": joints, "samples": samples}
 
 
+def with_crc_check(path):
+    from mcap.records import Chunk, DataEnd
+    from mcap.stream_reader import StreamReader
+
+    # Chunks as they are (the data section's CRC checked), then broken up
+    # into their records (each chunk's CRC checked).
+    chunks, checksummed, data_section_crc, records = 0, 0, None, 0
+    with open(path, "rb") as f:
+        for record in StreamReader(f, emit_chunks=True, validate_crcs=True).records:
+            if isinstance(record, Chunk):
+                chunks += 1
+                checksummed += record.uncompressed_crc != 0
+            elif isinstance(record, DataEnd):
+                data_section_crc = record.data_section_crc
+    with open(path, "rb") as f:
+        for _record in StreamReader(f, validate_crcs=True).records:
+            records += 1
+    return {"chunks": chunks, "checksummed_chunks": checksummed, "data_section_crc": data_section_crc, "records": records}
+
+
 def main():
     if len(sys.argv) != 3:
         raise SystemExit(__doc__)
     reader, path = sys.argv[1], sys.argv[2]
-    readers = {"mcap-ros2": with_mcap_ros2, "rosbags": with_rosbags}
+    readers = {"mcap-ros2": with_mcap_ros2, "rosbags": with_rosbags, "crcs": with_crc_check}
     if reader not in readers:
         raise SystemExit(f"unknown reader {reader!r}; use one of {sorted(readers)}")
     json.dump(readers[reader](path), sys.stdout)

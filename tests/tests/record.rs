@@ -9,7 +9,7 @@ use std::path::Path;
 use selfsense_recorder::ros2msg::{GroundTruth, Image, JointState, SyncedSample};
 use selfsense_recorder::session::{SessionOverview, SessionReader};
 use selfsense_recorder::topics;
-use selfsense_tests::{TestDir, in_private_network, record_sim, selfsense};
+use selfsense_tests::{TestDir, in_private_network, python, python_script, record_sim, selfsense};
 
 /// Counts per topic and checks every sample points at real messages.
 fn check_samples(path: &Path) -> BTreeMap<String, u64> {
@@ -138,6 +138,82 @@ fn records_the_simulator_in_process() {
         layout.checksummed_chunks, layout.chunks,
         "checksums by default"
     );
+}
+
+#[test]
+fn an_independent_reader_checks_the_crcs_each_checksums_choice_writes() {
+    // 640×480 `bgra8` frames (1.2 MB) are hashed beside their writes; the
+    // CRCs are checked by the MCAP Python library, not by our code.
+    for (choice, chunk_crcs, data_section_crc) in [
+        ("chunks", true, false),
+        ("all", true, true),
+        ("none", false, false),
+    ] {
+        let dir = TestDir::new();
+        let out = dir.join("session.mcap");
+        let _ = record_sim(
+            &out,
+            &[
+                "--resolution",
+                "640x480",
+                "--mono",
+                "--duration",
+                "1.5",
+                "--checksums",
+                choice,
+            ],
+        );
+        let checked = python()
+            .arg(python_script("read_session.py"))
+            .arg("crcs")
+            .arg(&out)
+            .run_ok();
+        let checked: serde_json::Value = serde_json::from_str(&checked.stdout).unwrap();
+        let chunks = checked["chunks"].as_u64().unwrap();
+        assert!(chunks >= 2, "{choice}: {checked}");
+        assert_eq!(
+            checked["checksummed_chunks"].as_u64().unwrap() == chunks,
+            chunk_crcs,
+            "{choice}: {checked}"
+        );
+        assert_eq!(
+            checked["checksummed_chunks"].as_u64().unwrap() == 0,
+            !chunk_crcs,
+            "{choice}: {checked}"
+        );
+        assert_eq!(
+            checked["data_section_crc"].as_u64().unwrap() != 0,
+            data_section_crc,
+            "{choice}: {checked}"
+        );
+        let info = selfsense().arg("info").arg(&out).run_ok().stdout;
+        let expected = match choice {
+            "chunks" => "chunks, with checksums)",
+            "all" => "chunks, with checksums, data section checksummed)",
+            _ => "chunks, no chunk checksums)",
+        };
+        assert!(info.contains(expected), "{choice}: {info}");
+    }
+    // One choice at a time.
+    let dir = TestDir::new();
+    let refused = selfsense()
+        .args([
+            "record",
+            "--source",
+            "sim",
+            "--checksums",
+            "all",
+            "--no-checksums",
+            "-o",
+        ])
+        .arg(dir.join("x.mcap"))
+        .run_expecting(2);
+    assert!(
+        refused.stderr.contains("cannot be used with"),
+        "{}",
+        refused.stderr
+    );
+    assert!(!dir.join("x.mcap").exists());
 }
 
 #[test]

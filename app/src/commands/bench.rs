@@ -227,7 +227,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
         // file holds are written: plainly, one system call per buffer
         // straight to the file, or through the session writer's file
         // (pushed to the disk and dropped from the page cache a window
-        // behind, in pieces of `PIECE_BYTES`).
+        // behind).
         let raw_path = dir.join("raw.bin");
         let images = fresh_images();
         // The writer's file holds a little more than the pixels (CDR and

@@ -28,9 +28,9 @@ const HEADER_BEFORE_NAME: usize = 8 + 8 + 8 + 4 + 4;
 /// Where the CRC sits in a chunk record: after the framing, the two times
 /// and the uncompressed size.
 const CRC_OFFSET: u64 = FRAMING_BYTES as u64 + 8 + 8 + 8;
-/// Writes at least this long are hashed on a second thread, beside the
-/// system calls that copy them.
-const PARALLEL_BYTES: usize = 1 << 20;
+/// Writes at least this long (a 720p frame is 3.7 MB) are hashed on a
+/// second thread, beside the system calls that copy them.
+pub const PARALLEL_HASH_BYTES: usize = 1 << 20;
 
 /// Where the layer is in the file's record stream.
 #[derive(Debug)]
@@ -228,7 +228,7 @@ impl<W: Write + Seek> Write for ChunkCrcs<W> {
                 }
                 _ => self.inner.write(buf)?,
             }
-        } else if buf.len() >= PARALLEL_BYTES && matches!(self.state, State::Records { .. }) {
+        } else if buf.len() >= PARALLEL_HASH_BYTES && matches!(self.state, State::Records { .. }) {
             self.write_hashing_beside(buf)?;
             buf.len()
         } else {

@@ -139,22 +139,9 @@ impl StreamingFile {
     }
 }
 
-/// Writes at least this long skip the buffer and go to the file this many
-/// bytes per system call. The layers above (the MCAP crate's CRC-32 of the
-/// chunk) read what a call took right after it returns: a piece that fits
-/// the CPU's cache is still there, where a whole 720p frame (3.7 MB) would
-/// be read back from memory.
-pub const PIECE_BYTES: usize = 256 << 10;
-
 impl Write for StreamingFile {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        let n = if buf.len() >= PIECE_BYTES {
-            // What is buffered goes first, so the file stays in order.
-            self.file.flush()?;
-            self.file.get_mut().write(&buf[..PIECE_BYTES])?
-        } else {
-            self.file.write(buf)?
-        };
+        let n = self.file.write(buf)?;
         self.position += n as u64;
         self.end = self.end.max(self.position);
         // Once the writer goes back to fill in headers, a window goes when it
@@ -319,36 +306,6 @@ mod tests {
         let mut back = Vec::new();
         File::open(&path).unwrap().read_to_end(&mut back).unwrap();
         assert_eq!(back, expected);
-    }
-
-    #[test]
-    fn large_writes_go_a_piece_at_a_time_in_order_with_the_small_ones() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("pieces.bin");
-        let mut out = StreamingFile::new(File::create(&path).unwrap(), 0);
-        let mut expected = Vec::new();
-        // A small write (buffered), then a frame-sized one: one call takes
-        // one piece, after the buffered bytes.
-        out.write_all(b"record header").unwrap();
-        expected.extend_from_slice(b"record header");
-        let frame: Vec<u8> = (0..PIECE_BYTES * 3 + 123)
-            .map(|i| (i % 251) as u8)
-            .collect();
-        assert_eq!(out.write(&frame).unwrap(), PIECE_BYTES);
-        assert_eq!(
-            out.stream_position().unwrap(),
-            (expected.len() + PIECE_BYTES) as u64
-        );
-        out.write_all(&frame[PIECE_BYTES..]).unwrap();
-        expected.extend_from_slice(&frame);
-        // A write just under a piece is buffered: taken whole.
-        let short = vec![7u8; PIECE_BYTES - 1];
-        assert_eq!(out.write(&short).unwrap(), short.len());
-        expected.extend_from_slice(&short);
-        out.into_file().unwrap();
-        let mut back = Vec::new();
-        File::open(&path).unwrap().read_to_end(&mut back).unwrap();
-        assert!(back == expected, "the file differs from what was written");
     }
 
     #[cfg(target_os = "linux")]

@@ -31,9 +31,9 @@ mod writer;
 
 use std::collections::BTreeMap;
 
-pub use chunk_crc::ChunkCrcs;
+pub use chunk_crc::{ChunkCrcs, PARALLEL_HASH_BYTES};
 pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
-pub use disk::{DEFAULT_WINDOW_BYTES, PIECE_BYTES, StreamingFile};
+pub use disk::{DEFAULT_WINDOW_BYTES, StreamingFile};
 pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
 pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout, read_summary};
 pub use recover::{RecoverReport, recover};
