@@ -261,25 +261,25 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     };
     // Per round: the recorder's writer with each `record --checksums`
     // (the default first), and the two raw writes.
-    const WRITERS: [(Checksums, &str); 3] = [
+    let writers: [(Checksums, &str); 3] = [
         (Checksums::Chunks, "the default, `--checksums chunks`"),
         (Checksums::All, "`--checksums all`"),
         (Checksums::None, "`--checksums none`"),
     ];
-    let mut writer_rates = vec![Vec::new(); WRITERS.len()];
-    let mut ratios = vec![Vec::new(); WRITERS.len()];
+    let mut writer_rates = vec![Vec::new(); writers.len()];
+    let mut ratios = vec![Vec::new(); writers.len()];
     let (mut plain_rates, mut streamed_rates) = (Vec::new(), Vec::new());
     let mut bytes = 0;
     let mut written = 0;
-    let turns = WRITERS.len() + 2;
+    let turns = writers.len() + 2;
     for round in 0..WRITE_ROUNDS {
         // Rotate which goes first, so none always follows another's flush.
-        let mut this_round = vec![None; WRITERS.len()];
+        let mut this_round = vec![None; writers.len()];
         let mut raw = (None, None);
         for turn in 0..turns {
             match (round + turn) % turns {
-                w if w < WRITERS.len() => {
-                    let (b, secs, n) = writer_run(WRITERS[w].0)?;
+                w if w < writers.len() => {
+                    let (b, secs, n) = writer_run(writers[w].0)?;
                     if w == 0 {
                         (bytes, written) = (b, n);
                     }
@@ -288,7 +288,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
                 // The raw writes take their size from the default writer's
                 // file: a round that starts with them skips them.
                 _ if bytes == 0 => {}
-                w if w == WRITERS.len() => {
+                w if w == writers.len() => {
                     raw.0 = Some(bytes as f64 / raw_run(bytes, false)? / 1e6);
                 }
                 _ => raw.1 = Some(bytes as f64 / raw_run(bytes, true)? / 1e6),
@@ -321,7 +321,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     println!("## selfsense bench record\n");
     println!("| measurement | value | baseline (same run) | ratio |");
     println!("|---|---|---|---|");
-    for (w, (_, name)) in WRITERS.iter().enumerate() {
+    for (w, (_, name)) in writers.iter().enumerate() {
         let writer_mb_s = median(&writer_rates[w]);
         let (low, high) = range(&ratios[w]);
         let what = if w == 0 {
