@@ -78,8 +78,9 @@ pub struct Args {
     /// CRC-32s in the file: `chunks` (one per chunk, covering every
     /// message: readers and `selfsense recover` notice a damaged chunk; as
     /// `ros2 bag record -s mcap` writes), `all` (also one over the whole
-    /// data section, which costs the writer another read of every byte), or
-    /// `none` (damage goes unnoticed: rosbag2's `fastwrite` trade).
+    /// data section; the MCAP crate then hashes every chunk twice on the
+    /// writer's thread, about a tenth of its throughput at 720p), or `none`
+    /// (damage goes unnoticed: rosbag2's `fastwrite` trade).
     #[arg(long, value_enum, default_value = "chunks")]
     checksums: ChecksumsArg,
     /// Shorthand for `--checksums none`.

@@ -58,8 +58,8 @@ pub enum Checksums {
     #[default]
     Chunks,
     /// The chunks' and one over the whole data section (the records
-    /// between chunks too). The MCAP crate reads every written byte once
-    /// more for it.
+    /// between chunks too), all computed by the MCAP crate, which hashes
+    /// every uncompressed chunk twice on the writer's thread for them.
     All,
     /// None: the writer no longer reads what it writes, and damage goes
     /// unnoticed (rosbag2's `fastwrite` trade).
@@ -135,7 +135,7 @@ impl<W: Write + Seek> SessionWriter<W> {
         description: &SessionDescription,
         options: &WriterOptions,
     ) -> Result<Self> {
-        let ours =
+        let fill_in_crcs =
             options.checksums == Checksums::Chunks && options.compression == ChunkCompression::None;
         let mcap = mcap::WriteOptions::new()
             .profile(topics::ROS2_PROFILE)
@@ -149,11 +149,12 @@ impl<W: Write + Seek> SessionWriter<W> {
             // crate writes them).
             .calculate_chunk_crcs(
                 options.checksums == Checksums::All
-                    || (options.checksums == Checksums::Chunks && !ours),
+                    || (options.checksums == Checksums::Chunks && !fill_in_crcs),
             )
             .calculate_data_section_crc(options.checksums == Checksums::All)
             .create(
-                ChunkCrcs::new(sink, ours).map_err(|e| Error::io("starting the file", path, e))?,
+                ChunkCrcs::new(sink, fill_in_crcs)
+                    .map_err(|e| Error::io("starting the file", path, e))?,
             )
             .map_err(|e| Error::mcap("starting the file", path, e))?;
         let mut writer = Self {
