@@ -27,7 +27,7 @@ const OPEN_LENGTH: u64 = u64::MAX;
 const HEADER_BEFORE_NAME: usize = 8 + 8 + 8 + 4 + 4;
 /// Where the CRC sits in a chunk record: after the framing, the two times
 /// and the uncompressed size.
-const CRC_OFFSET: u64 = FRAMING_BYTES as u64 + 8 + 8 + 8;
+pub(super) const CRC_OFFSET: u64 = FRAMING_BYTES as u64 + 8 + 8 + 8;
 /// Writes at least this long (a 720p frame is 3.7 MB) are hashed on a
 /// second thread, beside the system calls that copy them.
 pub const PARALLEL_HASH_BYTES: usize = 1 << 20;

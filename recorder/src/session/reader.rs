@@ -375,8 +375,10 @@ pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
         .collect();
     compressions.sort();
     compressions.dedup();
-    let checksummed_chunks = count_checksummed_chunks(path, &summary.chunk_indexes)?;
-    let data_section_crc = read_data_section_crc(path)?.is_some_and(|crc| crc != 0);
+    // One open file for both header reads.
+    let mut file = File::open(path).map_err(|e| Error::io("opening the session file", path, e))?;
+    let checksummed_chunks = count_checksummed_chunks(&mut file, path, &summary.chunk_indexes)?;
+    let data_section_crc = read_data_section_crc(&mut file, path)?.is_some_and(|crc| crc != 0);
     Ok(Some(FileLayout {
         chunks: summary.chunk_indexes.len(),
         compressions,
@@ -401,7 +403,7 @@ pub fn read_layout(path: &Path) -> Result<Option<FileLayout>> {
 /// where the summary starts (or at the footer, without one), and its last
 /// record is Data End (opcode, length, CRC: 13 bytes). `None` when the file
 /// does not end that way.
-fn read_data_section_crc(path: &Path) -> Result<Option<u32>> {
+fn read_data_section_crc(file: &mut File, path: &Path) -> Result<Option<u32>> {
     use std::io::{Seek, SeekFrom};
 
     const FOOTER: u64 = 1 + 8 + 8 + 8 + 4;
@@ -411,7 +413,6 @@ fn read_data_section_crc(path: &Path) -> Result<Option<u32>> {
             .and_then(|_| file.read_exact(buf))
             .map_err(|e| Error::io("reading the file's footer", path, e))
     };
-    let mut file = File::open(path).map_err(|e| Error::io("opening the session file", path, e))?;
     let len = file
         .metadata()
         .map_err(|e| Error::io("reading the file's size", path, e))?
@@ -420,7 +421,7 @@ fn read_data_section_crc(path: &Path) -> Result<Option<u32>> {
         return Ok(None);
     };
     let mut footer = [0u8; FOOTER as usize];
-    read_at(&mut file, footer_at, &mut footer)?;
+    read_at(file, footer_at, &mut footer)?;
     if footer[0] != mcap::records::op::FOOTER {
         return Ok(None);
     }
@@ -434,7 +435,7 @@ fn read_data_section_crc(path: &Path) -> Result<Option<u32>> {
         return Ok(None);
     };
     let mut record = [0u8; DATA_END as usize];
-    read_at(&mut file, at, &mut record)?;
+    read_at(file, at, &mut record)?;
     let length = u64::from_le_bytes(record[1..9].try_into().expect("8 bytes"));
     if record[0] != mcap::records::op::DATA_END || length != 4 {
         return Ok(None);
@@ -444,20 +445,23 @@ fn read_data_section_crc(path: &Path) -> Result<Option<u32>> {
     )))
 }
 
-/// Reads the CRC field of each indexed chunk's header: opcode (1 byte),
-/// record length (8), message start and end times (8 + 8), uncompressed
-/// size (8), then the CRC (4).
-fn count_checksummed_chunks(path: &Path, chunks: &[mcap::records::ChunkIndex]) -> Result<usize> {
+/// Reads the CRC field of each indexed chunk's header (see
+/// [`super::chunk_crc::CRC_OFFSET`]).
+fn count_checksummed_chunks(
+    file: &mut File,
+    path: &Path,
+    chunks: &[mcap::records::ChunkIndex],
+) -> Result<usize> {
     use std::io::{Seek, SeekFrom};
 
-    const CRC_AT: u64 = 1 + 8 + 8 + 8 + 8;
-    let mut file = File::open(path).map_err(|e| Error::io("opening the session file", path, e))?;
     let mut checksummed = 0;
     for chunk in chunks {
         let mut crc = [0u8; 4];
-        file.seek(SeekFrom::Start(chunk.chunk_start_offset + CRC_AT))
-            .and_then(|_| file.read_exact(&mut crc))
-            .map_err(|e| Error::io("reading a chunk header", path, e))?;
+        file.seek(SeekFrom::Start(
+            chunk.chunk_start_offset + super::chunk_crc::CRC_OFFSET,
+        ))
+        .and_then(|_| file.read_exact(&mut crc))
+        .map_err(|e| Error::io("reading a chunk header", path, e))?;
         if u32::from_le_bytes(crc) != 0 {
             checksummed += 1;
         }
