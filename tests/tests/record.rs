@@ -292,8 +292,6 @@ wait $recorder
     assert_eq!(overview.description.unwrap().meta["source"], "ros2");
 }
 
-/// SIGKILL mid-recording, then `recover`: everything older than the flush
-/// interval (1 s) plus a little slack is in the rebuilt file.
 #[test]
 fn a_simulator_that_waits_for_subscribers_says_which_are_missing() {
     // No recorder: the wait ends with an error naming the topics, not a hang.
@@ -311,6 +309,12 @@ fn a_simulator_that_waits_for_subscribers_says_which_are_missing() {
     assert!(!out.stdout.contains("published"), "{}", out.stdout);
 }
 
+/// SIGKILL mid-recording, then `recover`: everything older than the flush
+/// interval (1 s) plus a little slack is in the rebuilt file.
+///
+/// The kill is timed from the first frame on disk, not from the start of
+/// the process: on a loaded machine loading the binary (libtorch included)
+/// from a cold page cache has taken longer than the whole wait.
 #[test]
 fn sigkill_then_recover_loses_at_most_the_flush_interval() {
     for (i, kill_after) in [1.7f64, 2.9].into_iter().enumerate() {
@@ -320,6 +324,13 @@ fn sigkill_then_recover_loses_at_most_the_flush_interval() {
             r#"
 "$SELFSENSE" record --source sim --resolution 320x180 --fps 15 --duration 30 --quiet -o "{out}" > /dev/null 2>&1 &
 pid=$!
+# Wait for the first frame (320x180 RGB, 173 kB) to reach the file.
+for _ in $(seq 1200); do
+    [ "$(stat -c %s "{out}" 2>/dev/null || echo 0)" -gt 200000 ] && break
+    kill -0 $pid 2>/dev/null || {{ echo "the recorder exited before writing a frame" >&2; exit 1; }}
+    sleep 0.1
+done
+[ "$(stat -c %s "{out}" 2>/dev/null || echo 0)" -gt 200000 ] || {{ echo "no frame on disk after 120 s" >&2; exit 1; }}
 sleep {kill_after}
 date +%s%N > "{stamp}"
 kill -9 $pid
@@ -352,6 +363,7 @@ wait $pid || true
                 .or_default()
                 .push(m.sequence);
         }
+        assert!(last > 0, "run {i}: no message recovered: {report:?}");
         let lost_ms = (killed_at.saturating_sub(last)) as f64 / 1e6;
         assert!(
             lost_ms < 1600.0,
