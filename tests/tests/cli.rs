@@ -62,6 +62,21 @@ fn unknown_flags_are_usage_errors_naming_the_flag() {
     }
 }
 
+/// `bench` refuses a measurement that cannot give a figure before it
+/// starts one (a `bench record` run writes 150 GB by default).
+#[test]
+fn bench_refuses_zero_rounds_or_seconds_at_once() {
+    for (flag, message) in [
+        ("--rounds=0", "--rounds must be positive"),
+        ("--seconds=0", "--seconds must be positive"),
+    ] {
+        let out = selfsense().args(["bench", "record", flag]).run();
+        assert_eq!(out.code, Some(1), "{flag}: {out:?}");
+        assert!(out.stderr.contains(message), "{flag}: {}", out.stderr);
+        assert!(out.stdout.is_empty(), "{flag}: {}", out.stdout);
+    }
+}
+
 #[test]
 fn runs_without_ld_library_path() {
     let out = selfsense()

@@ -40,10 +40,12 @@ pub struct Args {
     /// libtorch threads of the saliency thread (`bench infer`).
     #[arg(long, default_value_t = 1)]
     saliency_threads: usize,
-    /// Rounds of `bench model`, each measuring both sides (taking turns at
-    /// going first); the figure is the median of the rounds' ratios.
-    #[arg(long, default_value_t = 3)]
-    rounds: usize,
+    /// Rounds of `bench model` (default 3) and of `bench record`'s writer
+    /// comparison (default 27), each measuring both sides (taking turns at
+    /// going first); the figure is the median of the rounds' ratios. More
+    /// rounds narrow it on a machine whose disk or CPU drifts.
+    #[arg(long)]
+    rounds: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -65,9 +67,13 @@ enum Target {
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.seconds > 0.0, "--seconds must be positive");
+    anyhow::ensure!(args.rounds != Some(0), "--rounds must be positive");
     match args.target {
         Target::Sim => sim(Duration::from_secs_f64(args.seconds)),
-        Target::Record => record(Duration::from_secs_f64(args.seconds)),
+        Target::Record => record(
+            Duration::from_secs_f64(args.seconds),
+            args.rounds.unwrap_or(WRITE_ROUNDS),
+        ),
         Target::Dataset => match &args.dataset {
             Some(dir) => dataset_reads(dir, Duration::from_secs_f64(args.seconds)),
             None => dataset_build(args),
@@ -136,14 +142,17 @@ fn sim(budget: Duration) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Rounds of the writer-throughput comparison: the machine's disk
-/// throughput drifts by a fifth within minutes, so each round's writer is
-/// compared with that round's raw writes, and the ratios' median reported.
-const WRITE_ROUNDS: usize = 9;
+/// Rounds of the writer-throughput comparison unless `--rounds` says: the
+/// machine's disk throughput drifts by a fifth within minutes, so each
+/// round's writer is compared with that round's raw writes, and the ratios'
+/// median reported. On the 2-vCPU reference machine the medians of 9-round
+/// runs spread over 0.87–0.99× (BENCHMARKS.md, session 14); 27 rounds
+/// (about 11 minutes and 150 GB written there) narrow that to a few points.
+const WRITE_ROUNDS: usize = 27;
 
 /// Writer throughput against a raw sequential write of the same bytes, then
 /// the simulator over DDS (loopback) into the recorder: losses and skew.
-fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
+fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCode> {
     use std::io::Write;
     use std::sync::Arc;
 
@@ -160,7 +169,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     // them, against a raw sequential write of as many bytes to the same
     // directory (written plainly, and a window behind as the session writer
     // streams), all timed until the bytes are on the disk (fsync), so the
-    // page cache does not decide. `WRITE_ROUNDS` rounds, rotating which
+    // page cache does not decide. `rounds` rounds, rotating which
     // goes first; the median of each round's ratio.
     let mut sim = SimSource::new(SimConfig {
         width: 1280,
@@ -272,7 +281,7 @@ fn record(seconds: Duration) -> anyhow::Result<ExitCode> {
     let mut bytes = 0;
     let mut written = 0;
     let turns = writers.len() + 2;
-    for round in 0..WRITE_ROUNDS {
+    for round in 0..rounds {
         // Rotate which goes first, so none always follows another's flush.
         let mut this_round = vec![None; writers.len()];
         let mut raw = (None, None);
@@ -942,7 +951,7 @@ fn model(args: &Args) -> anyhow::Result<ExitCode> {
     );
     println!("| threads | measurement | selfsense (tch) | PyTorch eager | ratio |");
     println!("|---|---|---|---|---|");
-    anyhow::ensure!(args.rounds > 0, "--rounds must be positive");
+    let rounds = args.rounds.unwrap_or(3);
     let pytorch = |threads: usize| -> anyhow::Result<Figures> {
         let out = std::process::Command::new(&python)
             .arg(&script)
@@ -973,7 +982,7 @@ fn model(args: &Args) -> anyhow::Result<ExitCode> {
         // measures both, taking turns at going first, and the figure is the
         // median of the rounds' ratios (the medians of each side beside it).
         let (mut ours, mut theirs) = (Vec::new(), Vec::new());
-        for round in 0..args.rounds {
+        for round in 0..rounds {
             if round % 2 == 0 {
                 ours.push(compute(Arch::Paper, args.size, budget)?);
                 theirs.push(pytorch(threads)?);
