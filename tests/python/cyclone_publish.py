@@ -73,6 +73,18 @@ def stamp(ns):
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def wait_for_readers(*writers, timeout=60.0):
+    """Waits until every writer has matched a reader (the recorder, which
+    may take seconds to start on a loaded machine), then a second more for
+    the reader's side of discovery; exits with a message if none comes."""
+    deadline = time.monotonic() + timeout
+    while any(w.get_publication_matched_status().current_count == 0 for w in writers):
+        if time.monotonic() > deadline:
+            sys.exit(f"cyclone_publish.py: no reader matched after {timeout:.0f} s; is the recorder running?")
+        time.sleep(0.05)
+    time.sleep(1.0)
+
+
 def steady(count, marker):
     """Publishes `count` joint states at 100 Hz, best effort (the test takes
     the network down for a while in the middle); creates the file `marker`
@@ -80,7 +92,7 @@ def steady(count, marker):
     qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1))
     dp = DomainParticipant(0)
     writer = DataWriter(dp, Topic(dp, "rt/robot/joint_states", JointState), qos=qos)
-    time.sleep(3.0)  # discovery
+    wait_for_readers(writer)
     start = time.time_ns()
     for k in range(count):
         writer.write(JointState(
@@ -103,7 +115,7 @@ def main():
     dp = DomainParticipant(0)
     joint_writer = DataWriter(dp, Topic(dp, "rt/robot/joint_states", JointState), qos=qos)
     image_writer = DataWriter(dp, Topic(dp, "rt/zed/zed_node/left/image_rect_color", Image), qos=qos)
-    time.sleep(3.0)  # discovery
+    wait_for_readers(joint_writer, image_writer)
     start = time.time_ns()
     sent = {"joints": [], "images": []}
     for k in range(joints):
@@ -132,7 +144,7 @@ def main():
     # Truncated: a look-alike type from another participant.
     other = DomainParticipant(0)
     liar = DataWriter(other, Topic(other, "rt/robot/joint_states", TruncatedJointState), qos=qos)
-    time.sleep(2.0)
+    wait_for_readers(liar)
     liar.write(TruncatedJointState(Header(stamp(start), "x")))
     time.sleep(1.5)  # let reliable delivery finish before the writers go
     json.dump(sent, sys.stdout)
