@@ -325,12 +325,13 @@ fn sigkill_then_recover_loses_at_most_the_flush_interval() {
 "$SELFSENSE" record --source sim --resolution 320x180 --fps 15 --duration 30 --quiet -o "{out}" > /dev/null 2>&1 &
 pid=$!
 # Wait for the first frame (320x180 RGB, 173 kB) to reach the file.
+has_a_frame() {{ [ "$(stat -c %s "{out}" 2>/dev/null || echo 0)" -gt 200000 ]; }}
 for _ in $(seq 1200); do
-    [ "$(stat -c %s "{out}" 2>/dev/null || echo 0)" -gt 200000 ] && break
+    has_a_frame && break
     kill -0 $pid 2>/dev/null || {{ echo "the recorder exited before writing a frame" >&2; exit 1; }}
     sleep 0.1
 done
-[ "$(stat -c %s "{out}" 2>/dev/null || echo 0)" -gt 200000 ] || {{ echo "no frame on disk after 120 s" >&2; exit 1; }}
+has_a_frame || {{ echo "no frame on disk after 120 s" >&2; exit 1; }}
 sleep {kill_after}
 date +%s%N > "{stamp}"
 kill -9 $pid

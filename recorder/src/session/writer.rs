@@ -147,10 +147,7 @@ impl<W: Write + Seek> SessionWriter<W> {
             // crate computes the rest (compressed chunks' and, for `All`,
             // the data section's, which covers the chunk headers as the
             // crate writes them).
-            .calculate_chunk_crcs(
-                options.checksums == Checksums::All
-                    || (options.checksums == Checksums::Chunks && !fill_in_crcs),
-            )
+            .calculate_chunk_crcs(options.checksums != Checksums::None && !fill_in_crcs)
             .calculate_data_section_crc(options.checksums == Checksums::All)
             .create(
                 ChunkCrcs::new(sink, fill_in_crcs)
