@@ -634,6 +634,33 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::float_cmp, reason = "Adam's rate is passed through untouched")]
+    fn the_reference_codes_rate_falls_tenfold_every_seven_epochs() {
+        let sgd = TrainConfig {
+            optimiser: OptimiserKind::SgdStep,
+            learning_rate: 0.01,
+            ..TrainConfig::default()
+        };
+        for (epoch, rate) in [
+            (1, 0.01),
+            (7, 0.01),
+            (8, 0.001),
+            (14, 0.001),
+            (15, 1e-4),
+            (24, 1e-5),
+        ] {
+            let got = learning_rate(&sgd, epoch);
+            assert!(
+                (got - rate).abs() < rate * 1e-9,
+                "epoch {epoch}: {got} against {rate}"
+            );
+        }
+        let adam = TrainConfig::default();
+        assert_eq!(learning_rate(&adam, 1), adam.learning_rate);
+        assert_eq!(learning_rate(&adam, 24), adam.learning_rate);
+    }
+
+    #[test]
     fn scene_batches_hold_one_scene_each_and_every_item_once() {
         // Items 0..50 in three "scenes" by item % 3.
         let keyed: Vec<(usize, usize)> = (0..50).map(|i| (i % 3, i)).collect();

@@ -370,6 +370,74 @@ fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
     assert!(err.contains("--resume"), "{err}");
 }
 
+/// The authors' code's network and optimiser, as `--arch reference-code
+/// --optimiser sgd-step` select them: the checkpoint holds that layout
+/// (the raw 51 values beside the 19 image features, 70 → 50 → 2, no `fc0`),
+/// the log shows the rate falling tenfold after epoch 7, and `eval` rebuilds
+/// the network from the checkpoint alone.
+#[test]
+fn the_reference_codes_network_trains_on_its_schedule_and_reloads() {
+    let dir = TestDir::new();
+    let dataset = small_dataset(&dir);
+    let run = dir.join("run");
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args(["--arch", "reference-code", "--optimiser", "sgd-step"])
+        .args(["--group", "1", "--batch-size", "16", "--max-steps", "1"])
+        .args(["--epochs", "8", "--lr", "0.01", "--cpu", "-o"])
+        .arg(&run)
+        .run_ok();
+    let rates: Vec<f64> = std::fs::read_to_string(run.join("train.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["learning_rate"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(rates.len(), 8, "{rates:?}");
+    assert!(
+        rates[..7].iter().all(|r| (r - 0.01).abs() < 1e-12) && (rates[7] - 0.001).abs() < 1e-12,
+        "the rate should be 0.01 for epochs 1-7 and 0.001 for epoch 8: {rates:?}"
+    );
+    let best = json(&run.join("best.json"));
+    assert_eq!(best["arch"], "reference-code");
+    assert_eq!(best["train"]["optimiser"], "sgd-step");
+
+    // The weights file's own header (safetensors: a little-endian length,
+    // then JSON naming each tensor's shape), read without our loader.
+    let bytes = std::fs::read(run.join("best.safetensors")).unwrap();
+    let len = usize::try_from(u64::from_le_bytes(bytes[..8].try_into().unwrap())).unwrap();
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + len]).unwrap();
+    assert_eq!(header["fc.weight"]["shape"], serde_json::json!([19, 512]));
+    assert_eq!(header["fc1.weight"]["shape"], serde_json::json!([50, 70]));
+    assert_eq!(header["fc2.weight"]["shape"], serde_json::json!([2, 50]));
+    assert!(
+        header.get("fc0.weight").is_none(),
+        "the reference code has no fc0"
+    );
+
+    let _ = selfsense()
+        .args(["eval", "--cpu", "--model"])
+        .arg(&run)
+        .arg(&dataset)
+        .arg("-o")
+        .arg(dir.join("eval"))
+        .run_ok();
+    let report = json(&dir.join("eval").join("eval.json"));
+    let counted: u64 = report["overall"]["counts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|row| row.as_array().unwrap().iter().map(|n| n.as_u64().unwrap()))
+        .sum();
+    let manifest = json(&dataset.join("manifest.json"));
+    let tests = manifest["groups"][0]["test"].as_array().unwrap().len() as u64;
+    assert_eq!(counted, tests, "every test item of group 1 predicted once");
+}
+
 /// The recipe beyond the paper (balanced classes, random crops, no flips, a
 /// weight average) trains and is kept in the checkpoint; the best checkpoint
 /// holds the averaged weights and a resumed run carries the average on;
