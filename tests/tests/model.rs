@@ -10,6 +10,19 @@ fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
 }
 
+/// One figure of every epoch in a run's `train.jsonl`, in order.
+fn log_column(run: &std::path::Path, key: &str) -> Vec<f64> {
+    std::fs::read_to_string(run.join("train.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()[key]
+                .as_f64()
+                .unwrap()
+        })
+        .collect()
+}
+
 /// A small dataset (32×32 images) from eight short simulator sessions.
 fn small_dataset(dir: &TestDir) -> std::path::PathBuf {
     let sessions = labelled_scene_sessions(dir, "160x90", "8");
@@ -269,13 +282,8 @@ fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
     // below it.
     let prior = selfs as f64 / validation.len() as f64;
     let entropy = -(prior * prior.ln() + (1.0 - prior) * (1.0 - prior).ln());
-    let best_loss = log
-        .lines()
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(l).unwrap()["validation_loss"]
-                .as_f64()
-                .unwrap()
-        })
+    let best_loss = log_column(&run, "validation_loss")
+        .into_iter()
         .fold(f64::INFINITY, f64::min);
     assert!(
         best_loss <= 0.85 * entropy,
@@ -388,15 +396,7 @@ fn the_reference_codes_network_trains_on_its_schedule_and_reloads() {
         .args(["--epochs", "8", "--lr", "0.01", "--cpu", "-o"])
         .arg(&run)
         .run_ok();
-    let rates: Vec<f64> = std::fs::read_to_string(run.join("train.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(l).unwrap()["learning_rate"]
-                .as_f64()
-                .unwrap()
-        })
-        .collect();
+    let rates = log_column(&run, "learning_rate");
     assert_eq!(rates.len(), 8, "{rates:?}");
     assert!(
         rates[..7].iter().all(|r| (r - 0.01).abs() < 1e-12) && (rates[7] - 0.001).abs() < 1e-12,
@@ -503,12 +503,8 @@ fn balance_crops_and_weight_average_train_and_are_recorded_in_the_checkpoint() {
         "{train}"
     );
     assert_eq!(last["epoch"], 2);
-    let log = std::fs::read_to_string(run.join("train.jsonl")).unwrap();
-    for line in log.lines() {
-        let loss = serde_json::from_str::<serde_json::Value>(line).unwrap()["train_loss"]
-            .as_f64()
-            .unwrap();
-        assert!(loss.is_finite() && loss > 0.0, "{line}");
+    for loss in log_column(&run, "train_loss") {
+        assert!(loss.is_finite() && loss > 0.0, "training loss {loss}");
     }
     for (flag, value) in [("--crop", "0.95"), ("--jitter", "1.5"), ("--ema", "1")] {
         let err = selfsense()
