@@ -243,8 +243,16 @@ fn posed(robot: &RobotModel, camera: &CameraModel, q: &[f64]) -> Result<(Vec<Pos
     Ok((poses, camera_from_base))
 }
 
-/// The ZED's model with the recorded intrinsics.
+/// The ZED's model with the recorded intrinsics, once they are checked
+/// (`CameraInfo::validate`): the image size and focal lengths size every
+/// buffer the projection and masks allocate.
 fn camera_from_info(info: &CameraInfo) -> Result<CameraModel> {
+    info.validate().map_err(|e| {
+        Error::InvalidArgument(format!(
+            "the recorded camera model cannot be used ({e}); fix or drop the camera_info messages of camera frame {:?}",
+            info.header.frame_id
+        ))
+    })?;
     let mut camera = CameraModel::zed()?;
     camera.width = info.width;
     camera.height = info.height;

@@ -30,6 +30,17 @@ pub enum Error {
         /// The cause.
         source: mcap::McapError,
     },
+    /// The file's own checks show damage: a chunk whose CRC does not match
+    /// its records, or a record longer than the file could hold.
+    #[error("the file is damaged near byte {offset}: {problem}; `selfsense recover` copies everything undamaged into a new file: {}", path.display())]
+    Damaged {
+        /// What the check found.
+        problem: String,
+        /// About where in the file (bytes read so far).
+        offset: u64,
+        /// The file.
+        path: PathBuf,
+    },
     /// A message payload did not decode.
     #[error("message {sequence} on {topic} does not decode: {source}")]
     Cdr {
@@ -71,6 +82,38 @@ impl Error {
             action,
             path: path.into(),
             source,
+        }
+    }
+
+    /// A read error of the MCAP library at about `offset`: damage the file's
+    /// own checks found becomes [`Error::Damaged`], the rest [`Error::Mcap`].
+    pub(crate) fn mcap_read(
+        action: &'static str,
+        path: impl Into<PathBuf>,
+        offset: u64,
+        source: mcap::McapError,
+    ) -> Self {
+        use mcap::McapError as E;
+        let problem = match &source {
+            E::BadChunkCrc { saved, calculated } => {
+                format!("a chunk's CRC is {calculated:#010x}, its header says {saved:#010x}")
+            }
+            E::BadDataCrc { .. } => "the data section's CRC does not match".to_owned(),
+            E::RecordTooLarge { opcode, len } => format!(
+                "a record (opcode {opcode:#04x}) declares {len} bytes, more than a record may hold"
+            ),
+            E::ChunkTooLarge(len) => {
+                format!("a chunk declares {len} bytes, more than a chunk may hold")
+            }
+            E::BadChunkLength { header, available } => {
+                format!("a chunk's header ({header} bytes) is longer than the chunk ({available})")
+            }
+            _ => return Self::mcap(action, path, source),
+        };
+        Self::Damaged {
+            problem,
+            offset,
+            path: path.into(),
         }
     }
 

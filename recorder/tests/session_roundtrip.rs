@@ -255,7 +255,7 @@ fn checksums_catch_a_flipped_byte_and_can_be_left_out() {
         let report =
             selfsense_recorder::session::recover(&damaged, &dir.path().join("out.mcap")).unwrap();
         assert_eq!(
-            report.lost_data,
+            report.lost_data(),
             checksums != Checksums::None,
             "{checksums:?}: {report:?}"
         );

@@ -205,7 +205,15 @@ pub struct Session<'a> {
     felt: Option<FeltArms>,
     /// Frames such a model could not predict: no camera model had arrived.
     pub without_camera: u64,
+    /// Frames left out whole: an image or joint state that does not decode.
+    pub bad_frames: u64,
+    /// Frames whose prediction was not a number (left out of the predictions).
+    pub non_finite: u64,
 }
+
+/// The most frames `Session::log` names on the terminal when it leaves
+/// them out (the count covers all of them).
+const NAMED_BAD_FRAMES: u64 = 5;
 
 /// Draws each frame's arm mask, where its joint states put the arms,
 /// through its camera model: the fourth input of a model trained with
@@ -413,11 +421,33 @@ impl<'a> Session<'a> {
             predictions: Vec::new(),
             felt: model.and_then(FeltArms::for_model),
             without_camera: 0,
+            bad_frames: 0,
+            non_finite: 0,
         })
     }
 
-    /// Runs the network on `s` (when there is one) and logs everything.
+    /// Runs the network on `s` (when there is one) and logs everything. A
+    /// frame whose image or joint state cannot be used is left out and
+    /// counted (`bad_frames`), so one bad frame never ends the run.
     pub fn log(&mut self, s: &LiveSample, skipped: u64) -> anyhow::Result<()> {
+        let problem = match (
+            s.image.validate(),
+            selfsense_labeler::dataset::proprio_values(&s.joints),
+        ) {
+            (Err(e), _) => Some(format!("its image cannot be used ({e})")),
+            (_, Err(e)) => Some(format!("its joint state cannot be used ({e})")),
+            _ => None,
+        };
+        if let Some(problem) = problem {
+            self.bad_frames += 1;
+            if self.bad_frames <= NAMED_BAD_FRAMES {
+                eprintln!(
+                    "frame {} (stamp {} ns): {problem}; left out",
+                    s.index, s.stamp_nanos
+                );
+            }
+            return Ok(());
+        }
         let rec = self.rec;
         rec.set_time_sequence("sample", s.index as i64);
         rec.set_timestamp_nanos_since_epoch("capture", s.stamp_nanos as i64);
@@ -499,6 +529,16 @@ impl<'a> Session<'a> {
                     mask: mask.as_deref(),
                 };
                 let p_self = selfsense_model::saliency::p_self(model, input);
+                if !p_self.is_finite() {
+                    self.non_finite += 1;
+                    if self.non_finite == 1 {
+                        eprintln!(
+                            "frame {}: the network's output is not a number (its weights or proprioception statistics are broken: retrain or re-export the checkpoint); such frames get no prediction",
+                            s.index
+                        );
+                    }
+                    return Ok(());
+                }
                 if let Some(worker) = &mut self.saliency_worker
                     && s.index.is_multiple_of(self.saliency_stride)
                 {
@@ -814,16 +854,31 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         args.saliency_threads,
     )?;
     let started = Instant::now();
-    for sample in &first {
-        session.log(sample, source.skipped.load(Ordering::Relaxed))?;
-    }
-    // Their latency is the adaptation's wait, not inference's.
-    session.latencies.clear();
-    for sample in &source.samples {
-        session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
-        if stop.load(Ordering::Relaxed) {
-            break;
+    let streamed = (|| {
+        for sample in &first {
+            session.log(sample, source.skipped.load(Ordering::Relaxed))?;
         }
+        // Their latency is the adaptation's wait, not inference's.
+        session.latencies.clear();
+        for sample in &source.samples {
+            session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+        }
+        anyhow::Ok(())
+    })();
+    if let Err(e) = streamed {
+        // What was predicted before the failure is kept.
+        if let Some(file) = &args.predictions {
+            selfsense_labeler::exchange::export(&session.predictions, file)?;
+            eprintln!(
+                "{} predictions made before the failure written to {}",
+                session.predictions.len(),
+                file.display()
+            );
+        }
+        return Err(e);
     }
     let skipped = source.skipped.load(Ordering::Relaxed);
     source.finish()?;
@@ -841,6 +896,18 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         eprintln!(
             "{} frames shown without a prediction: no camera info had arrived for them, and the model draws the arms through the camera model",
             session.without_camera
+        );
+    }
+    if session.bad_frames > 0 {
+        eprintln!(
+            "{} frames left out: their image or joint state could not be used",
+            session.bad_frames
+        );
+    }
+    if session.non_finite > 0 {
+        eprintln!(
+            "{} frames got no prediction: the network's output was not a number",
+            session.non_finite
         );
     }
     if !overlays.is_empty() || busy > 0 {

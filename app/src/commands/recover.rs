@@ -28,19 +28,35 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         report.metadata,
         args.out.display()
     );
-    if report.input_was_complete {
+    if report.input_was_complete && !report.lost_data() {
         println!("the input was complete: nothing was lost");
-    } else if !report.lost_data {
+    } else if !report.lost_data() {
         println!(
             "the input had no footer (the recorder was stopped abruptly) but ended on a whole chunk: everything it held was recovered"
         );
     }
-    if report.lost_data {
-        println!(
-            "some of the input could not be read and is lost: {}",
-            report.stopped_at.as_deref().unwrap_or("unreadable records")
-        );
-        return Ok(ExitCode::from(3));
+    if !report.lost_data() {
+        return Ok(ExitCode::SUCCESS);
     }
-    Ok(ExitCode::SUCCESS)
+    if report.skipped_chunks > 0 {
+        println!(
+            "{} damaged chunks were left out ({} messages by the file's own indexes, {} bytes in all)",
+            report.skipped_chunks, report.lost_messages, report.lost_bytes
+        );
+    } else if report.lost_messages > 0 || report.lost_bytes > 0 {
+        println!(
+            "{} messages and {} bytes could not be used",
+            report.lost_messages, report.lost_bytes
+        );
+    }
+    if report.torn_end {
+        println!(
+            "the input ends inside a chunk; {} whole messages written before the cut were kept (no CRC covers them)",
+            report.salvaged_messages
+        );
+    }
+    for problem in &report.problems {
+        println!("  {problem}");
+    }
+    Ok(ExitCode::from(3))
 }

@@ -71,9 +71,15 @@ impl FrameCache {
         let samples = log_times.len();
         let (requests, request_rx) = crossbeam_channel::unbounded::<Request>();
         let (decoded_tx, decoded) = crossbeam_channel::unbounded::<Decoded>();
+        let file = File::open(session).map_err(|e| Error::io("opening the session", session, e))?;
+        let file_len = file
+            .metadata()
+            .map_err(|e| Error::io("reading the session's size", session, e))?
+            .len();
         let decoder = Decoder {
             path: session.to_owned(),
-            file: File::open(session).map_err(|e| Error::io("opening the session", session, e))?,
+            file,
+            file_len,
             summary,
             topic: topic.to_owned(),
             log_times,
@@ -180,6 +186,8 @@ impl FrameCache {
 struct Decoder {
     path: PathBuf,
     file: File,
+    /// The file's size: no chunk the index names may end past it.
+    file_len: u64,
     summary: mcap::Summary,
     topic: String,
     log_times: Vec<u64>,
@@ -222,7 +230,8 @@ impl Decoder {
         let options = IndexedReaderOptions::new()
             .include_topics([self.topic.clone()])
             .starting_at(start)
-            .ending_before(end.saturating_add(1));
+            .ending_before(end.saturating_add(1))
+            .with_record_length_limit(selfsense_recorder::session::MAX_RECORD_BYTES as usize);
         let mcap_error = |e: mcap::McapError| Error::Unlabellable {
             problem: format!("reading its images: {e}"),
             path: self.path.clone(),
@@ -234,6 +243,25 @@ impl Decoder {
         while let Some(event) = reader.next_event() {
             match event.map_err(mcap_error)? {
                 IndexedReadEvent::ReadChunkRequest { offset, length } => {
+                    // The index's offset and length come from the file: the
+                    // chunk they name must lie inside it.
+                    let chunk = self
+                        .summary
+                        .chunk_indexes
+                        .iter()
+                        .find(|c| c.compressed_data_offset().ok() == Some(offset))
+                        .filter(|_| {
+                            offset
+                                .checked_add(length as u64)
+                                .is_some_and(|end| end <= self.file_len)
+                        })
+                        .cloned()
+                        .ok_or_else(|| Error::Unlabellable {
+                            problem: format!(
+                                "its chunk index names {length} bytes at byte {offset}, outside the file (the file is damaged; `selfsense recover` rebuilds it)"
+                            ),
+                            path: self.path.clone(),
+                        })?;
                     self.file
                         .seek(SeekFrom::Start(offset))
                         .and_then(|_| {
@@ -241,6 +269,12 @@ impl Decoder {
                             self.file.read_exact(&mut buffer)
                         })
                         .map_err(|e| Error::io("reading an image chunk", &self.path, e))?;
+                    selfsense_recorder::session::verify_chunk_data(
+                        &mut self.file,
+                        &self.path,
+                        &chunk,
+                        &buffer,
+                    )?;
                     reader
                         .insert_chunk_record_data(offset, &buffer)
                         .map_err(mcap_error)?;

@@ -35,7 +35,10 @@ pub use chunk_crc::{ChunkCrcs, PARALLEL_HASH_BYTES};
 pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
 pub use disk::{DEFAULT_WINDOW_BYTES, StreamingFile};
 pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
-pub use reader::{ChannelInfo, FileLayout, RawMessage, SessionReader, read_layout, read_summary};
+pub use reader::{
+    ChannelInfo, FileLayout, MAX_RECORD_BYTES, RawMessage, SessionReader, read_layout,
+    read_summary, verify_chunk_data,
+};
 pub use recover::{RecoverReport, recover};
 pub use writer::{Checksums, ChunkCompression, MessageRef, SessionWriter, WriterOptions};
 

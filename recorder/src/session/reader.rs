@@ -86,6 +86,24 @@ pub struct SessionReader<R: Read> {
     skipped_schemas: Vec<String>,
 }
 
+/// The longest record (a chunk, decompressed or not, or a record in one)
+/// that a reader accepts. Lengths come from the file, so one flipped bit
+/// could otherwise ask for terabytes; no session the recorder writes comes
+/// near it (its chunks are a few MiB).
+pub const MAX_RECORD_BYTES: u64 = 1 << 30;
+
+/// How the readers read a data section: records (and decompressed chunks)
+/// no longer than [`MAX_RECORD_BYTES`], each chunk's CRC checked before any of its records
+/// is handed out (so damaged data is never used), and a file cut at a
+/// record boundary (a killed recorder, a full disk) ends cleanly without
+/// its footer.
+pub(crate) fn linear_options() -> LinearReaderOptions {
+    LinearReaderOptions::default()
+        .with_skip_end_magic(true)
+        .with_prevalidate_chunk_crcs(true)
+        .with_record_length_limit(MAX_RECORD_BYTES as usize)
+}
+
 impl SessionReader<BufReader<File>> {
     /// Opens `path` and reads up to the session description.
     pub fn open(path: &Path) -> Result<Self> {
@@ -100,12 +118,7 @@ impl<R: Read> SessionReader<R> {
         let mut reader = Self {
             source,
             path: path.to_owned(),
-            // A file cut at a chunk boundary (a killed recorder, a full disk)
-            // ends without footer or end magic: that is a clean end of the
-            // data, not an error. Reading stops at the data section's end.
-            linear: LinearReader::new_with_options(
-                LinearReaderOptions::default().with_skip_end_magic(true),
-            ),
+            linear: LinearReader::new_with_options(linear_options()),
             schemas: HashMap::new(),
             channels: HashMap::new(),
             description: None,
@@ -194,7 +207,12 @@ impl<R: Read> SessionReader<R> {
                 Ok(event) => event,
                 Err(e) => {
                     self.failed = true;
-                    return Some(Err(Error::mcap("reading", &self.path, e)));
+                    return Some(Err(Error::mcap_read(
+                        "reading",
+                        &self.path,
+                        self.bytes_read,
+                        e,
+                    )));
                 }
             };
             match event {
@@ -443,6 +461,53 @@ fn read_data_section_crc(file: &mut File, path: &Path) -> Result<Option<u32>> {
     Ok(Some(u32::from_le_bytes(
         record[9..13].try_into().expect("4 bytes"),
     )))
+}
+
+/// Checks the data of one chunk, read through the summary's chunk index, as
+/// the streaming reader does: `data` (the chunk's records, as stored) must
+/// be as long as the index says, and an uncompressed chunk's CRC, when its
+/// header has one, must match. Compressed chunks' CRCs cover the
+/// decompressed records, which the indexed reader does not hand out, so
+/// only their length is checked here.
+pub fn verify_chunk_data(
+    file: &mut File,
+    path: &Path,
+    chunk: &mcap::records::ChunkIndex,
+    data: &[u8],
+) -> Result<()> {
+    use std::io::{Seek, SeekFrom};
+
+    if data.len() as u64 != chunk.compressed_size {
+        return Err(Error::Damaged {
+            problem: format!(
+                "a chunk holds {} bytes, its index says {}",
+                data.len(),
+                chunk.compressed_size
+            ),
+            offset: chunk.chunk_start_offset,
+            path: path.to_owned(),
+        });
+    }
+    if !chunk.compression.is_empty() {
+        return Ok(());
+    }
+    let mut crc = [0u8; 4];
+    file.seek(SeekFrom::Start(
+        chunk.chunk_start_offset + super::chunk_crc::CRC_OFFSET,
+    ))
+    .and_then(|_| file.read_exact(&mut crc))
+    .map_err(|e| Error::io("reading a chunk header", path, e))?;
+    let saved = u32::from_le_bytes(crc);
+    let calculated = crc32fast::hash(data);
+    if saved != 0 && saved != calculated {
+        return Err(Error::mcap_read(
+            "reading a chunk",
+            path,
+            chunk.chunk_start_offset,
+            mcap::McapError::BadChunkCrc { saved, calculated },
+        ));
+    }
+    Ok(())
 }
 
 /// Reads the CRC field of each indexed chunk's header (see

@@ -287,6 +287,27 @@ pub fn read_sample_table(path: &Path) -> Result<Option<SampleTable>> {
         return Ok(None);
     };
     let mut file = File::open(path).map_err(|e| Error::io("opening the session file", path, e))?;
+    let file_len = file
+        .metadata()
+        .map_err(|e| Error::io("reading the session file's size", path, e))?
+        .len();
+    // The index's offset and length come from the file: check them against
+    // its size before allocating.
+    if index.length > super::MAX_RECORD_BYTES
+        || index
+            .offset
+            .checked_add(index.length)
+            .is_none_or(|end| end > file_len)
+    {
+        return Err(Error::Damaged {
+            problem: format!(
+                "the sample table's index says {} bytes at byte {}, past the file's {file_len}",
+                index.length, index.offset
+            ),
+            offset: index.offset,
+            path: path.to_owned(),
+        });
+    }
     let mut record = vec![0u8; index.length as usize];
     file.seek(SeekFrom::Start(index.offset))
         .and_then(|_| file.read_exact(&mut record))

@@ -50,6 +50,47 @@ pub struct CameraInfo {
     pub roi: RegionOfInterest,
 }
 
+/// The widest or tallest camera image a `CameraInfo` may describe, in
+/// pixels (well above any stereo camera's sensor).
+pub const MAX_CAMERA_SIDE: u32 = 16_384;
+
+/// The most elongated image a `CameraInfo` may describe, long side to short.
+pub const MAX_CAMERA_ASPECT: u32 = 8;
+
+impl CameraInfo {
+    /// Checks what a camera model is built from: an image size of 1 to
+    /// [`MAX_CAMERA_SIDE`] pixels a side and at most [`MAX_CAMERA_ASPECT`]:1,
+    /// positive finite focal lengths and
+    /// finite principal point and projection.
+    pub fn validate(&self) -> Result<(), CdrError> {
+        let bad = |problem: String| Err(CdrError::Inconsistent(problem));
+        for (name, side) in [("width", self.width), ("height", self.height)] {
+            if side == 0 || side > MAX_CAMERA_SIDE {
+                return bad(format!(
+                    "camera_info {name} {side} is outside 1..={MAX_CAMERA_SIDE} pixels"
+                ));
+            }
+        }
+        let (long, short) = (self.width.max(self.height), self.width.min(self.height));
+        if long > MAX_CAMERA_ASPECT * short {
+            return bad(format!(
+                "camera_info size {}×{} is more than {MAX_CAMERA_ASPECT}:1",
+                self.width, self.height
+            ));
+        }
+        let [fx, _, cx, _, fy, cy, ..] = self.k;
+        if !(fx.is_finite() && fy.is_finite() && fx > 0.0 && fy > 0.0) {
+            return bad(format!(
+                "camera_info focal lengths fx {fx}, fy {fy} are not positive and finite"
+            ));
+        }
+        if !(cx.is_finite() && cy.is_finite()) || self.p.iter().any(|v| !v.is_finite()) {
+            return bad("camera_info principal point or projection is not finite".to_owned());
+        }
+        Ok(())
+    }
+}
+
 impl RosMessage for CameraInfo {
     const TYPE_NAME: &'static str = "sensor_msgs/msg/CameraInfo";
     const DEFINITION: &'static str =

@@ -62,8 +62,14 @@ impl PixelEncoding {
     }
 }
 
-/// Checks that `encoding` is one we decode and that `data_len` bytes hold
-/// `height` rows of `step` bytes, each long enough for `width` pixels.
+/// The most pixel bytes reserved ahead of a received image's data: the
+/// declared size comes from the sender, so it only guides the first
+/// allocation, and the buffer grows with what really arrives.
+const MAX_RESERVED_PIXEL_BYTES: usize = 64 << 20;
+
+/// Checks that `encoding` is one we decode, that the image has pixels, and
+/// that `data_len` bytes hold `height` rows of `step` bytes, each long enough
+/// for `width` pixels.
 fn validate_layout(
     encoding: &str,
     width: u32,
@@ -73,13 +79,18 @@ fn validate_layout(
 ) -> Result<PixelEncoding, CdrError> {
     let parsed = PixelEncoding::parse(encoding)
         .ok_or_else(|| CdrError::Inconsistent(format!("unknown image encoding {encoding:?}")))?;
-    let row = width as usize * parsed.bytes_per_pixel();
-    if (step as usize) < row {
+    if width == 0 || height == 0 {
+        return Err(CdrError::Inconsistent(format!(
+            "the image has no pixels ({width}×{height})"
+        )));
+    }
+    let row = u64::from(width) * parsed.bytes_per_pixel() as u64;
+    if u64::from(step) < row {
         return Err(CdrError::Inconsistent(format!(
             "step {step} is shorter than a row of {width} {encoding} pixels"
         )));
     }
-    if data_len < step as usize * height as usize {
+    if (data_len as u64) < u64::from(step) * u64::from(height) {
         return Err(CdrError::Inconsistent(format!(
             "{data_len} data bytes for {height} rows of {step} bytes"
         )));
@@ -254,8 +265,11 @@ impl<'de> serde::de::Visitor<'de> for EncodedImageVisitor {
         let encoding: String = field(&mut seq, 3)?;
         let is_bigendian: u8 = field(&mut seq, 4)?;
         let step: u32 = field(&mut seq, 5)?;
-        // The fields before the pixels, then the pixels behind them.
-        let expected = step as usize * height as usize;
+        // The fields before the pixels, then the pixels behind them. The
+        // declared size is the sender's word, so it bounds the first
+        // reservation only (validation, after decoding, compares the two).
+        let expected =
+            (u64::from(step) * u64::from(height)).min(MAX_RESERVED_PIXEL_BYTES as u64) as usize;
         let mut w = CdrWriter::with_capacity(128 + encoding.len() + expected);
         header.encode(&mut w);
         w.u32(height);
