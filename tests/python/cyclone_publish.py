@@ -2,6 +2,8 @@
 independent DDS implementation, using ROS 2's wire type names.
 
 usage: cyclone_publish.py JOINTS IMAGES
+       cyclone_publish.py hostile IMAGES
+       cyclone_publish.py steady JOINTS MARKER
 
 Publishes JOINTS 17-joint states at 100 Hz and IMAGES 64x48 bgra8 images at
 10 Hz, then three malformed joint states (arrays of mismatched length, a NaN,
@@ -106,7 +108,52 @@ def steady(count, marker):
     json.dump({"joints": count}, sys.stdout)
 
 
+def hostile(images):
+    """Publishes joint states at 100 Hz and IMAGES good images at 10 Hz, with
+    hostile images in between whose declared sizes lie: 2^20 rows of 2^20
+    bytes with no data (a terabyte, if believed), the largest sizes a uint32
+    holds, and an image of no pixels. Prints the good images sent."""
+    qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(64))
+    dp = DomainParticipant(0)
+    joint_writer = DataWriter(dp, Topic(dp, "rt/robot/joint_states", JointState), qos=qos)
+    image_writer = DataWriter(dp, Topic(dp, "rt/zed/zed_node/left/image_rect_color", Image), qos=qos)
+    wait_for_readers(joint_writer, image_writer)
+    start = time.time_ns()
+    lies = [
+        (1 << 20, 1, "mono8", 1 << 20),
+        (0xFFFFFFFF, 1, "mono8", 0xFFFFFFFF),
+        (10, 0, "bgra8", 0),
+    ]
+    good = []
+    for k in range(images * 10):
+        ns = start + k * 10_000_000
+        joint_writer.write(JointState(
+            header=Header(stamp=stamp(ns), frame_id=""),
+            name=NAMES, position=[0.0] * 17, velocity=[0.0] * 17, effort=[0.0] * 17,
+        ))
+        if k % 10 == 5:
+            image_writer.write(Image(
+                header=Header(stamp=stamp(ns), frame_id="zed_left_camera_optical_frame"),
+                height=48, width=64, encoding="bgra8", is_bigendian=0, step=256,
+                data=[k % 256] * (64 * 48 * 4),
+            ))
+            good.append(ns)
+            if lies:
+                height, width, encoding, step = lies.pop(0)
+                image_writer.write(Image(
+                    header=Header(stamp=stamp(ns + 1), frame_id="zed_left_camera_optical_frame"),
+                    height=height, width=width, encoding=encoding, is_bigendian=0, step=step,
+                    data=[],
+                ))
+        time.sleep(0.01)
+    time.sleep(1.5)
+    json.dump({"images": good, "hostile": 3}, sys.stdout)
+
+
 def main():
+    if sys.argv[1] == "hostile":
+        hostile(int(sys.argv[2]))
+        return
     if sys.argv[1] == "steady":
         steady(int(sys.argv[2]), sys.argv[3])
         return

@@ -151,3 +151,55 @@ wait $recorder
         "the summary says what was lost and what to do\n{log}"
     );
 }
+
+/// Images whose declared sizes lie (a terabyte of rows with no data, the
+/// largest sizes a uint32 holds, no pixels at all) from another DDS
+/// implementation: counted as malformed, while the recording goes on,
+/// every good image is kept and the file is finished.
+#[test]
+fn hostile_images_over_dds_are_counted_not_fatal() {
+    let dir = TestDir::new();
+    let out = dir.join("hostile.mcap");
+    let python = venv_python();
+    let script = format!(
+        r#"
+ip link set lo multicast on
+timeout 60 "$SELFSENSE" record -o "{out}" --image-topic /zed/zed_node/left/image_rect_color --duration 10 --quiet > "{dir}/record.log" 2>&1 &
+recorder=$!
+sleep 1
+timeout 60 "{python}" "{publisher}" hostile 12 > "{dir}/sent.json"
+wait $recorder
+echo "record exit $?" >> "{dir}/record.log"
+"#,
+        out = out.display(),
+        dir = dir.path().display(),
+        publisher = python_script("cyclone_publish.py").display(),
+    );
+    let _ = in_private_network(&script).run_ok();
+    let log = std::fs::read_to_string(dir.join("record.log")).unwrap();
+    assert!(log.contains("record exit 0"), "{log}");
+    let sent: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("sent.json")).unwrap()).unwrap();
+    let overview = SessionOverview::scan(&out).unwrap();
+    assert!(overview.finished, "the file has its summary\n{log}");
+    let stats = overview.statistics.unwrap();
+    assert_eq!(
+        stats.topics[topics::LEFT_IMAGE].malformed,
+        sent["hostile"].as_u64().unwrap(),
+        "{log}"
+    );
+    let images: Vec<Image> = SessionReader::open(&out)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == topics::LEFT_IMAGE)
+        .map(|m| m.decode::<Image>().unwrap())
+        .collect();
+    assert_eq!(
+        images.len(),
+        sent["images"].as_array().unwrap().len(),
+        "{log}"
+    );
+    for image in &images {
+        image.validate().unwrap();
+    }
+}
