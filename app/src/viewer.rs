@@ -26,7 +26,9 @@ use rerun::blueprint::{
 pub enum Target {
     /// Serve the bundled web viewer and a gRPC proxy.
     Web {
-        /// Address both servers bind (127.0.0.1 unless asked otherwise).
+        /// Address both servers bind (127.0.0.1 unless asked otherwise; any
+        /// other is warned about on stderr, as the servers have no
+        /// authentication).
         bind: IpAddr,
         /// Web viewer port.
         web_port: u16,
@@ -123,23 +125,27 @@ pub fn open_with(
             grpc_port,
             memory_limit,
         } => {
+            warn_if_exposed(*bind, *web_port, *grpc_port);
             let options = rerun::ServerOptions {
                 memory_limit: rerun::MemoryLimit::parse(memory_limit)
                     .map_err(|e| anyhow::anyhow!("--server-memory-limit {memory_limit}: {e}"))?,
                 ..Default::default()
             };
+            // The gRPC server parses "{ip}:{port}", so an IPv6 address goes
+            // in brackets; the web viewer parses the address alone.
+            let grpc_ip = match bind {
+                IpAddr::V4(v4) => v4.to_string(),
+                IpAddr::V6(v6) => format!("[{v6}]"),
+            };
             let rec = match save {
                 Some(path) => builder.set_sinks((
-                    rerun::grpc_server::GrpcServerSink::new(
-                        &bind.to_string(),
-                        *grpc_port,
-                        options,
-                    )?,
+                    rerun::grpc_server::GrpcServerSink::new(&grpc_ip, *grpc_port, options)?,
                     rerun::sink::FileSink::new(path)?,
                 ))?,
-                None => builder.serve_grpc_opts(bind.to_string(), *grpc_port, options)?,
+                None => builder.serve_grpc_opts(grpc_ip, *grpc_port, options)?,
             };
-            let proxy = format!("rerun+http://{}/proxy", socket(*bind, *grpc_port));
+            let host = url_host(*bind);
+            let proxy = format!("rerun+http://{host}:{grpc_port}/proxy");
             let server = rerun::serve_web_viewer(rerun::web_viewer::WebViewerConfig {
                 bind_ip: bind.to_string(),
                 web_port: (*web_port).into(),
@@ -148,8 +154,7 @@ pub fn open_with(
                 ..Default::default()
             })?;
             url = Some(format!(
-                "http://{}/?url={}",
-                socket(*bind, *web_port),
+                "http://{host}:{web_port}/?url={}",
                 proxy.replace('+', "%2B")
             ));
             // It serves until the process exits (its handle is not nameable
@@ -173,12 +178,45 @@ pub fn open_with(
     Ok(Viewer { rec, url })
 }
 
-fn socket(ip: IpAddr, port: u16) -> String {
-    match ip {
-        IpAddr::V4(v4) if v4.is_unspecified() => format!("127.0.0.1:{port}"),
-        IpAddr::V4(v4) => format!("{v4}:{port}"),
-        IpAddr::V6(v6) => format!("[{v6}]:{port}"),
+/// Says on stderr when the servers can be reached from other machines:
+/// neither the web viewer nor the gRPC proxy asks who is connecting.
+fn warn_if_exposed(bind: IpAddr, web_port: u16, grpc_port: u16) {
+    if bind.is_loopback() {
+        return;
     }
+    let reach = if bind.is_unspecified() {
+        format!("every network interface of this machine ({bind})")
+    } else {
+        format!("{bind}, reachable from its network")
+    };
+    eprintln!(
+        "warning: --bind {bind} serves the web viewer (port {web_port}) and its gRPC proxy (port {grpc_port}) on {reach}, \
+         with no authentication: anyone who can reach them can watch the camera stream and send data into it. \
+         Leave --bind out to serve on 127.0.0.1 only."
+    );
+}
+
+/// The host part of the printed URLs: the address bound, or for "every
+/// interface" (0.0.0.0, ::) this machine's name, which other machines can
+/// use (127.0.0.1 when it has none).
+fn url_host(bind: IpAddr) -> String {
+    match bind {
+        ip if ip.is_unspecified() => hostname().unwrap_or_else(|| "127.0.0.1".to_owned()),
+        IpAddr::V4(v4) => v4.to_string(),
+        IpAddr::V6(v6) => format!("[{v6}]"),
+    }
+}
+
+/// The kernel's name for this machine, if it has a usable one.
+fn hostname() -> Option<String> {
+    let name = std::fs::read_to_string("/proc/sys/kernel/hostname").ok()?;
+    let name = name.trim();
+    let usable = !name.is_empty()
+        && name != "(none)"
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '.');
+    usable.then(|| name.to_owned())
 }
 
 /// The recorder's live preview: the web viewer on 127.0.0.1 with the
@@ -243,4 +281,19 @@ pub fn run_preview(
     }
     rec.flush_blocking()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn urls_name_the_address_bound_or_this_machine() {
+        assert_eq!(url_host(IpAddr::from([127, 0, 0, 1])), "127.0.0.1");
+        assert_eq!(url_host(IpAddr::from([192, 168, 1, 5])), "192.168.1.5");
+        assert_eq!(url_host("::1".parse().unwrap()), "[::1]");
+        let any = url_host(IpAddr::from([0, 0, 0, 0]));
+        assert_ne!(any, "0.0.0.0");
+        assert_eq!(url_host("::".parse().unwrap()), any);
+    }
 }

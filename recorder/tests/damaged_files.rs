@@ -334,7 +334,7 @@ fn two_hundred_damaged_variants_never_panic() {
         let mut bytes = source.bytes.clone();
         match next() % 4 {
             0 => {
-                for _ in 0..1 + next() % 8 {
+                for _ in 0..=(next() % 8) {
                     let at = (next() % bytes.len() as u64) as usize;
                     bytes[at] ^= 1 << (next() % 8);
                 }

@@ -66,15 +66,290 @@ fn unknown_flags_are_usage_errors_naming_the_flag() {
 /// starts one (a `bench record` run writes 150 GB by default).
 #[test]
 fn bench_refuses_zero_rounds_or_seconds_at_once() {
-    for (flag, message) in [
-        ("--rounds=0", "--rounds must be positive"),
-        ("--seconds=0", "--seconds must be positive"),
+    for (flag, code, message) in [
+        ("--rounds=0", 1, "--rounds must be positive"),
+        ("--seconds=0", 2, "out of range"),
     ] {
         let out = selfsense().args(["bench", "record", flag]).run();
-        assert_eq!(out.code, Some(1), "{flag}: {out:?}");
+        assert_eq!(out.code, Some(code), "{flag}: {out:?}");
         assert!(out.stderr.contains(message), "{flag}: {}", out.stderr);
         assert!(out.stdout.is_empty(), "{flag}: {}", out.stdout);
     }
+}
+
+/// Every flag that takes seconds parses them through one rule: a negative,
+/// infinite, NaN or absurd value is a usage error naming the range, never a
+/// panic ("cannot convert float seconds to Duration").
+#[test]
+fn seconds_flags_out_of_range_are_usage_errors() {
+    let dir = TestDir::new();
+    let output = dir.join("never.mcap");
+    let output = output.to_str().unwrap();
+    let cases: [&[&str]; 10] = [
+        &[
+            "record",
+            "--source",
+            "sim",
+            "-o",
+            output,
+            "--duration",
+            "1e300",
+        ],
+        &[
+            "record",
+            "--source",
+            "sim",
+            "-o",
+            output,
+            "--split-duration",
+            "1e30",
+        ],
+        &["record", "--source", "sim", "-o", output, "--duration=-1"],
+        &[
+            "record",
+            "--source",
+            "sim",
+            "-o",
+            output,
+            "--duration",
+            "NaN",
+        ],
+        &["bench", "sim", "--seconds=-1"],
+        &["bench", "record", "--seconds", "inf"],
+        &["sim", "--duration", "1e300"],
+        &["sim", "--wait-for-subscribers", "1e30"],
+        &["demo", "--headless", "--seconds", "1e300", "--out", output],
+        &["sim", "--duration", "soon"],
+    ];
+    for args in cases {
+        let out = selfsense().args(args).run();
+        assert_eq!(out.code, Some(2), "{args:?}: {out:?}");
+        assert!(!out.stderr.contains("panicked"), "{args:?}: {}", out.stderr);
+        assert!(
+            out.stderr.contains("above 0 and at most 604800")
+                || out.stderr.contains("is not a number of seconds"),
+            "{args:?}: {}",
+            out.stderr
+        );
+    }
+    assert!(!dir.join("never.mcap").exists());
+}
+
+/// A reader that has all it wants and closes the pipe (`selfsense info
+/// --json S | head -1`) ends the command quietly with exit code 0.
+#[test]
+fn a_closed_stdout_ends_quietly_with_exit_0() {
+    let dir = TestDir::new();
+    let path = dir.join("session.mcap");
+    let _facts = fixtures::write_reference_session(&path, ChunkCompression::None);
+    for json in [true, false] {
+        let mut command = std::process::Command::new(selfsense_tests::selfsense_path());
+        command.arg("info").arg(&path);
+        if json {
+            command.arg("--json");
+        }
+        let mut child = command
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // The reader goes away before a byte is written.
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "json {json}: {stderr}");
+        assert!(stderr.is_empty(), "json {json}: {stderr}");
+    }
+    // A reader that closes after the first line, as `head -1` does.
+    let out = selfsense_tests::Cmd::new("bash")
+        .args([
+            "-o",
+            "pipefail",
+            "-c",
+            r#""$SELFSENSE" info --json "$1" | head -c 1 >/dev/null; echo "exit ${PIPESTATUS[0]}""#,
+            "info",
+        ])
+        .arg(&path)
+        .env("SELFSENSE", selfsense_tests::selfsense_path())
+        .run();
+    assert!(out.stdout.contains("exit 0"), "{out:?}");
+    assert!(!out.stderr.contains("panicked"), "{}", out.stderr);
+}
+
+/// Text from the file (description, topic names) cannot reach the terminal
+/// as escape sequences: they are shown escaped.
+#[test]
+fn info_shows_control_characters_from_the_file_escaped() {
+    use selfsense_recorder::ros2msg::{Header, JointState};
+    use selfsense_recorder::session::{
+        SessionClass, SessionDescription, SessionWriter, WriterOptions,
+    };
+
+    let dir = TestDir::new();
+    let path = dir.join("crafted.mcap");
+    let mut description = SessionDescription::new("in_lab\x1b[2J", SessionClass::SelfInView);
+    "title \x1b]0;x\x07 set".clone_into(&mut description.note);
+    "baxter\r\x1b[1Afake line".clone_into(&mut description.robot);
+    description
+        .meta
+        .insert("key\x1b[31m".to_owned(), "value\u{9b}2J\u{202e}".to_owned());
+    let mut writer = SessionWriter::create(&path, &description, &WriterOptions::default()).unwrap();
+    let joints = JointState {
+        header: Header::new(1_000, ""),
+        name: vec!["j".to_owned()],
+        position: vec![0.0],
+        velocity: vec![0.0],
+        effort: vec![0.0],
+    };
+    writer
+        .write("/evil\x1b]0;topic\x07", &joints, 1_100)
+        .unwrap();
+    writer.finish().unwrap();
+    let text = selfsense().arg("info").arg(&path).run_ok().stdout;
+    for c in ['\x1b', '\x07', '\r', '\u{9b}', '\u{202e}'] {
+        assert!(!text.contains(c), "{c:?} reached stdout:\n{text}");
+    }
+    for expected in [
+        r"note:      title \u{1b}]0;x\u{7} set",
+        r"scene in_lab\u{1b}[2J",
+        r"robot baxter\u{d}\u{1b}[1Afake line",
+        r"meta:      key\u{1b}[31m=value\u{9b}2J\u{202e}",
+        r"/evil\u{1b}]0;topic\u{7}",
+    ] {
+        assert!(text.contains(expected), "missing {expected:?} in\n{text}");
+    }
+}
+
+/// A file cut short is read up to the cut, and the text output says first
+/// that it is damaged, why, and the `recover` command that rebuilds it.
+#[test]
+fn info_says_a_truncated_file_is_damaged_and_how_to_repair_it() {
+    let dir = TestDir::new();
+    let path = dir.join("cut.mcap");
+    let _facts = fixtures::write_reference_session(&path, ChunkCompression::None);
+    let len = std::fs::metadata(&path).unwrap().len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&path)
+        .unwrap()
+        .set_len(len * 6 / 10)
+        .unwrap();
+    let json: serde_json::Value = serde_json::from_str(
+        &selfsense()
+            .arg("info")
+            .arg(&path)
+            .arg("--json")
+            .run_ok()
+            .stdout,
+    )
+    .unwrap();
+    let why = json["damaged"]
+        .as_str()
+        .expect("the overview finds the damage");
+    let text = selfsense().arg("info").arg(&path).run_ok().stdout;
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().contains("NOT FINISHED"), "{text}");
+    assert!(
+        lines
+            .next()
+            .unwrap()
+            .starts_with("DAMAGED:   reading stopped before the end"),
+        "{text}"
+    );
+    assert!(text.contains(&format!("why: {why}")), "{text}");
+    let recover = format!(
+        "`selfsense recover {} {}`",
+        path.display(),
+        dir.join("cut-recovered.mcap").display()
+    );
+    assert!(text.contains(&recover), "missing {recover} in\n{text}");
+
+    // A whole file says none of it.
+    let whole = dir.join("whole.mcap");
+    let _facts = fixtures::write_reference_session(&whole, ChunkCompression::None);
+    let text = selfsense().arg("info").arg(&whole).run_ok().stdout;
+    assert!(
+        !text.contains("DAMAGED") && !text.contains("NOT FINISHED"),
+        "{text}"
+    );
+}
+
+/// `record` checks the free space before it writes anything: a disk already
+/// below `--min-free-space` is refused with what to do, and no file is left.
+#[test]
+fn record_refuses_to_start_below_the_free_space_it_must_keep() {
+    let dir = TestDir::new();
+    let output = dir.join("never.mcap");
+    let out = selfsense()
+        .args([
+            "record",
+            "--source",
+            "sim",
+            "--quiet",
+            "--min-free-space",
+            "1000TB",
+            "-o",
+        ])
+        .arg(&output)
+        .run_expecting(1);
+    assert!(
+        out.stderr.contains("not starting") && out.stderr.contains("--min-free-space"),
+        "{}",
+        out.stderr
+    );
+    assert!(out.stderr.contains("never.mcap"), "{}", out.stderr);
+    assert!(!output.exists(), "a file was started");
+}
+
+/// `bench model` runs the PyTorch baseline with the Python it is given or
+/// the checkout's own `.venv`, never a `.venv/bin/python` in the current
+/// directory.
+#[test]
+fn bench_model_never_runs_a_python_from_the_current_directory() {
+    let dir = TestDir::new();
+    let planted = dir.join(".venv/bin/python");
+    std::fs::create_dir_all(planted.parent().unwrap()).unwrap();
+    let ran = dir.join("planted-python-ran");
+    std::fs::write(
+        &planted,
+        format!("#!/bin/sh\ntouch '{}'\nexit 1\n", ran.display()),
+    )
+    .unwrap();
+    std::fs::set_permissions(
+        &planted,
+        std::os::unix::fs::PermissionsExt::from_mode(0o755),
+    )
+    .unwrap();
+    let missing = dir.join("no-such-python");
+    let out = selfsense()
+        .args(["bench", "model", "--python"])
+        .arg(&missing)
+        .current_dir(dir.path())
+        .run_expecting(1);
+    assert!(
+        out.stderr.contains("no Python") && out.stderr.contains("no-such-python"),
+        "{}",
+        out.stderr
+    );
+    // Nothing given: the checkout's .venv, which the suite has (a short run).
+    let out = selfsense()
+        .args([
+            "bench",
+            "model",
+            "--seconds",
+            "0.1",
+            "--rounds",
+            "1",
+            "--threads",
+            "1",
+            "--size",
+            "32",
+        ])
+        .env("SELFSENSE_PYTHON", "")
+        .current_dir(dir.path())
+        .run_ok();
+    assert!(out.stdout.contains("PyTorch eager"), "{}", out.stdout);
+    assert!(!ran.exists(), "the planted ./.venv/bin/python ran");
 }
 
 #[test]

@@ -1,14 +1,26 @@
 //! Issue 9: the headless demo at a small size — the whole pipeline from
-//! simulated recordings to a report and a predictions `.rrd`.
+//! simulated recordings to a report and a predictions `.rrd` — and what it
+//! may write into, and how `scripts/demo` passes its arguments on.
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 
-use selfsense_tests::{TestDir, rerun_cli, selfsense};
+use selfsense_tests::{Cmd, TestDir, rerun_cli, selfsense, workspace_root};
 
+/// The mark `selfsense demo` leaves in the directory it writes.
+const MARKER: &str = ".selfsense-demo";
+
+/// Also a rerun: the directory holds an earlier demo's output (and its
+/// mark) and a file of the user's; the run replaces the one and keeps the other.
 #[test]
 fn the_headless_demo_writes_every_output_and_exits_0() {
     let dir = TestDir::new();
     let out = dir.join("demo");
+    std::fs::create_dir_all(out.join("sessions")).unwrap();
+    std::fs::write(out.join(MARKER), "made by selfsense demo\n").unwrap();
+    std::fs::write(out.join("sessions/stale_self.mcap"), b"an earlier run's").unwrap();
+    std::fs::create_dir_all(out.join("experiment/group9")).unwrap();
+    std::fs::write(out.join("report.md"), b"an earlier run's").unwrap();
+    std::fs::write(out.join("notes.txt"), b"the user's").unwrap();
     let run = selfsense()
         .args([
             "demo",
@@ -77,4 +89,108 @@ fn the_headless_demo_writes_every_output_and_exits_0() {
         .arg(out.join("predictions.rrd"))
         .run();
     assert_eq!(verify.code, Some(0), "{}\n{}", verify.stdout, verify.stderr);
+    // The earlier run's output is gone, the user's file and the mark stay.
+    assert!(!out.join("sessions/stale_self.mcap").exists());
+    assert!(!out.join("experiment/group9").exists());
+    assert_eq!(std::fs::read(out.join("notes.txt")).unwrap(), b"the user's");
+    assert!(out.join(MARKER).is_file());
+}
+
+/// `demo --out DIR` never writes into (or deletes from) a non-empty
+/// directory it did not make: `--out .` in a user's project is refused,
+/// before any work, and every file is left as it was.
+#[test]
+fn the_demo_refuses_a_non_empty_directory_it_did_not_make() {
+    let dir = TestDir::new();
+    for name in [
+        "sessions/mine.mcap",
+        "dataset/manifest.json",
+        "experiment/x",
+        "report.md",
+        "notes.txt",
+    ] {
+        let path = dir.join(name);
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(&path, name).unwrap();
+    }
+    let before = listing(dir.path());
+    for out in [dir.path().to_owned(), std::path::PathBuf::from(".")] {
+        let run = selfsense()
+            .args(["demo", "--headless", "--out"])
+            .arg(&out)
+            .current_dir(dir.path())
+            .run_expecting(1);
+        assert!(
+            run.stderr.contains("not empty") && run.stderr.contains("empty or new directory"),
+            "{}",
+            run.stderr
+        );
+        assert_eq!(listing(dir.path()), before, "--out {}", out.display());
+    }
+    for name in ["sessions/mine.mcap", "report.md", "notes.txt"] {
+        assert_eq!(std::fs::read_to_string(dir.join(name)).unwrap(), name);
+    }
+    // A file is not a directory to write into.
+    let run = selfsense()
+        .args(["demo", "--headless", "--out"])
+        .arg(dir.join("notes.txt"))
+        .run_expecting(1);
+    assert!(run.stderr.contains("not a directory"), "{}", run.stderr);
+}
+
+/// Every path under `dir` with its contents, sorted.
+fn listing(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
+    let mut found = Vec::new();
+    let mut stack = vec![dir.to_owned()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                found.push((path.clone(), Vec::new()));
+                stack.push(path);
+            } else {
+                let bytes = std::fs::read(&path).unwrap();
+                found.push((path, bytes));
+            }
+        }
+    }
+    found.sort();
+    found
+}
+
+/// What `scripts/demo` would run (`SELFSENSE_DEMO_DRY_RUN`), one argument
+/// a line, from `cwd`.
+fn demo_script(args: &[&str], cwd: &std::path::Path) -> Vec<String> {
+    let out = Cmd::new(workspace_root().join("scripts/demo"))
+        .args(args)
+        .env("SELFSENSE_DEMO_DRY_RUN", "1")
+        .env("SELFSENSE_DEMO_OUT", "")
+        .current_dir(cwd)
+        .run_ok();
+    out.stdout.lines().skip(1).map(str::to_owned).collect()
+}
+
+/// Every form the README shows: `scripts/demo` alone writes to out/demo in
+/// the checkout; the user's `--out DIR` (or `--out=DIR`) is passed through
+/// as the only `--out` (clap refuses two).
+#[test]
+fn scripts_demo_passes_the_users_out_through_once() {
+    let dir = TestDir::new();
+    let default_out = workspace_root().join("out/demo");
+    assert_eq!(
+        demo_script(&[], dir.path()),
+        ["demo", "--out", default_out.to_str().unwrap()]
+    );
+    assert_eq!(
+        demo_script(&["--headless", "--out", "DIR"], dir.path()),
+        ["demo", "--headless", "--out", "DIR"]
+    );
+    assert_eq!(
+        demo_script(&["--headless", "--out=my dir", "--epochs", "1"], dir.path()),
+        ["demo", "--headless", "--out=my dir", "--epochs", "1"]
+    );
+    assert_eq!(
+        demo_script(&["--headless"], dir.path()),
+        ["demo", "--out", default_out.to_str().unwrap(), "--headless"]
+    );
 }

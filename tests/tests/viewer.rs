@@ -373,3 +373,57 @@ kill $sim 2>/dev/null || true
         ],
     );
 }
+
+/// `--bind` beyond loopback serves the unauthenticated viewer and proxy to
+/// the network: it says so on stderr, and the printed URL names an address
+/// other machines can use, not 127.0.0.1. Loopback, the default, is quiet.
+#[test]
+fn binding_beyond_loopback_warns_and_prints_a_reachable_url() {
+    let dir = TestDir::new();
+    let session = dir.join("session.mcap");
+    let _facts = selfsense_tests::fixtures::write_reference_session(
+        &session,
+        selfsense_recorder::session::ChunkCompression::None,
+    );
+    let script = format!(
+        r#"
+timeout 60 "$SELFSENSE" review "{session}" --bind 0.0.0.0 --exit-when-done > "{dir}/any.out" 2> "{dir}/any.err"
+timeout 60 "$SELFSENSE" review "{session}" --exit-when-done > "{dir}/loopback.out" 2> "{dir}/loopback.err"
+"#,
+        session = session.display(),
+        dir = dir.path().display()
+    );
+    let _ = selfsense_tests::in_private_network(&script).run_ok();
+    let read = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
+    let err = read("any.err");
+    assert!(
+        err.contains("warning: --bind 0.0.0.0")
+            && err.contains("every network interface")
+            && err.contains("no authentication"),
+        "{err}"
+    );
+    let hostname = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap();
+    let host = hostname.trim();
+    let out = read("any.out");
+    let url = out
+        .lines()
+        .find_map(|l| l.strip_prefix("web viewer: "))
+        .unwrap_or_else(|| panic!("no URL in {out}"));
+    assert!(url.starts_with(&format!("http://{host}:9090/")), "{url}");
+    assert!(url.contains(&format!("{host}:9876/proxy")), "{url}");
+    assert!(
+        !url.contains("127.0.0.1") && !url.contains("0.0.0.0"),
+        "{url}"
+    );
+
+    assert!(
+        !read("loopback.err").contains("warning: --bind"),
+        "{}",
+        read("loopback.err")
+    );
+    assert!(
+        read("loopback.out").contains("web viewer: http://127.0.0.1:9090/"),
+        "{}",
+        read("loopback.out")
+    );
+}

@@ -138,20 +138,28 @@ impl DdsArgs {
     }
 }
 
-/// A flag set by SIGINT or SIGTERM.
-/// An optional number of seconds from the command line, checked positive
-/// (`name` is the flag, for the message).
-pub fn positive_seconds(name: &str, v: Option<f64>) -> anyhow::Result<Option<std::time::Duration>> {
-    v.map(|s| {
-        anyhow::ensure!(
-            s.is_finite() && s > 0.0,
-            "{name} must be a positive number of seconds, got {s}"
-        );
-        Ok(std::time::Duration::from_secs_f64(s))
-    })
-    .transpose()
+/// The longest time a seconds flag takes: a week. Long enough for any one
+/// recording (`record` without `--duration` runs until stopped), short
+/// enough that the simulator's motion plan for it stays small.
+pub const MAX_SECONDS: f64 = 7.0 * 24.0 * 3600.0;
+
+/// A number of seconds from the command line (`--duration`, `--seconds`,
+/// `--split-duration`, …): more than 0 and at most [`MAX_SECONDS`]; anything
+/// else (negative, zero, `inf`, `NaN`, `1e300`) is a usage error.
+pub fn parse_seconds(s: &str) -> Result<std::time::Duration, String> {
+    let secs: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number of seconds"))?;
+    if !(secs.is_finite() && secs > 0.0 && secs <= MAX_SECONDS) {
+        return Err(format!(
+            "{s} is out of range: give a number of seconds above 0 and at most {MAX_SECONDS} (a week)"
+        ));
+    }
+    Ok(std::time::Duration::from_secs_f64(secs))
 }
 
+/// A flag set by SIGINT or SIGTERM.
 pub fn stop_flag() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -272,5 +280,20 @@ mod tests {
         );
         assert!("640".parse::<Resolution>().is_err());
         assert!(parse_fps("25").is_err());
+    }
+
+    #[test]
+    fn seconds_outside_a_week_are_refused_not_a_panic() {
+        assert_eq!(
+            parse_seconds("1.5"),
+            Ok(std::time::Duration::from_millis(1500))
+        );
+        assert_eq!(
+            parse_seconds("604800"),
+            Ok(std::time::Duration::from_hours(7 * 24))
+        );
+        for bad in ["0", "-1", "1e300", "604801", "inf", "NaN", "soon", ""] {
+            assert!(parse_seconds(bad).is_err(), "{bad:?} was accepted");
+        }
     }
 }

@@ -17,8 +17,8 @@ pub struct Args {
     #[arg(value_enum)]
     target: Target,
     /// Seconds to spend on each measurement.
-    #[arg(long, default_value_t = 5.0)]
-    seconds: f64,
+    #[arg(long, default_value = "5", value_parser = super::args::parse_seconds)]
+    seconds: Duration,
     /// A built dataset, for `bench dataset`: measure reads only. Without it,
     /// `bench dataset` records `--samples` simulator samples over the four
     /// scenes, labels them, times the build, then measures reads.
@@ -40,6 +40,11 @@ pub struct Args {
     /// libtorch threads of the saliency thread (`bench infer`).
     #[arg(long, default_value_t = 1)]
     saliency_threads: usize,
+    /// The Python with torch for `bench model`'s PyTorch baseline [default:
+    /// `SELFSENSE_PYTHON`, else the `.venv` of the checkout this binary was
+    /// built from].
+    #[arg(long, value_name = "PYTHON")]
+    python: Option<std::path::PathBuf>,
     /// Rounds of `bench model` (default 3) and of `bench record`'s writer
     /// comparison (default 27), each measuring both sides (taking turns at
     /// going first); the figure is the median of the rounds' ratios. More
@@ -66,16 +71,12 @@ enum Target {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    anyhow::ensure!(args.seconds > 0.0, "--seconds must be positive");
     anyhow::ensure!(args.rounds != Some(0), "--rounds must be positive");
     match args.target {
-        Target::Sim => sim(Duration::from_secs_f64(args.seconds)),
-        Target::Record => record(
-            Duration::from_secs_f64(args.seconds),
-            args.rounds.unwrap_or(WRITE_ROUNDS),
-        ),
+        Target::Sim => sim(args.seconds),
+        Target::Record => record(args.seconds, args.rounds.unwrap_or(WRITE_ROUNDS)),
         Target::Dataset => match &args.dataset {
-            Some(dir) => dataset_reads(dir, Duration::from_secs_f64(args.seconds)),
+            Some(dir) => dataset_reads(dir, args.seconds),
             None => dataset_build(args),
         },
         Target::Model => model(args),
@@ -560,10 +561,62 @@ impl Drop for BenchDir {
     }
 }
 
+/// A new directory under the system's temp dir, made by this call: `mkdir`
+/// of a name no one could have prepared (it fails on anything already
+/// there, a planted directory or link included), readable by this user only.
 fn tempfile_dir() -> anyhow::Result<BenchDir> {
-    let dir = std::env::temp_dir().join(format!("selfsense-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    Ok(BenchDir(dir))
+    use std::os::unix::fs::DirBuilderExt as _;
+    let base = std::env::temp_dir();
+    let pid = std::process::id();
+    for attempt in 0u32..64 {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.subsec_nanos());
+        let dir = base.join(format!("selfsense-bench-{pid}-{nanos:08x}-{attempt}"));
+        match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
+            Ok(()) => return Ok(BenchDir(dir)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+            Err(e) => {
+                return Err(anyhow::Error::new(e).context(format!(
+                    "creating a directory for the bench in {}",
+                    base.display()
+                )));
+            }
+        }
+    }
+    anyhow::bail!(
+        "could not create a fresh directory for the bench in {} (every name tried exists); set TMPDIR to another directory",
+        base.display()
+    )
+}
+
+/// The Python that runs `bench model`'s PyTorch baseline: `--python` (or
+/// `SELFSENSE_PYTHON`), else the `.venv` of the checkout this binary was
+/// built from, never one found from the current directory.
+fn baseline_python(flag: Option<&std::path::Path>) -> anyhow::Result<std::path::PathBuf> {
+    let given = flag.map(std::path::Path::to_path_buf).or_else(|| {
+        std::env::var_os("SELFSENSE_PYTHON")
+            .filter(|v| !v.is_empty())
+            .map(std::path::PathBuf::from)
+    });
+    if let Some(python) = given {
+        anyhow::ensure!(
+            python.is_file(),
+            "no Python at the path --python (or SELFSENSE_PYTHON) gives; give the Python with torch that the PyTorch baseline runs on: {}",
+            python.display()
+        );
+        return Ok(python);
+    }
+    let checkout = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")));
+    let python = checkout.join(".venv/bin/python");
+    anyhow::ensure!(
+        python.is_file(),
+        "the PyTorch baseline needs a Python with torch, and the checkout this binary was built from has none; give --python PATH or set SELFSENSE_PYTHON (`source scripts/env.sh` sets it): {}",
+        python.display()
+    );
+    Ok(python)
 }
 
 /// Records `args.samples` simulator samples (eight sessions: four scenes,
@@ -693,7 +746,7 @@ fn dataset_build(args: &Args) -> anyhow::Result<ExitCode> {
         build_secs / (read_secs + write_secs)
     );
     println!();
-    let code = dataset_reads(&out, Duration::from_secs_f64(args.seconds));
+    let code = dataset_reads(&out, args.seconds);
     std::fs::remove_dir_all(&dir)?;
     code
 }
@@ -932,19 +985,11 @@ fn model(args: &Args) -> anyhow::Result<ExitCode> {
     use selfsense_model::config::Arch;
 
     const SCRIPT: &str = include_str!("../../../assets/bench/pytorch_model.py");
-    let python = std::env::var_os("SELFSENSE_PYTHON").map_or_else(
-        || std::path::PathBuf::from(".venv/bin/python"),
-        std::path::PathBuf::from,
-    );
-    anyhow::ensure!(
-        python.exists(),
-        "the PyTorch baseline needs the project's Python ({}): run `source scripts/env.sh` first, or set SELFSENSE_PYTHON",
-        python.display()
-    );
+    let python = baseline_python(args.python.as_deref())?;
     let dir = tempfile_dir()?;
     let script = dir.join("pytorch_model.py");
     std::fs::write(&script, SCRIPT)?;
-    let budget = Duration::from_secs_f64(args.seconds);
+    let budget = args.seconds;
     println!(
         "## selfsense bench model — paper network, {0}×{0} images, CPU\n",
         args.size
@@ -958,7 +1003,7 @@ fn model(args: &Args) -> anyhow::Result<ExitCode> {
             .args(["--arch", "paper"])
             .arg(format!("--size={}", args.size))
             .arg(format!("--threads={threads}"))
-            .arg(format!("--seconds={}", args.seconds))
+            .arg(format!("--seconds={}", args.seconds.as_secs_f64()))
             .output()?;
         anyhow::ensure!(
             out.status.success(),
@@ -1101,7 +1146,7 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
     println!(
         "## selfsense bench infer — simulator 1280×720 in real time, network input {0}×{0}, {1} s each, libtorch threads {2} (saliency thread {3})\n",
         args.size,
-        args.seconds,
+        args.seconds.as_secs_f64(),
         selfsense_model::threads_here(),
         args.saliency_threads
     );
@@ -1116,7 +1161,7 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
                 SimConfig {
                     class: SessionClass::Mixed,
                     fps,
-                    duration_secs: args.seconds + 1.0,
+                    duration_secs: args.seconds.as_secs_f64() + 1.0,
                     width: 1280,
                     height: 720,
                     stereo: false,
@@ -1124,7 +1169,7 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
                 },
                 Pace::RealTime,
                 stop,
-                Some((f64::from(fps) * args.seconds) as u64),
+                Some((f64::from(fps) * args.seconds.as_secs_f64()) as u64),
             )?;
             let rrd = dir.join(format!("infer-{fps}-{stride}.rrd"));
             let viewer = viewer::open("selfsense_bench", &Target::None, Some(&rrd))?;
@@ -1200,5 +1245,21 @@ mod tests {
         assert_eq!(parse_published(stdout), Some((3600, 6000, 1200, 17)));
         assert_eq!(parse_published("published 3 frames\n"), None);
         assert_eq!(parse_published(""), None);
+    }
+
+    #[test]
+    fn each_bench_directory_is_new_and_private() {
+        use std::os::unix::fs::PermissionsExt as _;
+        let (a, b) = (tempfile_dir().unwrap(), tempfile_dir().unwrap());
+        assert_ne!(a.0, b.0);
+        for dir in [&a, &b] {
+            let meta = std::fs::symlink_metadata(&dir.0).unwrap();
+            assert!(meta.is_dir());
+            assert_eq!(meta.permissions().mode() & 0o777, 0o700);
+            assert_eq!(std::fs::read_dir(&dir.0).unwrap().count(), 0);
+        }
+        let path = a.0.clone();
+        drop(a);
+        assert!(!path.exists(), "removed when dropped");
     }
 }

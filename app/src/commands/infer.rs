@@ -87,8 +87,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     layout_seed: u64,
     /// Simulated seconds.
-    #[arg(long, default_value_t = 600.0)]
-    duration: f64,
+    #[arg(long, default_value = "600", value_parser = super::args::parse_seconds)]
+    duration: std::time::Duration,
     /// Image topic to pair with joint states (`--source ros2`).
     #[arg(long, default_value = selfsense_recorder::topics::LEFT_IMAGE)]
     image_topic: String,
@@ -801,7 +801,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 seed: args.seed,
                 layout_seed: args.layout_seed,
                 fps: args.fps,
-                duration_secs: args.duration,
+                duration_secs: args.duration.as_secs_f64(),
                 width: args.resolution.width,
                 height: args.resolution.height,
                 stereo: false,

@@ -7,9 +7,15 @@ use std::process::ExitCode;
 use anyhow::Context as _;
 use selfsense_recorder::session::SessionOverview;
 
+use super::shown;
+
 /// `selfsense info session.mcap --json`: channels with types, counts, rates,
 /// duration, size, compression, synchronised samples with their skew
 /// p50/p99/max, the recorder's drop counts and the session description.
+///
+/// A damaged or unfinished file is read up to the damage and said to be so,
+/// first, with the `selfsense recover` command that rebuilds it. Text from
+/// the file is printed with its control characters escaped.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The session file.
@@ -42,6 +48,8 @@ fn millis(nanos: u64) -> f64 {
 
 fn render(path: &std::path::Path, o: &SessionOverview) -> String {
     let mut out = String::new();
+    let shown_path = path.display().to_string();
+    let shown_path = shown(&shown_path);
     let state = match &o.layout {
         Some(layout) => {
             let compression = if layout.compressions.is_empty() {
@@ -63,32 +71,61 @@ fn render(path: &std::path::Path, o: &SessionOverview) -> String {
                 checksums.push_str(", data section checksummed");
             }
             format!(
-                "finished, {compression}, {} chunks, {checksums}",
+                "finished, {}, {} chunks, {checksums}",
+                shown(&compression),
                 layout.chunks
             )
         }
-        None => "NOT FINISHED (no summary: run `selfsense recover`)".to_owned(),
+        None => "NOT FINISHED".to_owned(),
     };
     let _ = writeln!(
         out,
-        "file:      {} ({:.1} MB, {state})",
-        path.display(),
+        "file:      {shown_path} ({:.1} MB, {state})",
         megabytes(o.file_bytes)
     );
+    let recover = format!("selfsense recover {shown_path} {}", recovered_name(path));
+    match &o.damaged {
+        Some(why) => {
+            let _ = writeln!(
+                out,
+                "DAMAGED:   reading stopped before the end of the file: the figures below cover only what comes before the damage"
+            );
+            let _ = writeln!(out, "           why: {}", shown(why));
+            let _ = writeln!(
+                out,
+                "           to repair: `{recover}` copies everything readable into a new, finished file"
+            );
+        }
+        None if o.layout.is_none() => {
+            let _ = writeln!(
+                out,
+                "NOT FINISHED: the recorder did not close the file (killed or cut short), so it has no summary or statistics"
+            );
+            let _ = writeln!(
+                out,
+                "           to repair: `{recover}` rebuilds it as a finished file"
+            );
+        }
+        None => {}
+    }
     match &o.description {
         Some(d) => {
             let _ = writeln!(
                 out,
                 "session:   {} · scene {} · class {} · robot {} · camera {}",
-                d.session_id, d.scene, d.class, d.robot, d.camera_model
+                shown(&d.session_id),
+                shown(&d.scene),
+                d.class,
+                shown(&d.robot),
+                shown(&d.camera_model)
             );
             if !d.note.is_empty() {
-                let _ = writeln!(out, "note:      {}", d.note);
+                let _ = writeln!(out, "note:      {}", shown(&d.note));
             }
             for (k, v) in &d.meta {
-                let _ = writeln!(out, "meta:      {k}={v}");
+                let _ = writeln!(out, "meta:      {}={}", shown(k), shown(v));
             }
-            let _ = writeln!(out, "written by {}", d.tool_version);
+            let _ = writeln!(out, "written by {}", shown(&d.tool_version));
         }
         None => {
             let _ = writeln!(
@@ -102,10 +139,14 @@ fn render(path: &std::path::Path, o: &SessionOverview) -> String {
         "duration:  {:.2} s, {} messages",
         o.duration_secs, o.message_count
     );
-    let width = o
+    let channels: Vec<_> = o
         .channels
         .iter()
-        .map(|c| c.topic.len())
+        .map(|c| (shown(&c.topic), shown(&c.schema_name), c))
+        .collect();
+    let width = channels
+        .iter()
+        .map(|(topic, _, _)| topic.chars().count())
         .max()
         .unwrap_or(5)
         .max(5);
@@ -115,12 +156,10 @@ fn render(path: &std::path::Path, o: &SessionOverview) -> String {
         "  {:width$}  {:34} {:>8} {:>9} {:>10}",
         "topic", "type", "count", "rate Hz", "MB"
     );
-    for c in &o.channels {
+    for (topic, schema, c) in &channels {
         let _ = writeln!(
             out,
-            "  {:width$}  {:34} {:>8} {:>9.1} {:>10.2}",
-            c.topic,
-            c.schema_name,
+            "  {topic:width$}  {schema:34} {:>8} {:>9.1} {:>10.2}",
             c.count,
             c.rate_hz,
             megabytes(c.payload_bytes)
@@ -154,8 +193,12 @@ fn render(path: &std::path::Path, o: &SessionOverview) -> String {
                 if c.dropped > 0 || c.malformed > 0 || c.lost > 0 {
                     let _ = writeln!(
                         out,
-                        "  {topic}: {} received, {} dropped, {} malformed, {} lost upstream",
-                        c.received, c.dropped, c.malformed, c.lost
+                        "  {}: {} received, {} dropped, {} malformed, {} lost upstream",
+                        shown(topic),
+                        c.received,
+                        c.dropped,
+                        c.malformed,
+                        c.lost
                     );
                 }
             }
@@ -168,4 +211,14 @@ fn render(path: &std::path::Path, o: &SessionOverview) -> String {
         }
     }
     out
+}
+
+/// A name for `recover`'s output beside `path`: `NAME-recovered.mcap`.
+fn recovered_name(path: &std::path::Path) -> String {
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "session".into(), |s| s.to_string_lossy());
+    let name = format!("{stem}-recovered.mcap");
+    let beside = path.with_file_name(name).display().to_string();
+    shown(&beside).into_owned()
 }

@@ -73,10 +73,46 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
+/// Text that came from a file (a session's description, topic names, an
+/// error quoting them), safe to print on a terminal: control characters
+/// (escape sequences, carriage returns, bells) and the bidirectional
+/// overrides that reorder what is shown come out as `\u{1b}`, so a
+/// crafted file cannot set the window title, clear the screen or fake lines.
+#[must_use]
+pub fn shown(text: &str) -> std::borrow::Cow<'_, str> {
+    fn unsafe_to_show(c: char) -> bool {
+        c.is_control() || matches!(c, '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}')
+    }
+    if !text.chars().any(unsafe_to_show) {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    let mut out = String::with_capacity(text.len() + 8);
+    for c in text.chars() {
+        if unsafe_to_show(c) {
+            out.extend(c.escape_unicode());
+        } else {
+            out.push(c);
+        }
+    }
+    std::borrow::Cow::Owned(out)
+}
+
 fn long_version() -> String {
     format!(
         "{}\n{}",
         env!("CARGO_PKG_VERSION"),
         selfsense_model::runtime_summary()
     )
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn file_text_is_shown_without_control_characters() {
+        assert_eq!(super::shown("in_lab · ok"), "in_lab · ok");
+        assert_eq!(
+            super::shown("a\u{1b}]0;x\u{7}b\r\n\u{9b}c\u{202e}d"),
+            "a\\u{1b}]0;x\\u{7}b\\u{d}\\u{a}\\u{9b}c\\u{202e}d"
+        );
+    }
 }

@@ -18,7 +18,7 @@ use selfsense_recorder::topics;
 
 use super::args::{
     ChecksumsArg, ClassArg, CompressionArg, DdsArgs, Resolution, SceneArg, parse_bytes,
-    parse_key_value,
+    parse_key_value, parse_seconds,
 };
 
 /// `selfsense record -o session.mcap --scene in_lab --class self`: record the
@@ -54,9 +54,10 @@ pub struct Args {
     /// Extra KEY=VALUE stored in the file (repeatable).
     #[arg(long = "meta", value_parser = parse_key_value)]
     meta: Vec<(String, String)>,
-    /// Stop after this many seconds.
-    #[arg(long)]
-    duration: Option<f64>,
+    /// Stop after this many seconds (at most a week; without it, `--source
+    /// ros2` records until stopped, `--source sim` simulates 60 s).
+    #[arg(long, value_parser = parse_seconds)]
+    duration: Option<Duration>,
     /// Stop after this many synchronised samples.
     #[arg(long)]
     max_samples: Option<u64>,
@@ -64,8 +65,8 @@ pub struct Args {
     #[arg(long, value_parser = parse_bytes)]
     split_size: Option<u64>,
     /// Start a new numbered file after this many seconds.
-    #[arg(long)]
-    split_duration: Option<f64>,
+    #[arg(long, value_parser = parse_seconds)]
+    split_duration: Option<Duration>,
     /// Chunk compression: none keeps up with raw 720p stereo on two cores; lz4 and zstd cost CPU.
     #[arg(long, value_enum, default_value = "none")]
     compression: CompressionArg,
@@ -86,7 +87,7 @@ pub struct Args {
     /// Shorthand for `--checksums none`.
     #[arg(long, conflicts_with = "checksums")]
     no_checksums: bool,
-    /// Stop cleanly when the disk has less free space than this.
+    /// Refuse to start, or stop cleanly, when the disk has less free space than this.
     #[arg(long, value_parser = parse_bytes, default_value = "256MB")]
     min_free_space: u64,
     /// Largest stamp difference between an image and its joint state, ms.
@@ -190,7 +191,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 seed: args.seed,
                 layout_seed: args.layout_seed,
                 fps: args.fps,
-                duration_secs: args.duration.unwrap_or(60.0),
+                duration_secs: args.duration.map_or(60.0, |d| d.as_secs_f64()),
                 width: args.resolution.width,
                 height: args.resolution.height,
                 stereo: !args.mono,
@@ -299,7 +300,6 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
             ),
         },
     );
-    let positive = super::args::positive_seconds;
     anyhow::ensure!(
         args.max_interval_ms.is_finite() && args.max_interval_ms > 0.0,
         "--max-interval-ms must be positive"
@@ -321,8 +321,8 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
     if args.keep_page_cache {
         config.writer.stream_window_bytes = 0;
     }
-    config.duration = positive("--duration", args.duration)?;
-    config.split_duration = positive("--split-duration", args.split_duration)?;
+    config.duration = args.duration;
+    config.split_duration = args.split_duration;
     config.split_size_bytes = args.split_size;
     config.max_samples = args.max_samples;
     config.min_free_bytes = args.min_free_space;

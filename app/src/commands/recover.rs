@@ -56,7 +56,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     for problem in &report.problems {
-        println!("  {problem}");
+        // They can quote the file (names, damaged bytes).
+        println!("  {}", super::shown(problem));
     }
     Ok(ExitCode::from(3))
 }

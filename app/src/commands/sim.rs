@@ -2,12 +2,13 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::Context as _;
 use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::{SceneKind, SimConfig, SimFrame, SimSource};
 
-use super::args::{ClassArg, DdsArgs, Resolution, SceneArg};
+use super::args::{ClassArg, DdsArgs, Resolution, SceneArg, parse_seconds};
 
 /// `selfsense sim --scene front_towel --class self --fps 30 --duration 60`:
 /// publish the simulated Baxter + ZED over ROS 2 (loopback) on the standard
@@ -31,8 +32,8 @@ pub struct Args {
     #[arg(long, default_value_t = 30, value_parser = super::args::parse_fps)]
     fps: u32,
     /// Seconds to run.
-    #[arg(long, default_value_t = 60.0)]
-    duration: f64,
+    #[arg(long, default_value = "60", value_parser = parse_seconds)]
+    duration: Duration,
     /// Image size; the ZED's HD720 intrinsics are scaled to it.
     #[arg(long, default_value = "1280x720")]
     resolution: Resolution,
@@ -43,8 +44,8 @@ pub struct Args {
     /// states before the clock starts, so a recorder started first gets
     /// every message (a real camera driver publishes at once, and a reader
     /// discovered later misses what went before).
-    #[arg(long, value_name = "SECONDS")]
-    wait_for_subscribers: Option<f64>,
+    #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
+    wait_for_subscribers: Option<Duration>,
     #[command(flatten)]
     dds: DdsArgs,
     /// Write PNG snapshots of all four scenes (self and environment) to DIR and exit.
@@ -56,7 +57,7 @@ pub struct Args {
 /// subscribers to receive the repairs of what they missed: `RustDDS` sends a
 /// heartbeat every 100 ms while something is unacknowledged, and a 720p
 /// frame is repaired 64 KB at a time.
-const DRAIN: std::time::Duration = std::time::Duration::from_secs(1);
+const DRAIN: Duration = Duration::from_secs(1);
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(dir) = &args.snapshot {
@@ -69,9 +70,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 fn publish(args: &Args) -> anyhow::Result<ExitCode> {
     use selfsense_recorder::sim::publish::{SimPublisher, run_realtime};
     let options = args.dds.options()?;
-    let wait = super::args::positive_seconds("--wait-for-subscribers", args.wait_for_subscribers)?;
     let mut publisher = SimPublisher::new(&options)?;
-    if let Some(timeout) = wait {
+    if let Some(timeout) = args.wait_for_subscribers {
         let waited = publisher.wait_for_subscribers(!args.mono, timeout)?;
         eprintln!(
             "selfsense sim: subscribers matched after {:.2} s",
@@ -79,7 +79,12 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     // The clock starts now, after any wait.
-    let mut config = config(args, args.scene.into(), args.class.into(), args.duration);
+    let mut config = config(
+        args,
+        args.scene.into(),
+        args.class.into(),
+        args.duration.as_secs_f64(),
+    );
     config.start_nanos = selfsense_recorder::session::unix_nanos_now();
     let source = SimSource::new(config)?;
     let stop = super::args::stop_flag()?;
@@ -90,7 +95,7 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
         args.fps,
         options.domain_id,
         options.discovery,
-        args.duration
+        args.duration.as_secs_f64()
     );
     let started = std::time::Instant::now();
     let mut last = 0.0;

@@ -74,6 +74,18 @@ impl Sink {
                 parent.display()
             )));
         }
+        // A disk already below the threshold would start a recording only to
+        // stop it at the first flush: refuse before writing anything.
+        let free = free_bytes(&config.output)?;
+        if free < config.min_free_bytes {
+            return Err(Error::InvalidArgument(format!(
+                "not starting: the output's disk has {:.0} MB free, less than the {:.0} MB to keep free \
+                 (--min-free-space); free some space, record onto another disk, or lower --min-free-space: {}",
+                free as f64 / 1e6,
+                config.min_free_bytes as f64 / 1e6,
+                config.output.display()
+            )));
+        }
         let split = config.split_size_bytes.is_some() || config.split_duration.is_some();
         let path = if split {
             numbered(&config.output, 0)

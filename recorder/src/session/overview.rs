@@ -91,7 +91,14 @@ impl SessionOverview {
             let message = match message {
                 Ok(m) => m,
                 Err(e) => {
-                    damaged = Some(e.to_string());
+                    // The whole chain: the cause is often in the source.
+                    let mut why = e.to_string();
+                    let mut source = std::error::Error::source(&e);
+                    while let Some(cause) = source {
+                        why = format!("{why}: {cause}");
+                        source = cause.source();
+                    }
+                    damaged = Some(why);
                     break;
                 }
             };
