@@ -40,6 +40,18 @@ use crate::store::{LabelStore, sidecar_path};
 /// Proprioception values per sample: 17 joints × (velocity, effort, position).
 pub const PROPRIO_LEN: usize = 51;
 
+/// The manifest format this builder writes and [`DatasetReader`] reads.
+pub const MANIFEST_FORMAT: u32 = 1;
+
+/// Smallest image side the builder makes (`selfsense dataset --size`).
+pub const MIN_IMAGE_SIZE: u32 = 16;
+
+/// Largest image side the builder makes.
+pub const MAX_IMAGE_SIZE: u32 = 1024;
+
+/// Confounding cases are numbered 1 to this (see [`confounding_cases`]).
+pub const CASES: u8 = 5;
+
 /// Settings of the builder.
 #[derive(Debug, Clone)]
 pub struct DatasetConfig {
@@ -144,6 +156,90 @@ pub struct Manifest {
     /// Whether `masks.u8` holds every sample's arm silhouette.
     #[serde(default)]
     pub masks: bool,
+}
+
+impl Manifest {
+    /// Checks what the manifest says against itself: its format, its image
+    /// side, every sample's session, every item's image and proprioception
+    /// sample and case, and every group's number and items, so indexing by
+    /// any of them cannot go out of range. Returns the first problem,
+    /// naming the item, the field, the value and the bound.
+    ///
+    /// # Errors
+    /// The first index or value out of range, as a sentence.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if self.format != MANIFEST_FORMAT {
+            return Err(format!(
+                "the manifest's format is {}, and this selfsense reads format {MANIFEST_FORMAT}",
+                self.format
+            ));
+        }
+        if !(MIN_IMAGE_SIZE..=MAX_IMAGE_SIZE).contains(&self.size) {
+            return Err(format!(
+                "the manifest's image size is {}, outside {MIN_IMAGE_SIZE} to {MAX_IMAGE_SIZE}",
+                self.size
+            ));
+        }
+        let sessions = self.sessions.len();
+        for (i, sample) in self.samples.iter().enumerate() {
+            if sample.session >= sessions {
+                return Err(format!(
+                    "sample {i}'s session is {}, {}",
+                    sample.session,
+                    past_the_end(sessions, "session")
+                ));
+            }
+        }
+        let samples = self.samples.len();
+        for (i, item) in self.items.iter().enumerate() {
+            for (field, sample) in [("image", item.image), ("proprio", item.proprio)] {
+                if sample >= samples {
+                    return Err(format!(
+                        "item {i}'s {field} is sample {sample}, {}",
+                        past_the_end(samples, "sample")
+                    ));
+                }
+            }
+            if !(1..=CASES).contains(&item.case) {
+                return Err(format!(
+                    "item {i}'s case is {}, and cases are 1 to {CASES}",
+                    item.case
+                ));
+            }
+        }
+        let items = self.items.len();
+        let groups = GROUP_TEST_SCENES.len();
+        for group in &self.groups {
+            let number = group.number;
+            if !(1..=groups).contains(&usize::from(number)) {
+                return Err(format!(
+                    "a group is numbered {number}, and groups are 1 to {groups}"
+                ));
+            }
+            for (split, list) in [
+                ("train", &group.train),
+                ("validation", &group.validation),
+                ("test", &group.test),
+            ] {
+                if let Some(&item) = list.iter().find(|&&item| item >= items) {
+                    return Err(format!(
+                        "group {number}'s {split} split lists item {item}, {}",
+                        past_the_end(items, "item")
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// "but the dataset has only 3 samples (0 to 2)", for an index ≥ `len`.
+fn past_the_end(len: usize, what: &str) -> String {
+    match len {
+        0 => format!("but the dataset has no {what}s"),
+        1 => format!("but the dataset has only one {what} (0)"),
+        _ => format!("but the dataset has only {len} {what}s (0 to {})", len - 1),
+    }
 }
 
 /// A session in the manifest.
@@ -378,7 +474,7 @@ fn load_session(
     mut masks: Option<&mut PartialFile>,
     loaded: &mut Loaded,
 ) -> Result<(SessionEntry, Vec<String>)> {
-    let store = LabelStore::open_for(path)?;
+    let store = LabelStore::read_for(path)?;
     let labels = store.current();
     let mut reader = SessionReader::open(path)?;
     let description = reader.require_description()?;
@@ -603,9 +699,9 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
             "give at least one labelled session".to_owned(),
         ));
     }
-    if !(16..=1024).contains(&config.size) {
+    if !(MIN_IMAGE_SIZE..=MAX_IMAGE_SIZE).contains(&config.size) {
         return Err(Error::InvalidArgument(format!(
-            "image size {} is out of range (16..=1024)",
+            "image size {} is out of range ({MIN_IMAGE_SIZE}..={MAX_IMAGE_SIZE})",
             config.size
         )));
     }
@@ -737,7 +833,7 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
             .or_insert(0) += 1;
     }
     let manifest = Manifest {
-        format: 1,
+        format: MANIFEST_FORMAT,
         size: config.size,
         seed: config.seed,
         sessions: entries,
@@ -789,15 +885,41 @@ pub struct DatasetReader {
 }
 
 impl DatasetReader {
-    /// Opens `dir` (as written by [`build`]) and checks its files' sizes.
+    /// Opens `dir` (as written by [`build`]) and checks it once, so that no
+    /// later read can go out of range: the manifest's format and image
+    /// side, every sample's session, every item's image and proprioception
+    /// sample and case, every group's items ([`Manifest::validate`]); the
+    /// files' sizes against the manifest; and that every proprioception
+    /// value is a finite number.
+    ///
+    /// # Errors
+    /// A file is missing or unreadable, or the dataset fails a check; the
+    /// message names the item, field and bound, and says to rebuild it.
     pub fn open(dir: &Path) -> Result<Self> {
+        /// Just the version of a manifest.
+        #[derive(Deserialize)]
+        struct Format {
+            format: u32,
+        }
         let manifest_path = dir.join("manifest.json");
         let bytes = std::fs::read(&manifest_path)
             .map_err(|e| Error::io("reading the dataset manifest", &manifest_path, e))?;
-        let manifest: Manifest = serde_json::from_slice(&bytes).map_err(|e| Error::Unlabellable {
-            problem: format!("the manifest does not parse ({e}); rebuild the dataset with `selfsense dataset`"),
+        let rebuild = |problem: String| Error::Unlabellable {
+            problem: format!("{problem}; rebuild the dataset with `selfsense dataset`"),
             path: manifest_path.clone(),
-        })?;
+        };
+        // The format first: another version's manifest may not parse as
+        // this one, and then its version is what to report.
+        if let Ok(Format { format }) = serde_json::from_slice::<Format>(&bytes)
+            && format != MANIFEST_FORMAT
+        {
+            return Err(rebuild(format!(
+                "the manifest's format is {format}, and this selfsense reads format {MANIFEST_FORMAT}"
+            )));
+        }
+        let manifest: Manifest = serde_json::from_slice(&bytes)
+            .map_err(|e| rebuild(format!("the manifest does not parse ({e})")))?;
+        manifest.validate().map_err(rebuild)?;
         let n = manifest.samples.len();
         let images_path = dir.join("images.u8");
         let images = std::fs::File::open(&images_path)
@@ -820,10 +942,21 @@ impl DatasetReader {
                 path: dir.to_owned(),
             });
         }
-        let proprio = raw
+        let proprio: Vec<f32> = raw
             .chunks_exact(4)
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect();
+        if let Some(k) = proprio.iter().position(|v| !v.is_finite()) {
+            return Err(Error::Unlabellable {
+                problem: format!(
+                    "sample {}'s proprioception value {} is {}, not a finite number; rebuild the dataset with `selfsense dataset`",
+                    k / PROPRIO_LEN,
+                    k % PROPRIO_LEN,
+                    proprio[k]
+                ),
+                path: proprio_path,
+            });
+        }
         let masks = if manifest.masks {
             let masks_path = dir.join("masks.u8");
             let masks = std::fs::File::open(&masks_path)
@@ -867,6 +1000,10 @@ impl DatasetReader {
     }
 
     /// Proprioception of sample `i`.
+    ///
+    /// # Panics
+    /// `sample` is not below the number of samples. Every sample index in
+    /// the manifest was checked when the dataset was opened.
     #[must_use]
     pub fn proprio(&self, sample: usize) -> &[f32] {
         &self.proprio[sample * PROPRIO_LEN..(sample + 1) * PROPRIO_LEN]
@@ -888,9 +1025,17 @@ impl DatasetReader {
         out: &mut [u8],
     ) -> Result<()> {
         use std::os::unix::fs::FileExt as _;
-        if out.len() != len || sample >= self.manifest.samples.len() {
+        let samples = self.manifest.samples.len();
+        if sample >= samples {
             return Err(Error::InvalidArgument(format!(
-                "sample {sample} or buffer of {} bytes out of range",
+                "sample {sample} of {name} is out of range, {}: {}",
+                past_the_end(samples, "sample"),
+                self.dir.display()
+            )));
+        }
+        if out.len() != len {
+            return Err(Error::InvalidArgument(format!(
+                "a record of {name} is {len} bytes, not {}",
                 out.len()
             )));
         }
@@ -944,6 +1089,173 @@ impl DatasetReader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A valid 16×16 dataset of three samples and three items (cases 1, 2
+    /// and 4) in one group, written into `dir` with `edit` applied to its
+    /// manifest first.
+    fn write_dataset(dir: &Path, edit: impl FnOnce(&mut Manifest)) {
+        let sample = |tag| SampleRecord {
+            session: 0,
+            image_stamp_nanos: 0,
+            joint_stamp_nanos: 0,
+            tag,
+        };
+        let item = |image, proprio, tag, case| Item {
+            image,
+            proprio,
+            tag,
+            case,
+        };
+        let mut manifest = Manifest {
+            format: MANIFEST_FORMAT,
+            size: 16,
+            seed: 0,
+            sessions: vec![SessionEntry {
+                path: PathBuf::from("s.mcap"),
+                session_id: "s".to_owned(),
+                scene: "in_lab".to_owned(),
+            }],
+            samples: vec![
+                sample(Tag::SelfInView),
+                sample(Tag::Environment),
+                sample(Tag::Environment),
+            ],
+            items: vec![
+                item(0, 0, Tag::SelfInView, 1),
+                item(1, 1, Tag::Environment, 2),
+                item(2, 0, Tag::Environment, 4),
+            ],
+            groups: vec![Group {
+                number: 1,
+                test_scene: "front_computers".to_owned(),
+                train: vec![0, 1],
+                validation: vec![2],
+                test: Vec::new(),
+            }],
+            statistics: BTreeMap::new(),
+            masks: true,
+        };
+        edit(&mut manifest);
+        let n = manifest.samples.len();
+        std::fs::write(dir.join("images.u8"), vec![7u8; n * 16 * 16 * 3]).unwrap();
+        std::fs::write(dir.join("masks.u8"), vec![0u8; n * 16 * 16]).unwrap();
+        std::fs::write(dir.join("proprio.f32"), vec![0u8; n * PROPRIO_LEN * 4]).unwrap();
+        std::fs::write(
+            dir.join("manifest.json"),
+            serde_json::to_vec(&manifest).unwrap(),
+        )
+        .unwrap();
+    }
+
+    /// The message of opening a dataset whose manifest `edit` damaged.
+    fn refusal(edit: impl FnOnce(&mut Manifest)) -> String {
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), edit);
+        match DatasetReader::open(dir.path()) {
+            Ok(_) => panic!("the damaged dataset was opened"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn a_valid_dataset_opens_and_reads_every_item() {
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), |_| {});
+        let reader = DatasetReader::open(dir.path()).unwrap();
+        let (images, proprio, labels) = reader.batch(&[0, 1, 2]).unwrap();
+        assert_eq!(images.len(), 3 * 16 * 16 * 3);
+        assert_eq!(proprio.len(), 3 * PROPRIO_LEN);
+        assert_eq!(labels, [1, 0, 0]);
+    }
+
+    #[test]
+    fn manifest_indices_past_the_end_are_refused_at_open_with_the_item_and_bound() {
+        for (edit, expected) in [
+            (
+                Box::new(|m: &mut Manifest| m.items[1].image = 2405)
+                    as Box<dyn FnOnce(&mut Manifest)>,
+                "item 1's image is sample 2405, but the dataset has only 3 samples (0 to 2)",
+            ),
+            (
+                Box::new(|m: &mut Manifest| m.items[2].proprio = 3),
+                "item 2's proprio is sample 3, but the dataset has only 3 samples (0 to 2)",
+            ),
+            (
+                Box::new(|m: &mut Manifest| m.groups[0].validation = vec![999_999]),
+                "group 1's validation split lists item 999999, but the dataset has only 3 items (0 to 2)",
+            ),
+            (
+                Box::new(|m: &mut Manifest| m.groups[0].train.push(3)),
+                "group 1's train split lists item 3",
+            ),
+            (
+                Box::new(|m: &mut Manifest| m.samples[2].session = 99),
+                "sample 2's session is 99, but the dataset has only one session (0)",
+            ),
+            (
+                Box::new(|m: &mut Manifest| m.items[0].case = 200),
+                "item 0's case is 200, and cases are 1 to 5",
+            ),
+            (
+                Box::new(|m: &mut Manifest| m.groups[0].number = 9),
+                "a group is numbered 9",
+            ),
+        ] {
+            let err = refusal(edit);
+            assert!(err.contains(expected), "{err}");
+            assert!(
+                err.contains("rebuild the dataset with `selfsense dataset`")
+                    && err.ends_with("manifest.json"),
+                "{err}"
+            );
+        }
+    }
+
+    #[test]
+    fn another_manifest_format_is_refused_even_when_it_does_not_parse() {
+        let err = refusal(|m| m.format = 999);
+        assert!(
+            err.contains("format is 999, and this selfsense reads format 1"),
+            "{err}"
+        );
+        // A future format with another layout: its version is what is reported.
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), |_| {});
+        std::fs::write(
+            dir.path().join("manifest.json"),
+            br#"{"format": 2, "tensors": []}"#,
+        )
+        .unwrap();
+        let err = DatasetReader::open(dir.path()).err().unwrap().to_string();
+        assert!(err.contains("format is 2"), "{err}");
+    }
+
+    #[test]
+    fn an_image_size_outside_the_builders_range_is_refused() {
+        for size in [0, 8, 60_000] {
+            let err = refusal(|m| m.size = size);
+            assert!(
+                err.contains(&format!("image size is {size}, outside 16 to 1024")),
+                "{err}"
+            );
+        }
+    }
+
+    #[test]
+    fn non_finite_proprioception_is_refused_with_its_sample() {
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), |_| {});
+        let mut raw = std::fs::read(dir.path().join("proprio.f32")).unwrap();
+        let at = (PROPRIO_LEN + 7) * 4;
+        raw[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+        std::fs::write(dir.path().join("proprio.f32"), raw).unwrap();
+        let err = DatasetReader::open(dir.path()).err().unwrap().to_string();
+        assert!(
+            err.contains("sample 1's proprioception value 7 is NaN")
+                && err.ends_with("proprio.f32"),
+            "{err}"
+        );
+    }
 
     #[test]
     fn cases_follow_the_rules() {

@@ -160,11 +160,144 @@ pub struct CheckpointInfo {
     pub test_scene: String,
 }
 
+/// The checkpoint description format this version writes and reads.
+pub const CHECKPOINT_FORMAT: u32 = 1;
+
+/// Smallest image side a checkpoint may take. The network itself would run
+/// on a single pixel (ResNet18 halves the side five times, rounding up, and
+/// its adaptive pooling takes whatever is left), but every checkpoint is
+/// trained on a dataset, and `selfsense dataset` builds sides from this one.
+pub const MIN_IMAGE_SIZE: u32 = selfsense_labeler::dataset::MIN_IMAGE_SIZE;
+
+/// Largest image side a checkpoint may take: the dataset builder's largest.
+/// It bounds what live inference allocates for each frame (a side of 60000
+/// would ask for about 11 GB a frame).
+pub const MAX_IMAGE_SIZE: u32 = selfsense_labeler::dataset::MAX_IMAGE_SIZE;
+
+/// Smallest standard deviation of a proprioception value: training floors
+/// each at this (a joint that never moved would divide by zero), so a
+/// smaller one in a checkpoint was not written by training.
+pub const MIN_PROPRIO_STD: f32 = 1e-3;
+
 impl CheckpointInfo {
     /// Planes of the network's image input: RGB, and the proprioception's
     /// arm mask when trained with it.
     #[must_use]
     pub fn image_channels(&self) -> i64 {
         if self.train.proprio_mask { 4 } else { 3 }
+    }
+
+    /// Checks every field against its range before the description is
+    /// used: the format; `proprio_mean` and `proprio_std` exactly 51 finite
+    /// values each, every deviation at least [`MIN_PROPRIO_STD`];
+    /// `image_size` within [`MIN_IMAGE_SIZE`] … [`MAX_IMAGE_SIZE`]; the
+    /// validation accuracy a fraction; the training settings within the
+    /// ranges `selfsense train` accepts, and their architecture the same
+    /// as `arch`. Returns the first problem, naming the field, the value
+    /// found and what was expected.
+    ///
+    /// # Errors
+    /// The first field out of range, as a sentence.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        use crate::data::PROPRIO_LEN;
+        if self.format != CHECKPOINT_FORMAT {
+            return Err(format!(
+                "format is {}, and this selfsense reads format {CHECKPOINT_FORMAT}",
+                self.format
+            ));
+        }
+        for (field, values) in [
+            ("proprio_mean", &self.proprio_mean),
+            ("proprio_std", &self.proprio_std),
+        ] {
+            if values.len() != PROPRIO_LEN {
+                return Err(format!(
+                    "{field} has {} values, and the network takes {PROPRIO_LEN} (one per proprioception value)",
+                    values.len()
+                ));
+            }
+            if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+                return Err(format!(
+                    "{field}[{k}] is {}, not a finite number",
+                    values[k]
+                ));
+            }
+        }
+        if let Some(k) = self.proprio_std.iter().position(|&v| v < MIN_PROPRIO_STD) {
+            return Err(format!(
+                "proprio_std[{k}] is {}, below {MIN_PROPRIO_STD}, the floor training gives every deviation (the proprioception is divided by it)",
+                self.proprio_std[k]
+            ));
+        }
+        if !(MIN_IMAGE_SIZE..=MAX_IMAGE_SIZE).contains(&self.image_size) {
+            return Err(format!(
+                "image_size is {}, outside {MIN_IMAGE_SIZE} to {MAX_IMAGE_SIZE} (the sides `selfsense dataset --size` builds)",
+                self.image_size
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.validation_accuracy) {
+            return Err(format!(
+                "validation_accuracy is {}, not a fraction between 0 and 1",
+                self.validation_accuracy
+            ));
+        }
+        self.train
+            .validate()
+            .map_err(|problem| format!("train.{problem}"))
+    }
+}
+
+impl TrainConfig {
+    /// Checks the settings against the ranges `selfsense train` accepts.
+    /// Returns the first problem, starting with the field's name.
+    ///
+    /// # Errors
+    /// The first setting out of range, as a sentence.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let groups = selfsense_labeler::dataset::GROUP_TEST_SCENES.len();
+        if !(1..=groups).contains(&usize::from(self.group)) {
+            return Err(format!(
+                "group is {}, and groups are 1 to {groups}",
+                self.group
+            ));
+        }
+        if self.epochs == 0 || self.batch_size == 0 {
+            return Err(format!(
+                "epochs and batch_size are {} and {}, and both must be at least 1",
+                self.epochs, self.batch_size
+            ));
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(format!(
+                "learning_rate is {}, not a positive number",
+                self.learning_rate
+            ));
+        }
+        let fractions: [(&str, f64, f64, bool); 5] = [
+            ("jitter", f64::from(self.jitter), 1.0, false),
+            ("crop", f64::from(self.crop), 0.9, true),
+            ("ema", self.ema, 1.0, false),
+            ("paste", f64::from(self.paste), 1.0, true),
+            (
+                "image_loss",
+                f64::from(self.image_loss),
+                f64::INFINITY,
+                false,
+            ),
+        ];
+        for (field, value, top, inclusive) in fractions {
+            let fits = value >= 0.0 && if inclusive { value <= top } else { value < top };
+            if !fits {
+                let bound = if top.is_infinite() {
+                    "0 or more".to_owned()
+                } else if inclusive {
+                    format!("from 0 to {top}")
+                } else {
+                    format!("at least 0 and below {top}")
+                };
+                return Err(format!("{field} is {value}, and it must be {bound}"));
+            }
+        }
+        Ok(())
     }
 }

@@ -20,7 +20,7 @@ pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 /// Floor for a proprioception value's standard deviation (a joint that
 /// never moved would otherwise divide by zero).
-const MIN_STD: f32 = 1e-3;
+const MIN_STD: f32 = crate::config::MIN_PROPRIO_STD;
 
 /// Per-value statistics of the training split's proprioception.
 #[derive(Debug, Clone, PartialEq)]
@@ -496,7 +496,10 @@ impl Iterator for Loader {
 mod tests {
     use super::*;
 
-    /// A 4×4 dataset of two samples: 0 shows the arms (all 200, its mask
+    /// Side of [`two_sample_dataset`]'s images (the dataset builder's smallest).
+    const SIDE: usize = 16;
+
+    /// A 16×16 dataset of two samples: 0 shows the arms (all 200, its mask
     /// the left half), 1 shows none (all 10); item 0 is case 1, item 1 case 2,
     /// item 2 case 4 (sample 1's image, sample 0's proprioception).
     fn two_sample_dataset(dir: &std::path::Path) -> DatasetReader {
@@ -515,9 +518,13 @@ mod tests {
         };
         let manifest = Manifest {
             format: 1,
-            size: 4,
+            size: SIDE as u32,
             seed: 0,
-            sessions: Vec::new(),
+            sessions: vec![selfsense_labeler::dataset::SessionEntry {
+                path: "s.mcap".into(),
+                session_id: "s".to_owned(),
+                scene: "front_towel".to_owned(),
+            }],
             samples: vec![sample(Tag::SelfInView), sample(Tag::Environment)],
             items: vec![
                 item(0, Tag::SelfInView, 1),
@@ -538,9 +545,10 @@ mod tests {
             statistics: std::collections::BTreeMap::new(),
             masks: true,
         };
-        let images: Vec<u8> = [vec![200u8; 48], vec![10u8; 48]].concat();
-        let mask_row = [255u8, 255, 0, 0];
-        let masks: Vec<u8> = [mask_row.repeat(4), vec![0u8; 16]].concat();
+        let plane = SIDE * SIDE;
+        let images: Vec<u8> = [vec![200u8; 3 * plane], vec![10u8; 3 * plane]].concat();
+        let mask_row = [vec![255u8; SIDE / 2], vec![0u8; SIDE / 2]].concat();
+        let masks: Vec<u8> = [mask_row.repeat(SIDE), vec![0u8; plane]].concat();
         std::fs::write(dir.join("images.u8"), images).unwrap();
         std::fs::write(dir.join("masks.u8"), masks).unwrap();
         std::fs::write(dir.join("proprio.f32"), vec![0u8; 2 * PROPRIO_LEN * 4]).unwrap();
@@ -582,13 +590,13 @@ mod tests {
         let batch = load_batch(&reader, &[0], &normaliser, &augment).unwrap();
         let red = |v: f32| (v / 255.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0];
         let plane = Vec::<f32>::try_from(batch.images.flatten(0, -1)).unwrap();
-        for y in 0..4 {
-            for x in 0..4 {
-                let want = if x < 2 { red(200.0) } else { red(10.0) };
+        for y in 0..SIDE {
+            for x in 0..SIDE {
+                let want = if x < SIDE / 2 { red(200.0) } else { red(10.0) };
                 assert!(
-                    (plane[y * 4 + x] - want).abs() < 1e-4,
+                    (plane[y * SIDE + x] - want).abs() < 1e-4,
                     "pixel ({x}, {y}): {} against {want}",
-                    plane[y * 4 + x]
+                    plane[y * SIDE + x]
                 );
             }
         }
@@ -621,23 +629,24 @@ mod tests {
         let batch = load_batch(&reader, &[0, 1, 2], &normaliser, &augment).unwrap();
         assert_eq!(
             batch.images.size(),
-            [3, 4, 4, 4],
+            [3, 4, SIDE as i64, SIDE as i64],
             "colour planes and the mask"
         );
         let all = Vec::<f32>::try_from(batch.images.flatten(0, -1)).unwrap();
-        let mask = |item: usize| &all[(item * 4 + 3) * 16..][..16];
+        let plane = SIDE * SIDE;
+        let mask = |item: usize| &all[(item * 4 + 3) * plane..][..plane];
         let arm = |left: bool| if left { 1.0 } else { -1.0 };
-        for y in 0..4 {
-            for x in 0..4 {
-                let at = y * 4 + x;
+        for y in 0..SIDE {
+            for x in 0..SIDE {
+                let at = y * SIDE + x;
                 let near = |v: f32, want: f32| (v - want).abs() < 1e-6;
                 assert!(
-                    near(mask(0)[at], arm(x >= 2)),
+                    near(mask(0)[at], arm(x >= SIDE / 2)),
                     "item 0 at ({x}, {y}), mirrored"
                 );
                 assert!(near(mask(1)[at], -1.0), "item 1 feels no arm in view");
                 assert!(
-                    near(mask(2)[at], arm(x < 2)),
+                    near(mask(2)[at], arm(x < SIDE / 2)),
                     "item 2 feels sample 0's arms"
                 );
             }
@@ -654,8 +663,8 @@ mod tests {
         )
         .unwrap();
         let colour = Vec::<f32>::try_from(plain.images.flatten(0, -1)).unwrap();
-        assert_eq!(&all[..48], &colour[..48]);
-        assert_eq!(&all[64..112], &colour[48..96]);
+        assert_eq!(&all[..3 * plane], &colour[..3 * plane]);
+        assert_eq!(&all[4 * plane..7 * plane], &colour[3 * plane..6 * plane]);
     }
 
     #[test]

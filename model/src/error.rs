@@ -11,9 +11,12 @@ pub enum Error {
     /// The dataset could not be read.
     #[error(transparent)]
     Dataset(#[from] selfsense_labeler::Error),
-    /// libtorch refused an operation.
-    #[error("libtorch: {0}")]
-    Torch(#[from] tch::TchError),
+    /// libtorch refused an operation. Only the first line of its message
+    /// is shown: libtorch appends the C++ stack trace on the lines after
+    /// it, which says nothing to a user (the error is not chained as a
+    /// source, so `{:#}` does not print the trace either).
+    #[error("libtorch: {}", torch_message(.0))]
+    Torch(tch::TchError),
     /// A file could not be read or written.
     #[error("{action} failed ({source}): {}", path.display())]
     Io {
@@ -32,9 +35,27 @@ pub enum Error {
         /// The checkpoint.
         path: PathBuf,
     },
+    /// The network gave, or training reached, NaN or infinite numbers.
+    #[error("{0}")]
+    NotFinite(String),
     /// A setting is out of range.
     #[error("{0}")]
     InvalidArgument(String),
+}
+
+impl From<tch::TchError> for Error {
+    fn from(e: tch::TchError) -> Self {
+        Self::Torch(e)
+    }
+}
+
+/// The first line of a libtorch error, without the C++ stack trace that
+/// follows it ("Exception raised from … (most recent call first): frame #0 …").
+#[must_use]
+pub fn torch_message(e: &tch::TchError) -> String {
+    let text = e.to_string();
+    let first = text.lines().next().unwrap_or_default().trim_end();
+    first.to_owned()
 }
 
 impl Error {
@@ -48,5 +69,27 @@ impl Error {
             path: path.into(),
             source,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_torch_error_shows_its_first_line_only() {
+        let e = Error::from(tch::TchError::Torch(
+            "self and mat2 must have the same dtype, but got Double and Float\nException raised from meta at /pytorch/aten/src/ATen/native/LinearAlgebra.cpp:191 (most recent call first):\nframe #0: c10::Error::Error(…)"
+                .to_owned(),
+        ));
+        let shown = e.to_string();
+        assert_eq!(
+            shown,
+            "libtorch: Internal torch error: self and mat2 must have the same dtype, but got Double and Float"
+        );
+        assert!(
+            std::error::Error::source(&e).is_none(),
+            "the trace must not come back through the error chain"
+        );
     }
 }

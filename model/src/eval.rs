@@ -11,7 +11,7 @@ use selfsense_labeler::dataset::DatasetReader;
 
 use crate::checkpoint::Model;
 use crate::data::Loader;
-use crate::error::Result;
+use crate::error::{Error, Result};
 
 /// One item's prediction.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -41,8 +41,15 @@ impl Prediction {
 /// Runs the network over `items` in evaluation mode; also returns the mean
 /// cross-entropy loss.
 ///
+/// A prediction that is not a finite number (NaN or infinite) cannot be
+/// scored: counted as "environment", as `p ≥ 0.5` is false for NaN, it
+/// would make a broken network look as accurate as the share of
+/// environment items. So any such prediction, or a non-finite loss, fails
+/// the whole call ([`Error::NotFinite`], with how many and the first
+/// item), rather than giving an accuracy.
+///
 /// # Errors
-/// The dataset cannot be read.
+/// The dataset cannot be read, or the network's outputs are not finite.
 pub fn predict(
     model: &Model,
     reader: &Arc<DatasetReader>,
@@ -84,7 +91,34 @@ pub fn predict(
     } else {
         loss_sum / items.len() as f64
     };
+    check_finite(&out, loss)?;
     Ok((out, loss))
+}
+
+/// Fails when a prediction's probability or the mean loss is NaN or
+/// infinite (see [`predict`]).
+///
+/// # Errors
+/// [`Error::NotFinite`], saying how many predictions and which first.
+pub fn check_finite(predictions: &[Prediction], loss: f64) -> Result<()> {
+    let mut bad = predictions.iter().filter(|p| !p.p_self.is_finite());
+    let first = bad.next();
+    let count = usize::from(first.is_some()) + bad.count();
+    let advice = "the network's weights or the dataset's inputs hold numbers it cannot compute with: retrain (or take an earlier checkpoint), or rebuild the dataset with `selfsense dataset`";
+    if let Some(first) = first {
+        return Err(Error::NotFinite(format!(
+            "{count} of {} predictions are NaN or infinite (the first for item {}), so no accuracy is given; {advice}",
+            predictions.len(),
+            first.item
+        )));
+    }
+    if !loss.is_finite() {
+        return Err(Error::NotFinite(format!(
+            "the mean loss over {} predictions is {loss}, so no figures are given; {advice}",
+            predictions.len()
+        )));
+    }
+    Ok(())
 }
 
 /// The unseen scene's other footage, for test-time adaptation: the
@@ -349,7 +383,7 @@ pub fn evaluate(
     let mut cases: BTreeMap<String, Confusion> = BTreeMap::new();
     for p in &predictions {
         overall.add(p.label_self, p.predicted_self());
-        let case = reader.manifest().items[p.item].case;
+        let case = crate::data::item(reader, p.item)?.case;
         cases
             .entry(format!("case{case}"))
             .or_default()
@@ -425,4 +459,31 @@ pub fn confusion_markdown(c: &Confusion) -> String {
         "| actual \\ predicted | self | environment |\n|---|---|---|\n| self | {} | {} |\n| environment | {} | {} |\n",
         c.counts[0][0], c.counts[0][1], c.counts[1][0], c.counts[1][1]
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn non_finite_predictions_give_no_accuracy() {
+        let p = |item, p_self| Prediction {
+            item,
+            p_self,
+            label_self: false,
+        };
+        assert!(check_finite(&[p(0, 0.2), p(1, 0.9)], 0.4).is_ok());
+        let err = check_finite(&[p(0, 0.2), p(4, f32::NAN), p(5, f32::NAN)], 0.4)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("2 of 3 predictions are NaN or infinite (the first for item 4)")
+                && err.contains("no accuracy"),
+            "{err}"
+        );
+        let err = check_finite(&[p(0, 0.2)], f64::INFINITY)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("mean loss over 1 predictions is inf"), "{err}");
+    }
 }

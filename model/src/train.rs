@@ -33,7 +33,12 @@ fn paste_backgrounds(reader: &DatasetReader, train: &[usize], probability: f32) 
         .iter()
         .filter_map(|&i| manifest.items.get(i))
         .map(|item| item.image)
-        .filter(|&s| manifest.samples[s].tag == selfsense_labeler::Tag::Environment)
+        .filter(|&s| {
+            manifest
+                .samples
+                .get(s)
+                .is_some_and(|sample| sample.tag == selfsense_labeler::Tag::Environment)
+        })
         .collect();
     backgrounds.sort_unstable();
     backgrounds.dedup();
@@ -62,6 +67,101 @@ pub struct EpochLog {
     pub samples_per_sec: f64,
     /// Wall time of the epoch, training and validation.
     pub seconds: f64,
+}
+
+impl EpochLog {
+    /// The first figure that is not a finite number, by its field name:
+    /// JSON has no NaN, and serde would write `null`, which no log reader
+    /// (`--resume` included) reads back as a number.
+    #[must_use]
+    pub fn non_finite_field(&self) -> Option<(&'static str, f64)> {
+        [
+            ("train_loss", self.train_loss),
+            ("train_accuracy", self.train_accuracy),
+            ("validation_loss", self.validation_loss),
+            ("validation_accuracy", self.validation_accuracy),
+            ("learning_rate", self.learning_rate),
+            ("samples_per_sec", self.samples_per_sec),
+            ("seconds", self.seconds),
+        ]
+        .into_iter()
+        .find(|(_, v)| !v.is_finite())
+    }
+}
+
+/// A last line of `train.jsonl` that was cut off (a crash while it was
+/// written), which [`repair_log`] removed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TornLine {
+    /// Its 1-based line number.
+    pub line: usize,
+    /// Its length in bytes.
+    pub bytes: usize,
+}
+
+impl std::fmt::Display for TornLine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "line {} of the training log ({} bytes) was cut off, as a crash while writing it leaves it; it is ignored and removed, and its epoch is trained again",
+            self.line, self.bytes
+        )
+    }
+}
+
+/// The epochs of a run's `train.jsonl` (for `--resume`), after removing a
+/// torn last line: one without its newline that does not parse, which is
+/// what a crash while writing leaves (each line is synced before the next
+/// epoch starts, so only the last can be torn). A last line that parses
+/// but lacks its newline gets one, so the next epoch's line does not join
+/// it. Returns the epochs and the line removed, if any.
+///
+/// # Errors
+/// The log cannot be read or rewritten, or a line other than a torn last
+/// one does not parse (the message names the line).
+pub fn repair_log(path: &Path) -> Result<(Vec<EpochLog>, Option<TornLine>)> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::io("reading the training log to resume", path, e))?;
+    let (complete, tail) = match text.rfind('\n') {
+        Some(end) => text.split_at(end + 1),
+        None => ("", text.as_str()),
+    };
+    let mut epochs = Vec::new();
+    for (k, line) in complete.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        epochs.push(
+            serde_json::from_str(line).map_err(|e| Error::Checkpoint {
+                problem: format!(
+                    "line {} of the training log does not parse ({e}); fix or delete that line (one epoch a line), or start a new run in another -o",
+                    k + 1
+                ),
+                path: path.to_owned(),
+            })?,
+        );
+    }
+    let mut torn = None;
+    if !tail.trim().is_empty() {
+        let line = complete.lines().count() + 1;
+        let mut file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(|e| Error::io("repairing the training log", path, e))?;
+        if let Ok(entry) = serde_json::from_str::<EpochLog>(tail) {
+            epochs.push(entry);
+            file.write_all(b"\n")
+        } else {
+            torn = Some(TornLine {
+                line,
+                bytes: tail.len(),
+            });
+            file.set_len(complete.len() as u64)
+        }
+        .and_then(|()| file.sync_data())
+        .map_err(|e| Error::io("repairing the training log", path, e))?;
+    }
+    Ok((epochs, torn))
 }
 
 /// Progress of a step, for a progress bar.
@@ -292,21 +392,17 @@ pub fn train(
     let last_average_path = run_dir.join("last-average.safetensors");
     let (mut model, mut epochs) = if resume {
         let model = Model::load(&last_path, device)?;
-        let text = std::fs::read_to_string(&log_path)
-            .map_err(|e| Error::io("reading the training log to resume", &log_path, e))?;
-        let epochs: Vec<EpochLog> = text
-            .lines()
-            .filter(|l| !l.trim().is_empty())
-            .map(serde_json::from_str)
-            .collect::<std::result::Result<_, _>>()
-            .map_err(|e| Error::Checkpoint {
-                problem: format!("the training log does not parse ({e})"),
-                path: log_path.clone(),
-            })?;
+        // A torn last line is removed here (call `repair_log` first to
+        // report it).
+        let (epochs, _torn) = repair_log(&log_path)?;
         let epochs: Vec<EpochLog> = epochs.into_iter().take(model.info.epoch).collect();
         (model, epochs)
     } else {
-        if log_path.exists() {
+        // A run that stopped before its first epoch's line (a diverged
+        // first epoch) leaves only an empty log: nothing to keep.
+        let holds_run =
+            last_path.exists() || std::fs::metadata(&log_path).is_ok_and(|m| m.len() > 0);
+        if holds_run {
             return Err(Error::InvalidArgument(format!(
                 "{} already holds a run; pass --resume to continue it or choose another -o",
                 run_dir.display()
@@ -314,7 +410,7 @@ pub fn train(
         }
         let normaliser = Normaliser::fit(&reader, &g.train)?;
         let info = CheckpointInfo {
-            format: 1,
+            format: crate::config::CHECKPOINT_FORMAT,
             arch: config.arch,
             image_size: reader.manifest().size,
             proprio_mean: normaliser.mean,
@@ -438,6 +534,12 @@ pub fn train(
                 -100,
                 0.0,
             );
+            // Checked before the step, so no NaN reaches the weights (and
+            // the checkpoints of earlier epochs stay as they are).
+            let loss_value = loss.double_value(&[]);
+            if !loss_value.is_finite() {
+                return Err(diverged(epoch, step + 1, loss_value, run_dir));
+            }
             if let Some((_, head, head_optimiser)) = &mut image_head {
                 let shown = image_labels(&reader, &batch.items)?.to_device(device);
                 let image_loss = features.apply(&*head).cross_entropy_for_logits(&shown);
@@ -454,7 +556,7 @@ pub fn train(
             }
             let n = batch.items.len();
             seen += n;
-            loss_sum += loss.double_value(&[]) * n as f64;
+            loss_sum += loss_value * n as f64;
             correct += logits
                 .argmax(-1, false)
                 .eq_tensor(&labels)
@@ -485,6 +587,12 @@ pub fn train(
             samples_per_sec: seen as f64 / train_secs,
             seconds: started.elapsed().as_secs_f64(),
         };
+        if let Some((field, value)) = entry.non_finite_field() {
+            return Err(Error::NotFinite(format!(
+                "epoch {epoch}'s {field} is {value}, which the training log cannot hold; training stopped before this epoch's checkpoints and log line were written: train again with a lower --lr: {}",
+                run_dir.display()
+            )));
+        }
         model.info.epoch = epoch;
         model.info.validation_accuracy = validation_accuracy;
         model.save(&last_path)?;
@@ -517,6 +625,21 @@ pub fn train(
         best_epoch: best.0,
         best_validation_accuracy: best.1,
     })
+}
+
+/// Training stopped on a loss that is not a finite number.
+fn diverged(epoch: usize, step: usize, loss: f64, run_dir: &Path) -> Error {
+    let kept = if epoch > 1 {
+        format!(
+            "the checkpoints of the epochs before {epoch} are kept: continue from them with --resume and a lower --lr"
+        )
+    } else {
+        "no checkpoint was written: train again with a lower --lr".to_owned()
+    };
+    Error::NotFinite(format!(
+        "the training loss is {loss} at epoch {epoch}, step {step}: training diverged and was stopped before that step changed the weights; {kept}: {}",
+        run_dir.display()
+    ))
 }
 
 /// The configured optimiser over `vs`'s trainable variables.
@@ -685,6 +808,95 @@ mod tests {
             batches_by_key(keyed.clone(), 8, &mut Rng::new(7, 1))
         );
         assert_ne!(batches, batches_by_key(keyed, 8, &mut Rng::new(8, 1)));
+    }
+
+    fn epoch_line(epoch: usize) -> String {
+        serde_json::to_string(&EpochLog {
+            epoch,
+            train_loss: 0.5,
+            train_accuracy: 0.75,
+            validation_loss: 0.6,
+            validation_accuracy: 0.7,
+            learning_rate: 1e-3,
+            samples_per_sec: 100.0,
+            seconds: 2.0,
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn a_torn_last_log_line_is_ignored_and_removed_on_resume() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("train.jsonl");
+        let good = format!("{}\n{}\n", epoch_line(1), epoch_line(2));
+        let torn = &epoch_line(3)[..20];
+        std::fs::write(&log, format!("{good}{torn}")).unwrap();
+        let (epochs, removed) = repair_log(&log).unwrap();
+        assert_eq!(epochs.iter().map(|e| e.epoch).collect::<Vec<_>>(), [1, 2]);
+        assert_eq!(removed, Some(TornLine { line: 3, bytes: 20 }));
+        assert!(removed.unwrap().to_string().contains("line 3"));
+        assert_eq!(
+            std::fs::read_to_string(&log).unwrap(),
+            good,
+            "the fragment is cut, so the next line starts on its own"
+        );
+        // Nothing torn: nothing changes.
+        assert_eq!(repair_log(&log).unwrap().1, None);
+        assert_eq!(std::fs::read_to_string(&log).unwrap(), good);
+    }
+
+    #[test]
+    fn a_whole_last_log_line_without_its_newline_is_kept_and_ended() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("train.jsonl");
+        std::fs::write(&log, format!("{}\n{}", epoch_line(1), epoch_line(2))).unwrap();
+        let (epochs, removed) = repair_log(&log).unwrap();
+        assert_eq!(epochs.len(), 2);
+        assert_eq!(removed, None);
+        assert!(std::fs::read_to_string(&log).unwrap().ends_with("}\n"));
+    }
+
+    #[test]
+    fn an_unreadable_log_line_before_the_last_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("train.jsonl");
+        let null_loss = epoch_line(2).replace("0.5", "null");
+        std::fs::write(
+            &log,
+            format!("{}\n{null_loss}\n{}\n", epoch_line(1), epoch_line(3)),
+        )
+        .unwrap();
+        let err = repair_log(&log).unwrap_err().to_string();
+        assert!(
+            err.contains("line 2 of the training log does not parse")
+                && err.ends_with("train.jsonl"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_non_finite_figure_is_named_before_it_could_be_logged_as_null() {
+        let mut entry: EpochLog = serde_json::from_str(&epoch_line(1)).unwrap();
+        assert!(entry.non_finite_field().is_none());
+        entry.validation_loss = f64::NAN;
+        assert!(matches!(entry.non_finite_field(), Some(("validation_loss", v)) if v.is_nan()));
+        entry.validation_loss = 0.1;
+        entry.train_loss = f64::INFINITY;
+        assert!(matches!(
+            entry.non_finite_field(),
+            Some(("train_loss", v)) if v.is_infinite()
+        ));
+    }
+
+    #[test]
+    fn a_diverged_loss_stops_training_with_what_to_do() {
+        let err = diverged(3, 7, f64::NAN, Path::new("runs/g1")).to_string();
+        assert!(
+            err.contains("loss is NaN at epoch 3, step 7")
+                && err.contains("--lr")
+                && err.ends_with("runs/g1"),
+            "{err}"
+        );
     }
 
     fn tiny_model(seed: u64) -> Model {

@@ -13,6 +13,10 @@ use selfsense_model::eval::{EvalReport, Split, evaluate};
 /// per confounding case, as `eval.json`, `eval.md` and PNGs
 /// (`confusion.png`, `confusion-caseN.png`: rows actual self/environment,
 /// columns predicted, colour the row's fraction, dark blue 0 to dark red 1).
+///
+/// A network whose outputs are NaN or infinite gives no accuracy: the
+/// command fails (exit 1), saying how many predictions were not numbers,
+/// and writes no report.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// A checkpoint (`best.safetensors`) or a run directory.
@@ -89,8 +93,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 let g = selfsense_model::train::group(&reader, group)?;
                 g.validation
                     .iter()
-                    .map(|&i| reader.manifest().items[i].image)
-                    .collect()
+                    .map(|&i| Ok(selfsense_model::data::item(&reader, i)?.image))
+                    .collect::<selfsense_model::Result<_>>()?
             }
         };
         let used =

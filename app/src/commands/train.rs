@@ -14,6 +14,10 @@ use selfsense_model::train::{self, RunOptions, Step, TrainReport};
 /// `eval`, `saliency` and `infer` take), `last.*` (for `--resume`),
 /// `train.jsonl` (an epoch a line) and `curves.png` (loss left, accuracy
 /// right; training blue, validation orange).
+///
+/// A loss that becomes NaN or infinite stops training with an error
+/// (exit 1) before the step changes the weights; earlier epochs'
+/// checkpoints and log lines stay.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// A dataset built by `selfsense dataset`.
@@ -24,7 +28,9 @@ pub struct Args {
     /// Run directory.
     #[arg(short, long)]
     output: PathBuf,
-    /// Continue the run in the output directory from its last epoch.
+    /// Continue the run in the output directory from its last epoch (a
+    /// last line of `train.jsonl` cut off by a crash is removed, with a
+    /// warning, and its epoch trained again).
     #[arg(long)]
     resume: bool,
     #[command(flatten)]
@@ -225,6 +231,14 @@ pub fn train_with_progress(
         .progress_chars("=> "),
     );
     bar.set_prefix(label.to_owned());
+    let log = run_dir.join("train.jsonl");
+    if options.resume && log.is_file() {
+        // Said before training starts; `train` would remove it silently.
+        let (_, torn) = train::repair_log(&log)?;
+        if let Some(torn) = torn {
+            eprintln!("warning: {torn}: {}", log.display());
+        }
+    }
     let epochs = config.epochs;
     let mut on_step = |s: Step| {
         if s.step == 1 {
