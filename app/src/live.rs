@@ -219,7 +219,7 @@ pub fn session(
     let mut reader = SessionReader::open(path)?;
     let _ = reader.require_description()?;
     let labels = if selfsense_labeler::store::sidecar_path(path).exists() {
-        selfsense_labeler::store::LabelStore::open_for(path)?.current()
+        selfsense_labeler::store::LabelStore::read_for(path)?.current()
     } else {
         std::collections::BTreeMap::new()
     };

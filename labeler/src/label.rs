@@ -113,3 +113,35 @@ pub struct Label {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub coverage: Option<f64>,
 }
+
+impl Label {
+    /// The lowest confidence a label can have: a coin toss.
+    pub const MIN_CONFIDENCE: f32 = 0.5;
+    /// The highest: certain.
+    pub const MAX_CONFIDENCE: f32 = 1.0;
+
+    /// Checks what the type documents and JSON needs: a confidence from
+    /// [`Self::MIN_CONFIDENCE`] to [`Self::MAX_CONFIDENCE`] and a coverage
+    /// from 0 to 1, both finite numbers (JSON has no NaN or infinity).
+    ///
+    /// # Errors
+    /// What is wrong, in words for a message.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(Self::MIN_CONFIDENCE..=Self::MAX_CONFIDENCE).contains(&self.confidence) {
+            return Err(format!(
+                "confidence {} is not a number from {} (a coin toss) to {} (certain)",
+                self.confidence,
+                Self::MIN_CONFIDENCE,
+                Self::MAX_CONFIDENCE
+            ));
+        }
+        if let Some(coverage) = self.coverage
+            && !(0.0..=1.0).contains(&coverage)
+        {
+            return Err(format!(
+                "coverage {coverage} is not a fraction of the image from 0 to 1"
+            ));
+        }
+        Ok(())
+    }
+}

@@ -187,3 +187,216 @@ fn bad_input_is_a_clear_error() {
         "a corrupt sidecar is never rewritten"
     );
 }
+
+/// The reference fixture session, its sidecar and its sample stamps.
+fn reference_session(dir: &TestDir) -> (std::path::PathBuf, std::path::PathBuf, Vec<u64>) {
+    let session = dir.join("r.mcap");
+    let _ = selfsense_tests::fixtures::write_reference_session(
+        &session,
+        selfsense_recorder::session::ChunkCompression::None,
+    );
+    let stamps = selfsense_labeler::ui::index::SampleIndex::build(&session)
+        .unwrap()
+        .samples
+        .iter()
+        .map(|s| s.stamp_nanos)
+        .collect();
+    let sidecar = selfsense_labeler::store::sidecar_path(&session);
+    (session, sidecar, stamps)
+}
+
+const CSV_HEADER: &str = "stamp_nanos,tag,confidence,provenance,image_self,proprio_self,coverage";
+
+#[test]
+fn imports_refuse_non_finite_or_out_of_range_values_and_foreign_stamps() {
+    let dir = TestDir::new();
+    let (session, sidecar, stamps) = reference_session(&dir);
+    let good_row = format!("{},self,0.9,manual,,,", stamps[0]);
+    let good = dir.join("good.csv");
+    std::fs::write(&good, format!("{CSV_HEADER}\n{good_row}\n")).unwrap();
+    let _ = selfsense()
+        .arg("label")
+        .arg(&session)
+        .arg("--import")
+        .arg(&good)
+        .run_ok();
+    let before = std::fs::read(&sidecar).unwrap();
+    let s = stamps[1];
+    let stranger = stamps.iter().max().unwrap() + 1;
+    for (name, row, needle) in [
+        (
+            "nan.csv",
+            format!("{s},self,NaN,manual,,,"),
+            "confidence NaN".to_owned(),
+        ),
+        (
+            "inf.csv",
+            format!("{s},self,inf,manual,,,"),
+            "confidence inf".to_owned(),
+        ),
+        (
+            "low.csv",
+            format!("{s},environment,0.2,manual,,,"),
+            "confidence 0.2".to_owned(),
+        ),
+        (
+            "high.csv",
+            format!("{s},self,1.5,manual,,,"),
+            "confidence 1.5".to_owned(),
+        ),
+        (
+            "coverage.csv",
+            format!("{s},self,0.9,manual,,,NaN"),
+            "coverage NaN".to_owned(),
+        ),
+        (
+            "stranger.csv",
+            format!("{stranger},self,0.9,manual,,,"),
+            format!("stamp {stranger}"),
+        ),
+    ] {
+        let file = dir.join(name);
+        std::fs::write(&file, format!("{CSV_HEADER}\n{good_row}\n{row}\n")).unwrap();
+        let err = selfsense()
+            .arg("label")
+            .arg(&session)
+            .arg("--import")
+            .arg(&file)
+            .run_expecting(1)
+            .stderr;
+        assert!(
+            err.contains(&needle) && err.contains("(line 3)") && err.trim_end().ends_with(name),
+            "{name}: {err}"
+        );
+        assert_eq!(
+            std::fs::read(&sidecar).unwrap(),
+            before,
+            "{name}: nothing saved"
+        );
+    }
+    let ndjson = dir.join("huge.ndjson");
+    std::fs::write(
+        &ndjson,
+        format!(r#"{{"stamp_nanos":{s},"tag":"self","confidence":1e39,"provenance":"manual"}}"#),
+    )
+    .unwrap();
+    let err = selfsense()
+        .arg("label")
+        .arg(&session)
+        .arg("--import")
+        .arg(&ndjson)
+        .run_expecting(1)
+        .stderr;
+    assert!(err.contains("(line 1)"), "{err}");
+    assert_eq!(std::fs::read(&sidecar).unwrap(), before);
+    let out = selfsense()
+        .arg("label")
+        .arg(&session)
+        .arg("--export")
+        .arg(dir.join("after.csv"))
+        .run_ok()
+        .stdout;
+    assert!(out.contains("exported 1 labels"), "{out}");
+}
+
+#[test]
+fn export_onto_the_sidecar_itself_is_refused() {
+    let dir = TestDir::new();
+    let (session, sidecar, stamps) = reference_session(&dir);
+    let good = dir.join("good.csv");
+    std::fs::write(
+        &good,
+        format!("{CSV_HEADER}\n{},self,0.9,manual,,,\n", stamps[0]),
+    )
+    .unwrap();
+    let _ = selfsense()
+        .arg("label")
+        .arg(&session)
+        .arg("--import")
+        .arg(&good)
+        .run_ok();
+    let before = std::fs::read(&sidecar).unwrap();
+    let dotted = dir.path().join(".").join("r.mcap.labels.ndjson");
+    for target in [&sidecar, &dotted] {
+        for extra in [&[][..], &["--undo"][..]] {
+            let err = selfsense()
+                .arg("label")
+                .arg(&session)
+                .args(extra)
+                .arg("--export")
+                .arg(target)
+                .run_expecting(1)
+                .stderr;
+            assert!(
+                err.contains("refusing to export labels over a label sidecar"),
+                "{err}"
+            );
+            assert_eq!(
+                std::fs::read(&sidecar).unwrap(),
+                before,
+                "the journal is kept, and nothing is done before the export is refused"
+            );
+        }
+    }
+}
+
+#[test]
+fn an_old_sidecar_with_lost_confidences_says_which_line_and_can_be_undone() {
+    let dir = TestDir::new();
+    let (session, sidecar, stamps) = reference_session(&dir);
+    let good = dir.join("good.csv");
+    std::fs::write(
+        &good,
+        format!("{CSV_HEADER}\n{},self,0.9,manual,,,\n", stamps[0]),
+    )
+    .unwrap();
+    let _ = selfsense()
+        .arg("label")
+        .arg(&session)
+        .arg("--import")
+        .arg(&good)
+        .run_ok();
+    // What the older version wrote for an imported NaN: change 2, `null`.
+    let mut text = std::fs::read_to_string(&sidecar).unwrap();
+    let change = text.lines().nth(1).unwrap().to_owned();
+    assert!(change.contains(r#""confidence":0.9"#), "{change}");
+    text.push_str(
+        &change
+            .replace(r#""id":1"#, r#""id":2"#)
+            .replace(r#""confidence":0.9"#, r#""confidence":null"#),
+    );
+    text.push('\n');
+    std::fs::write(&sidecar, &text).unwrap();
+    let export = dir.join("e.csv");
+    let err = selfsense()
+        .arg("label")
+        .arg(&session)
+        .arg("--export")
+        .arg(&export)
+        .run_expecting(1)
+        .stderr;
+    assert!(
+        err.contains("line 3") && err.contains("change 2") && err.contains("--undo"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&sidecar).unwrap(),
+        text,
+        "nothing changed"
+    );
+    let out = selfsense()
+        .arg("label")
+        .arg(&session)
+        .arg("--undo")
+        .run_ok()
+        .stdout;
+    assert!(out.contains("undid change 2"), "{out}");
+    let out = selfsense()
+        .arg("label")
+        .arg(&session)
+        .arg("--export")
+        .arg(&export)
+        .run_ok()
+        .stdout;
+    assert!(out.contains("exported 1 labels"), "{out}");
+}

@@ -1,5 +1,6 @@
 //! `selfsense label`.
 
+use std::collections::HashSet;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
@@ -36,10 +37,12 @@ pub struct Args {
     /// Fraction of the image the robot must cover to count as self.
     #[arg(long, default_value_t = AutoConfig::default().coverage_threshold)]
     threshold: f64,
-    /// Write the current labels to FILE (.csv or .ndjson).
+    /// Write the current labels to FILE (.csv or .ndjson); needs no write
+    /// access to the session's folder.
     #[arg(long, value_name = "FILE")]
     export: Option<PathBuf>,
-    /// Add labels from FILE (.csv or .ndjson) as one change.
+    /// Add labels from FILE (.csv or .ndjson) as one change; every row must
+    /// name a sample of this session and a confidence from 0.5 to 1.
     #[arg(long, value_name = "FILE")]
     import: Option<PathBuf>,
     /// Undo the most recent change.
@@ -85,7 +88,24 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if !(args.auto || args.undo || args.redo || args.export.is_some() || args.import.is_some()) {
         return window(args);
     }
-    let mut store = LabelStore::open_for(&args.session)?;
+    // An import is checked whole before anything is saved.
+    let imported = match &args.import {
+        Some(file) => {
+            let index = ui::index::SampleIndex::build(&args.session)?;
+            let stamps: HashSet<u64> = index.samples.iter().map(|s| s.stamp_nanos).collect();
+            Some((file, exchange::import_for(file, &stamps)?))
+        }
+        None => None,
+    };
+    // Only exporting reads: no write access needed, nothing created or cut.
+    let mut store = if args.auto || args.undo || args.redo || args.import.is_some() {
+        LabelStore::open_for(&args.session)?
+    } else {
+        LabelStore::read_for(&args.session)?
+    };
+    if let Some(file) = &args.export {
+        store.check_export_target(file)?;
+    }
     if args.auto {
         let config = AutoConfig {
             coverage_threshold: args.threshold,
@@ -118,8 +138,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    if let Some(file) = &args.import {
-        let labels = exchange::import(file)?;
+    if let Some((file, labels)) = imported {
         let n = labels.len();
         let id = store.apply(Change::new(
             Provenance::Imported,
@@ -135,9 +154,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         println!("redid change {}", store.redo()?);
     }
     if let Some(file) = &args.export {
-        let labels: Vec<_> = store.current().into_values().collect();
-        exchange::export(&labels, file)?;
-        println!("exported {} labels to {}", labels.len(), file.display());
+        let n = store.export(file)?;
+        println!("exported {n} labels to {}", file.display());
     }
     println!("labels: {}", store.path().display());
     Ok(ExitCode::SUCCESS)

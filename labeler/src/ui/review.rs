@@ -81,6 +81,9 @@ impl Review {
     /// outputs in the label exchange format (`tag`, `confidence`).
     pub fn open(index: Arc<SampleIndex>, predictions: Option<&[Label]>) -> Result<Self> {
         let store = LabelStore::open(&sidecar_path(&index.path), &index.description.session_id)?;
+        // Labels an older version saved without a confidence: the error says
+        // how to undo them.
+        store.check_labels()?;
         let predictions = predictions.map(|p| {
             let by_stamp: std::collections::HashMap<u64, (Tag, f32)> = p
                 .iter()
