@@ -80,6 +80,8 @@ pub struct SessionReader<R: Read> {
     description: Option<SessionDescription>,
     statistics: Option<RecordingStatistics>,
     pending: Option<RawMessage>,
+    /// The error reading ahead for the description stopped on.
+    pending_error: Option<Error>,
     bytes_read: u64,
     failed: bool,
     /// Schema names whose messages are passed over without a copy.
@@ -124,13 +126,20 @@ impl<R: Read> SessionReader<R> {
             description: None,
             statistics: None,
             pending: None,
+            pending_error: None,
             bytes_read: 0,
             failed: false,
             skipped_schemas: Vec::new(),
         };
         // The writer puts the description first; stop at the first message.
-        if let Some(first) = reader.next_raw() {
-            reader.pending = Some(first?);
+        // Damage after the description is kept for the first `next`, so
+        // what came before it is still known; damage before it (not an
+        // MCAP file at all) is the opening's error.
+        match reader.next_raw() {
+            Some(Ok(first)) => reader.pending = Some(first),
+            Some(Err(e)) if reader.description.is_some() => reader.pending_error = Some(e),
+            Some(Err(e)) => return Err(e),
+            None => {}
         }
         Ok(reader)
     }
@@ -325,6 +334,9 @@ impl<R: Read> Iterator for SessionReader<R> {
     fn next(&mut self) -> Option<Self::Item> {
         if let Some(pending) = self.pending.take() {
             return Some(Ok(pending));
+        }
+        if let Some(e) = self.pending_error.take() {
+            return Some(Err(e));
         }
         self.next_raw()
     }
