@@ -390,6 +390,91 @@ fn a_kill_while_saving_loses_no_saved_label() {
     assert!(std::fs::read_to_string(&export).unwrap().contains("manual"));
 }
 
+/// The window saving onto a full disk (a tmpfs filled up), then with room
+/// again: the failed saves leave nothing behind that the next save joins
+/// onto, every save the window reported afterwards is in the sidecar, and
+/// the sidecar stays readable by every command.
+#[test]
+fn a_full_disk_under_the_window_leaves_a_readable_sidecar() {
+    let dir = TestDir::new();
+    let session = labelled_session(&dir);
+    let fs = dir.join("fs");
+    std::fs::create_dir(&fs).unwrap();
+    let log = dir.join("window.log");
+    let script = format!(
+        r#"
+        mount -t tmpfs -o size=64m tmpfs "{fs}"
+        cp "{session}" "{session}.labels.ndjson" "{fs}/"
+        dd if=/dev/zero of="{fs}/fill" bs=4k 2> /dev/null || true
+        xvfb-run -a -s "-screen 0 1280x800x24" bash -c '
+            "$SELFSENSE" -v label "{fs}/self.mcap" 2> "{log}" &
+            pid=$!
+            win=$(xdotool search --sync --onlyvisible --name "selfsense label" | head -n 1)
+            xdotool windowfocus --sync "$win" || true
+            xdotool mousemove --window "$win" 400 300
+            for i in $(seq 1 14); do xdotool key --delay 40 s e Right; done
+            sleep 1
+            rm "{fs}/fill"
+            for i in 1 2; do xdotool key --delay 40 Right e s; done
+            sleep 2
+            kill $pid
+            wait $pid || true
+        '
+        "$SELFSENSE" label "{fs}/self.mcap" --export "{dir}/labels.csv" > "{dir}/export.out" 2>&1
+        echo "export exit $?" >> "{dir}/export.out"
+        cp "{fs}/self.mcap.labels.ndjson" "{dir}/final.ndjson"
+        umount "{fs}"
+        "#,
+        fs = fs.display(),
+        session = session.display(),
+        log = log.display(),
+        dir = dir.path().display(),
+    );
+    let out = Cmd::new("/usr/bin/unshare")
+        .args(["-m", "bash", "-c", &script])
+        .env("SELFSENSE", selfsense_tests::selfsense_path())
+        .env("LIBGL_ALWAYS_SOFTWARE", "1")
+        .run();
+    let window = std::fs::read_to_string(&log).unwrap_or_default();
+    let export = std::fs::read_to_string(dir.join("export.out")).unwrap_or_default();
+    assert!(
+        export.contains("export exit 0"),
+        "the sidecar is unreadable after the full disk:\n{export}\n{window}\n{}",
+        out.stderr
+    );
+    assert!(
+        window.contains("No space left on device"),
+        "no save failed on the full disk:\n{window}"
+    );
+    // Every change the window reported saved is in the sidecar, in effect.
+    let reported: Vec<u64> = window
+        .lines()
+        .filter_map(|l| l.split("saved change ").nth(1))
+        .filter_map(|rest| rest.split(':').next()?.parse().ok())
+        .collect();
+    assert!(
+        !reported.is_empty(),
+        "nothing saved once there was room:\n{window}"
+    );
+    let sidecar = dir.join("s.mcap.labels.ndjson");
+    std::fs::copy(dir.join("final.ndjson"), &sidecar).unwrap();
+    let id = selfsense_recorder::session::SessionReader::open(&session)
+        .unwrap()
+        .require_description()
+        .unwrap()
+        .session_id
+        .clone();
+    let store = LabelStore::read(&sidecar, &id).unwrap();
+    for id in reported {
+        let item = store
+            .history()
+            .iter()
+            .find(|h| h.id == id)
+            .unwrap_or_else(|| panic!("change {id} was reported saved but is not in the sidecar"));
+        assert!(item.applied, "change {id}");
+    }
+}
+
 /// The recorder's sample table (read from the summary, so a long session
 /// opens without reading its data) lists exactly what a full read finds; a
 /// file without one (a recovered copy) is read the long way to the same.

@@ -336,7 +336,10 @@ impl LabelWindow {
         match outcome {
             Ok(Some(status)) => self.status = status,
             Ok(None) => {}
-            Err(e) => self.status = e,
+            Err(e) => {
+                tracing::warn!("{e}");
+                self.status = e;
+            }
         }
     }
 
