@@ -10,7 +10,10 @@
 
 use std::path::{Path, PathBuf};
 
-use selfsense_recorder::session::{ChunkCompression, read_summary};
+use selfsense_recorder::ros2msg::{CameraInfo, Image, JointState, SyncedSample};
+use selfsense_recorder::session::{
+    ChunkCompression, SessionReader, SessionWriter, WriterOptions, read_summary,
+};
 use selfsense_tests::fixtures::write_reference_session;
 use selfsense_tests::{TestDir, selfsense};
 
@@ -35,11 +38,30 @@ enum Damage {
     InnerLength,
     /// Claim 2 TiB as the first (zstd) chunk's uncompressed size.
     ZstdSize,
+    /// Rewrite every camera_info with this image size.
+    CameraSize(u32, u32),
+}
+
+/// What a row does to the session's label sidecar before its command
+/// (after `label --auto` has made one, for all but `None`).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Sidecar {
+    /// No sidecar.
+    None,
+    /// The automatic labels, as saved.
+    Labelled,
+    /// Half a line appended: a save that was killed.
+    Torn,
+    /// A line of garbage inserted before the last change.
+    Garbage,
+    /// The header names another session.
+    Foreign,
 }
 
 struct Case {
     name: &'static str,
     damage: Damage,
+    sidecar: Sidecar,
     /// The command's arguments; `S` is the session, `OUT` a fresh path.
     args: &'static [&'static str],
     code: i32,
@@ -51,6 +73,7 @@ const CASES: &[Case] = &[
     Case {
         name: "info names a flipped byte's damage",
         damage: Damage::FlipInChunk,
+        sidecar: Sidecar::None,
         args: &["info", "S"],
         code: 0,
         says: &["DAMAGED", "CRC", "selfsense recover"],
@@ -58,6 +81,7 @@ const CASES: &[Case] = &[
     Case {
         name: "label --auto refuses damaged data",
         damage: Damage::FlipInChunk,
+        sidecar: Sidecar::None,
         args: &["label", "S", "--auto"],
         code: 1,
         says: &["damaged", "selfsense recover"],
@@ -65,6 +89,7 @@ const CASES: &[Case] = &[
     Case {
         name: "recover leaves the damaged chunk out and says so",
         damage: Damage::FlipInChunk,
+        sidecar: Sidecar::None,
         args: &["recover", "S", "OUT"],
         code: 3,
         says: &["damaged chunks were left out"],
@@ -72,6 +97,7 @@ const CASES: &[Case] = &[
     Case {
         name: "info survives a chunk length that lies, without allocating it",
         damage: Damage::ChunkLength,
+        sidecar: Sidecar::None,
         args: &["info", "S"],
         code: 0,
         says: &["DAMAGED", "more than a chunk may hold"],
@@ -79,6 +105,7 @@ const CASES: &[Case] = &[
     Case {
         name: "label --auto refuses a chunk length that lies",
         damage: Damage::ChunkLength,
+        sidecar: Sidecar::None,
         args: &["label", "S", "--auto"],
         code: 1,
         says: &["damaged"],
@@ -86,6 +113,7 @@ const CASES: &[Case] = &[
     Case {
         name: "recover repairs a chunk length that lies from the chunk's header",
         damage: Damage::ChunkLength,
+        sidecar: Sidecar::None,
         args: &["recover", "S", "OUT"],
         code: 0,
         says: &["verified"],
@@ -93,6 +121,7 @@ const CASES: &[Case] = &[
     Case {
         name: "recover keeps a cut file's whole records",
         damage: Damage::Truncate,
+        sidecar: Sidecar::None,
         args: &["recover", "S", "OUT"],
         code: 3,
         says: &["ends inside a chunk"],
@@ -100,6 +129,7 @@ const CASES: &[Case] = &[
     Case {
         name: "recover refuses a file that is not MCAP and writes nothing",
         damage: Damage::NotMcap,
+        sidecar: Sidecar::None,
         args: &["recover", "S", "OUT"],
         code: 1,
         says: &["not an MCAP file", "nothing was written"],
@@ -107,6 +137,7 @@ const CASES: &[Case] = &[
     Case {
         name: "info refuses a file whose magic is wrong",
         damage: Damage::Magic,
+        sidecar: Sidecar::None,
         args: &["info", "S"],
         code: 1,
         says: &["magic"],
@@ -114,6 +145,7 @@ const CASES: &[Case] = &[
     Case {
         name: "info survives a record inside a chunk claiming nearly 2^64 bytes",
         damage: Damage::InnerLength,
+        sidecar: Sidecar::None,
         args: &["info", "S"],
         code: 0,
         says: &["DAMAGED"],
@@ -121,6 +153,7 @@ const CASES: &[Case] = &[
     Case {
         name: "recover leaves out a chunk whose records claim nearly 2^64 bytes",
         damage: Damage::InnerLength,
+        sidecar: Sidecar::None,
         args: &["recover", "S", "OUT"],
         code: 3,
         says: &["damaged chunks were left out"],
@@ -128,6 +161,7 @@ const CASES: &[Case] = &[
     Case {
         name: "info survives a zstd chunk claiming 2 TiB uncompressed",
         damage: Damage::ZstdSize,
+        sidecar: Sidecar::None,
         args: &["info", "S"],
         code: 0,
         says: &["DAMAGED", "more than a chunk may hold"],
@@ -135,6 +169,7 @@ const CASES: &[Case] = &[
     Case {
         name: "recover leaves out a zstd chunk claiming 2 TiB uncompressed",
         damage: Damage::ZstdSize,
+        sidecar: Sidecar::None,
         args: &["recover", "S", "OUT"],
         code: 3,
         says: &["damaged chunks were left out"],
@@ -142,6 +177,7 @@ const CASES: &[Case] = &[
     Case {
         name: "label --auto refuses a zstd chunk claiming 2 TiB uncompressed",
         damage: Damage::ZstdSize,
+        sidecar: Sidecar::None,
         args: &["label", "S", "--auto"],
         code: 1,
         says: &["damaged"],
@@ -149,6 +185,7 @@ const CASES: &[Case] = &[
     Case {
         name: "bench refuses negative seconds",
         damage: Damage::None,
+        sidecar: Sidecar::None,
         args: &["bench", "sim", "--seconds=-1"],
         code: 2,
         says: &["--seconds"],
@@ -156,6 +193,7 @@ const CASES: &[Case] = &[
     Case {
         name: "label --import refuses a NaN confidence and saves nothing",
         damage: Damage::None,
+        sidecar: Sidecar::None,
         args: &["label", "S", "--import", "NAN_CSV"],
         code: 1,
         says: &["confidence NaN"],
@@ -163,6 +201,7 @@ const CASES: &[Case] = &[
     Case {
         name: "recover refuses an empty file",
         damage: Damage::Empty,
+        sidecar: Sidecar::None,
         args: &["recover", "S", "OUT"],
         code: 1,
         says: &["not an MCAP file"],
@@ -170,6 +209,7 @@ const CASES: &[Case] = &[
     Case {
         name: "record refuses an absurd duration",
         damage: Damage::None,
+        sidecar: Sidecar::None,
         args: &[
             "record",
             "--source",
@@ -185,6 +225,7 @@ const CASES: &[Case] = &[
     Case {
         name: "infer refuses an absurd duration",
         damage: Damage::None,
+        sidecar: Sidecar::None,
         args: &[
             "infer",
             "--model",
@@ -200,11 +241,114 @@ const CASES: &[Case] = &[
     Case {
         name: "export onto the label sidecar itself is refused",
         damage: Damage::None,
+        sidecar: Sidecar::Labelled,
         args: &["label", "S", "--export", "S.labels.ndjson"],
         code: 1,
         says: &["sidecar"],
     },
+    Case {
+        name: "a torn last sidecar line is ignored when reading",
+        damage: Damage::None,
+        sidecar: Sidecar::Torn,
+        args: &["label", "S", "--export", "OUT.csv"],
+        code: 0,
+        says: &["exported"],
+    },
+    Case {
+        name: "a garbage sidecar line names its line and changes nothing",
+        damage: Damage::None,
+        sidecar: Sidecar::Garbage,
+        args: &["label", "S", "--export", "OUT.csv"],
+        code: 1,
+        says: &["line 3", "nothing was changed"],
+    },
+    Case {
+        name: "another session's sidecar is refused and left alone",
+        damage: Damage::None,
+        sidecar: Sidecar::Foreign,
+        args: &["label", "S", "--auto"],
+        code: 1,
+        says: &["belongs to session", "not changed"],
+    },
+    Case {
+        name: "label --auto refuses a camera_info of width 0 without allocating",
+        damage: Damage::CameraSize(0, 720),
+        sidecar: Sidecar::None,
+        args: &["label", "S", "--auto"],
+        code: 1,
+        says: &["camera model cannot be used", "width 0"],
+    },
+    Case {
+        name: "label --auto refuses a 1×100000 camera_info",
+        damage: Damage::CameraSize(1, 100_000),
+        sidecar: Sidecar::None,
+        args: &["label", "S", "--auto"],
+        code: 1,
+        says: &["camera model cannot be used"],
+    },
 ];
+
+/// Writes `from` again into `to` with every camera_info's image size set to
+/// `width × height` (the rest of each message as it was).
+fn with_camera_size(from: &Path, to: &Path, width: u32, height: u32) {
+    let mut reader = SessionReader::open(from).unwrap();
+    let description = reader.require_description().unwrap().clone();
+    let mut writer = SessionWriter::create(to, &description, &WriterOptions::default()).unwrap();
+    for message in reader.by_ref() {
+        let m = message.unwrap();
+        let topic = m.channel.topic.clone();
+        let log = m.log_time_nanos;
+        if m.is::<CameraInfo>() {
+            let mut info: CameraInfo = m.decode().unwrap();
+            info.width = width;
+            info.height = height;
+            let _ = writer.write(&topic, &info, log).unwrap();
+        } else if m.is::<Image>() {
+            let _ = writer
+                .write(&topic, &m.decode::<Image>().unwrap(), log)
+                .unwrap();
+        } else if m.is::<JointState>() {
+            let _ = writer
+                .write(&topic, &m.decode::<JointState>().unwrap(), log)
+                .unwrap();
+        } else if m.is::<SyncedSample>() {
+            let _ = writer
+                .write(&topic, &m.decode::<SyncedSample>().unwrap(), log)
+                .unwrap();
+        }
+    }
+    let _ = writer.finish().unwrap();
+}
+
+/// Applies `sidecar` to the sidecar of `session` (labelled first).
+fn prepare_sidecar(session: &Path, sidecar: Sidecar) {
+    if sidecar == Sidecar::None {
+        return;
+    }
+    let _ = selfsense().arg("label").arg(session).arg("--auto").run_ok();
+    let _ = selfsense()
+        .arg("label")
+        .arg(session)
+        .args(["--auto", "--threshold", "0.001"])
+        .run_ok();
+    let path = PathBuf::from(format!("{}.labels.ndjson", session.display()));
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    match sidecar {
+        Sidecar::None | Sidecar::Labelled => return,
+        Sidecar::Torn => {
+            let last = lines.last().unwrap().clone();
+            lines.push(last[..last.len() / 2].to_owned());
+            std::fs::write(&path, lines.join("\n")).unwrap();
+            return;
+        }
+        Sidecar::Garbage => lines.insert(2, "{\"kind\": garbage".to_owned()),
+        Sidecar::Foreign => {
+            lines[0] = lines[0].replacen("session_id\":\"", "session_id\":\"0000", 1);
+        }
+    }
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+}
 
 /// A fixture session of one compression, as bytes, with its chunks'
 /// offsets and lengths.
@@ -253,6 +397,12 @@ fn damaged_copy(seed: &Seed, damage: Damage, path: &Path) {
             let at = start as usize + 9 + 16;
             bytes[at..at + 8].copy_from_slice(&(1u64 << 41).to_le_bytes());
         }
+        Damage::CameraSize(width, height) => {
+            let original = path.with_extension("original.mcap");
+            std::fs::write(&original, &bytes).unwrap();
+            with_camera_size(&original, path, width, height);
+            return;
+        }
     }
     std::fs::write(path, bytes).unwrap();
 }
@@ -292,18 +442,14 @@ fn every_fault_case_has_its_exact_outcome() {
             .map(|a| match *a {
                 "S" => session.display().to_string(),
                 "OUT" => out.display().to_string(),
+                "OUT.csv" => format!("{}.csv", out.display()),
                 "S.labels.ndjson" => sidecar.clone(),
                 "NAN_CSV" => nan_csv.display().to_string(),
                 other => other.to_owned(),
             })
             .collect();
-        if matches!(case.args.first(), Some(&"label")) && case.args.contains(&"--export") {
-            let _ = selfsense()
-                .arg("label")
-                .arg(&session)
-                .arg("--auto")
-                .run_ok();
-        }
+        prepare_sidecar(&session, case.sidecar);
+        let sidecar_before = std::fs::read(&sidecar).ok();
         let result = selfsense().args(&args).run();
         let text = format!("{}\n{}", result.stdout, result.stderr);
         let mut problems = Vec::new();
@@ -320,6 +466,11 @@ fn every_fault_case_has_its_exact_outcome() {
         }
         if matches!(case.damage, Damage::NotMcap | Damage::Empty) && out.exists() {
             problems.push("an output was written".to_owned());
+        }
+        if matches!(case.sidecar, Sidecar::Garbage | Sidecar::Foreign)
+            && std::fs::read(&sidecar).ok() != sidecar_before
+        {
+            problems.push("the refused sidecar was changed".to_owned());
         }
         if case.args.contains(&"--import") && Path::new(&sidecar).exists() {
             let saved = std::fs::read_to_string(&sidecar).unwrap();
