@@ -38,8 +38,12 @@ enum Damage {
     InnerLength,
     /// Claim 2 TiB as the first (zstd) chunk's uncompressed size.
     ZstdSize,
-    /// Rewrite every camera_info with this image size.
+    /// Rewrite every `camera_info` with this image size.
     CameraSize(u32, u32),
+    /// Point the footer's summary offset past the end of the file.
+    SummaryPastEnd,
+    /// Flip four bytes of the summary section.
+    SummaryFlips,
 }
 
 /// What a row does to the session's label sidecar before its command
@@ -125,6 +129,38 @@ const CASES: &[Case] = &[
         args: &["recover", "S", "OUT"],
         code: 3,
         says: &["ends inside a chunk"],
+    },
+    Case {
+        name: "label --auto on a cut file says where it ends and what to do",
+        damage: Damage::Truncate,
+        sidecar: Sidecar::None,
+        args: &["label", "S", "--auto"],
+        code: 1,
+        says: &["selfsense recover"],
+    },
+    Case {
+        name: "info reads a file whose footer points past its end, as unfinished",
+        damage: Damage::SummaryPastEnd,
+        sidecar: Sidecar::None,
+        args: &["info", "S"],
+        code: 0,
+        says: &["NOT FINISHED", "selfsense recover"],
+    },
+    Case {
+        name: "recover rebuilds a file whose footer points past its end",
+        damage: Damage::SummaryPastEnd,
+        sidecar: Sidecar::None,
+        args: &["recover", "S", "OUT"],
+        code: 0,
+        says: &["verified", "nothing was lost"],
+    },
+    Case {
+        name: "info reads a file with a damaged summary",
+        damage: Damage::SummaryFlips,
+        sidecar: Sidecar::None,
+        args: &["info", "S"],
+        code: 0,
+        says: &["messages"],
     },
     Case {
         name: "recover refuses a file that is not MCAP and writes nothing",
@@ -288,7 +324,7 @@ const CASES: &[Case] = &[
     },
 ];
 
-/// Writes `from` again into `to` with every camera_info's image size set to
+/// Writes `from` again into `to` with every `camera_info`'s image size set to
 /// `width × height` (the rest of each message as it was).
 fn with_camera_size(from: &Path, to: &Path, width: u32, height: u32) {
     let mut reader = SessionReader::open(from).unwrap();
@@ -397,6 +433,19 @@ fn damaged_copy(seed: &Seed, damage: Damage, path: &Path) {
             let at = start as usize + 9 + 16;
             bytes[at..at + 8].copy_from_slice(&(1u64 << 41).to_le_bytes());
         }
+        Damage::SummaryPastEnd => {
+            // The footer: opcode, length, summary start, summary offset
+            // start, summary CRC; then the magic.
+            let footer = bytes.len() - 8 - (1 + 8 + 8 + 8 + 4);
+            let past = (bytes.len() as u64 + 1000).to_le_bytes();
+            bytes[footer + 9..footer + 17].copy_from_slice(&past);
+        }
+        Damage::SummaryFlips => {
+            let end = bytes.len() - 8 - (1 + 8 + 8 + 8 + 4);
+            for k in 1..=4 {
+                bytes[end - k * 97] ^= 0x5a;
+            }
+        }
         Damage::CameraSize(width, height) => {
             let original = path.with_extension("original.mcap");
             std::fs::write(&original, &bytes).unwrap();
@@ -483,4 +532,43 @@ fn every_fault_case_has_its_exact_outcome() {
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
+
+/// MCAP's opcode of an Attachment Index record.
+const ATTACHMENT_INDEX: u8 = 0x0a;
+
+/// The sample table's index in the summary claiming 2 TiB (the summary's
+/// CRC cleared, so the summary itself still reads): reading the table is
+/// an error naming the damage, not a 2 TiB allocation.
+#[test]
+fn a_sample_table_index_claiming_terabytes_is_an_error() {
+    let dir = TestDir::new();
+    let path = dir.join("s.mcap");
+    let _ = write_reference_session(&path, ChunkCompression::None);
+    let summary = read_summary(&path).unwrap().unwrap();
+    let index = summary
+        .attachment_indexes
+        .iter()
+        .find(|a| a.name == selfsense_recorder::session::samples::SAMPLE_TABLE)
+        .expect("the fixture has a sample table");
+    let mut bytes = std::fs::read(&path).unwrap();
+    // The index record: its opcode, its length, then the attachment's
+    // offset and length.
+    let at = bytes
+        .windows(17)
+        .position(|w| w[0] == ATTACHMENT_INDEX && w[9..17] == index.offset.to_le_bytes())
+        .expect("the attachment index is in the summary");
+    bytes[at + 17..at + 25].copy_from_slice(&(1u64 << 41).to_le_bytes());
+    // The footer's summary CRC (the last field before the 8 magic bytes):
+    // 0 is "not computed".
+    let crc = bytes.len() - 8 - 4;
+    bytes[crc..crc + 4].fill(0);
+    std::fs::write(&path, &bytes).unwrap();
+    let error = selfsense_recorder::session::samples::read_sample_table(&path)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains("sample table") && error.contains("past the file"),
+        "{error}"
+    );
 }

@@ -566,3 +566,74 @@ fn a_diverging_loss_stops_training_with_exit_1_and_logs_no_null() {
         .arg(&run)
         .run_ok();
 }
+
+/// Writes `from` again into `to`, every message as it was but image
+/// `bad` of the left camera, which gets no pixels (width and step 0).
+fn with_a_bad_frame(from: &Path, to: &Path, bad: u32) {
+    use selfsense_recorder::ros2msg::{
+        CameraInfo, GroundTruth, Image, JointState, RosMessage, SyncedSample,
+    };
+    use selfsense_recorder::session::{SessionReader, SessionWriter, WriterOptions};
+    let mut reader = SessionReader::open(from).unwrap();
+    let description = reader.require_description().unwrap().clone();
+    let mut writer = SessionWriter::create(to, &description, &WriterOptions::default()).unwrap();
+    for message in reader.by_ref() {
+        let m = message.unwrap();
+        let (topic, log, stamp) = (
+            m.channel.topic.clone(),
+            m.log_time_nanos,
+            m.publish_time_nanos,
+        );
+        let payload = &m.payload;
+        let _ = match m.channel.schema_name.as_str() {
+            Image::TYPE_NAME
+                if topic == selfsense_recorder::topics::LEFT_IMAGE && m.sequence == bad =>
+            {
+                let mut image: Image = m.decode().unwrap();
+                image.width = 0;
+                image.step = 0;
+                writer.write(&topic, &image, log)
+            }
+            Image::TYPE_NAME => writer.write_cdr::<Image>(&topic, payload, log, stamp),
+            CameraInfo::TYPE_NAME => writer.write_cdr::<CameraInfo>(&topic, payload, log, stamp),
+            JointState::TYPE_NAME => writer.write_cdr::<JointState>(&topic, payload, log, stamp),
+            SyncedSample::TYPE_NAME => {
+                writer.write_cdr::<SyncedSample>(&topic, payload, log, stamp)
+            }
+            GroundTruth::TYPE_NAME => writer.write_cdr::<GroundTruth>(&topic, payload, log, stamp),
+            other => panic!("the fixture has a {other} message"),
+        }
+        .unwrap();
+    }
+    let _ = writer.finish().unwrap();
+}
+
+/// One frame with no pixels in the middle of a recording: `infer` leaves it
+/// out, says so, predicts every other frame and writes them all.
+#[test]
+fn infer_leaves_out_a_bad_frame_and_keeps_every_prediction() {
+    let f = fixture();
+    let dir = TestDir::new();
+    let session = dir.join("bad-frame.mcap");
+    with_a_bad_frame(&f.session, &session, 5);
+    let predictions = dir.join("predictions.ndjson");
+    let out = selfsense()
+        .args(["infer", "--source", "mcap"])
+        .arg(&session)
+        .args(["--as-fast-as-possible", "--viewer", "none", "--predictions"])
+        .arg(&predictions)
+        .arg("--model")
+        .arg(&f.run)
+        .run_ok();
+    assert!(
+        out.stderr.contains("has no pixels") && out.stderr.contains("1 frames left out"),
+        "{}",
+        out.stderr
+    );
+    let samples = selfsense_labeler::ui::index::SampleIndex::build(&session)
+        .unwrap()
+        .samples
+        .len();
+    let written = selfsense_labeler::exchange::import(&predictions).unwrap();
+    assert_eq!(written.len(), samples - 1, "every other frame is predicted");
+}
