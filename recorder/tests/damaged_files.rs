@@ -470,3 +470,28 @@ fn images_in_the_session_messages_round_trip() {
     }
     assert_eq!(n, messages);
 }
+
+#[test]
+fn a_string_length_inside_a_record_that_lies_is_damage_not_an_allocation() {
+    // The session description (a Metadata record, right after the header):
+    // its name's length claims 4 GiB of a record of a few hundred bytes.
+    let d = damaged_setup(ChunkCompression::None);
+    let mut bytes = d.bytes.clone();
+    let header_len = u64::from_le_bytes(bytes[9..17].try_into().unwrap()) as usize;
+    let metadata = 8 + 9 + header_len;
+    assert_eq!(
+        bytes[metadata], 0x0c,
+        "a Metadata record follows the header"
+    );
+    bytes[metadata + 9..metadata + 13].copy_from_slice(&u32::MAX.to_le_bytes());
+    let path = d.write("string.mcap", &bytes);
+    let error = SessionReader::open(&path)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(error.contains("longer than the record"), "{error}");
+    let out = d.dir.path().join("string-fixed.mcap");
+    let report = recover(&path, &out).unwrap();
+    assert!(report.lost_data(), "{report:?}");
+    assert!(report.messages > 0, "{report:?}");
+}

@@ -281,13 +281,7 @@ impl Drop for Running {
 /// The `selfsense` binary built next to this test.
 #[must_use]
 pub fn selfsense() -> Cmd {
-    let exe = std::env::current_exe().expect("test executable path");
-    // target/<profile>/deps/<test> → target/<profile>/selfsense
-    let binary = exe
-        .parent()
-        .and_then(Path::parent)
-        .map(|dir| dir.join("selfsense"))
-        .expect("target directory layout");
+    let binary = selfsense_path();
     assert!(
         binary.exists(),
         "{} is missing: run the suite with scripts/test (it builds the binary), or `cargo build -p selfsense` first",
@@ -392,6 +386,12 @@ pub fn free_port() -> u16 {
 /// Path of the `selfsense` binary built next to this test.
 #[must_use]
 pub fn selfsense_path() -> PathBuf {
+    // A harness built elsewhere (the fuzz profile's own target directory)
+    // is told where the binary is.
+    if let Some(binary) = std::env::var_os("SELFSENSE_BINARY") {
+        return PathBuf::from(binary);
+    }
+    // target/<profile>/deps/<test> → target/<profile>/selfsense
     let exe = std::env::current_exe().expect("test executable path");
     exe.parent()
         .and_then(Path::parent)

@@ -239,6 +239,16 @@ impl<R: Read> SessionReader<R> {
                     }
                 }
                 LinearReadEvent::Record { data, opcode } => {
+                    if !inner_lengths_fit(opcode, data) {
+                        self.failed = true;
+                        return Some(Err(Error::Damaged {
+                            problem: format!(
+                                "a record (opcode {opcode:#04x}) holds a length longer than the record"
+                            ),
+                            offset: self.bytes_read,
+                            path: self.path.clone(),
+                        }));
+                    }
                     let record = match mcap::parse_record(opcode, data) {
                         Ok(record) => record,
                         Err(e) => {
@@ -544,4 +554,81 @@ fn count_checksummed_chunks(
         }
     }
     Ok(checksummed)
+}
+
+/// Whether every length inside a record's body fits in the body. The MCAP
+/// library reserves what a string's, map's or byte array's length says
+/// before it reads the bytes, so a flipped bit in one (a 4 GiB string in a
+/// 300-byte record) would otherwise allocate gigabytes; callers treat a
+/// record that fails this as damaged, without parsing it.
+pub(crate) fn inner_lengths_fit(opcode: u8, body: &[u8]) -> bool {
+    use mcap::records::op;
+
+    let mut w = Walk { body, at: 0 };
+    match opcode {
+        op::HEADER => w.string(body.len()) && w.string(body.len()),
+        op::SCHEMA => w.skip(2) && w.string(body.len()) && w.string(body.len()) && w.bytes32(),
+        op::CHANNEL => w.skip(4) && w.string(body.len()) && w.string(body.len()) && w.string_map(),
+        op::METADATA => w.string(body.len()) && w.string_map(),
+        op::MESSAGE_INDEX => w.skip(2) && w.bytes32(),
+        op::ATTACHMENT => w.skip(16) && w.string(body.len()) && w.string(body.len()) && w.bytes64(),
+        op::ATTACHMENT_INDEX => w.skip(40) && w.string(body.len()) && w.string(body.len()),
+        op::METADATA_INDEX => w.skip(16) && w.string(body.len()),
+        op::STATISTICS => w.skip(8 + 2 + 4 + 4 + 4 + 4 + 8 + 8) && w.bytes32(),
+        op::CHUNK_INDEX => w.skip(32) && w.bytes32() && w.skip(8) && w.string(body.len()),
+        _ => true,
+    }
+}
+
+/// Reads a record body's length prefixes, checking each against what is left.
+struct Walk<'b> {
+    body: &'b [u8],
+    at: usize,
+}
+
+impl Walk<'_> {
+    fn skip(&mut self, n: usize) -> bool {
+        self.at = self.at.saturating_add(n);
+        self.at <= self.body.len()
+    }
+
+    fn length(&mut self, width: usize) -> Option<usize> {
+        let bytes = self.body.get(self.at..self.at.checked_add(width)?)?;
+        self.at += width;
+        let mut le = [0u8; 8];
+        le[..width].copy_from_slice(bytes);
+        usize::try_from(u64::from_le_bytes(le)).ok()
+    }
+
+    /// A `u32`-prefixed string (or byte run) ending by `end`.
+    fn string(&mut self, end: usize) -> bool {
+        self.length(4)
+            .is_some_and(|n| self.at.checked_add(n).is_some_and(|e| e <= end) && self.skip(n))
+    }
+
+    fn bytes32(&mut self) -> bool {
+        self.string(self.body.len())
+    }
+
+    fn bytes64(&mut self) -> bool {
+        self.length(8).is_some_and(|n| {
+            self.at.checked_add(n).is_some_and(|e| e <= self.body.len()) && self.skip(n)
+        })
+    }
+
+    /// A `u32` byte length, then string keys and values that end inside it.
+    fn string_map(&mut self) -> bool {
+        let Some(n) = self.length(4) else {
+            return false;
+        };
+        let Some(end) = self.at.checked_add(n).filter(|&e| e <= self.body.len()) else {
+            return false;
+        };
+        while self.at < end {
+            if !(self.string(end) && self.string(end)) {
+                return false;
+            }
+        }
+        true
+    }
 }

@@ -21,7 +21,7 @@ use mcap::records::{MessageHeader, Metadata, Record, op};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 
 use crate::error::{Error, Result};
-use crate::session::reader::linear_options;
+use crate::session::reader::{inner_lengths_fit, linear_options};
 use crate::session::{MAX_RECORD_BYTES, SessionReader, read_layout, read_summary};
 use crate::topics;
 
@@ -268,7 +268,12 @@ fn walk(input: &mut Input, copy: &mut Copy<'_>, summary_lengths: &HashMap<u64, u
             continue;
         }
         let body = input.read_at(pos + FRAMING, declared as usize)?;
-        match mcap::parse_record(opcode, &body) {
+        let parsed = if inner_lengths_fit(opcode, &body) {
+            mcap::parse_record(opcode, &body)
+        } else {
+            Err(McapError::UnexpectedEoc)
+        };
+        match parsed {
             Ok(Record::MessageIndex(index)) => {
                 if counting_lost {
                     copy.report.lost_messages += index.records.len() as u64;
@@ -383,6 +388,9 @@ fn records_of(bytes: &[u8], check_crc: bool) -> (Vec<Record<'static>>, Option<Mc
                 rest = &rest[take..];
             }
             Ok(LinearReadEvent::Record { data, opcode }) => {
+                if !inner_lengths_fit(opcode, data) {
+                    return (records, Some(McapError::UnexpectedEoc));
+                }
                 match mcap::parse_record(opcode, data) {
                     Ok(record) => records.push(record.into_owned()),
                     Err(e) => return (records, Some(e)),
@@ -500,7 +508,7 @@ impl Input {
             return Ok(false);
         }
         let body = self.read_at(at + FRAMING, declared as usize)?;
-        Ok(mcap::parse_record(opcode, &body).is_ok())
+        Ok(inner_lengths_fit(opcode, &body) && mcap::parse_record(opcode, &body).is_ok())
     }
 }
 
