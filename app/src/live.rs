@@ -217,12 +217,13 @@ pub fn session(
     max_samples: Option<u64>,
 ) -> anyhow::Result<Source> {
     let mut reader = SessionReader::open(path)?;
-    let _ = reader.require_description()?;
-    let labels = if selfsense_labeler::store::sidecar_path(path).exists() {
-        selfsense_labeler::store::LabelStore::read_for(path)?.current()
-    } else {
-        std::collections::BTreeMap::new()
-    };
+    let id = reader.require_description()?.session_id.clone();
+    // A missing sidecar reads as no labels.
+    let labels = selfsense_labeler::store::LabelStore::read(
+        &selfsense_labeler::store::sidecar_path(path),
+        &id,
+    )?
+    .current();
     spawn(
         "infer-session",
         pace,

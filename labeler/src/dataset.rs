@@ -474,10 +474,10 @@ fn load_session(
     mut masks: Option<&mut PartialFile>,
     loaded: &mut Loaded,
 ) -> Result<(SessionEntry, Vec<String>)> {
-    let store = LabelStore::read_for(path)?;
-    let labels = store.current();
     let mut reader = SessionReader::open(path)?;
     let description = reader.require_description()?;
+    // The session is open already: its labels by its id, not a second open.
+    let labels = LabelStore::read(&sidecar_path(path), &description.session_id)?.current();
     let entry = SessionEntry {
         path: path.to_owned(),
         session_id: description.session_id.clone(),

@@ -29,7 +29,7 @@ pub struct Figures {
 
 fn model(arch: Arch, size: u32) -> Model {
     let info = CheckpointInfo {
-        format: 1,
+        format: crate::config::CHECKPOINT_FORMAT,
         arch,
         image_size: size,
         proprio_mean: vec![0.0; PROPRIO_LEN],

@@ -18,9 +18,6 @@ pub const PROPRIO_LEN: usize = selfsense_labeler::dataset::PROPRIO_LEN;
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 /// ImageNet channel standard deviations (RGB).
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
-/// Floor for a proprioception value's standard deviation (a joint that
-/// never moved would otherwise divide by zero).
-const MIN_STD: f32 = crate::config::MIN_PROPRIO_STD;
 
 /// Per-value statistics of the training split's proprioception.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,7 +58,7 @@ impl Normaliser {
             .zip(&sum)
             .map(|(q, s)| {
                 let m = s / n;
-                ((q / n - m * m).max(0.0).sqrt() as f32).max(MIN_STD)
+                ((q / n - m * m).max(0.0).sqrt() as f32).max(crate::config::MIN_PROPRIO_STD)
             })
             .collect();
         Ok(Self {

@@ -1126,7 +1126,7 @@ fn infer(args: &Args) -> anyhow::Result<ExitCode> {
 
     let model = Model::new(
         CheckpointInfo {
-            format: 1,
+            format: selfsense_model::config::CHECKPOINT_FORMAT,
             arch: Arch::Paper,
             image_size: args.size,
             proprio_mean: vec![0.0; 51],

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use selfsense_labeler::Label;
 use selfsense_labeler::dataset::{self, DatasetConfig};
 
 /// `selfsense dataset sessions/*.mcap -o dataset/`: build the paper's
@@ -53,8 +54,10 @@ pub struct Args {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(c) = args.min_confidence {
         anyhow::ensure!(
-            (0.5..=1.0).contains(&c),
-            "--min-confidence {c} is outside 0.5 … 1 (label confidences run from a coin toss to certain)"
+            (Label::MIN_CONFIDENCE..=Label::MAX_CONFIDENCE).contains(&c),
+            "--min-confidence {c} is outside {} … {} (label confidences run from a coin toss to certain)",
+            Label::MIN_CONFIDENCE,
+            Label::MAX_CONFIDENCE
         );
     }
     let config = DatasetConfig {

@@ -430,24 +430,27 @@ impl<'a> Session<'a> {
     /// frame whose image or joint state cannot be used is left out and
     /// counted (`bad_frames`), so one bad frame never ends the run.
     pub fn log(&mut self, s: &LiveSample, skipped: u64) -> anyhow::Result<()> {
-        let problem = match (
+        let checked = match (
             s.image.validate(),
             selfsense_labeler::dataset::proprio_values(&s.joints),
         ) {
-            (Err(e), _) => Some(format!("its image cannot be used ({e})")),
-            (_, Err(e)) => Some(format!("its joint state cannot be used ({e})")),
-            _ => None,
+            (Err(e), _) => Err(format!("its image cannot be used ({e})")),
+            (_, Err(e)) => Err(format!("its joint state cannot be used ({e})")),
+            (Ok(_), Ok(proprio)) => Ok(proprio),
         };
-        if let Some(problem) = problem {
-            self.bad_frames += 1;
-            if self.bad_frames <= NAMED_BAD_FRAMES {
-                eprintln!(
-                    "frame {} (stamp {} ns): {problem}; left out",
-                    s.index, s.stamp_nanos
-                );
+        let proprio = match checked {
+            Ok(proprio) => proprio,
+            Err(problem) => {
+                self.bad_frames += 1;
+                if self.bad_frames <= NAMED_BAD_FRAMES {
+                    eprintln!(
+                        "frame {} (stamp {} ns): {problem}; left out",
+                        s.index, s.stamp_nanos
+                    );
+                }
+                return Ok(());
             }
-            return Ok(());
-        }
+        };
         let rec = self.rec;
         rec.set_time_sequence("sample", s.index as i64);
         rec.set_timestamp_nanos_since_epoch("capture", s.stamp_nanos as i64);
@@ -463,8 +466,6 @@ impl<'a> Session<'a> {
             "camera/image",
             &rerun::EncodedImage::new(jpeg).with_media_type(rerun::MediaType::JPEG),
         )?;
-        let proprio =
-            selfsense_labeler::dataset::proprio_values(&s.joints).map_err(anyhow::Error::msg)?;
         for (j, name) in BAXTER_JOINT_NAMES.iter().enumerate() {
             rec.log(
                 format!("joints/velocity/{name}"),
@@ -871,12 +872,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Err(e) = streamed {
         // What was predicted before the failure is kept.
         if let Some(file) = &args.predictions {
-            selfsense_labeler::exchange::export(&session.predictions, file)?;
-            eprintln!(
-                "{} predictions made before the failure written to {}",
-                session.predictions.len(),
-                file.display()
-            );
+            export_predictions(&session, file)?;
         }
         return Err(e);
     }
@@ -920,15 +916,22 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     print!("{}", session.confusion_markdown());
     if let Some(file) = &args.predictions {
-        selfsense_labeler::exchange::export(&session.predictions, file)?;
-        println!(
-            "{} predictions written to {}",
-            session.predictions.len(),
-            file.display()
-        );
+        export_predictions(&session, file)?;
     }
     if let (Some(url), true) = (&viewer.url, args.out.keep_serving()) {
         serve_until_stopped(url, &stop);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Writes every prediction `session` made to `file` (the label exchange
+/// format) and says so.
+fn export_predictions(session: &Session<'_>, file: &std::path::Path) -> anyhow::Result<()> {
+    selfsense_labeler::exchange::export(&session.predictions, file)?;
+    println!(
+        "{} predictions written to {}",
+        session.predictions.len(),
+        file.display()
+    );
+    Ok(())
 }
