@@ -2,7 +2,7 @@
 //!
 //! Labels every synchronised sample of a session as *self* (the robot's
 //! arms are in view) or *environment*, keeps them in a sidecar beside the
-//! recording, and (issue 5, next) builds the paper's datasets.
+//! recording, and builds the paper's datasets.
 //!
 //! * [`auto`]: the automatic labeller — the sample's joint positions through
 //!   Baxter's forward kinematics and the recorded camera model give each

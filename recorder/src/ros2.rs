@@ -116,7 +116,7 @@ fn dds_error(what: &str, e: impl std::fmt::Display) -> Error {
 /// Receive buffer each participant asks the kernel for: about 150 ms of raw
 /// 720p at 60 fps. Linux grants at most twice `net.core.rmem_max` (4 MiB
 /// on many systems, so 8 MiB); raising that ceiling is what lets the request
-/// through (README, "Recording large images over DDS").
+/// through (docs/recording.md, "Recording large images over DDS").
 pub const SOCKET_RECEIVE_BUFFER_BYTES: usize = 32 << 20;
 
 /// A ROS 2 node on a participant restricted as `options` says.

@@ -448,3 +448,25 @@ pub fn rerun_cli() -> Cmd {
     );
     Cmd::new(rerun)
 }
+
+/// Path of `selfsense-torch`, the model part, built beside `selfsense`.
+#[must_use]
+pub fn selfsense_torch_path() -> PathBuf {
+    selfsense_path().with_file_name("selfsense-torch")
+}
+
+/// The dynamic section of an ELF executable as `readelf -d` prints it.
+#[must_use]
+pub fn dynamic_section(binary: &Path) -> String {
+    let out = std::process::Command::new("readelf")
+        .arg("-d")
+        .arg(binary)
+        .output()
+        .expect("readelf is needed to read the binaries' dynamic sections: install binutils (Debian: apt-get install binutils)");
+    assert!(
+        out.status.success(),
+        "readelf -d {} failed",
+        binary.display()
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}

@@ -1,5 +1,6 @@
-//! ARCHITECTURE.md keeps a row per workspace member, and dependencies point
-//! one way: app → model → labeler → recorder.
+//! ARCHITECTURE.md keeps a row per workspace member, dependencies point one
+//! way (see [`LAYERS`]), and only the model crate and its binary link
+//! libtorch.
 
 #![allow(
     clippy::unwrap_used,
@@ -45,39 +46,54 @@ fn every_member_has_a_row() {
     }
 }
 
+/// Workspace members from the top down: each may depend only on those
+/// after it.
+const LAYERS: [&str; 5] = ["app-torch", "app", "model", "labeler", "recorder"];
+
+fn manifest(member: &str) -> String {
+    std::fs::read_to_string(workspace_root().join(member).join("Cargo.toml")).unwrap()
+}
+
+/// The workspace members `member`'s manifest depends on.
+fn ours(member: &str) -> Vec<&'static str> {
+    let text = manifest(member);
+    LAYERS
+        .iter()
+        .copied()
+        .filter(|&other| other != member)
+        .filter(|&other| {
+            let package = package_name(other);
+            text.lines().any(|l| {
+                l.starts_with(&format!("{package}.workspace"))
+                    || l.starts_with(&format!("{package} ="))
+            })
+        })
+        .collect()
+}
+
 #[test]
 fn dependencies_point_one_way() {
-    // Each crate may depend only on those after it in this chain.
-    let chain = ["app", "model", "labeler", "recorder"];
-    for (i, member) in chain.iter().enumerate() {
-        let manifest =
-            std::fs::read_to_string(workspace_root().join(member).join("Cargo.toml")).unwrap();
-        for (j, other) in chain.iter().enumerate() {
-            let depends = manifest.contains(&format!("selfsense-{other}.workspace"));
-            let name = if *other == "app" {
-                "selfsense.workspace".to_owned()
-            } else {
-                String::new()
-            };
-            let depends_on_app = !name.is_empty() && manifest.contains(&name);
+    for (i, member) in LAYERS.iter().enumerate() {
+        for other in ours(member) {
+            let j = LAYERS.iter().position(|&m| m == other).unwrap();
             assert!(
-                !(depends || depends_on_app) || j > i,
-                "{member} depends on {other}, against app → model → labeler → recorder"
+                j > i,
+                "{member} depends on {other}, against {}",
+                LAYERS.join(" → ")
             );
         }
     }
-    let tch_users: Vec<&str> = chain
-        .iter()
-        .copied()
-        .filter(|m| {
-            std::fs::read_to_string(workspace_root().join(m).join("Cargo.toml"))
-                .unwrap()
-                .contains("tch.workspace")
-        })
-        .collect();
+    // The torch-free `selfsense` reaches no crate that links libtorch.
+    assert!(!ours("app").contains(&"model"), "app depends on model");
+    let links_torch = |member: &str| {
+        manifest(member)
+            .lines()
+            .any(|l| l.starts_with("tch.") || l.starts_with("torch-sys."))
+    };
+    let tch_users: Vec<&str> = LAYERS.iter().copied().filter(|m| links_torch(m)).collect();
     assert_eq!(
         tch_users,
-        ["model"],
-        "only model (and app through it) may need libtorch"
+        ["app-torch", "model"],
+        "only the model crate and its binary may link libtorch"
     );
 }

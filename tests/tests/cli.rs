@@ -7,7 +7,11 @@
 )]
 
 use selfsense_recorder::session::ChunkCompression;
-use selfsense_tests::{TestDir, fixtures, selfsense};
+use std::path::Path;
+
+use selfsense_tests::{
+    Cmd, TestDir, dynamic_section, fixtures, selfsense, selfsense_path, selfsense_torch_path,
+};
 
 const SUBCOMMANDS: [&str; 15] = [
     "sim",
@@ -353,12 +357,144 @@ fn bench_model_never_runs_a_python_from_the_current_directory() {
 }
 
 #[test]
-fn runs_without_ld_library_path() {
-    let out = selfsense()
+fn the_model_part_runs_without_ld_library_path() {
+    let out = Cmd::new(selfsense_torch_path())
         .arg("--version")
         .env("LD_LIBRARY_PATH", "")
         .run_ok();
     assert!(out.stdout.contains("libtorch 2.13.0"), "{}", out.stdout);
+    // `selfsense` hands a model command to it, with the same arguments.
+    let out = selfsense()
+        .args(["train", "--version"])
+        .env("LD_LIBRARY_PATH", "")
+        .run_ok();
+    assert!(out.stdout.contains("0.1.0"), "{}", out.stdout);
+}
+
+#[test]
+fn selfsense_links_no_libtorch_and_has_no_runpath() {
+    let dynamic = dynamic_section(&selfsense_path());
+    for needle in ["RUNPATH", "RPATH", "torch", "c10"] {
+        assert!(
+            !dynamic.contains(needle),
+            "selfsense's dynamic section names {needle}:\n{dynamic}"
+        );
+    }
+    // The model part does link it (through the build tree's torch).
+    let dynamic = dynamic_section(&selfsense_torch_path());
+    assert!(dynamic.contains("libtorch_cpu.so"), "{dynamic}");
+}
+
+#[test]
+fn both_executables_list_the_same_commands() {
+    let commands = |out: &str| out[out.find("Commands:").expect("a command list")..].to_owned();
+    let here = selfsense().arg("--help").run_ok().stdout;
+    let there = Cmd::new(selfsense_torch_path())
+        .arg("--help")
+        .run_ok()
+        .stdout;
+    assert_eq!(commands(&here), commands(&there));
+    for name in ["record", "dataset", "train", "infer", "bench"] {
+        assert!(here.contains(&format!("\n  {name} ")), "{here}");
+    }
+    // A model command's own help comes from the model part.
+    for args in [&["train", "--help"][..], &["help", "train"][..]] {
+        let help = selfsense().args(args).run_ok().stdout;
+        assert!(help.contains("--group <GROUP>"), "{args:?}: {help}");
+    }
+}
+
+#[test]
+fn a_missing_model_part_is_named_with_what_to_install() {
+    let err = selfsense()
+        .args(["train", "dataset", "-o", "run"])
+        .env("SELFSENSE_TORCH", "/nonexistent/selfsense-torch")
+        .run_expecting(1)
+        .stderr;
+    for expected in [
+        "needs the model part",
+        "/nonexistent/selfsense-torch",
+        "cargo install --locked --path app-torch",
+        "sim, record, info, recover, label, dataset",
+    ] {
+        assert!(err.contains(expected), "{expected:?} in: {err}");
+    }
+    // The torch-free commands do not look for it.
+    let _ = selfsense()
+        .arg("--help")
+        .env("SELFSENSE_TORCH", "/nonexistent/selfsense-torch")
+        .run_ok();
+}
+
+/// The torch-free commands with libtorch's directory hidden under an empty
+/// tmpfs in a private mount namespace: the model part cannot start there,
+/// and recording, inspecting, labelling and building a dataset still work.
+#[test]
+fn torch_free_commands_run_with_libtorch_hidden() {
+    let dynamic = dynamic_section(&selfsense_torch_path());
+    let runpath = dynamic
+        .lines()
+        .find(|l| l.contains("RUNPATH") || l.contains("RPATH"))
+        .and_then(|l| Some(l[l.find('[')? + 1..l.rfind(']')?].to_owned()))
+        .expect("the model part has a RUNPATH to libtorch");
+    let torch_lib = runpath
+        .split(':')
+        .find(|d| Path::new(d).join("libtorch_cpu.so").exists())
+        .expect("libtorch's directory on the model part's RUNPATH")
+        .to_owned();
+    let dir = TestDir::new();
+    let script = r#"
+mount -t tmpfs none "$TORCH_LIB"
+if "$SELFSENSE_TORCH" --version > /dev/null 2> torch.err; then
+    echo "libtorch is still visible at $TORCH_LIB" >&2
+    exit 1
+fi
+"$SELFSENSE" --help > help.out
+seed=40
+for scene in front_computers front_towel in_lab front_glass; do
+    for class in self environment; do
+        "$SELFSENSE" record --source sim --fps 15 --as-fast-as-possible --quiet --mono             --resolution 160x90 --duration 6 --scene "$scene" --class "$class"             --seed "$seed" -o "$scene-$class.mcap" > /dev/null
+        "$SELFSENSE" label "$scene-$class.mcap" --auto > /dev/null
+        seed=$((seed + 1))
+    done
+done
+"$SELFSENSE" info --json in_lab-self.mcap > info.json
+mkdir kept
+"$SELFSENSE" recover in_lab-self.mcap kept/recovered.mcap > recover.out
+"$SELFSENSE" dataset ./*.mcap --size 32 -o dataset > dataset.out
+set +e
+"$SELFSENSE" train dataset --group 1 -o run > train.out 2> train.err
+echo $? > train.rc
+"#;
+    let _ = Cmd::new("/usr/bin/unshare")
+        .args(["-m", "bash", "-euo", "pipefail", "-c", script])
+        .env("SELFSENSE", selfsense_path())
+        .env("SELFSENSE_TORCH", selfsense_torch_path())
+        .env("TORCH_LIB", &torch_lib)
+        .current_dir(dir.path())
+        .run_ok();
+    let read = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
+    assert!(
+        read("torch.err").contains("libtorch"),
+        "{}",
+        read("torch.err")
+    );
+    assert!(read("help.out").contains("train"));
+    let info: serde_json::Value = serde_json::from_str(&read("info.json")).unwrap();
+    assert!(info["sample_count"].as_u64().unwrap() > 50, "{info}");
+    assert!(dir.join("kept/recovered.mcap").is_file());
+    assert!(
+        dir.join("dataset/manifest.json").is_file(),
+        "{}",
+        read("dataset.out")
+    );
+    // A model command there fails at the dynamic loader, and says so.
+    assert_ne!(read("train.rc").trim(), "0");
+    assert!(
+        read("train.err").contains("libtorch"),
+        "{}",
+        read("train.err")
+    );
 }
 
 #[test]

@@ -51,6 +51,7 @@ pub struct Args {
     masks: bool,
 }
 
+/// Runs `selfsense dataset`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(c) = args.min_confidence {
         anyhow::ensure!(

@@ -25,6 +25,7 @@ pub struct Args {
     json: bool,
 }
 
+/// Runs `selfsense info`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let overview = SessionOverview::scan(&args.file)?;
     if args.json {

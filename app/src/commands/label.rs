@@ -76,6 +76,7 @@ pub struct Args {
     screenshot: Option<PathBuf>,
 }
 
+/// Which Rerun viewer `--rerun` opens.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum RerunViewer {
     /// The bundled web viewer, served on 127.0.0.1.
@@ -84,6 +85,7 @@ pub enum RerunViewer {
     Spawn,
 }
 
+/// Runs `selfsense label`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if !(args.auto || args.undo || args.redo || args.export.is_some() || args.import.is_some()) {
         return window(args);

@@ -1,25 +1,21 @@
-//! One file per subcommand; [`run`] dispatches.
+//! The torch-free commands, one file each; [`run`] dispatches. The model
+//! commands are named here too ([`MODEL_COMMANDS`]), so `selfsense --help`
+//! lists them, and [`run_model_part`] hands them to `selfsense-torch`.
 
-mod args;
-mod bench;
-mod dataset;
-mod demo;
-mod eval;
-mod experiment;
-mod infer;
-mod info;
-mod label;
-mod record;
-mod recover;
-mod review;
-mod saliency;
-mod sim;
-mod train;
-mod weights_mi;
+pub mod args;
+pub mod dataset;
+pub mod info;
+pub mod label;
+pub mod record;
+pub mod recover;
+pub mod sim;
 
+use std::ffi::OsString;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use anyhow::Context as _;
+use clap::{CommandFactory as _, FromArgMatches as _, Parser, Subcommand};
 
 /// A Baxter robot's sense of self: record what it sees and feels, label it,
 /// train the paper's network, and watch it predict in Rerun.
@@ -29,48 +25,194 @@ pub struct Cli {
     /// More log output on stderr (-v info, -vv debug); `SELFSENSE_LOG` overrides.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     pub verbose: u8,
+    /// What to do.
     #[command(subcommand)]
-    command: Command,
+    pub command: Command,
 }
 
+/// The commands that need no libtorch.
 #[derive(Debug, Subcommand)]
-enum Command {
+#[allow(
+    missing_docs,
+    reason = "clap shows each variant's `Args` doc comment as its help, which a doc comment here would replace"
+)]
+pub enum Command {
     Sim(sim::Args),
     Record(record::Args),
     Info(info::Args),
     Recover(recover::Args),
     Label(label::Args),
     Dataset(dataset::Args),
-    Train(train::Args),
-    Eval(eval::Args),
-    Saliency(saliency::Args),
-    WeightsMi(weights_mi::Args),
-    Experiment(experiment::Args),
-    Infer(infer::Args),
-    Review(review::Args),
-    Demo(demo::Args),
-    Bench(bench::Args),
 }
 
-/// Runs the parsed command line.
-pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
-    match cli.command {
+/// Runs one torch-free command.
+pub fn run(command: Command) -> anyhow::Result<ExitCode> {
+    match command {
         Command::Sim(args) => sim::run(&args),
         Command::Record(args) => record::run(&args),
         Command::Info(args) => info::run(&args),
         Command::Recover(args) => recover::run(&args),
         Command::Label(args) => label::run(&args),
         Command::Dataset(args) => dataset::run(&args),
-        Command::Train(args) => train::run(&args),
-        Command::Eval(args) => eval::run(&args),
-        Command::Saliency(args) => saliency::run(&args),
-        Command::WeightsMi(args) => weights_mi::run(&args),
-        Command::Experiment(args) => experiment::run(&args),
-        Command::Infer(args) => infer::run(&args),
-        Command::Review(args) => review::run(&args),
-        Command::Demo(args) => demo::run(&args),
-        Command::Bench(args) => bench::run(&args),
     }
+}
+
+/// The commands `selfsense-torch` runs, with the line `--help` shows for
+/// each: both executables list them from here.
+pub const MODEL_COMMANDS: [(&str, &str); 9] = [
+    (
+        "train",
+        "`selfsense train dataset/ --group 1 -o runs/group1`: train the paper's vision + \
+         proprioception network on one leave-one-scene-out group, keeping the best checkpoint \
+         by validation accuracy",
+    ),
+    (
+        "eval",
+        "`selfsense eval --model runs/group1 dataset/ -o runs/group1/eval`: accuracy on the \
+         group's unseen scene, with confusion matrices overall and per confounding case",
+    ),
+    (
+        "saliency",
+        "`selfsense saliency --model runs/group1 dataset/ -o saliency/`: gradient saliency \
+         (vanilla and guided) of the image for the predicted class, as maps and overlays",
+    ),
+    (
+        "weights-mi",
+        "`selfsense weights-mi runs/group1 runs/group2 runs/group3 runs/group4 -o mi/`: mutual \
+         information between the group models' final-layer weights, as a table and joint \
+         histograms",
+    ),
+    (
+        "experiment",
+        "`selfsense experiment dataset/ -o exp/ --epochs 3`: the paper's whole protocol (train \
+         and evaluate every leave-one-scene-out group, saliency, mutual information) as \
+         `exp/report.md`",
+    ),
+    (
+        "infer",
+        "`selfsense infer --model runs/g1 --source sim`: the network on every synchronised \
+         sample, streamed to Rerun with a saliency overlay, the truth or label, the joints and \
+         the latency",
+    ),
+    (
+        "review",
+        "`selfsense review session.mcap --model runs/g1`: a recording with its labels, ground \
+         truth and predictions as one recording in Rerun, the disagreements listed",
+    ),
+    (
+        "demo",
+        "`selfsense demo`: the whole product on the simulated robot, from recording to live \
+         inference in the Rerun web viewer",
+    ),
+    (
+        "bench",
+        "`selfsense bench startup`: measure a stage against a baseline taken in the same run \
+         and print the ratios that BENCHMARKS.md reports",
+    ),
+];
+
+/// The model part's executable, beside this one.
+pub const MODEL_PART: &str = "selfsense-torch";
+
+/// The whole command line as `selfsense` shows it: the torch-free commands,
+/// and each model command as a stand-in that takes any arguments (its own
+/// help comes from the model part).
+#[must_use]
+pub fn command() -> clap::Command {
+    MODEL_COMMANDS
+        .iter()
+        .fold(Cli::command(), |cli, &(name, about)| {
+            cli.subcommand(
+                clap::Command::new(name)
+                    .about(about)
+                    .disable_help_flag(true)
+                    .disable_version_flag(true)
+                    .arg(
+                        clap::Arg::new("args")
+                            .num_args(0..)
+                            .trailing_var_arg(true)
+                            .allow_hyphen_values(true)
+                            .value_parser(clap::value_parser!(OsString)),
+                    ),
+            )
+        })
+}
+
+/// What `selfsense`'s command line asks for.
+#[derive(Debug)]
+pub enum Parsed {
+    /// A torch-free command, parsed.
+    Here(Box<Cli>),
+    /// A model command: the model part runs the same arguments.
+    ModelPart(&'static str),
+}
+
+/// Parses the process's arguments as `selfsense` does; `--help`, `--version`
+/// and usage errors print and exit as clap does.
+#[must_use]
+pub fn parse() -> Parsed {
+    let raw: Vec<OsString> = std::env::args_os().collect();
+    // `selfsense help train` is the model part's to answer.
+    if let [_, help, name, ..] = raw.as_slice()
+        && help == "help"
+        && let Some(model) = model_command(name)
+    {
+        return Parsed::ModelPart(model);
+    }
+    let matches = command().get_matches_from(raw);
+    if let Some(model) = matches
+        .subcommand_name()
+        .and_then(|n| model_command(n.as_ref()))
+    {
+        return Parsed::ModelPart(model);
+    }
+    match Cli::from_arg_matches(&matches) {
+        Ok(cli) => Parsed::Here(Box::new(cli)),
+        Err(error) => error.format(&mut Cli::command()).exit(),
+    }
+}
+
+fn model_command(name: &std::ffi::OsStr) -> Option<&'static str> {
+    MODEL_COMMANDS.iter().map(|&(n, _)| n).find(|&n| name == n)
+}
+
+/// Where the model part is: `SELFSENSE_TORCH` when set, else beside this
+/// executable.
+pub fn model_part_path() -> anyhow::Result<PathBuf> {
+    if let Some(path) = std::env::var_os("SELFSENSE_TORCH").filter(|p| !p.is_empty()) {
+        return Ok(PathBuf::from(path));
+    }
+    let exe = std::env::current_exe().context("finding this executable's directory")?;
+    Ok(exe.with_file_name(MODEL_PART))
+}
+
+/// Replaces this process with the model part, given the same arguments;
+/// returns only when it cannot be started.
+pub fn run_model_part(name: &str) -> anyhow::Result<ExitCode> {
+    use std::os::unix::process::CommandExt as _;
+    let path = model_part_path()?;
+    if !path.is_file() {
+        anyhow::bail!(
+            "`selfsense {name}` needs the model part, {MODEL_PART}, and there is none at {}. \
+             This build has the torch-free commands only ({}). Install the model part with \
+             `cargo install --locked --path app-torch` (it needs libtorch: see \
+             docs/robot-pc.md), or set SELFSENSE_TORCH to its path.",
+            path.display(),
+            torch_free_names().join(", "),
+        );
+    }
+    let error = std::process::Command::new(&path)
+        .arg0("selfsense")
+        .args(std::env::args_os().skip(1))
+        .exec();
+    Err(error).with_context(|| format!("starting the model part {}", path.display()))
+}
+
+fn torch_free_names() -> Vec<String> {
+    Cli::command()
+        .get_subcommands()
+        .map(|c| c.get_name().to_owned())
+        .collect()
 }
 
 /// Text that came from a file (a session's description, topic names, an
@@ -98,11 +240,12 @@ pub fn shown(text: &str) -> std::borrow::Cow<'_, str> {
 }
 
 fn long_version() -> String {
-    format!(
-        "{}\n{}",
-        env!("CARGO_PKG_VERSION"),
-        selfsense_model::runtime_summary()
-    )
+    let part = match model_part_path() {
+        Ok(path) if path.is_file() => format!("model part: {}", path.display()),
+        Ok(path) => format!("model part: not installed (looked for {})", path.display()),
+        Err(error) => format!("model part: {error}"),
+    };
+    format!("{}\n{part}", env!("CARGO_PKG_VERSION"))
 }
 
 #[cfg(test)]

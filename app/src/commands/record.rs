@@ -160,6 +160,7 @@ enum SourceArg {
     Sim,
 }
 
+/// Runs `selfsense record`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut config = config(args)?;
     let preview = if args.rerun {
@@ -453,7 +454,7 @@ fn print_summary(summary: &RecordSummary) {
             "warning: {} message(s) were published but never reached the recorder (gaps in the \
              publishers' DDS sequence numbers: the network stack dropped them, or a history \
              overwrote them before they were read). For large uncompressed images try \
-             --best-effort --qos-depth 100, raise net.core.rmem_max (see README, \"Recording \
+             --best-effort --qos-depth 100, raise net.core.rmem_max (see docs/recording.md, \"Recording \
              large images over DDS\"), or record the compressed topic.",
             s.lost()
         );

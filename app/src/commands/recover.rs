@@ -19,6 +19,7 @@ pub struct Args {
     out: PathBuf,
 }
 
+/// Runs `selfsense recover`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let report = recover(&args.broken, &args.out)?;
     println!(

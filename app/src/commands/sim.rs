@@ -59,6 +59,7 @@ pub struct Args {
 /// frame is repaired 64 KB at a time.
 const DRAIN: Duration = Duration::from_secs(1);
 
+/// Runs `selfsense sim`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(dir) = &args.snapshot {
         snapshot(args, dir)?;

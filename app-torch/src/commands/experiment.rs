@@ -12,6 +12,7 @@ use selfsense_model::eval::{Confusion, Split, case_description, evaluate};
 use selfsense_model::saliency::Method;
 
 use super::train::{TrainArgs, train_with_progress};
+use selfsense::{eprintln, print, println};
 
 /// The paper's unseen-scene accuracies (Table I), groups 1–4.
 pub const PAPER_ACCURACY: [f64; 4] = [88.1, 90.0, 82.1, 94.7];

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use selfsense::{eprintln, println};
 use selfsense_model::config::{Arch, OptimiserKind, TrainConfig};
 use selfsense_model::train::{self, RunOptions, Step, TrainReport};
 
@@ -98,14 +99,15 @@ pub struct TrainArgs {
     /// proprioception puts them (its kinematic mask from a dataset built
     /// with `selfsense dataset --masks`, as a fourth image channel), so it
     /// compares what it feels with what it sees pixel by pixel (beyond the
-    /// paper; such a model needs masks wherever it runs, so `selfsense infer`
-    /// does not take it yet).
+    /// paper). Such a model needs the camera model wherever it runs: `eval`
+    /// reads the dataset's masks, and `infer` draws them from each frame's
+    /// joint states and camera info.
     #[arg(long)]
     pub proprio_mask: bool,
     /// Refuse a dataset whose images are not SIZE×SIZE (the size is the dataset's, `selfsense dataset --size`).
     #[arg(long, value_name = "SIZE")]
     pub image_size: Option<u32>,
-    /// torchvision ResNet18 ImageNet weights as safetensors (see the README for the conversion).
+    /// torchvision ResNet18 ImageNet weights as safetensors (docs/model.md shows the conversion).
     #[arg(long, value_name = "FILE")]
     pub pretrained: Option<PathBuf>,
     /// At most this many steps an epoch (0: all), for quick runs.

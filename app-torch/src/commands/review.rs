@@ -9,7 +9,8 @@ use selfsense_model::checkpoint::Model;
 
 use super::infer::{OutputArgs, Session, serve_until_stopped};
 use crate::live::{self, Pace};
-use crate::viewer;
+use selfsense::viewer;
+use selfsense::{print, println};
 
 /// `selfsense review session.mcap --model runs/g1`: the recording, its
 /// labels, its ground truth (simulator sessions) and, with `--model`, the
@@ -35,7 +36,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let stop = super::args::stop_flag()?;
+    let stop = selfsense::commands::args::stop_flag()?;
     let model = args
         .model
         .as_ref()

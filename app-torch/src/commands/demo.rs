@@ -6,6 +6,7 @@ use std::process::{Command, ExitCode};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
+use selfsense::{eprintln, print, println};
 
 /// `selfsense demo`: the whole product on the simulated robot — record a
 /// self and an environment session in each of the paper's four scenes,
@@ -24,7 +25,7 @@ use anyhow::Context as _;
 /// own (`.selfsense-demo`); a rerun there replaces what the demo made and
 /// nothing else. A non-empty directory without the mark is refused.
 ///
-/// Budget (defaults, 2 CPU cores: about 2 minutes before the viewer opens): 8 sessions of 20 s at
+/// Budget (defaults, sized for a laptop's CPU): 8 sessions of 20 s at
 /// 15 fps, 320×180 → 2,400 samples; 64×64 images; 3 epochs a group, batch 32.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -35,7 +36,7 @@ pub struct Args {
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
     /// Simulated seconds per session (at least 8).
-    #[arg(long, default_value = "20", value_parser = super::args::parse_seconds)]
+    #[arg(long, default_value = "20", value_parser = selfsense::commands::args::parse_seconds)]
     seconds: Duration,
     /// Epochs per group.
     #[arg(long, default_value_t = 3)]

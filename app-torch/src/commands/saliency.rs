@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use selfsense::println;
 use selfsense_labeler::dataset::DatasetReader;
 use selfsense_model::checkpoint::Model;
 use selfsense_model::plot;

@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 
+use selfsense::{eprintln, print, println};
 use selfsense_labeler::dataset::DatasetReader;
 use selfsense_model::checkpoint::Model;
 use selfsense_model::eval::{EvalReport, Split, evaluate};

@@ -17,9 +17,10 @@ use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::SimConfig;
 use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
 
-use super::args::{ClassArg, Resolution, SceneArg};
 use crate::live::{self, LiveSample, Pace};
-use crate::viewer::{self, Target};
+use selfsense::commands::args::{ClassArg, Resolution, SceneArg};
+use selfsense::viewer::{self, Target};
+use selfsense::{eprintln, print, println};
 
 /// `selfsense infer --model runs/g1 --source sim`: run the network on every
 /// synchronised sample and stream the frame, a saliency overlay, the
@@ -87,7 +88,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     layout_seed: u64,
     /// Simulated seconds.
-    #[arg(long, default_value = "600", value_parser = super::args::parse_seconds)]
+    #[arg(long, default_value = "600", value_parser = selfsense::commands::args::parse_seconds)]
     duration: std::time::Duration,
     /// Image topic to pair with joint states (`--source ros2`).
     #[arg(long, default_value = selfsense_recorder::topics::LEFT_IMAGE)]
@@ -96,7 +97,7 @@ pub struct Args {
     #[arg(long, default_value = selfsense_recorder::topics::JOINT_STATES)]
     joint_topic: String,
     #[command(flatten)]
-    dds: super::args::DdsArgs,
+    dds: selfsense::commands::args::DdsArgs,
 }
 
 /// Where the stream goes (shared with `review`).
@@ -787,7 +788,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             "nowhere to send the stream: give --viewer, --save FILE.rrd or --predictions FILE"
         );
     }
-    let stop = super::args::stop_flag()?;
+    let stop = selfsense::commands::args::stop_flag()?;
     let mut model = Model::load(&args.model, selfsense_model::default_device())?;
     let pace = if args.as_fast_as_possible {
         Pace::AsFastAsPossible

@@ -4,6 +4,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use selfsense::{print, println};
 use selfsense_model::checkpoint::Model;
 use selfsense_model::mi::{BINS, final_layer_weights, mutual_information};
 

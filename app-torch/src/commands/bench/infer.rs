@@ -1,0 +1,118 @@
+//! `selfsense bench infer`.
+
+use std::process::ExitCode;
+
+use selfsense::println;
+use selfsense_recorder::session::SessionClass;
+use selfsense_recorder::sim::SimConfig;
+
+use super::{Args, tempfile_dir};
+
+/// Live inference latency, frame arrival → everything logged, with the
+/// simulator in real time at 15 and 30 Hz, with and without saliency (every
+/// 4th frame), into an `.rrd` in the temp directory.
+pub(super) fn infer(args: &Args) -> anyhow::Result<ExitCode> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    use selfsense_model::checkpoint::Model;
+    use selfsense_model::config::{Arch, CheckpointInfo, TrainConfig};
+
+    use crate::commands::infer::{Session, percentile};
+    use crate::live::{self, Pace};
+    use selfsense::viewer::{self, Target};
+
+    let model = Model::new(
+        CheckpointInfo {
+            format: selfsense_model::config::CHECKPOINT_FORMAT,
+            arch: Arch::Paper,
+            image_size: args.size,
+            proprio_mean: vec![0.0; 51],
+            proprio_std: vec![1.0; 51],
+            train: TrainConfig::default(),
+            epoch: 0,
+            validation_accuracy: 0.0,
+            test_scene: String::new(),
+        },
+        selfsense_model::Device::Cpu,
+        0,
+    );
+    if let Some(&threads) = args.threads.first() {
+        selfsense_model::set_threads(threads);
+    }
+    let dir = tempfile_dir()?;
+    println!(
+        "## selfsense bench infer — simulator 1280×720 in real time, network input {0}×{0}, {1} s each, libtorch threads {2} (saliency thread {3})\n",
+        args.size,
+        args.seconds.as_secs_f64(),
+        selfsense_model::threads_here(),
+        args.saliency_threads
+    );
+    println!(
+        "| rate | saliency | samples | skipped | frame logged p50 | p95 | overlays (left out) | saliency compute p50 | overlay logged p50 | p95 | goal p95 ≤ 50 ms (15 Hz, saliency every 4th) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    for fps in [15u32, 30] {
+        for stride in [0u64, 4] {
+            let stop = std::sync::Arc::new(AtomicBool::new(false));
+            let source = live::sim(
+                SimConfig {
+                    class: SessionClass::Mixed,
+                    fps,
+                    duration_secs: args.seconds.as_secs_f64() + 1.0,
+                    width: 1280,
+                    height: 720,
+                    stereo: false,
+                    ..SimConfig::default()
+                },
+                Pace::RealTime,
+                stop,
+                Some((f64::from(fps) * args.seconds.as_secs_f64()) as u64),
+            )?;
+            let rrd = dir.join(format!("infer-{fps}-{stride}.rrd"));
+            let viewer = viewer::open("selfsense_bench", &Target::None, Some(&rrd))?;
+            let mut session =
+                Session::new(&viewer.rec, Some(&model), stride, args.saliency_threads)?;
+            for sample in &source.samples {
+                session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
+            }
+            let skipped = source.skipped.load(Ordering::Relaxed);
+            source.finish()?;
+            let (overlays, busy) = session.finish_overlays()?;
+            viewer.rec.flush_blocking()?;
+            let p95 = 1000.0 * percentile(&session.latencies, 0.95);
+            let overlay_p95 = 1000.0 * percentile(&overlays, 0.95);
+            let goal = if fps == 15 && stride == 4 {
+                if p95 <= 50.0 && overlay_p95 <= 50.0 && busy == 0 {
+                    "**met**"
+                } else {
+                    "**not met**"
+                }
+            } else {
+                "—"
+            };
+            let ms = |v: f64| {
+                if v.is_nan() {
+                    "—".to_owned()
+                } else {
+                    format!("{v:.1} ms")
+                }
+            };
+            println!(
+                "| {fps} Hz | {} | {} | {skipped} | {:.1} ms | {p95:.1} ms | {} ({busy}) | {} | {} | {} | {goal} |",
+                if stride == 0 {
+                    "off".to_owned()
+                } else {
+                    format!("every {stride}th")
+                },
+                session.count,
+                1000.0 * percentile(&session.latencies, 0.5),
+                overlays.len(),
+                ms(1000.0 * percentile(&session.saliency_compute, 0.5)),
+                ms(1000.0 * percentile(&overlays, 0.5)),
+                ms(overlay_p95),
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir)?;
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,273 @@
+//! `selfsense bench`: one file per benchmark; the helpers they share are here.
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+mod dataset;
+mod infer;
+mod label;
+mod model;
+mod record;
+mod sim;
+mod startup;
+
+/// `selfsense bench sim`: measure a stage against a baseline taken in the
+/// same run (sim, record, dataset, model, infer) and print the ratios that
+/// BENCHMARKS.md reports.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// What to measure.
+    #[arg(value_enum)]
+    target: Target,
+    /// Seconds to spend on each measurement.
+    #[arg(long, default_value = "5", value_parser = selfsense::commands::args::parse_seconds)]
+    seconds: Duration,
+    /// A built dataset, for `bench dataset`: measure reads only. Without it,
+    /// `bench dataset` records `--samples` simulator samples over the four
+    /// scenes, labels them, times the build, then measures reads.
+    #[arg(long)]
+    dataset: Option<std::path::PathBuf>,
+    /// Samples to record for `bench dataset` (spread over 4 scenes × self/environment).
+    #[arg(long, default_value_t = 30_000)]
+    samples: u64,
+    /// Frame size of those recordings (the build reads every frame once).
+    #[arg(long, default_value = "320x180")]
+    resolution: selfsense::commands::args::Resolution,
+    /// Side of the dataset's images (`bench dataset`) or of the network's
+    /// input (`bench model`).
+    #[arg(long, default_value_t = 224)]
+    size: u32,
+    /// libtorch CPU thread counts to measure (`bench model`).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    threads: Vec<usize>,
+    /// libtorch threads of the saliency thread (`bench infer`).
+    #[arg(long, default_value_t = 1)]
+    saliency_threads: usize,
+    /// The Python with torch for `bench model`'s PyTorch baseline [default:
+    /// `SELFSENSE_PYTHON`, else the `.venv` of the checkout this binary was
+    /// built from].
+    #[arg(long, value_name = "PYTHON")]
+    python: Option<std::path::PathBuf>,
+    /// Rounds of `bench model` (default 3) and of `bench record`'s writer
+    /// comparison (default 27), each measuring both sides (taking turns at
+    /// going first); the figure is the median of the rounds' ratios. More
+    /// rounds narrow it on a machine whose disk or CPU drifts.
+    #[arg(long)]
+    rounds: Option<usize>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Target {
+    /// The simulator's renderer at 1280×720, one core.
+    Sim,
+    /// The writer against a raw write, and `selfsense sim` → `selfsense record` over DDS.
+    Record,
+    /// Building and reading a dataset.
+    Dataset,
+    /// Training and inference against `PyTorch`.
+    Model,
+    /// Live inference latency.
+    Infer,
+    /// The review window: opening a long session, stepping through 720p
+    /// frames.
+    Label,
+    /// The torch-free `selfsense` starting, and summarising a demo-size
+    /// session, against `true` and a Python MCAP summary.
+    Startup,
+}
+
+/// Runs `selfsense bench`.
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(args.rounds != Some(0), "--rounds must be positive");
+    match args.target {
+        Target::Sim => sim::sim(args.seconds),
+        Target::Record => record::record(args.seconds, args.rounds.unwrap_or(record::WRITE_ROUNDS)),
+        Target::Dataset => match &args.dataset {
+            Some(dir) => dataset::dataset_reads(dir, args.seconds),
+            None => dataset::dataset_build(args),
+        },
+        Target::Model => model::model(args),
+        Target::Infer => infer::infer(args),
+        Target::Label => label::label(args),
+        Target::Startup => startup::startup(args),
+    }
+}
+
+/// Runs `step` repeatedly for about `budget`; returns calls per second.
+pub(super) fn rate(budget: Duration, mut step: impl FnMut(u64)) -> f64 {
+    step(0); // warm-up
+    let start = Instant::now();
+    let mut n = 0;
+    while start.elapsed() < budget {
+        n += 1;
+        step(n);
+    }
+    n as f64 / start.elapsed().as_secs_f64()
+}
+
+/// A bench's scratch directory, removed when the bench ends, also on an
+/// error (a failed 60 s recording leaves gigabytes behind otherwise).
+pub(super) struct BenchDir(std::path::PathBuf);
+
+impl std::ops::Deref for BenchDir {
+    type Target = std::path::Path;
+
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for BenchDir {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for BenchDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A new directory under the system's temp dir, made by this call: `mkdir`
+/// of a name no one could have prepared (it fails on anything already
+/// there, a planted directory or link included), readable by this user only.
+pub(super) fn tempfile_dir() -> anyhow::Result<BenchDir> {
+    use std::os::unix::fs::DirBuilderExt as _;
+    let base = std::env::temp_dir();
+    let pid = std::process::id();
+    for attempt in 0u32..64 {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.subsec_nanos());
+        let dir = base.join(format!("selfsense-bench-{pid}-{nanos:08x}-{attempt}"));
+        match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
+            Ok(()) => return Ok(BenchDir(dir)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+            Err(e) => {
+                return Err(anyhow::Error::new(e).context(format!(
+                    "creating a directory for the bench in {}",
+                    base.display()
+                )));
+            }
+        }
+    }
+    anyhow::bail!(
+        "could not create a fresh directory for the bench in {} (every name tried exists); set TMPDIR to another directory",
+        base.display()
+    )
+}
+
+/// The Python that runs `bench model`'s PyTorch baseline: `--python` (or
+/// `SELFSENSE_PYTHON`), else the `.venv` of the checkout this binary was
+/// built from, never one found from the current directory.
+pub(super) fn baseline_python(
+    flag: Option<&std::path::Path>,
+) -> anyhow::Result<std::path::PathBuf> {
+    let given = flag.map(std::path::Path::to_path_buf).or_else(|| {
+        std::env::var_os("SELFSENSE_PYTHON")
+            .filter(|v| !v.is_empty())
+            .map(std::path::PathBuf::from)
+    });
+    if let Some(python) = given {
+        anyhow::ensure!(
+            python.is_file(),
+            "no Python at the path --python (or SELFSENSE_PYTHON) gives; give the Python with torch that the PyTorch baseline runs on: {}",
+            python.display()
+        );
+        return Ok(python);
+    }
+    let checkout = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")));
+    let python = checkout.join(".venv/bin/python");
+    anyhow::ensure!(
+        python.is_file(),
+        "the PyTorch baseline needs a Python with torch, and the checkout this binary was built from has none; give --python PATH or set SELFSENSE_PYTHON (`source scripts/env.sh` sets it): {}",
+        python.display()
+    );
+    Ok(python)
+}
+
+/// Records and labels one simulator session for a bench: `samples` at
+/// 30 fps, `resolution`, zstd chunks when `compressed`.
+pub(super) fn recorded_session(
+    path: &std::path::Path,
+    samples: u64,
+    resolution: selfsense::commands::args::Resolution,
+    compression: &str,
+) -> anyhow::Result<()> {
+    let exe = std::env::current_exe()?;
+    let status = sim_record(&exe)
+        .args([
+            "--scene",
+            "in_lab",
+            "--class",
+            "self",
+            "--fps=30",
+            "--compression",
+            compression,
+        ])
+        .arg(format!("--duration={}", samples as f64 / 30.0 + 1.0))
+        .arg(format!("--max-samples={samples}"))
+        .arg(format!(
+            "--resolution={}x{}",
+            resolution.width, resolution.height
+        ))
+        .arg("-o")
+        .arg(path)
+        .stdout(std::process::Stdio::null())
+        .status()?;
+    anyhow::ensure!(
+        status.success(),
+        "recording {} failed ({status})",
+        path.display()
+    );
+    let status = std::process::Command::new(&exe)
+        .args(["label", "--auto"])
+        .arg(path)
+        .stdout(std::process::Stdio::null())
+        .status()?;
+    anyhow::ensure!(
+        status.success(),
+        "labelling {} failed ({status})",
+        path.display()
+    );
+    Ok(())
+}
+
+/// `selfsense record` of the in-process simulator, mono, as fast as possible
+/// and quietly: the bench recordings' common part.
+pub(super) fn sim_record(exe: &std::path::Path) -> std::process::Command {
+    let mut cmd = std::process::Command::new(exe);
+    cmd.args([
+        "record",
+        "--source",
+        "sim",
+        "--quiet",
+        "--mono",
+        "--as-fast-as-possible",
+    ]);
+    cmd
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_bench_directory_is_new_and_private() {
+        use std::os::unix::fs::PermissionsExt as _;
+        let (a, b) = (tempfile_dir().unwrap(), tempfile_dir().unwrap());
+        assert_ne!(a.0, b.0);
+        for dir in [&a, &b] {
+            let meta = std::fs::symlink_metadata(&dir.0).unwrap();
+            assert!(meta.is_dir());
+            assert_eq!(meta.permissions().mode() & 0o777, 0o700);
+            assert_eq!(std::fs::read_dir(&dir.0).unwrap().count(), 0);
+        }
+        let path = a.0.clone();
+        drop(a);
+        assert!(!path.exists(), "removed when dropped");
+    }
+}

@@ -1,0 +1,148 @@
+//! `selfsense bench model`.
+
+use std::process::ExitCode;
+
+use selfsense::println;
+
+use super::{Args, baseline_python, tempfile_dir};
+
+/// A row of `bench model`: what, which figure, and whether lower is better.
+type ModelRow = (
+    &'static str,
+    fn(&selfsense_model::bench::Figures) -> f64,
+    bool,
+);
+
+/// The network against PyTorch eager (same torch, architecture, batch,
+/// image size and thread count), one after the other in the same run; then
+/// training fed by the data loader against compute alone.
+pub(super) fn model(args: &Args) -> anyhow::Result<ExitCode> {
+    use selfsense_model::bench::{Figures, compute, train_from_dataset};
+    use selfsense_model::config::Arch;
+
+    const SCRIPT: &str = include_str!("../../../../assets/bench/pytorch_model.py");
+    let python = baseline_python(args.python.as_deref())?;
+    let dir = tempfile_dir()?;
+    let script = dir.join("pytorch_model.py");
+    std::fs::write(&script, SCRIPT)?;
+    let budget = args.seconds;
+    println!(
+        "## selfsense bench model — paper network, {0}×{0} images, CPU\n",
+        args.size
+    );
+    println!("| threads | measurement | selfsense (tch) | PyTorch eager | ratio |");
+    println!("|---|---|---|---|---|");
+    let rounds = args.rounds.unwrap_or(3);
+    let pytorch = |threads: usize| -> anyhow::Result<Figures> {
+        let out = std::process::Command::new(&python)
+            .arg(&script)
+            .args(["--arch", "paper"])
+            .arg(format!("--size={}", args.size))
+            .arg(format!("--threads={threads}"))
+            .arg(format!("--seconds={}", args.seconds.as_secs_f64()))
+            .output()?;
+        anyhow::ensure!(
+            out.status.success(),
+            "the PyTorch baseline failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let theirs: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+        let field = |k: &str| theirs[k].as_f64().unwrap_or(f64::NAN);
+        Ok(Figures {
+            latency_p50_ms: field("latency_p50_ms"),
+            inference_samples_per_sec: field("inference_samples_per_sec"),
+            train_samples_per_sec: field("train_samples_per_sec"),
+        })
+    };
+    let mut best_train = (0usize, 0.0f64);
+    for &threads in &args.threads {
+        anyhow::ensure!(threads > 0, "--threads must be positive");
+        selfsense_model::set_threads(threads);
+        // Both sides run the same libtorch kernels, so what separates them
+        // is small beside the machine's drift between windows: each round
+        // measures both, taking turns at going first, and the figure is the
+        // median of the rounds' ratios (the medians of each side beside it).
+        let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+        for round in 0..rounds {
+            if round % 2 == 0 {
+                ours.push(compute(Arch::Paper, args.size, budget)?);
+                theirs.push(pytorch(threads)?);
+            } else {
+                theirs.push(pytorch(threads)?);
+                ours.push(compute(Arch::Paper, args.size, budget)?);
+            }
+        }
+        let rows: [ModelRow; 3] = [
+            (
+                "inference latency, batch 1 (p50 ms; ratio = PyTorch / ours)",
+                |f| f.latency_p50_ms,
+                true,
+            ),
+            (
+                "inference, batch 64 (samples/s)",
+                |f| f.inference_samples_per_sec,
+                false,
+            ),
+            (
+                "training, batch 64, Adam (samples/s)",
+                |f| f.train_samples_per_sec,
+                false,
+            ),
+        ];
+        for (what, figure, lower_is_better) in rows {
+            let ratios: Vec<f64> = ours
+                .iter()
+                .zip(&theirs)
+                .map(|(a, b)| {
+                    if lower_is_better {
+                        figure(b) / figure(a)
+                    } else {
+                        figure(a) / figure(b)
+                    }
+                })
+                .collect();
+            let median = |values: Vec<f64>| crate::commands::infer::percentile(&values, 0.5);
+            let a = median(ours.iter().map(figure).collect());
+            let b = median(theirs.iter().map(figure).collect());
+            let (low, high) = (
+                crate::commands::infer::percentile(&ratios, 0.0),
+                crate::commands::infer::percentile(&ratios, 1.0),
+            );
+            println!(
+                "| {threads} | {what} | {a:.1} | {b:.1} | {:.2}× (median of {} rounds' ratios, {low:.2}–{high:.2}) |",
+                median(ratios.clone()),
+                ratios.len()
+            );
+        }
+        let train = crate::commands::infer::percentile(
+            &ours
+                .iter()
+                .map(|f| f.train_samples_per_sec)
+                .collect::<Vec<_>>(),
+            0.5,
+        );
+        if train > best_train.1 {
+            best_train = (threads, train);
+        }
+    }
+    if let Some(dataset) = &args.dataset {
+        selfsense_model::set_threads(best_train.0);
+        let fed = train_from_dataset(Arch::Paper, dataset, budget)?;
+        let compute_only = compute(
+            Arch::Paper,
+            selfsense_labeler::dataset::DatasetReader::open(dataset)?
+                .manifest()
+                .size,
+            budget,
+        )?
+        .train_samples_per_sec;
+        println!(
+            "\n| threads | training fed by the loader from {} | compute only (random tensors) | ratio |\n|---|---|---|---|\n| {} | {fed:.1} samples/s | {compute_only:.1} samples/s | {:.2}× |",
+            dataset.display(),
+            best_train.0,
+            fed / compute_only
+        );
+    }
+    std::fs::remove_dir_all(&dir)?;
+    Ok(ExitCode::SUCCESS)
+}

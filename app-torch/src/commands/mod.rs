@@ -1,0 +1,77 @@
+//! One file per model command; [`run`] dispatches, and hands the torch-free
+//! commands to the `selfsense` library.
+
+mod bench;
+mod demo;
+mod eval;
+mod experiment;
+mod infer;
+mod review;
+mod saliency;
+mod train;
+mod weights_mi;
+
+use std::process::ExitCode;
+
+use clap::{CommandFactory as _, Parser, Subcommand};
+
+/// A Baxter robot's sense of self: record what it sees and feels, label it,
+/// train the paper's network, and watch it predict in Rerun.
+#[derive(Debug, Parser)]
+#[command(name = "selfsense", version, long_version = long_version(), propagate_version = true)]
+pub struct Cli {
+    /// More log output on stderr (-v info, -vv debug); `SELFSENSE_LOG` overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    #[command(flatten)]
+    TorchFree(selfsense::commands::Command),
+    Train(train::Args),
+    Eval(eval::Args),
+    Saliency(saliency::Args),
+    WeightsMi(weights_mi::Args),
+    Experiment(experiment::Args),
+    Infer(infer::Args),
+    Review(review::Args),
+    Demo(demo::Args),
+    Bench(bench::Args),
+}
+
+/// The command line, each model command's one-line help taken from
+/// [`selfsense::commands::MODEL_COMMANDS`] so both executables list the same.
+pub fn command() -> clap::Command {
+    selfsense::commands::MODEL_COMMANDS
+        .iter()
+        .fold(Cli::command(), |cli, &(name, about)| {
+            cli.mut_subcommand(name, |c| c.about(about))
+        })
+}
+
+/// Runs the parsed command line.
+pub fn run(command: Command) -> anyhow::Result<ExitCode> {
+    match command {
+        Command::TorchFree(command) => selfsense::commands::run(command),
+        Command::Train(args) => train::run(&args),
+        Command::Eval(args) => eval::run(&args),
+        Command::Saliency(args) => saliency::run(&args),
+        Command::WeightsMi(args) => weights_mi::run(&args),
+        Command::Experiment(args) => experiment::run(&args),
+        Command::Infer(args) => infer::run(&args),
+        Command::Review(args) => review::run(&args),
+        Command::Demo(args) => demo::run(&args),
+        Command::Bench(args) => bench::run(&args),
+    }
+}
+
+fn long_version() -> String {
+    format!(
+        "{}\n{}",
+        env!("CARGO_PKG_VERSION"),
+        selfsense_model::runtime_summary()
+    )
+}
