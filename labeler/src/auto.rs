@@ -10,11 +10,11 @@
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
 
+use selfsense_body::math::{Pose, Vec3};
+use selfsense_body::probe::RobotProbe;
+use selfsense_body::{CameraModel, Eye, RobotModel};
 use selfsense_recorder::ros2msg::{CameraInfo, GroundTruth, JointState, SyncedSample};
 use selfsense_recorder::session::SessionReader;
-use selfsense_recorder::sim::math::{Pose, Vec3};
-use selfsense_recorder::sim::render::RobotProbe;
-use selfsense_recorder::sim::{CameraModel, Eye, RobotModel};
 
 use crate::error::{Error, Result};
 use crate::label::{Label, Provenance, Tag};
@@ -34,7 +34,7 @@ pub struct AutoConfig {
 impl Default for AutoConfig {
     fn default() -> Self {
         Self {
-            coverage_threshold: selfsense_recorder::sim::source::DEFAULT_SELF_VISIBLE_FRACTION,
+            coverage_threshold: selfsense_body::probe::DEFAULT_SELF_VISIBLE_FRACTION,
             probe_width: 320,
         }
     }

@@ -25,10 +25,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use selfsense_body::rng::Rng;
 use selfsense_recorder::ros2msg::{CameraInfo, Image, JointState, SyncedSample};
 use selfsense_recorder::session::{RawMessage, SessionReader};
 use selfsense_recorder::sim::SceneKind;
-use selfsense_recorder::sim::rng::Rng;
 use selfsense_recorder::topics;
 
 use crate::resize::area_resize_rgb;

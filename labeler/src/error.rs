@@ -11,6 +11,9 @@ pub enum Error {
     /// Reading the recording failed.
     #[error(transparent)]
     Session(#[from] selfsense_recorder::Error),
+    /// The robot or camera description is invalid.
+    #[error(transparent)]
+    Body(#[from] selfsense_body::Error),
     /// A file could not be read or written.
     #[error("{action} failed: {}", path.display())]
     Io {

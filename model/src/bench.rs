@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use tch::nn::OptimizerConfig as _;
 use tch::{Device, Kind, Tensor, nn};
 
+use selfsense_body::rng::Rng;
 use selfsense_labeler::dataset::DatasetReader;
-use selfsense_recorder::sim::rng::Rng;
 
 use crate::checkpoint::Model;
 use crate::config::{Arch, CheckpointInfo, TrainConfig};

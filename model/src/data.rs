@@ -5,9 +5,9 @@
 
 use std::sync::Arc;
 
+use selfsense_body::rng::Rng;
 use selfsense_labeler::Tag;
 use selfsense_labeler::dataset::{DatasetReader, Item};
-use selfsense_recorder::sim::rng::Rng;
 use tch::{Device, Kind, Tensor};
 
 use crate::error::{Error, Result};

@@ -174,10 +174,7 @@ pub fn adapt_batch_norm(
 ) -> Result<usize> {
     let batch_size = batch_size.max(1);
     let mut samples = samples.to_vec();
-    selfsense_labeler::dataset::shuffle(
-        &mut samples,
-        &mut selfsense_recorder::sim::rng::Rng::new(0, 0xada),
-    );
+    selfsense_labeler::dataset::shuffle(&mut samples, &mut selfsense_body::rng::Rng::new(0, 0xada));
     let usable = (samples.len() / batch_size).max(1) * batch_size;
     samples.truncate(usable);
     let size = reader.manifest().size;

@@ -15,9 +15,9 @@ use serde::{Deserialize, Serialize};
 use tch::nn::OptimizerConfig as _;
 use tch::{Device, nn};
 
+use selfsense_body::rng::Rng;
 use selfsense_labeler::dataset::{DatasetReader, Group};
 use selfsense_labeler::label::Tag;
-use selfsense_recorder::sim::rng::Rng;
 
 use crate::checkpoint::Model;
 use crate::config::{CheckpointInfo, OptimiserKind, TrainConfig};

@@ -72,6 +72,14 @@ pub enum Error {
     InvalidArgument(String),
 }
 
+impl From<selfsense_body::Error> for Error {
+    fn from(error: selfsense_body::Error) -> Self {
+        match error {
+            selfsense_body::Error::Asset { name, problem } => Self::Asset { name, problem },
+        }
+    }
+}
+
 impl Error {
     pub(crate) fn io(
         action: &'static str,

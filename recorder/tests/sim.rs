@@ -7,9 +7,9 @@
     reason = "test helpers panic on purpose"
 )]
 
+use selfsense_body::math::Vec3;
 use selfsense_recorder::ros2msg::JointState;
 use selfsense_recorder::session::SessionClass;
-use selfsense_recorder::sim::math::Vec3;
 use selfsense_recorder::sim::render::Renderer;
 use selfsense_recorder::sim::scene::Scene;
 use selfsense_recorder::sim::{

@@ -48,7 +48,7 @@ fn every_member_has_a_row() {
 
 /// Workspace members from the top down: each may depend only on those
 /// after it.
-const LAYERS: [&str; 5] = ["app-torch", "app", "model", "labeler", "recorder"];
+const LAYERS: [&str; 6] = ["app-torch", "app", "model", "labeler", "recorder", "body"];
 
 fn manifest(member: &str) -> String {
     std::fs::read_to_string(workspace_root().join(member).join("Cargo.toml")).unwrap()
@@ -83,6 +83,16 @@ fn dependencies_point_one_way() {
             );
         }
     }
+    assert!(
+        ours("body").is_empty(),
+        "the body crate depends on {:?}",
+        ours("body")
+    );
+    // The model needs the body (its seeded generator), not the recorder.
+    assert!(
+        !ours("model").contains(&"recorder"),
+        "model depends on recorder"
+    );
     // The torch-free `selfsense` reaches no crate that links libtorch.
     assert!(!ours("app").contains(&"model"), "app depends on model");
     let links_torch = |member: &str| {

@@ -161,14 +161,7 @@ fn new_session_id(created_unix_nanos: u64) -> String {
     format!("{created_unix_nanos:016x}-{mixed:016x}")
 }
 
-/// One round of `SplitMix64`, a cheap bijective mixer.
-#[must_use]
-pub fn splitmix64(mut x: u64) -> u64 {
-    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
-}
+pub use selfsense_body::splitmix64;
 
 #[cfg(test)]
 mod tests {

@@ -3,10 +3,10 @@
 //! minimum-jerk moves between them and a pause at each goal.
 
 use crate::sim::camera::CameraModel;
-use crate::sim::math::{Pose, Vec3};
-use crate::sim::render::RobotProbe;
-use crate::sim::rng::Rng;
-use crate::sim::robot::{ARM_JOINT_SUFFIXES, RobotModel};
+use selfsense_body::math::{Pose, Vec3};
+use selfsense_body::probe::RobotProbe;
+use selfsense_body::rng::Rng;
+use selfsense_body::robot::{ARM_JOINT_SUFFIXES, RobotModel};
 
 /// Height of the robot's table top in the base frame (see `assets/scenes`).
 pub const TABLE_TOP_Z: f64 = -0.22;
@@ -149,8 +149,8 @@ impl<'a> GoalSampler<'a> {
                 let centre = shape.origin.translation;
                 let axis = shape.origin.transform_vector(Vec3::new(0.0, 0.0, 1.0));
                 let half = match shape.geometry {
-                    crate::sim::robot::Geometry::Cylinder { length, .. } => length / 2.0,
-                    crate::sim::robot::Geometry::Cuboid { size } => size[2] / 2.0,
+                    selfsense_body::robot::Geometry::Cylinder { length, .. } => length / 2.0,
+                    selfsense_body::robot::Geometry::Cuboid { size } => size[2] / 2.0,
                 };
                 points.push(poses[i].transform_point(centre + axis * half));
                 points.push(poses[i].transform_point(centre - axis * half));

@@ -2,12 +2,14 @@
 //! camera's `bgra8` image with exposure, colour temperature and sensor noise,
 //! plus the visible pixel count of each robot part (the ground truth).
 
+use selfsense_body::camera::{CameraModel, Eye};
+use selfsense_body::math::{Pose, Vec3};
+use selfsense_body::probe::{Lighting, RobotShape, draw_robot, robot_shapes};
+use selfsense_body::raster::{Intrinsics, Target};
+use selfsense_body::rng::Rng;
+use selfsense_body::robot::RobotModel;
+
 use crate::error::Result;
-use crate::sim::camera::{CameraModel, Eye};
-use crate::sim::math::{Pose, Vec3};
-use crate::sim::raster::{CamVertex, Fill, Intrinsics, Mesh, Target, draw_triangles};
-use crate::sim::rng::Rng;
-use crate::sim::robot::{Geometry, Part, RobotModel, Shape};
 use crate::sim::scene::Scene;
 
 /// Sides of the cylinders the robot is drawn with.
@@ -18,12 +20,6 @@ const NOISE_SIGMA: f64 = 2.4;
 struct Background {
     color: Vec<[u8; 3]>,
     inv_depth: Vec<f32>,
-}
-
-struct RobotShape {
-    link: usize,
-    shape: Shape,
-    mesh: Mesh,
 }
 
 /// One rendered eye image.
@@ -150,7 +146,7 @@ impl Renderer {
 
     fn compose(&self, eye: usize, exposure: f32, noise_seed: u64) -> RenderedImage {
         let n = self.work.width * self.work.height;
-        let offset = (crate::session::splitmix64(noise_seed) % 8192) as usize;
+        let offset = (selfsense_body::splitmix64(noise_seed) % 8192) as usize;
         let noise = &self.noise[offset..offset + n * 4];
         let gain = self.channel_gain.map(|g| g * exposure);
         // Scene pixels are 8-bit, so their exposed value is a table lookup;
@@ -194,174 +190,4 @@ impl Renderer {
             ids: self.work.ids.clone(),
         }
     }
-}
-
-struct Lighting {
-    ambient: f64,
-    key_intensity: f64,
-    /// Towards the key light, camera frame.
-    key: Vec3,
-}
-
-fn robot_shapes(robot: &RobotModel, segments: usize) -> Vec<RobotShape> {
-    robot
-        .links()
-        .iter()
-        .enumerate()
-        .flat_map(|(link, l)| {
-            l.shapes.iter().map(move |shape| RobotShape {
-                link,
-                shape: shape.clone(),
-                mesh: match shape.geometry {
-                    Geometry::Cylinder { radius, length } => {
-                        Mesh::cylinder(radius, length, segments)
-                    }
-                    Geometry::Cuboid { size } => Mesh::cuboid(size),
-                },
-            })
-        })
-        .collect()
-}
-
-/// Draws every robot shape; with `lighting`, Gouraud-shaded in the robot's
-/// colours, without, ids only.
-fn draw_robot(
-    target: &mut Target,
-    intrinsics: &Intrinsics,
-    shapes: &[RobotShape],
-    camera_from_base: &Pose,
-    link_poses: &[Pose],
-    lighting: Option<&Lighting>,
-) {
-    let mut triangles: Vec<[CamVertex; 3]> = Vec::new();
-    let mut shaded: Vec<CamVertex> = Vec::new();
-    for rs in shapes {
-        let camera_from_shape = *camera_from_base * link_poses[rs.link] * rs.shape.origin;
-        let base = rs.shape.color.map(f64::from);
-        shaded.clear();
-        shaded.extend(
-            rs.mesh
-                .positions
-                .iter()
-                .zip(&rs.mesh.normals)
-                .map(|(p, n)| {
-                    let p = camera_from_shape.transform_point(*p);
-                    let color = lighting.map_or([0.0; 3], |l| {
-                        let n = camera_from_shape.transform_vector(*n);
-                        let view = p.normalized();
-                        let diffuse = l.key_intensity * n.dot(l.key).max(0.0);
-                        let fill = 0.22 * n.dot(-view).max(0.0);
-                        let half = (l.key - view).normalized();
-                        let specular = 90.0 * n.dot(half).max(0.0).powi(24);
-                        let light = l.ambient + diffuse + fill;
-                        [0, 1, 2].map(|c| (base[c] * light + specular) as f32)
-                    });
-                    CamVertex {
-                        p,
-                        color,
-                        uv: [0.0, 0.0],
-                    }
-                }),
-        );
-        triangles.clear();
-        triangles.extend(
-            rs.mesh
-                .triangles
-                .iter()
-                .map(|t| t.map(|i| shaded[i as usize])),
-        );
-        draw_triangles(
-            target,
-            intrinsics,
-            &triangles,
-            &Fill::Shaded {
-                id: rs.shape.part.id(),
-            },
-        );
-    }
-}
-
-/// A small, fast render of the robot alone, for deciding which goals show
-/// it: pixel counts per part at a low resolution.
-pub struct RobotProbe {
-    intrinsics: Intrinsics,
-    shapes: Vec<RobotShape>,
-    target: Target,
-}
-
-impl RobotProbe {
-    /// Probe width in pixels (height follows the camera's aspect).
-    pub const WIDTH: u32 = 160;
-
-    /// A probe for `camera`'s field of view.
-    #[must_use]
-    pub fn new(robot: &RobotModel, camera: &CameraModel) -> Self {
-        Self::with_width(robot, camera, Self::WIDTH)
-    }
-
-    /// A probe `width` pixels wide for `camera`'s field of view.
-    #[must_use]
-    pub fn with_width(robot: &RobotModel, camera: &CameraModel, width: u32) -> Self {
-        let width = width.max(8);
-        let height =
-            (f64::from(width) * f64::from(camera.height) / f64::from(camera.width)).round() as u32;
-        let small = camera.scaled(width, height.max(1));
-        Self {
-            intrinsics: Intrinsics {
-                fx: small.fx,
-                fy: small.fy,
-                cx: small.cx,
-                cy: small.cy,
-            },
-            shapes: robot_shapes(robot, 10),
-            target: Target::new(width as usize, height.max(1) as usize),
-        }
-    }
-
-    /// Visible pixels per part (indexed like [`Part::ALL`]) and the probe's pixel count.
-    pub fn visible(&mut self, camera_from_base: &Pose, link_poses: &[Pose]) -> ([u32; 4], u32) {
-        self.parts(camera_from_base, link_poses);
-        let mut counts = [0u32; 4];
-        for &id in &self.target.ids {
-            if (1..=4).contains(&id) {
-                counts[usize::from(id) - 1] += 1;
-            }
-        }
-        (counts, self.target.ids.len() as u32)
-    }
-
-    /// The probe's rows and columns.
-    #[must_use]
-    pub fn size(&self) -> (usize, usize) {
-        (self.target.width, self.target.height)
-    }
-
-    /// Renders the robot and returns each probe pixel's part id, row-major
-    /// (0: not the robot; see [`part_of_id`]).
-    pub fn parts(&mut self, camera_from_base: &Pose, link_poses: &[Pose]) -> &[u8] {
-        self.target.inv_depth.fill(0.0);
-        self.target.ids.fill(0);
-        draw_robot(
-            &mut self.target,
-            &self.intrinsics,
-            &self.shapes,
-            camera_from_base,
-            link_poses,
-            None,
-        );
-        &self.target.ids
-    }
-}
-
-/// Visible fraction of each part, given pixel counts and the image size.
-#[must_use]
-pub fn visible_fractions(visible_pixels: [u32; 4], width: u32, height: u32) -> [f64; 4] {
-    let total = f64::from(width) * f64::from(height);
-    visible_pixels.map(|p| f64::from(p) / total)
-}
-
-/// The part whose pixel id is `id`.
-#[must_use]
-pub fn part_of_id(id: u8) -> Option<Part> {
-    Part::ALL.into_iter().find(|p| p.id() == id)
 }

@@ -9,9 +9,9 @@ use std::str::FromStr;
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
-use crate::sim::math::{Mat3, Pose, Vec3};
-use crate::sim::raster::{CamVertex, Fill, Intrinsics, Mesh, Target, draw_triangles};
-use crate::sim::rng::Rng;
+use selfsense_body::math::{Mat3, Pose, Vec3};
+use selfsense_body::raster::{CamVertex, Fill, Intrinsics, Mesh, Target, draw_triangles};
+use selfsense_body::rng::Rng;
 
 /// The paper's scene types.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]

@@ -5,14 +5,16 @@
 use crate::error::{Error, Result};
 use crate::ros2msg::{CameraInfo, GroundTruth, Header, Image, JointState};
 use crate::session::SessionClass;
-use crate::sim::camera::{CameraModel, Eye};
-use crate::sim::math::Pose;
+use crate::sim::camera;
 use crate::sim::motion::{ArmState, Goal, GoalSampler, Segment, Side};
-use crate::sim::render::{Renderer, visible_fractions};
-use crate::sim::rng::Rng;
-use crate::sim::robot::{ARM_JOINT_SUFFIXES, Part, RobotModel};
+use crate::sim::render::Renderer;
 use crate::sim::scene::{Scene, SceneKind};
 use crate::topics;
+use selfsense_body::camera::{CameraModel, Eye};
+use selfsense_body::math::Pose;
+use selfsense_body::probe::visible_fractions;
+use selfsense_body::rng::Rng;
+use selfsense_body::robot::{ARM_JOINT_SUFFIXES, Part, RobotModel};
 
 /// Settings of a simulated session.
 #[derive(Debug, Clone)]
@@ -63,9 +65,7 @@ impl Default for SimConfig {
     }
 }
 
-/// A frame is *self* when at least this fraction of its pixels shows the robot (0.3 %,
-/// ~2,800 pixels at 720p: a gripper at arm's length).
-pub const DEFAULT_SELF_VISIBLE_FRACTION: f64 = 0.003;
+pub use selfsense_body::probe::DEFAULT_SELF_VISIBLE_FRACTION;
 
 /// Joint-state rate, as Baxter publishes.
 pub const JOINT_RATE_HZ: u64 = 100;
@@ -383,7 +383,7 @@ impl SimSource {
                 .render(Eye::Right, &poses, exposure, noise_seed ^ 0xA5A5)
         });
         let image = |eye: Eye, bgra: Vec<u8>| Image {
-            header: Header::new(capture, eye.frame_id()),
+            header: Header::new(capture, camera::frame_id(eye)),
             height: self.camera.height,
             width: self.camera.width,
             encoding: "bgra8".to_owned(),
@@ -394,7 +394,7 @@ impl SimSource {
         let fractions =
             visible_fractions(left.visible_pixels, self.camera.width, self.camera.height);
         let ground_truth = GroundTruth {
-            header: Header::new(capture, Eye::Left.frame_id()),
+            header: Header::new(capture, camera::frame_id(Eye::Left)),
             image_topic: topics::LEFT_IMAGE.to_owned(),
             image_sequence: index as u32,
             part: Part::ALL.iter().map(|p| p.name().to_owned()).collect(),
@@ -408,8 +408,8 @@ impl SimSource {
             receive_nanos: receive,
             left: image(Eye::Left, left.bgra),
             right: right.map(|r| image(Eye::Right, r.bgra)),
-            left_info: self.camera.camera_info(Eye::Left, capture),
-            right_info: self.camera.camera_info(Eye::Right, capture),
+            left_info: camera::camera_info(&self.camera, Eye::Left, capture),
+            right_info: camera::camera_info(&self.camera, Eye::Right, capture),
             ground_truth,
         }
     }

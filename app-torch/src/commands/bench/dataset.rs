@@ -146,8 +146,8 @@ pub(super) fn dataset_build(args: &Args) -> anyhow::Result<ExitCode> {
 pub(super) fn dataset_reads(dir: &std::path::Path, budget: Duration) -> anyhow::Result<ExitCode> {
     use std::io::Read as _;
 
+    use selfsense_body::rng::Rng;
     use selfsense_labeler::dataset::{DatasetReader, shuffle};
-    use selfsense_recorder::sim::rng::Rng;
 
     let reader = DatasetReader::open(dir)?;
     let m = reader.manifest();

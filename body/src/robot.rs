@@ -6,9 +6,9 @@ use std::collections::HashMap;
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
-use crate::sim::math::{Mat3, Pose, Vec3};
+use crate::math::{Mat3, Pose, Vec3};
 
-const BAXTER_TOML: &str = include_str!("../../../assets/robot/baxter.toml");
+const BAXTER_TOML: &str = include_str!("../../assets/robot/baxter.toml");
 
 /// The arm joints of one side, in chain order, without the side prefix.
 pub const ARM_JOINT_SUFFIXES: [&str; 7] = ["s0", "s1", "e0", "e1", "w0", "w1", "w2"];

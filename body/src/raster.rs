@@ -5,7 +5,7 @@
 //! depth is stored as `1/z` (larger is nearer), interpolated linearly in
 //! screen space, which is exact for a pinhole camera.
 
-use crate::sim::math::Vec3;
+use crate::math::Vec3;
 
 /// Nearest distance drawn, metres.
 pub const NEAR_M: f64 = 0.05;

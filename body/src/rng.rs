@@ -1,8 +1,6 @@
 //! A small seeded generator (xoshiro256**), so that the simulator's output
 //! depends on the seed alone, never on a dependency's version.
 
-use crate::session::splitmix64;
-
 /// Deterministic pseudo-random numbers.
 #[derive(Debug, Clone)]
 pub struct Rng {
@@ -61,6 +59,15 @@ impl Rng {
     pub fn chance(&mut self, p: f64) -> bool {
         self.unit() < p
     }
+}
+
+/// One round of `SplitMix64`, a cheap bijective mixer.
+#[must_use]
+pub fn splitmix64(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
 }
 
 #[cfg(test)]

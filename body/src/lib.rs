@@ -1,0 +1,40 @@
+//! # selfsense-body
+//!
+//! The robot's body, shared by the simulator, the labeller and the model:
+//!
+//! * [`robot`]: Baxter's kinematic tree from its URDF figures
+//!   (`assets/robot/baxter.toml`), forward kinematics, gravity load;
+//! * [`camera`]: the ZED and its mount on Baxter's head
+//!   (`assets/camera/zed.toml`), projection;
+//! * [`math`]: vectors, rotations and poses;
+//! * [`raster`]: a CPU triangle rasteriser with depth and part ids;
+//! * [`probe`]: the robot alone at low resolution, each part's visible
+//!   pixels (what the automatic labels and the simulator's goals use);
+//! * [`rng`]: the seeded generator everything random follows.
+//!
+//! It depends on no other crate of ours.
+
+#![cfg_attr(
+    test,
+    allow(
+        clippy::unwrap_used,
+        clippy::naive_bytecount,
+        clippy::float_cmp,
+        clippy::type_complexity,
+        clippy::unreadable_literal,
+        reason = "test code favours plain arithmetic and literal figures"
+    )
+)]
+
+pub mod camera;
+pub mod error;
+pub mod math;
+pub mod probe;
+pub mod raster;
+pub mod rng;
+pub mod robot;
+
+pub use camera::{CameraModel, Eye};
+pub use error::{Error, Result};
+pub use rng::splitmix64;
+pub use robot::{Part, RobotModel};
