@@ -1,4 +1,4 @@
-//! Issue 4: malformed messages are counted and skipped, and a failing disk
+//! Malformed messages are counted and skipped, and a failing disk
 //! is an error, never a panic.
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]

@@ -1,4 +1,4 @@
-//! Issue 3: the simulated Baxter + ZED — determinism, ground truth against
+//! The simulated Baxter + ZED — determinism, ground truth against
 //! pixels and against an independent projection, joint streams, timing.
 
 #![allow(

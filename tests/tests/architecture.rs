@@ -107,3 +107,36 @@ fn dependencies_point_one_way() {
         "only the model crate and its binary may link libtorch"
     );
 }
+
+#[test]
+fn the_review_window_is_a_feature_the_model_does_without() {
+    let labeler = manifest("labeler");
+    for dep in ["egui", "eframe", "egui_plot"] {
+        assert!(
+            labeler
+                .lines()
+                .any(|l| l.starts_with(&format!("{dep} = {{")) && l.contains("optional = true")),
+            "labeler's {dep} is not optional"
+        );
+    }
+    assert!(
+        labeler.contains("window = [\"dep:egui\""),
+        "no `window` feature"
+    );
+    for member in ["model", "app-torch"] {
+        let text = manifest(member);
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("selfsense-labeler"))
+            .unwrap();
+        assert!(
+            !line.contains("window"),
+            "{member} turns the review window on: {line}"
+        );
+    }
+    assert!(
+        manifest("app")
+            .lines()
+            .any(|l| l.starts_with("selfsense-labeler") && l.contains("\"window\""))
+    );
+}

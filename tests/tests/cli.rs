@@ -1,4 +1,4 @@
-//! Issue 2: the command line's shape, its exit codes, and `selfsense info`.
+//! The command line's shape, its exit codes, and `selfsense info`.
 
 #![allow(
     clippy::unwrap_used,

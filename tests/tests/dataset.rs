@@ -1,4 +1,4 @@
-//! Issue 5 (second part): the dataset builder on labelled simulator sessions.
+//! The dataset builder on labelled simulator sessions.
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 

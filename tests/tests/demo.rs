@@ -1,4 +1,4 @@
-//! Issue 9: the headless demo at a small size — the whole pipeline from
+//! The headless demo at a small size — the whole pipeline from
 //! simulated recordings to a report and a predictions `.rrd` — and what it
 //! may write into, and how `scripts/demo` passes its arguments on.
 

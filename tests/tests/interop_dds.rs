@@ -1,4 +1,4 @@
-//! Issue 4: an independent DDS implementation (Eclipse Cyclone DDS, from
+//! An independent DDS implementation (Eclipse Cyclone DDS, from
 //! Python) publishes with ROS 2's wire type names; the recorder records it.
 
 #![allow(

@@ -1,4 +1,4 @@
-//! Issue 2: files written by the session writer are read back by three
+//! Files written by the session writer are read back by three
 //! independent readers: `mcap-ros2-support`, `rosbags`, and Rerun's importer.
 
 #![allow(

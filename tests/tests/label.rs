@@ -1,4 +1,4 @@
-//! Issue 5 (first part): automatic labels from kinematics against the
+//! Automatic labels from kinematics against the
 //! simulator's ground truth, the sidecar's history, CSV/NDJSON exchange.
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]

@@ -1,4 +1,4 @@
-//! Issue 6: the keyboard-first review window — driven headless with
+//! The keyboard-first review window — driven headless with
 //! `egui_kittest` (keys and clicks, then the label store checked), shown for
 //! real under Xvfb (a screenshot that is not blank), and killed while it
 //! saves (nothing saved is lost).

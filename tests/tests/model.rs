@@ -1,4 +1,4 @@
-//! Issue 7: the network trained for real on small simulator data, reloaded,
+//! The network trained for real on small simulator data, reloaded,
 //! evaluated and explained (torchvision's agreement is checked in
 //! `model/tests/net.rs`).
 

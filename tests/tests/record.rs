@@ -1,4 +1,4 @@
-//! Issue 4: the recorder — in-process simulator, the simulator over DDS,
+//! The recorder — in-process simulator, the simulator over DDS,
 //! crash recovery, and a full disk.
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]

@@ -1,4 +1,4 @@
-//! Issue 2: the set-up script says what to install when Python is missing
+//! The set-up script says what to install when Python is missing
 //! or torch is the wrong version.
 
 use selfsense_tests::{Cmd, TestDir, workspace_root};

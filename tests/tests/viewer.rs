@@ -1,4 +1,4 @@
-//! Issue 8: live inference and review in Rerun — the served web viewer in a
+//! Live inference and review in Rerun — the served web viewer in a
 //! real headless browser, `.rrd` files `rerun rrd verify` accepts.
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]

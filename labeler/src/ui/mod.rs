@@ -6,23 +6,27 @@
 //!   every change goes to the label store (appended and synced) before the
 //!   key's action returns, so a kill loses nothing saved;
 //! * [`frames`]: frames decoded ahead on a background thread, bounded cache;
-//! * [`window`]: the egui window drawing it all.
+//! * `window` (with the `window` feature): the egui window drawing it all.
 //!
-//! The window is plain egui: [`window::LabelWindow::ui`] draws into any
-//! [`egui::Ui`], which is how the headless tests (`egui_kittest`) drive it.
+//! The window is plain egui: `window::LabelWindow::ui` draws into any
+//! `egui::Ui`, which is how the headless tests (`egui_kittest`) drive it.
 
 pub mod frames;
 pub mod index;
 pub mod review;
+#[cfg(feature = "window")]
 pub mod window;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::error::{Error, Result};
+#[cfg(feature = "window")]
+use crate::error::Error;
+use crate::error::Result;
 use crate::label::Label;
 
+#[cfg(feature = "window")]
 pub use window::{KEYS, LabelWindow, OpenInRerun, WindowOptions};
 
 /// What `selfsense label SESSION` was asked for.
@@ -37,6 +41,7 @@ pub struct LabelOptions {
     /// where the last review left off).
     pub start_at_s: Option<f64>,
     /// The window's own options.
+    #[cfg(feature = "window")]
     pub window: WindowOptions,
 }
 
@@ -65,6 +70,7 @@ pub fn open(session: &Path, options: &LabelOptions) -> Result<(review::Review, f
 }
 
 /// Opens the window on `session` and runs it until it is closed.
+#[cfg(feature = "window")]
 pub fn run(session: &Path, mut options: LabelOptions) -> Result<()> {
     if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
         return Err(Error::InvalidArgument(
@@ -119,11 +125,13 @@ pub fn run(session: &Path, mut options: LabelOptions) -> Result<()> {
     Ok(())
 }
 
+#[cfg(feature = "window")]
 struct App {
     window: LabelWindow,
     outcome: Arc<std::sync::Mutex<Option<Result<(), String>>>>,
 }
 
+#[cfg(feature = "window")]
 impl eframe::App for App {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.window.ui(ui);

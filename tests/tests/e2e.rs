@@ -1,0 +1,20 @@
+//! The end-to-end suite, one test binary: every module drives the built
+//! `selfsense` and `selfsense-torch` executables, the independent readers
+//! and writers, a real DDS publisher, a headless browser or a virtual
+//! display, through the harness in `selfsense_tests`.
+
+mod architecture;
+mod cli;
+mod dataset;
+mod demo;
+mod fault_table;
+mod interop_dds;
+mod interop_readers;
+mod label;
+mod label_store_faults;
+mod label_ui;
+mod model;
+mod model_inputs;
+mod record;
+mod setup;
+mod viewer;
