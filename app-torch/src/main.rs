@@ -6,6 +6,7 @@
 //! library's non-panicking macros, imported in every module.
 
 mod commands;
+mod engine;
 mod live;
 
 use std::process::ExitCode;

@@ -1,15 +1,15 @@
 //! One file per model command; [`run`] dispatches, and hands the torch-free
 //! commands to the `selfsense` library.
 
-mod bench;
-mod demo;
-mod eval;
-mod experiment;
-mod infer;
-mod review;
-mod saliency;
-mod train;
-mod weights_mi;
+pub mod bench;
+pub mod demo;
+pub mod eval;
+pub mod experiment;
+pub mod infer;
+pub mod review;
+pub mod saliency;
+pub mod train;
+pub mod weights_mi;
 
 use std::process::ExitCode;
 

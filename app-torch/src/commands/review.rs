@@ -7,7 +7,8 @@ use std::sync::atomic::Ordering;
 
 use selfsense_model::checkpoint::Model;
 
-use super::infer::{OutputArgs, Session, serve_until_stopped};
+use super::infer::OutputArgs;
+use crate::engine::{Session, serve_until_stopped};
 use crate::live::{self, Pace};
 use selfsense::viewer;
 use selfsense::{print, println};

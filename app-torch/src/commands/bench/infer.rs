@@ -17,7 +17,7 @@ pub(super) fn infer(args: &Args) -> anyhow::Result<ExitCode> {
     use selfsense_model::checkpoint::Model;
     use selfsense_model::config::{Arch, CheckpointInfo, TrainConfig};
 
-    use crate::commands::infer::{Session, percentile};
+    use crate::engine::{Session, percentile};
     use crate::live::{self, Pace};
     use selfsense::viewer::{self, Target};
 

@@ -101,12 +101,12 @@ pub(super) fn model(args: &Args) -> anyhow::Result<ExitCode> {
                     }
                 })
                 .collect();
-            let median = |values: Vec<f64>| crate::commands::infer::percentile(&values, 0.5);
+            let median = |values: Vec<f64>| crate::engine::percentile(&values, 0.5);
             let a = median(ours.iter().map(figure).collect());
             let b = median(theirs.iter().map(figure).collect());
             let (low, high) = (
-                crate::commands::infer::percentile(&ratios, 0.0),
-                crate::commands::infer::percentile(&ratios, 1.0),
+                crate::engine::percentile(&ratios, 0.0),
+                crate::engine::percentile(&ratios, 1.0),
             );
             println!(
                 "| {threads} | {what} | {a:.1} | {b:.1} | {:.2}× (median of {} rounds' ratios, {low:.2}–{high:.2}) |",
@@ -114,7 +114,7 @@ pub(super) fn model(args: &Args) -> anyhow::Result<ExitCode> {
                 ratios.len()
             );
         }
-        let train = crate::commands::infer::percentile(
+        let train = crate::engine::percentile(
             &ours
                 .iter()
                 .map(|f| f.train_samples_per_sec)

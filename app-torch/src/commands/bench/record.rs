@@ -181,11 +181,11 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
             }
         }
     }
-    let median = |rates: &[f64]| crate::commands::infer::percentile(rates, 0.5);
+    let median = |rates: &[f64]| crate::engine::percentile(rates, 0.5);
     let range = |ratios: &[f64]| {
         (
-            crate::commands::infer::percentile(ratios, 0.0),
-            crate::commands::infer::percentile(ratios, 1.0),
+            crate::engine::percentile(ratios, 0.0),
+            crate::engine::percentile(ratios, 1.0),
         )
     };
     let plain_mb_s = median(&plain_rates);

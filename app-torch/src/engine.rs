@@ -1,0 +1,622 @@
+//! The live engine `infer`, `review` and `bench infer` share: each
+//! synchronised sample predicted (when there is a model), logged to Rerun
+//! with its frame, saliency overlay (computed on a thread of its own, every
+//! few frames), truth or label, joints, running confusion and latency, and
+//! kept in the label exchange format.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use selfsense_labeler::resize::{area_resize_rgb, area_resize_rgb_to};
+use selfsense_labeler::{Label, Provenance, Tag};
+use selfsense_model::checkpoint::Model;
+use selfsense_model::saliency::{Input, Method, saliency_given};
+use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
+
+use crate::live::{self, LiveSample};
+use selfsense::eprintln;
+
+/// Running totals and what is logged per sample.
+pub struct Session<'a> {
+    rec: &'a rerun::RecordingStream,
+    model: Option<&'a Model>,
+    saliency_stride: u64,
+    confusion: [[u64; 2]; 2],
+    last_state: Option<bool>,
+    /// (time in seconds, what differs) of each disagreement.
+    pub disagreements: Vec<(f64, String)>,
+    first_stamp: Option<u64>,
+    /// Per-sample latency from arrival to logged, seconds.
+    pub latencies: Vec<f64>,
+    /// Samples logged.
+    pub count: u64,
+    saliency_worker: Option<SaliencyWorker>,
+    /// Seconds each overlay's saliency took to compute (after `finish_overlays`).
+    pub saliency_compute: Vec<f64>,
+    /// Predictions given from a file (p(self) by image stamp), used when
+    /// there is no model.
+    given: HashMap<u64, f32>,
+    /// Every prediction made or given, in the label exchange format.
+    pub predictions: Vec<Label>,
+    /// The arms' masks, for a model that takes them.
+    felt: Option<FeltArms>,
+    /// Frames such a model could not predict: no camera model had arrived.
+    pub without_camera: u64,
+    /// Frames left out whole: an image or joint state that does not decode.
+    pub bad_frames: u64,
+    /// Frames whose prediction was not a number (left out of the predictions).
+    pub non_finite: u64,
+}
+
+/// The most frames `Session::log` names on the terminal when it leaves
+/// them out (the count covers all of them).
+const NAMED_BAD_FRAMES: u64 = 5;
+
+/// Draws each frame's arm mask, where its joint states put the arms,
+/// through its camera model: the fourth input of a model trained with
+/// `--proprio-mask`, as `selfsense dataset --masks` draws it.
+pub struct FeltArms {
+    size: u32,
+    /// The camera the renderer was made for.
+    camera: Option<Arc<selfsense_recorder::ros2msg::CameraInfo>>,
+    masks: Option<selfsense_labeler::auto::ArmMasks>,
+}
+
+impl FeltArms {
+    /// For `model`, when it takes masks.
+    #[must_use]
+    pub fn for_model(model: &Model) -> Option<Self> {
+        model.info.train.proprio_mask.then_some(Self {
+            size: model.info.image_size,
+            camera: None,
+            masks: None,
+        })
+    }
+
+    /// The mask of `sample` (`size²` bytes), whose 51 proprioception values are `proprio`.
+    ///
+    /// # Errors
+    /// No camera model has arrived for the frame, or the robot description
+    /// does not load.
+    pub fn mask(&mut self, sample: &LiveSample, proprio: &[f32]) -> anyhow::Result<Vec<u8>> {
+        let camera = sample.camera.as_ref().ok_or_else(|| {
+            anyhow::anyhow!(
+                "no camera info came with frame {} (the image's camera_info topic): a model trained with --proprio-mask draws the arms where the joint states put them through the camera model; publish or record that topic too",
+                sample.index
+            )
+        })?;
+        if self.camera.as_ref() != Some(camera) {
+            self.masks = Some(selfsense_labeler::auto::ArmMasks::new(camera, self.size)?);
+            self.camera = Some(Arc::clone(camera));
+        }
+        let positions: Vec<f64> = (0..BAXTER_JOINT_NAMES.len())
+            .map(|j| f64::from(proprio[3 * j + 2]))
+            .collect();
+        let masks = self.masks.as_mut().expect("made above");
+        Ok(masks.mask(&positions)?)
+    }
+}
+
+/// One saliency overlay to compute.
+struct SaliencyJob {
+    index: u64,
+    stamp_nanos: u64,
+    arrival: Instant,
+    pixels: Vec<u8>,
+    proprio: Vec<f32>,
+    /// The arms where the joint states put them, for a model that takes them.
+    mask: Option<Vec<u8>>,
+    /// The prediction thread's p(self) for it.
+    p_self: f32,
+    view: (u32, u32),
+}
+
+/// (arrival → overlay logged, saliency computation), seconds.
+type OverlayTiming = (f64, f64);
+
+/// Saliency on its own thread with its own copy of the network, so the
+/// prediction path never waits for a backward pass: one job at a time; a
+/// frame due for an overlay while the last one is still being computed
+/// gets none (counted).
+struct SaliencyWorker {
+    tx: Option<crossbeam_channel::Sender<SaliencyJob>>,
+    handle: Option<std::thread::JoinHandle<anyhow::Result<Vec<OverlayTiming>>>>,
+    /// Overlays not computed because the worker was busy.
+    busy: u64,
+}
+
+impl SaliencyWorker {
+    fn start(model: &Model, rec: rerun::RecordingStream, threads: usize) -> anyhow::Result<Self> {
+        let mut copy = Model::new(model.info.clone(), model.vs.device(), 0);
+        copy.vs.copy(&model.vs)?;
+        // Gradients to the image only: none of the weights' are wanted.
+        copy.vs.freeze();
+        // The prediction thread keeps its own thread count.
+        let _ = selfsense_model::threads_here();
+        let (tx, rx) = crossbeam_channel::bounded::<SaliencyJob>(1);
+        let handle = std::thread::Builder::new().name("saliency".into()).spawn(
+            move || -> anyhow::Result<Vec<OverlayTiming>> {
+                selfsense_model::set_threads(threads);
+                let mut latencies = Vec::new();
+                let size = copy.info.image_size;
+                for job in &rx {
+                    rec.set_time_sequence("sample", job.index as i64);
+                    rec.set_timestamp_nanos_since_epoch("capture", job.stamp_nanos as i64);
+                    let computing = Instant::now();
+                    let input = Input {
+                        pixels: &job.pixels,
+                        proprio: &job.proprio,
+                        mask: job.mask.as_deref(),
+                    };
+                    let sal = saliency_given(&copy, input, Method::Vanilla, job.p_self);
+                    let compute = computing.elapsed().as_secs_f64();
+                    let overlay = selfsense_model::plot::saliency_rgba(&sal.map, sal.size, 1.0);
+                    let (w, h) = job.view;
+                    // Logged at the network's resolution and scaled onto the
+                    // frame by a transform: the viewer stretches it, we do not.
+                    rec.log(
+                        "camera/saliency",
+                        &rerun::Transform3D::from_scale([
+                            w as f32 / size as f32,
+                            h as f32 / size as f32,
+                            1.0,
+                        ]),
+                    )?;
+                    rec.log(
+                        "camera/saliency",
+                        &rerun::Image::from_rgba32(overlay.into_raw(), [size, size])
+                            .with_opacity(0.8)
+                            .with_draw_order(1.0),
+                    )?;
+                    let latency = job.arrival.elapsed().as_secs_f64();
+                    rec.log(
+                        "metrics/overlay_latency_ms",
+                        &rerun::Scalars::single(1000.0 * latency),
+                    )?;
+                    latencies.push((latency, compute));
+                }
+                Ok(latencies)
+            },
+        )?;
+        Ok(Self {
+            tx: Some(tx),
+            handle: Some(handle),
+            busy: 0,
+        })
+    }
+
+    fn offer(&mut self, job: SaliencyJob) {
+        if let Some(tx) = &self.tx
+            && tx.try_send(job).is_err()
+        {
+            self.busy += 1;
+        }
+    }
+
+    /// Waits for the last overlay; returns each overlay's latency (arrival →
+    /// logged) and its saliency computation time, seconds.
+    fn finish(&mut self) -> anyhow::Result<Vec<OverlayTiming>> {
+        drop(self.tx.take());
+        match self.handle.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => anyhow::bail!("the saliency thread panicked"),
+            None => Ok(Vec::new()),
+        }
+    }
+}
+
+impl<'a> Session<'a> {
+    /// Sends the static parts (series styles) and returns the session.
+    pub fn new(
+        rec: &'a rerun::RecordingStream,
+        model: Option<&'a Model>,
+        saliency_stride: u64,
+        saliency_threads: usize,
+    ) -> anyhow::Result<Self> {
+        let series = |path: &str, name: &str, colour: [u8; 3]| {
+            rec.log_static(
+                path,
+                &rerun::SeriesLines::new()
+                    .with_names([name])
+                    .with_colors([colour]),
+            )
+        };
+        series("lanes/p_self", "p(self)", [31, 119, 180])?;
+        series("lanes/predicted", "predicted self", [255, 127, 14])?;
+        series("lanes/truth", "ground truth self", [44, 160, 44])?;
+        series("lanes/label", "label self", [148, 103, 189])?;
+        series("lanes/agreement", "agreement", [127, 127, 127])?;
+        series("metrics/latency_ms", "latency (ms)", [214, 39, 40])?;
+        series("metrics/accuracy", "running accuracy", [44, 160, 44])?;
+        series("metrics/skipped", "skipped frames", [127, 127, 127])?;
+        for name in BAXTER_JOINT_NAMES {
+            for kind in ["position", "velocity", "effort"] {
+                rec.log_static(
+                    format!("joints/{kind}/{name}"),
+                    &rerun::SeriesLines::new().with_names([name]),
+                )?;
+            }
+        }
+        Ok(Self {
+            rec,
+            model,
+            saliency_stride,
+            confusion: [[0; 2]; 2],
+            last_state: None,
+            disagreements: Vec::new(),
+            first_stamp: None,
+            latencies: Vec::new(),
+            count: 0,
+            saliency_worker: match model {
+                Some(m) if saliency_stride > 0 => {
+                    Some(SaliencyWorker::start(m, rec.clone(), saliency_threads)?)
+                }
+                _ => None,
+            },
+            saliency_compute: Vec::new(),
+            given: HashMap::new(),
+            predictions: Vec::new(),
+            felt: model.and_then(FeltArms::for_model),
+            without_camera: 0,
+            bad_frames: 0,
+            non_finite: 0,
+        })
+    }
+
+    /// Runs the network on `s` (when there is one) and logs everything. A
+    /// frame whose image or joint state cannot be used is left out and
+    /// counted (`bad_frames`), so one bad frame never ends the run.
+    pub fn log(&mut self, s: &LiveSample, skipped: u64) -> anyhow::Result<()> {
+        let checked = match (
+            s.image.validate(),
+            selfsense_labeler::dataset::proprio_values(&s.joints),
+        ) {
+            (Err(e), _) => Err(format!("its image cannot be used ({e})")),
+            (_, Err(e)) => Err(format!("its joint state cannot be used ({e})")),
+            (Ok(_), Ok(proprio)) => Ok(proprio),
+        };
+        let proprio = match checked {
+            Ok(proprio) => proprio,
+            Err(problem) => {
+                self.bad_frames += 1;
+                if self.bad_frames <= NAMED_BAD_FRAMES {
+                    eprintln!(
+                        "frame {} (stamp {} ns): {problem}; left out",
+                        s.index, s.stamp_nanos
+                    );
+                }
+                return Ok(());
+            }
+        };
+        let rec = self.rec;
+        rec.set_time_sequence("sample", s.index as i64);
+        rec.set_timestamp_nanos_since_epoch("capture", s.stamp_nanos as i64);
+        let first = *self.first_stamp.get_or_insert(s.stamp_nanos);
+        let t_secs = s.stamp_nanos.saturating_sub(first) as f64 * 1e-9;
+        // The frame, at most `VIEW_WIDTH` wide: the viewer's copy, not the recording.
+        let (w, h) = view_size(s.image.width, s.image.height);
+        let rgb = image::RgbImage::from_raw(w, h, area_resize_rgb_to(&s.image, w, h)?)
+            .ok_or_else(|| anyhow::anyhow!("frame size mismatch"))?;
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 80).encode_image(&rgb)?;
+        rec.log(
+            "camera/image",
+            &rerun::EncodedImage::new(jpeg).with_media_type(rerun::MediaType::JPEG),
+        )?;
+        for (j, name) in BAXTER_JOINT_NAMES.iter().enumerate() {
+            rec.log(
+                format!("joints/velocity/{name}"),
+                &rerun::Scalars::single(f64::from(proprio[3 * j])),
+            )?;
+            rec.log(
+                format!("joints/effort/{name}"),
+                &rerun::Scalars::single(f64::from(proprio[3 * j + 1])),
+            )?;
+            rec.log(
+                format!("joints/position/{name}"),
+                &rerun::Scalars::single(f64::from(proprio[3 * j + 2])),
+            )?;
+        }
+        let reference = s.truth.or(s.label.map(|t| t == Tag::SelfInView));
+        if let Some(truth) = s.truth {
+            rec.log(
+                "lanes/truth",
+                &rerun::Scalars::single(f64::from(u8::from(truth))),
+            )?;
+        }
+        if let Some(label) = s.label {
+            rec.log(
+                "lanes/label",
+                &rerun::Scalars::single(f64::from(u8::from(label == Tag::SelfInView))),
+            )?;
+        }
+        let mut differs = Vec::new();
+        if let (Some(truth), Some(label)) = (s.truth, s.label)
+            && truth != (label == Tag::SelfInView)
+        {
+            differs.push(format!(
+                "label {} vs truth {}",
+                label.as_str(),
+                name_of(truth)
+            ));
+        }
+        let p_self = match self.model {
+            // A model that takes the arms' mask cannot predict a frame whose
+            // camera model has not arrived yet (a ROS 2 camera_info a moment
+            // behind the first image): shown, not predicted.
+            Some(_) if self.felt.is_some() && s.camera.is_none() => {
+                if self.without_camera == 0 {
+                    eprintln!(
+                        "frame {}: no camera info yet (the image's camera_info topic); frames are shown without a prediction until one arrives",
+                        s.index
+                    );
+                }
+                self.without_camera += 1;
+                None
+            }
+            Some(model) => {
+                let size = model.info.image_size;
+                let pixels = area_resize_rgb(&s.image, size)?;
+                let mask = match &mut self.felt {
+                    Some(felt) => Some(felt.mask(s, &proprio)?),
+                    None => None,
+                };
+                let input = Input {
+                    pixels: &pixels,
+                    proprio: &proprio,
+                    mask: mask.as_deref(),
+                };
+                let p_self = selfsense_model::saliency::p_self(model, input);
+                if !p_self.is_finite() {
+                    self.non_finite += 1;
+                    if self.non_finite == 1 {
+                        eprintln!(
+                            "frame {}: the network's output is not a number (its weights or proprioception statistics are broken: retrain or re-export the checkpoint); such frames get no prediction",
+                            s.index
+                        );
+                    }
+                    return Ok(());
+                }
+                if let Some(worker) = &mut self.saliency_worker
+                    && s.index.is_multiple_of(self.saliency_stride)
+                {
+                    worker.offer(SaliencyJob {
+                        index: s.index,
+                        stamp_nanos: s.stamp_nanos,
+                        arrival: s.arrival,
+                        pixels,
+                        proprio: proprio.to_vec(),
+                        mask,
+                        p_self,
+                        view: (w, h),
+                    });
+                }
+                Some(p_self)
+            }
+            None => self.given.get(&s.stamp_nanos).copied(),
+        };
+        if let Some(p_self) = p_self {
+            self.predictions.push(Label {
+                stamp_nanos: s.stamp_nanos,
+                tag: if p_self >= 0.5 {
+                    Tag::SelfInView
+                } else {
+                    Tag::Environment
+                },
+                confidence: p_self.max(1.0 - p_self),
+                provenance: Provenance::Model,
+                image_self: None,
+                proprio_self: None,
+                coverage: None,
+            });
+            let predicted = p_self >= 0.5;
+            rec.log("lanes/p_self", &rerun::Scalars::single(f64::from(p_self)))?;
+            rec.log(
+                "lanes/predicted",
+                &rerun::Scalars::single(f64::from(u8::from(predicted))),
+            )?;
+            if self.last_state != Some(predicted) {
+                rec.log(
+                    "state",
+                    &rerun::TextLog::new(format!("{} (p(self) = {p_self:.2})", name_of(predicted))),
+                )?;
+                self.last_state = Some(predicted);
+            }
+            if let Some(reference) = reference {
+                self.confusion[usize::from(!reference)][usize::from(!predicted)] += 1;
+                rec.log(
+                    "lanes/agreement",
+                    &rerun::Scalars::single(f64::from(u8::from(reference == predicted))),
+                )?;
+                if reference != predicted {
+                    differs.push(format!(
+                        "predicted {} ({p_self:.2}) vs {}",
+                        name_of(predicted),
+                        name_of(reference)
+                    ));
+                }
+                let total: u64 = self.confusion.iter().flatten().sum();
+                let right = self.confusion[0][0] + self.confusion[1][1];
+                rec.log(
+                    "metrics/accuracy",
+                    &rerun::Scalars::single(right as f64 / total as f64),
+                )?;
+                rec.log(
+                    "confusion",
+                    &rerun::TextDocument::from_markdown(self.confusion_markdown()),
+                )?;
+            }
+        }
+        if !differs.is_empty() {
+            self.disagreements.push((t_secs, differs.join("; ")));
+        }
+        rec.log("metrics/skipped", &rerun::Scalars::single(skipped as f64))?;
+        let latency = s.arrival.elapsed().as_secs_f64();
+        rec.log(
+            "metrics/latency_ms",
+            &rerun::Scalars::single(1000.0 * latency),
+        )?;
+        self.latencies.push(latency);
+        self.count += 1;
+        Ok(())
+    }
+
+    /// Shows these predictions (a file from `infer --predictions`) instead
+    /// of running a model.
+    pub fn with_predictions(mut self, predictions: &[Label]) -> Self {
+        self.given = predictions
+            .iter()
+            .map(|l| {
+                let p_self = if l.tag == Tag::SelfInView {
+                    l.confidence
+                } else {
+                    1.0 - l.confidence
+                };
+                (l.stamp_nanos, p_self)
+            })
+            .collect();
+        self
+    }
+
+    /// The running confusion matrix as Markdown.
+    #[must_use]
+    pub fn confusion_markdown(&self) -> String {
+        let c = &self.confusion;
+        let total: u64 = c.iter().flatten().sum();
+        let acc = if total == 0 {
+            0.0
+        } else {
+            100.0 * (c[0][0] + c[1][1]) as f64 / total as f64
+        };
+        format!(
+            "**accuracy {acc:.1} %** ({total} samples)\n\n| actual \\ predicted | self | environment |\n|---|---|---|\n| self | {} | {} |\n| environment | {} | {} |\n",
+            c[0][0], c[0][1], c[1][0], c[1][1]
+        )
+    }
+
+    /// Waits for the saliency thread; returns each overlay's latency
+    /// (arrival → logged) and how many were left out because it was busy.
+    pub fn finish_overlays(&mut self) -> anyhow::Result<(Vec<f64>, u64)> {
+        match &mut self.saliency_worker {
+            Some(worker) => {
+                let done = worker.finish()?;
+                self.saliency_compute = done.iter().map(|(_, c)| *c).collect();
+                Ok((done.iter().map(|(l, _)| *l).collect(), worker.busy))
+            }
+            None => Ok((Vec::new(), 0)),
+        }
+    }
+
+    /// Logs the list of disagreements (static, so it shows at any time).
+    pub fn log_disagreements(&self) -> anyhow::Result<()> {
+        let mut md = format!(
+            "**{} disagreement(s)**\n\n| time (s) | what |\n|---|---|\n",
+            self.disagreements.len()
+        );
+        for (t, what) in &self.disagreements {
+            let _ = writeln!(md, "| {t:.2} | {what} |");
+        }
+        self.rec
+            .log_static("disagreements", &rerun::TextDocument::from_markdown(md))?;
+        Ok(())
+    }
+}
+
+/// Widest frame sent to the viewer (larger frames are scaled down for it).
+pub const VIEW_WIDTH: u32 = 640;
+
+/// The size a `width × height` frame is shown at.
+fn view_size(width: u32, height: u32) -> (u32, u32) {
+    if width <= VIEW_WIDTH {
+        (width, height)
+    } else {
+        (
+            VIEW_WIDTH,
+            (u64::from(height) * u64::from(VIEW_WIDTH) / u64::from(width)).max(1) as u32,
+        )
+    }
+}
+
+fn name_of(is_self: bool) -> &'static str {
+    if is_self { "self" } else { "environment" }
+}
+
+/// Percentile `q` (0–1) of sorted `v`.
+#[must_use]
+pub fn percentile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((s.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Waits for Ctrl-C while the web viewer serves.
+pub fn serve_until_stopped(url: &str, stop: &AtomicBool) {
+    eprintln!("the stream is complete; still serving {url} — Ctrl-C to stop");
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Takes the first `frames` samples of `source`, re-estimates `model`'s
+/// batch-norm statistics from their images and returns them, to be
+/// predicted like the rest.
+pub fn adapt_to_stream(
+    model: &mut Model,
+    source: &live::Source,
+    frames: usize,
+) -> anyhow::Result<Vec<LiveSample>> {
+    let size = model.info.image_size;
+    let mut felt = FeltArms::for_model(model);
+    let mut first = Vec::with_capacity(frames);
+    let mut pixels = Vec::with_capacity(frames);
+    let mut masks = Vec::new();
+    while first.len() < frames {
+        let Ok(sample) = source.samples.recv() else {
+            break;
+        };
+        match &mut felt {
+            // Without its camera model a frame has no mask: not adapted to.
+            Some(_) if sample.camera.is_none() => {}
+            Some(felt) => {
+                let proprio = selfsense_labeler::dataset::proprio_values(&sample.joints)
+                    .map_err(anyhow::Error::msg)?;
+                masks.push(felt.mask(&sample, &proprio)?);
+                pixels.push(area_resize_rgb(&sample.image, size)?);
+            }
+            None => pixels.push(area_resize_rgb(&sample.image, size)?),
+        }
+        first.push(sample);
+    }
+    anyhow::ensure!(
+        pixels.len() >= 2,
+        "the stream ended after {} frames ({} with a camera model where the model needs one), too few to adapt to (--adapt-bn {frames}); record longer or lower --adapt-bn",
+        first.len(),
+        pixels.len()
+    );
+    // Whole batches, so each weighs alike.
+    let batch = pixels.len().min(crate::commands::eval::ADAPT_BATCH);
+    let count = pixels.len() / batch * batch;
+    let _ = selfsense_model::eval::adapt_batch_norm_to_images(
+        model,
+        size,
+        count,
+        batch,
+        |k, out, mask| {
+            out.copy_from_slice(&pixels[k]);
+            if let Some(mask) = mask {
+                mask.copy_from_slice(&masks[k]);
+            }
+            Ok(())
+        },
+    )?;
+    eprintln!(
+        "batch-norm statistics adapted to the first {count} frames of the stream (labels unread)"
+    );
+    Ok(first)
+}
