@@ -600,7 +600,7 @@ pub fn adapt_to_stream(
         pixels.len()
     );
     // Whole batches, so each weighs alike.
-    let batch = pixels.len().min(crate::commands::eval::ADAPT_BATCH);
+    let batch = pixels.len().min(selfsense_model::experiment::ADAPT_BATCH);
     let count = pixels.len() / batch * batch;
     let _ = selfsense_model::eval::adapt_batch_norm_to_images(
         model,

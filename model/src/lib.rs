@@ -41,6 +41,8 @@ pub mod config;
 pub mod data;
 pub mod error;
 pub mod eval;
+pub mod experiment;
+pub mod figures;
 pub mod mi;
 pub mod net;
 pub mod plot;

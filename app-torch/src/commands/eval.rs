@@ -7,7 +7,7 @@ use std::sync::Arc;
 use selfsense::{eprintln, print, println};
 use selfsense_labeler::dataset::DatasetReader;
 use selfsense_model::checkpoint::Model;
-use selfsense_model::eval::{EvalReport, Split, evaluate};
+use selfsense_model::eval::{Split, evaluate};
 
 /// `selfsense eval --model runs/group1 dataset/ -o runs/group1/eval`:
 /// accuracy on the group's unseen scene, and confusion matrices overall and
@@ -45,27 +45,12 @@ pub struct Args {
     cpu: bool,
 }
 
-/// Images a batch when re-estimating batch-norm statistics.
-pub const ADAPT_BATCH: usize = 64;
-
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SplitArg {
     /// The unseen scene.
     Test,
     /// The held-out part of the training scenes.
     Validation,
-}
-
-/// Writes a report's JSON, Markdown and figures into `dir`.
-pub fn write_report(report: &EvalReport, dir: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    std::fs::write(dir.join("eval.json"), serde_json::to_vec_pretty(report)?)?;
-    std::fs::write(dir.join("eval.md"), report.markdown())?;
-    selfsense_model::plot::confusion(&report.overall, &dir.join("confusion.png"))?;
-    for (case, c) in &report.cases {
-        selfsense_model::plot::confusion(c, &dir.join(format!("confusion-{case}.png")))?;
-    }
-    Ok(())
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -89,7 +74,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     if args.adapt_bn {
         let samples = match split {
-            Split::Test => selfsense_model::eval::adaptation_samples(&reader, group, ADAPT_BATCH)?,
+            Split::Test => selfsense_model::eval::adaptation_samples(
+                &reader,
+                group,
+                selfsense_model::experiment::ADAPT_BATCH,
+            )?,
             Split::Validation => {
                 let g = selfsense_model::train::group(&reader, group)?;
                 g.validation
@@ -98,8 +87,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                     .collect::<selfsense_model::Result<_>>()?
             }
         };
-        let used =
-            selfsense_model::eval::adapt_batch_norm(&mut model, &reader, &samples, ADAPT_BATCH)?;
+        let used = selfsense_model::eval::adapt_batch_norm(
+            &mut model,
+            &reader,
+            &samples,
+            selfsense_model::experiment::ADAPT_BATCH,
+        )?;
         eprintln!("batch-norm statistics re-estimated from {used} images (labels unread)");
     }
     let report = evaluate(&model, &reader, group, split, 64)?;
@@ -111,7 +104,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         };
         base.join("eval")
     });
-    write_report(&report, &dir)?;
+    selfsense_model::figures::write_report(&report, &dir)?;
     print!("{}", report.markdown());
     println!("\nwritten to {}", dir.display());
     Ok(ExitCode::SUCCESS)

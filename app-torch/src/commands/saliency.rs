@@ -1,13 +1,12 @@
 //! `selfsense saliency`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use selfsense::println;
 use selfsense_labeler::dataset::DatasetReader;
 use selfsense_model::checkpoint::Model;
-use selfsense_model::plot;
-use selfsense_model::saliency::{Input, Method, saliency};
+use selfsense_model::saliency::Method;
 
 /// `selfsense saliency --model runs/group1 dataset/ -o saliency/`: gradient
 /// saliency of the image for the predicted class, for test items of the
@@ -48,67 +47,6 @@ pub enum MethodArg {
     Both,
 }
 
-/// Writes saliency figures of `items` into `dir`; returns the files written.
-pub fn write_saliency(
-    model: &Model,
-    reader: &DatasetReader,
-    items: &[usize],
-    methods: &[Method],
-    opacity: f32,
-    dir: &Path,
-) -> anyhow::Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir)?;
-    let size = reader.manifest().size;
-    let mut written = Vec::new();
-    for &i in items {
-        let item = reader
-            .manifest()
-            .items
-            .get(i)
-            .ok_or_else(|| anyhow::anyhow!("item {i} is not in the dataset"))?
-            .clone();
-        let mut pixels = vec![0u8; reader.image_bytes()];
-        reader.read_image(item.image, &mut pixels)?;
-        let proprio = reader.proprio(item.proprio).to_vec();
-        let mask = if model.info.train.proprio_mask {
-            let mut mask = vec![0u8; reader.image_bytes() / 3];
-            reader.read_mask(item.proprio, &mut mask)?;
-            Some(mask)
-        } else {
-            None
-        };
-        let input = Input {
-            pixels: &pixels,
-            proprio: &proprio,
-            mask: mask.as_deref(),
-        };
-        let frame = image::RgbImage::from_raw(size, size, input.pixels.to_vec())
-            .ok_or_else(|| anyhow::anyhow!("image size mismatch"))?;
-        let scale = (448 / size).max(1);
-        let frame = image::imageops::resize(
-            &frame,
-            size * scale,
-            size * scale,
-            image::imageops::FilterType::Nearest,
-        );
-        for &method in methods {
-            let s = saliency(model, input, method);
-            let name = match method {
-                Method::Vanilla => "vanilla",
-                Method::Guided => "guided",
-            };
-            let map = plot::saliency_rgba(&s.map, s.size, 1.0);
-            let map_path = dir.join(format!("{i}-{name}.png"));
-            plot::save_rgba(&map, &map_path)?;
-            let overlay = plot::blend(&frame, &plot::saliency_rgba(&s.map, s.size, opacity));
-            let overlay_path = dir.join(format!("{i}-{name}-overlay.png"));
-            overlay.save(&overlay_path)?;
-            written.extend([map_path, overlay_path]);
-        }
-    }
-    Ok(written)
-}
-
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let model = Model::load(&args.model, selfsense_model::default_device())?;
     let reader = DatasetReader::open(&args.dataset)?;
@@ -120,7 +58,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     let items = if args.items.is_empty() {
         let g = selfsense_model::train::group(&reader, model.info.train.group)?;
-        spread(&g.test, args.count)
+        selfsense_model::figures::spread(&g.test, args.count)
     } else {
         args.items.clone()
     };
@@ -129,20 +67,18 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         MethodArg::Guided => &[Method::Guided],
         MethodArg::Both => &[Method::Vanilla, Method::Guided],
     };
-    let written = write_saliency(&model, &reader, &items, methods, args.opacity, &args.output)?;
+    let written = selfsense_model::figures::write_saliency(
+        &model,
+        &reader,
+        &items,
+        methods,
+        args.opacity,
+        &args.output,
+    )?;
     println!(
         "{} figures for items {items:?} in {}",
         written.len(),
         args.output.display()
     );
     Ok(ExitCode::SUCCESS)
-}
-
-/// `count` entries spread evenly over `v`.
-pub fn spread(v: &[usize], count: usize) -> Vec<usize> {
-    if v.is_empty() || count == 0 {
-        return Vec::new();
-    }
-    let count = count.min(v.len());
-    (0..count).map(|k| v[k * v.len() / count]).collect()
 }

@@ -223,7 +223,7 @@ pub fn train_with_progress(
     config: &TrainConfig,
     options: &RunOptions,
     label: &str,
-) -> anyhow::Result<TrainReport> {
+) -> selfsense_model::Result<TrainReport> {
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -257,7 +257,7 @@ pub fn train_with_progress(
     };
     let report = train::train(dataset, run_dir, config, options, &mut on_step);
     bar.finish_and_clear();
-    Ok(report?)
+    report
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
