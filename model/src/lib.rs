@@ -82,7 +82,7 @@ pub use tch::Device;
 
 /// Sets libtorch's intra-op threads (0 leaves libtorch's default). The
 /// count is kept per thread once a thread has used libtorch: threads that
-/// already ran an operation (or called [`threads`]) keep theirs, so a
+/// already ran an operation (or called [`threads_here`]) keep theirs, so a
 /// worker thread can run with fewer than the main one.
 pub fn set_threads(threads: usize) {
     if threads > 0 {

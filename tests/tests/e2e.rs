@@ -7,6 +7,7 @@ mod architecture;
 mod cli;
 mod dataset;
 mod demo;
+mod docs;
 mod fault_table;
 mod interop_dds;
 mod interop_readers;

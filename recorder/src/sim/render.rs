@@ -27,7 +27,7 @@ struct Background {
 pub struct RenderedImage {
     /// `width * height * 4` bytes, blue-green-red-alpha.
     pub bgra: Vec<u8>,
-    /// Visible pixels of each part, indexed like [`Part::ALL`].
+    /// Visible pixels of each part, indexed like [`selfsense_body::Part::ALL`].
     pub visible_pixels: [u32; 4],
     /// Part id of every pixel (0 = scene), for tests and overlays.
     pub ids: Vec<u8>,

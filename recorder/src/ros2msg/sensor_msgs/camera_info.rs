@@ -59,7 +59,7 @@ pub const MAX_CAMERA_ASPECT: u32 = 8;
 
 impl CameraInfo {
     /// Checks what a camera model is built from: an image size of 1 to
-    /// [`MAX_CAMERA_SIDE`] pixels a side and at most [`MAX_CAMERA_ASPECT`]:1,
+    /// `MAX_CAMERA_SIDE` pixels a side and at most `MAX_CAMERA_ASPECT`:1,
     /// positive finite focal lengths and
     /// finite principal point and projection.
     pub fn validate(&self) -> Result<(), CdrError> {
