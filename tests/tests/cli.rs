@@ -465,6 +465,12 @@ mkdir kept
 set +e
 "$SELFSENSE" train dataset --group 1 -o run > train.out 2> train.err
 echo $? > train.rc
+# Copied elsewhere on its own, as onto a robot PC, it still runs.
+mkdir copied
+cp "$SELFSENSE" copied/selfsense
+copied/selfsense info in_lab-self.mcap > copied.out 2> copied.err
+echo $? > copied.rc
+env -u SELFSENSE_TORCH copied/selfsense train dataset -o run2 > /dev/null 2> copied-train.err
 "#;
     let _ = Cmd::new("/usr/bin/unshare")
         .args(["-m", "bash", "-euo", "pipefail", "-c", script])
@@ -494,6 +500,13 @@ echo $? > train.rc
         read("train.err").contains("libtorch"),
         "{}",
         read("train.err")
+    );
+    assert_eq!(read("copied.rc").trim(), "0", "{}", read("copied.err"));
+    assert!(read("copied.out").contains("in_lab"), "{}", read("copied.out"));
+    assert!(
+        read("copied-train.err").contains("needs the model part"),
+        "{}",
+        read("copied-train.err")
     );
 }
 

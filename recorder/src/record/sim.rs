@@ -3,9 +3,10 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::error::Result;
-use crate::record::{Feeder, Incoming, Payload};
-use crate::sim::source::{SimEvent, SimSource};
+use crate::error::{Error, Result};
+use crate::record::{Feeder, Incoming, Payload, RecordConfig, RecordSummary, Recording};
+use crate::session::SessionDescription;
+use crate::sim::source::{SimConfig, SimEvent, SimSource};
 use crate::topics;
 
 /// How fast the in-process simulator runs.
@@ -21,6 +22,42 @@ pub enum Pace {
 
 fn topic(name: &str) -> Arc<str> {
     Arc::from(name)
+}
+
+/// The description a simulated session is recorded with: its scene and
+/// class, and a `source` entry naming the seeds, rate and size.
+#[must_use]
+pub fn description(config: &SimConfig) -> SessionDescription {
+    let mut description = SessionDescription::new(config.scene.name(), config.class);
+    description.meta.insert(
+        "source".to_owned(),
+        format!(
+            "sim seed={} layout={} fps={} {}x{}",
+            config.seed, config.layout_seed, config.fps, config.width, config.height
+        ),
+    );
+    description
+}
+
+/// Records `source` into `config.output` in this process: the simulator
+/// feeds the recorder from a thread of its own until it ends or the
+/// recording stops (`config.duration`, `config.max_samples`); returns what
+/// was written.
+pub fn record(source: SimSource, config: RecordConfig, pace: Pace) -> Result<RecordSummary> {
+    let recording = Recording::start(config)?;
+    let feeder = recording.feeder();
+    let fed = std::thread::Builder::new()
+        .name("sim-feed".to_owned())
+        .spawn(move || feed(source, &feeder, pace))
+        .map_err(|e| Error::io("starting the simulator's thread", "sim-feed", e))?;
+    let fed = fed.join();
+    let summary = recording.finish()?;
+    match fed {
+        Ok(result) => result.map(|()| summary),
+        Err(_) => Err(Error::InvalidArgument(
+            "the simulator's thread panicked".to_owned(),
+        )),
+    }
 }
 
 /// Feeds every event of `source` to the recorder until it ends or the

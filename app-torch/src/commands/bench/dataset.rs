@@ -7,7 +7,9 @@ use std::time::{Duration, Instant};
 use selfsense::{eprintln, println};
 use selfsense_recorder::sim::SceneKind;
 
-use super::{Args, sim_record, tempfile_dir};
+use selfsense_recorder::session::{ChunkCompression, SessionClass};
+
+use super::{Args, labelled_sim_session, tempfile_dir};
 
 /// Records `args.samples` simulator samples (eight sessions: four scenes,
 /// self and environment), labels them, and times the dataset build against a
@@ -19,46 +21,20 @@ pub(super) fn dataset_build(args: &Args) -> anyhow::Result<ExitCode> {
 
     const FPS: u64 = 30;
     let dir = tempfile_dir()?;
-    let exe = std::env::current_exe()?;
     let per_session = args.samples.div_ceil(8).max(1);
     let mut sessions = Vec::new();
     let started = Instant::now();
     for scene in SceneKind::ALL {
-        for class in ["self", "environment"] {
-            let path = dir.join(format!("{}_{class}.mcap", scene.name()));
-            let run = |what: &str, cmd: &mut std::process::Command| -> anyhow::Result<()> {
-                let status = cmd.status()?;
-                anyhow::ensure!(
-                    status.success(),
-                    "{what} {} failed ({status})",
-                    path.display()
-                );
-                Ok(())
-            };
-            run(
-                "recording",
-                sim_record(&exe)
-                    .args(["--scene", scene.name(), "--class", class])
-                    .arg(format!("--fps={FPS}"))
-                    .arg(format!(
-                        "--duration={}",
-                        per_session as f64 / FPS as f64 + 1.0
-                    ))
-                    .arg(format!("--max-samples={per_session}"))
-                    .arg(format!(
-                        "--resolution={}x{}",
-                        args.resolution.width, args.resolution.height
-                    ))
-                    .arg("-o")
-                    .arg(&path)
-                    .stdout(std::process::Stdio::null()),
-            )?;
-            run(
-                "labelling",
-                std::process::Command::new(&exe)
-                    .args(["label", "--auto"])
-                    .arg(&path)
-                    .stdout(std::process::Stdio::null()),
+        for class in [SessionClass::SelfInView, SessionClass::Environment] {
+            let path = dir.join(format!("{}_{}.mcap", scene.name(), class.as_str()));
+            labelled_sim_session(
+                &path,
+                scene,
+                class,
+                FPS as u32,
+                per_session,
+                args.resolution,
+                ChunkCompression::None,
             )?;
             sessions.push(path);
         }

@@ -5,7 +5,10 @@ use std::time::{Duration, Instant};
 
 use selfsense::println;
 
-use super::{Args, recorded_session, tempfile_dir};
+use selfsense_recorder::session::{ChunkCompression, SessionClass};
+use selfsense_recorder::sim::SceneKind;
+
+use super::{Args, labelled_sim_session, tempfile_dir};
 
 /// `bench label`: opening a `--samples` session in the review window (what
 /// it reads before its first frame) against a sequential read of the file,
@@ -22,9 +25,20 @@ pub(super) fn label(args: &Args) -> anyhow::Result<ExitCode> {
     );
     println!("| measurement | result | baseline (same run) | ratio |");
     println!("|---|---|---|---|");
-    for compression in ["none", "zstd"] {
-        let path = dir.join(format!("long-{compression}.mcap"));
-        recorded_session(&path, args.samples, args.resolution, compression)?;
+    for (compression, name) in [
+        (ChunkCompression::None, "none"),
+        (ChunkCompression::Zstd, "zstd"),
+    ] {
+        let path = dir.join(format!("long-{name}.mcap"));
+        labelled_sim_session(
+            &path,
+            SceneKind::InLab,
+            SessionClass::SelfInView,
+            30,
+            args.samples,
+            args.resolution,
+            compression,
+        )?;
         let bytes = std::fs::metadata(&path)?.len();
         // Baseline: the file read once, sequentially (page cache warm, as
         // for the opens after it).
@@ -45,7 +59,7 @@ pub(super) fn label(args: &Args) -> anyhow::Result<ExitCode> {
         opens.sort_by(f64::total_cmp);
         let open = opens[1];
         println!(
-            "| open {samples} samples ({:.1} GB, chunks {compression}), median of 3 | {open:.2} s | sequential read of the file {read_secs:.2} s | {:.2}× |",
+            "| open {samples} samples ({:.1} GB, chunks {name}), median of 3 | {open:.2} s | sequential read of the file {read_secs:.2} s | {:.2}× |",
             bytes as f64 / 1e9,
             open / read_secs
         );
@@ -72,7 +86,15 @@ pub(super) fn label(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let path = dir.join("hd.mcap");
     let frames = 300u64;
-    recorded_session(&path, frames, hd, "zstd")?;
+    labelled_sim_session(
+        &path,
+        SceneKind::InLab,
+        SessionClass::SelfInView,
+        30,
+        frames,
+        hd,
+        ChunkCompression::Zstd,
+    )?;
     let (review, _) = ui::open(&path, &ui::LabelOptions::default())?;
     let index = review.index();
     let log_times: Vec<u64> = index.samples.iter().map(|s| s.image_log_time).collect();

@@ -3,6 +3,8 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+use anyhow::Context as _;
+
 mod dataset;
 mod infer;
 mod label;
@@ -189,66 +191,56 @@ pub(super) fn baseline_python(
     Ok(python)
 }
 
-/// Records and labels one simulator session for a bench: `samples` at
-/// 30 fps, `resolution`, zstd chunks when `compressed`.
-pub(super) fn recorded_session(
-    path: &std::path::Path,
-    samples: u64,
-    resolution: selfsense::commands::args::Resolution,
-    compression: &str,
-) -> anyhow::Result<()> {
-    let exe = std::env::current_exe()?;
-    let status = sim_record(&exe)
-        .args([
-            "--scene",
-            "in_lab",
-            "--class",
-            "self",
-            "--fps=30",
-            "--compression",
-            compression,
-        ])
-        .arg(format!("--duration={}", samples as f64 / 30.0 + 1.0))
-        .arg(format!("--max-samples={samples}"))
-        .arg(format!(
-            "--resolution={}x{}",
-            resolution.width, resolution.height
-        ))
-        .arg("-o")
-        .arg(path)
-        .stdout(std::process::Stdio::null())
-        .status()?;
+/// The torch-free `selfsense` beside this executable (what a robot PC
+/// runs), for the benchmarks that time it as a process.
+pub(super) fn torch_free_selfsense() -> anyhow::Result<std::path::PathBuf> {
+    let exe = std::env::current_exe().context("finding this executable")?;
+    let selfsense = exe.with_file_name("selfsense");
     anyhow::ensure!(
-        status.success(),
-        "recording {} failed ({status})",
-        path.display()
+        selfsense.is_file(),
+        "this benchmark runs the torch-free `selfsense`, which is not beside {}: build it (`cargo build -p selfsense`, same profile)",
+        exe.display()
     );
-    let status = std::process::Command::new(&exe)
-        .args(["label", "--auto"])
-        .arg(path)
-        .stdout(std::process::Stdio::null())
-        .status()?;
-    anyhow::ensure!(
-        status.success(),
-        "labelling {} failed ({status})",
-        path.display()
-    );
-    Ok(())
+    Ok(selfsense)
 }
 
-/// `selfsense record` of the in-process simulator, mono, as fast as possible
-/// and quietly: the bench recordings' common part.
-pub(super) fn sim_record(exe: &std::path::Path) -> std::process::Command {
-    let mut cmd = std::process::Command::new(exe);
-    cmd.args([
-        "record",
-        "--source",
-        "sim",
-        "--quiet",
-        "--mono",
-        "--as-fast-as-possible",
-    ]);
-    cmd
+/// Records one simulator session into `path` in this process (mono, as
+/// fast as the writer takes it, the simulator's default seeds): `samples`
+/// synchronised samples at `fps`, `resolution`, `compression`; then labels
+/// it automatically into its sidecar, as `selfsense label --auto` does.
+pub(super) fn labelled_sim_session(
+    path: &std::path::Path,
+    scene: selfsense_recorder::sim::SceneKind,
+    class: selfsense_recorder::session::SessionClass,
+    fps: u32,
+    samples: u64,
+    resolution: selfsense::commands::args::Resolution,
+    compression: selfsense_recorder::session::ChunkCompression,
+) -> anyhow::Result<()> {
+    use selfsense_labeler::auto::{AutoConfig, auto_label};
+    use selfsense_labeler::store::LabelStore;
+    use selfsense_recorder::record::{RecordConfig, sim};
+    use selfsense_recorder::sim::{SimConfig, SimSource};
+    let config = SimConfig {
+        scene,
+        class,
+        fps,
+        duration_secs: samples as f64 / f64::from(fps) + 1.0,
+        width: resolution.width,
+        height: resolution.height,
+        stereo: false,
+        start_nanos: selfsense_recorder::session::unix_nanos_now(),
+        ..SimConfig::default()
+    };
+    let mut record = RecordConfig::new(path.to_path_buf(), sim::description(&config));
+    record.writer.compression = compression;
+    record.max_samples = Some(samples);
+    let _ = sim::record(SimSource::new(config)?, record, sim::Pace::AsFastAsPossible)
+        .with_context(|| format!("recording {}", path.display()))?;
+    let report = auto_label(path, &AutoConfig::default())
+        .with_context(|| format!("labelling {}", path.display()))?;
+    let _ = LabelStore::open_for(path)?.apply(report.change())?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -233,7 +233,7 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
     // record` recording, two processes as on a robot (the camera driver and
     // the recorder), once with the recorder's default subscription and once
     // best-effort with a deep history (the publisher is reliable both times).
-    let exe = std::env::current_exe()?;
+    let exe = super::torch_free_selfsense()?;
     for (label, flags) in [
         ("reliable, depth 10 (default)", &[][..]),
         (

@@ -8,6 +8,9 @@ use anyhow::Context as _;
 use selfsense::println;
 use serde::Deserialize;
 
+use selfsense_recorder::record::{self, RecordConfig};
+use selfsense_recorder::sim::{SimConfig, SimSource};
+
 use super::{Args, baseline_python, tempfile_dir};
 
 /// `selfsense info` on a demo session: wall time, seconds.
@@ -83,32 +86,25 @@ fn median(runs: &[Run]) -> Figures {
 pub(super) fn startup(args: &Args) -> anyhow::Result<ExitCode> {
     let rounds = args.rounds.unwrap_or(ROUNDS);
     let python = baseline_python(args.python.as_deref())?;
-    let exe = std::env::current_exe().context("finding this executable")?;
-    let selfsense = exe.with_file_name("selfsense");
-    anyhow::ensure!(
-        selfsense.is_file(),
-        "bench startup measures the torch-free `selfsense`, which is not beside {}: build it (`cargo build -p selfsense`, same profile)",
-        exe.display()
-    );
+    let selfsense = super::torch_free_selfsense()?;
     let dir = tempfile_dir()?;
     // The demo's session size: 320×180 stereo at 15 fps for 20 s.
     let session = dir.join("demo-size.mcap");
-    let status = std::process::Command::new(&selfsense)
-        .args([
-            "record",
-            "--source",
-            "sim",
-            "--resolution",
-            "320x180",
-            "--fps",
-            "15",
-        ])
-        .args(["--duration", "20", "--quiet", "-o"])
-        .arg(&session)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .context("running selfsense record")?;
-    anyhow::ensure!(status.success(), "selfsense record failed ({status})");
+    let sim = SimConfig {
+        fps: 15,
+        duration_secs: 20.0,
+        width: 320,
+        height: 180,
+        start_nanos: selfsense_recorder::session::unix_nanos_now(),
+        ..SimConfig::default()
+    };
+    let config = RecordConfig::new(session.clone(), record::sim::description(&sim));
+    let _ = record::sim::record(
+        SimSource::new(sim)?,
+        config,
+        record::sim::Pace::AsFastAsPossible,
+    )
+    .context("recording the demo-size session")?;
     let session_bytes = std::fs::metadata(&session)?.len();
     let script = dir.join("summary.py");
     std::fs::write(&script, PYTHON_SUMMARY)?;
