@@ -6,14 +6,16 @@
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use selfsense_labeler::resize::{area_resize_rgb, area_resize_rgb_to};
+use selfsense_labeler::input::{Prepared, Preparer};
+use selfsense_labeler::proprio::Proprio;
+use selfsense_labeler::resize::area_resize_rgb_to;
 use selfsense_labeler::{Label, Provenance, Tag};
 use selfsense_model::checkpoint::Model;
-use selfsense_model::saliency::{Input, Method, saliency_given};
+use selfsense_model::eval::{Confusion, confusion_markdown};
+use selfsense_model::saliency::{Method, saliency_given};
 use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
 
 use crate::live::{self, LiveSample};
@@ -24,7 +26,7 @@ pub struct Session<'a> {
     rec: &'a rerun::RecordingStream,
     model: Option<&'a Model>,
     saliency_stride: u64,
-    confusion: [[u64; 2]; 2],
+    confusion: Confusion,
     last_state: Option<bool>,
     /// (time in seconds, what differs) of each disagreement.
     pub disagreements: Vec<(f64, String)>,
@@ -41,8 +43,8 @@ pub struct Session<'a> {
     given: HashMap<u64, f32>,
     /// Every prediction made or given, in the label exchange format.
     pub predictions: Vec<Label>,
-    /// The arms' masks, for a model that takes them.
-    felt: Option<FeltArms>,
+    /// Makes the model's inputs (with the arms' masks, for a model that takes them).
+    preparer: Option<Preparer>,
     /// Frames such a model could not predict: no camera model had arrived.
     pub without_camera: u64,
     /// Frames left out whole: an image or joint state that does not decode.
@@ -55,60 +57,13 @@ pub struct Session<'a> {
 /// them out (the count covers all of them).
 const NAMED_BAD_FRAMES: u64 = 5;
 
-/// Draws each frame's arm mask, where its joint states put the arms,
-/// through its camera model: the fourth input of a model trained with
-/// `--proprio-mask`, as `selfsense dataset --masks` draws it.
-pub struct FeltArms {
-    size: u32,
-    /// The camera the renderer was made for.
-    camera: Option<Arc<selfsense_recorder::ros2msg::CameraInfo>>,
-    masks: Option<selfsense_labeler::auto::ArmMasks>,
-}
-
-impl FeltArms {
-    /// For `model`, when it takes masks.
-    #[must_use]
-    pub fn for_model(model: &Model) -> Option<Self> {
-        model.info.train.proprio_mask.then_some(Self {
-            size: model.info.image_size,
-            camera: None,
-            masks: None,
-        })
-    }
-
-    /// The mask of `sample` (`size²` bytes), whose 51 proprioception values are `proprio`.
-    ///
-    /// # Errors
-    /// No camera model has arrived for the frame, or the robot description
-    /// does not load.
-    pub fn mask(&mut self, sample: &LiveSample, proprio: &[f32]) -> anyhow::Result<Vec<u8>> {
-        let camera = sample.camera.as_ref().ok_or_else(|| {
-            anyhow::anyhow!(
-                "no camera info came with frame {} (the image's camera_info topic): a model trained with --proprio-mask draws the arms where the joint states put them through the camera model; publish or record that topic too",
-                sample.index
-            )
-        })?;
-        if self.camera.as_ref() != Some(camera) {
-            self.masks = Some(selfsense_labeler::auto::ArmMasks::new(camera, self.size)?);
-            self.camera = Some(Arc::clone(camera));
-        }
-        let positions: Vec<f64> = (0..BAXTER_JOINT_NAMES.len())
-            .map(|j| f64::from(proprio[3 * j + 2]))
-            .collect();
-        let masks = self.masks.as_mut().expect("made above");
-        Ok(masks.mask(&positions)?)
-    }
-}
-
 /// One saliency overlay to compute.
 struct SaliencyJob {
     index: u64,
     stamp_nanos: u64,
     arrival: Instant,
-    pixels: Vec<u8>,
-    proprio: Vec<f32>,
-    /// The arms where the joint states put them, for a model that takes them.
-    mask: Option<Vec<u8>>,
+    /// The network's input, as the prediction took it.
+    input: Prepared,
     /// The prediction thread's p(self) for it.
     p_self: f32,
     view: (u32, u32),
@@ -146,12 +101,8 @@ impl SaliencyWorker {
                     rec.set_time_sequence("sample", job.index as i64);
                     rec.set_timestamp_nanos_since_epoch("capture", job.stamp_nanos as i64);
                     let computing = Instant::now();
-                    let input = Input {
-                        pixels: &job.pixels,
-                        proprio: &job.proprio,
-                        mask: job.mask.as_deref(),
-                    };
-                    let sal = saliency_given(&copy, input, Method::Vanilla, job.p_self);
+                    let sal =
+                        saliency_given(&copy, (&job.input).into(), Method::Vanilla, job.p_self);
                     let compute = computing.elapsed().as_secs_f64();
                     let overlay = selfsense_model::plot::saliency_rgba(&sal.map, sal.size, 1.0);
                     let (w, h) = job.view;
@@ -244,7 +195,7 @@ impl<'a> Session<'a> {
             rec,
             model,
             saliency_stride,
-            confusion: [[0; 2]; 2],
+            confusion: Confusion::default(),
             last_state: None,
             disagreements: Vec::new(),
             first_stamp: None,
@@ -259,7 +210,7 @@ impl<'a> Session<'a> {
             saliency_compute: Vec::new(),
             given: HashMap::new(),
             predictions: Vec::new(),
-            felt: model.and_then(FeltArms::for_model),
+            preparer: model.map(selfsense_model::predict::preparer),
             without_camera: 0,
             bad_frames: 0,
             non_finite: 0,
@@ -270,12 +221,12 @@ impl<'a> Session<'a> {
     /// frame whose image or joint state cannot be used is left out and
     /// counted (`bad_frames`), so one bad frame never ends the run.
     pub fn log(&mut self, s: &LiveSample, skipped: u64) -> anyhow::Result<()> {
-        let checked = match (
-            s.image.validate(),
-            selfsense_labeler::dataset::proprio_values(&s.joints),
-        ) {
+        let checked = match (s.image.validate(), Proprio::from_joint_state(&s.joints)) {
             (Err(e), _) => Err(format!("its image cannot be used ({e})")),
-            (_, Err(e)) => Err(format!("its joint state cannot be used ({e})")),
+            (_, Err(missing)) => Err(format!(
+                "its joint state cannot be used (the joint states lack {:?}: Baxter's 17 joints are needed, in any order)",
+                missing.0
+            )),
             (Ok(_), Ok(proprio)) => Ok(proprio),
         };
         let proprio = match checked {
@@ -306,18 +257,19 @@ impl<'a> Session<'a> {
             "camera/image",
             &rerun::EncodedImage::new(jpeg).with_media_type(rerun::MediaType::JPEG),
         )?;
-        for (j, name) in BAXTER_JOINT_NAMES.iter().enumerate() {
+        for joint in proprio.joints() {
+            let name = joint.name;
             rec.log(
                 format!("joints/velocity/{name}"),
-                &rerun::Scalars::single(f64::from(proprio[3 * j])),
+                &rerun::Scalars::single(f64::from(joint.velocity)),
             )?;
             rec.log(
                 format!("joints/effort/{name}"),
-                &rerun::Scalars::single(f64::from(proprio[3 * j + 1])),
+                &rerun::Scalars::single(f64::from(joint.effort)),
             )?;
             rec.log(
                 format!("joints/position/{name}"),
-                &rerun::Scalars::single(f64::from(proprio[3 * j + 2])),
+                &rerun::Scalars::single(f64::from(joint.position)),
             )?;
         }
         let reference = s.truth.or(s.label.map(|t| t == Tag::SelfInView));
@@ -343,11 +295,11 @@ impl<'a> Session<'a> {
                 name_of(truth)
             ));
         }
-        let p_self = match self.model {
+        let p_self = match (self.model, &mut self.preparer) {
             // A model that takes the arms' mask cannot predict a frame whose
             // camera model has not arrived yet (a ROS 2 camera_info a moment
             // behind the first image): shown, not predicted.
-            Some(_) if self.felt.is_some() && s.camera.is_none() => {
+            (Some(_), Some(preparer)) if preparer.takes_masks() && s.camera.is_none() => {
                 if self.without_camera == 0 {
                     eprintln!(
                         "frame {}: no camera info yet (the image's camera_info topic); frames are shown without a prediction until one arrives",
@@ -357,19 +309,9 @@ impl<'a> Session<'a> {
                 self.without_camera += 1;
                 None
             }
-            Some(model) => {
-                let size = model.info.image_size;
-                let pixels = area_resize_rgb(&s.image, size)?;
-                let mask = match &mut self.felt {
-                    Some(felt) => Some(felt.mask(s, &proprio)?),
-                    None => None,
-                };
-                let input = Input {
-                    pixels: &pixels,
-                    proprio: &proprio,
-                    mask: mask.as_deref(),
-                };
-                let p_self = selfsense_model::saliency::p_self(model, input);
+            (Some(model), Some(preparer)) => {
+                let input = preparer.prepare(s.index, &s.image, &s.joints, s.camera.as_ref())?;
+                let p_self = selfsense_model::predict::p_self(model, (&input).into());
                 if !p_self.is_finite() {
                     self.non_finite += 1;
                     if self.non_finite == 1 {
@@ -387,16 +329,14 @@ impl<'a> Session<'a> {
                         index: s.index,
                         stamp_nanos: s.stamp_nanos,
                         arrival: s.arrival,
-                        pixels,
-                        proprio: proprio.to_vec(),
-                        mask,
+                        input,
                         p_self,
                         view: (w, h),
                     });
                 }
                 Some(p_self)
             }
-            None => self.given.get(&s.stamp_nanos).copied(),
+            _ => self.given.get(&s.stamp_nanos).copied(),
         };
         if let Some(p_self) = p_self {
             self.predictions.push(Label {
@@ -426,7 +366,7 @@ impl<'a> Session<'a> {
                 self.last_state = Some(predicted);
             }
             if let Some(reference) = reference {
-                self.confusion[usize::from(!reference)][usize::from(!predicted)] += 1;
+                self.confusion.add(reference, predicted);
                 rec.log(
                     "lanes/agreement",
                     &rerun::Scalars::single(f64::from(u8::from(reference == predicted))),
@@ -438,11 +378,9 @@ impl<'a> Session<'a> {
                         name_of(reference)
                     ));
                 }
-                let total: u64 = self.confusion.iter().flatten().sum();
-                let right = self.confusion[0][0] + self.confusion[1][1];
                 rec.log(
                     "metrics/accuracy",
-                    &rerun::Scalars::single(right as f64 / total as f64),
+                    &rerun::Scalars::single(self.confusion.accuracy()),
                 )?;
                 rec.log(
                     "confusion",
@@ -484,16 +422,11 @@ impl<'a> Session<'a> {
     /// The running confusion matrix as Markdown.
     #[must_use]
     pub fn confusion_markdown(&self) -> String {
-        let c = &self.confusion;
-        let total: u64 = c.iter().flatten().sum();
-        let acc = if total == 0 {
-            0.0
-        } else {
-            100.0 * (c[0][0] + c[1][1]) as f64 / total as f64
-        };
         format!(
-            "**accuracy {acc:.1} %** ({total} samples)\n\n| actual \\ predicted | self | environment |\n|---|---|---|\n| self | {} | {} |\n| environment | {} | {} |\n",
-            c[0][0], c[0][1], c[1][0], c[1][1]
+            "**accuracy {:.1} %** ({} samples)\n\n{}",
+            100.0 * self.confusion.accuracy(),
+            self.confusion.total(),
+            confusion_markdown(&self.confusion)
         )
     }
 
@@ -544,15 +477,12 @@ fn name_of(is_self: bool) -> &'static str {
     if is_self { "self" } else { "environment" }
 }
 
-/// Percentile `q` (0–1) of sorted `v`.
+/// The nearest-rank percentile `q` (0–1) of `v`
+/// ([`selfsense_body::stats::percentile`]), NaN when `v` is empty: the
+/// figures the commands print.
 #[must_use]
 pub fn percentile(v: &[f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    s[((s.len() - 1) as f64 * q).round() as usize]
+    selfsense_body::stats::percentile(v, q).unwrap_or(f64::NAN)
 }
 
 /// Waits for Ctrl-C while the web viewer serves.
@@ -572,45 +502,42 @@ pub fn adapt_to_stream(
     frames: usize,
 ) -> anyhow::Result<Vec<LiveSample>> {
     let size = model.info.image_size;
-    let mut felt = FeltArms::for_model(model);
+    let mut preparer = selfsense_model::predict::preparer(model);
     let mut first = Vec::with_capacity(frames);
-    let mut pixels = Vec::with_capacity(frames);
-    let mut masks = Vec::new();
+    let mut inputs = Vec::with_capacity(frames);
     while first.len() < frames {
         let Ok(sample) = source.samples.recv() else {
             break;
         };
-        match &mut felt {
-            // Without its camera model a frame has no mask: not adapted to.
-            Some(_) if sample.camera.is_none() => {}
-            Some(felt) => {
-                let proprio = selfsense_labeler::dataset::proprio_values(&sample.joints)
-                    .map_err(anyhow::Error::msg)?;
-                masks.push(felt.mask(&sample, &proprio)?);
-                pixels.push(area_resize_rgb(&sample.image, size)?);
-            }
-            None => pixels.push(area_resize_rgb(&sample.image, size)?),
+        // Without its camera model a frame has no mask: not adapted to.
+        if !(preparer.takes_masks() && sample.camera.is_none()) {
+            inputs.push(preparer.prepare(
+                sample.index,
+                &sample.image,
+                &sample.joints,
+                sample.camera.as_ref(),
+            )?);
         }
         first.push(sample);
     }
     anyhow::ensure!(
-        pixels.len() >= 2,
+        inputs.len() >= 2,
         "the stream ended after {} frames ({} with a camera model where the model needs one), too few to adapt to (--adapt-bn {frames}); record longer or lower --adapt-bn",
         first.len(),
-        pixels.len()
+        inputs.len()
     );
     // Whole batches, so each weighs alike.
-    let batch = pixels.len().min(selfsense_model::experiment::ADAPT_BATCH);
-    let count = pixels.len() / batch * batch;
+    let batch = inputs.len().min(selfsense_model::experiment::ADAPT_BATCH);
+    let count = inputs.len() / batch * batch;
     let _ = selfsense_model::eval::adapt_batch_norm_to_images(
         model,
         size,
         count,
         batch,
         |k, out, mask| {
-            out.copy_from_slice(&pixels[k]);
-            if let Some(mask) = mask {
-                mask.copy_from_slice(&masks[k]);
+            out.copy_from_slice(&inputs[k].pixels);
+            if let (Some(mask), Some(drawn)) = (mask, &inputs[k].mask) {
+                mask.copy_from_slice(drawn);
             }
             Ok(())
         },

@@ -12,10 +12,10 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
 use selfsense_labeler::Tag;
-use selfsense_labeler::auto::camera_info_topic;
-use selfsense_recorder::ros2msg::{CameraInfo, GroundTruth, Image, JointState, SyncedSample};
-use selfsense_recorder::session::{RawMessage, SessionReader};
+use selfsense_recorder::ros2msg::{CameraInfo, Image, JointState};
+use selfsense_recorder::session::{SampleJoin, is_full_joint_state};
 use selfsense_recorder::sim::{SimConfig, SimEvent, SimSource};
+use selfsense_recorder::topics::camera_info_topic;
 
 /// One synchronised sample.
 #[derive(Debug, Clone)]
@@ -208,16 +208,17 @@ pub fn sim(
     )
 }
 
-/// A recorded session: its synchronised samples with their labels (when a
-/// label sidecar exists) and ground truth (simulator sessions).
+/// A recorded session: its synchronised samples (the session's sample
+/// join, each with its image, joint state, camera model and ground truth)
+/// with their labels, when a label sidecar exists.
 pub fn session(
     path: &std::path::Path,
     pace: Pace,
     stop: Arc<AtomicBool>,
     max_samples: Option<u64>,
 ) -> anyhow::Result<Source> {
-    let mut reader = SessionReader::open(path)?;
-    let id = reader.require_description()?.session_id.clone();
+    let mut join = SampleJoin::with_images(path)?;
+    let id = join.require_description()?.session_id.clone();
     // A missing sidecar reads as no labels.
     let labels = selfsense_labeler::store::LabelStore::read(
         &selfsense_labeler::store::sidecar_path(path),
@@ -231,53 +232,24 @@ pub fn session(
         max_samples,
         Arc::default(),
         move |h| {
-            let mut images: HashMap<(String, u32), RawMessage> = HashMap::new();
-            let mut joints: HashMap<(String, u32), JointState> = HashMap::new();
-            let mut truth: HashMap<u32, bool> = HashMap::new();
-            let mut cameras: HashMap<String, Arc<CameraInfo>> = HashMap::new();
-            for m in reader.by_ref() {
-                let m = m?;
-                if m.is::<CameraInfo>() {
-                    cameras.insert(m.channel.topic.clone(), Arc::new(m.decode()?));
-                } else if m.is::<Image>() {
-                    images.insert((m.channel.topic.clone(), m.sequence), m);
-                } else if m.is::<JointState>() {
-                    joints.insert((m.channel.topic.clone(), m.sequence), m.decode()?);
-                } else if m.is::<GroundTruth>() {
-                    let t: GroundTruth = m.decode()?;
-                    truth.insert(t.image_sequence, t.is_self);
-                } else if m.is::<SyncedSample>() {
-                    let s: SyncedSample = m.decode()?;
-                    let (Some(image), Some(j)) = (
-                        images.remove(&(s.image_topic.clone(), s.image_sequence)),
-                        joints.remove(&(s.joint_topic.clone(), s.joint_sequence)),
-                    ) else {
-                        continue;
-                    };
-                    if !h.wait_until(s.image_log_time) {
-                        break;
-                    }
-                    let stamp = s.header.stamp.as_nanos();
-                    let sample = LiveSample {
-                        index: 0,
-                        stamp_nanos: stamp,
-                        arrival: Instant::now(),
-                        image: image.decode()?,
-                        joints: j,
-                        camera: cameras.get(&camera_info_topic(&s.image_topic)).cloned(),
-                        truth: truth.get(&s.image_sequence).copied(),
-                        label: labels.get(&stamp).map(|l| l.tag),
-                    };
-                    if !h.send(sample) {
-                        break;
-                    }
-                    // Unpaired messages older than the pairing window are never used.
-                    if images.len() > 64 {
-                        images.retain(|(_, seq), _| *seq + 64 > s.image_sequence);
-                    }
-                    if joints.len() > 1024 {
-                        joints.retain(|(_, seq), _| *seq + 1024 > s.joint_sequence);
-                    }
+            for s in join.by_ref() {
+                let s = s?;
+                let Some(image) = s.image else { continue };
+                if !h.wait_until(s.image_log_time) {
+                    break;
+                }
+                let sample = LiveSample {
+                    index: 0,
+                    stamp_nanos: s.stamp_nanos,
+                    arrival: Instant::now(),
+                    image: image.decode()?,
+                    joints: s.joints,
+                    camera: s.camera,
+                    truth: s.truth,
+                    label: labels.get(&s.stamp_nanos).map(|l| l.tag),
+                };
+                if !h.send(sample) {
+                    break;
                 }
             }
             Ok(())
@@ -366,7 +338,7 @@ pub fn ros2(
                 };
                 match incoming.payload {
                     Payload::JointState(j)
-                        if *incoming.topic == *joint_topic && j.name.len() >= 17 =>
+                        if *incoming.topic == *joint_topic && is_full_joint_state(&j.name) =>
                     {
                         joints = Some(j);
                     }

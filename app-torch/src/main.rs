@@ -17,9 +17,10 @@ fn main() -> ExitCode {
     // 720p frames are allocated and freed dozens of times a second by the
     // DDS stack and the writer: keep them in the heap.
     selfsense_recorder::tuning::keep_large_blocks_in_heap();
-    let cli = match commands::Cli::from_arg_matches(&commands::command().get_matches()) {
+    let matches = commands::command().get_matches();
+    let cli = match commands::Cli::from_arg_matches(&matches) {
         Ok(cli) => cli,
-        Err(error) => error.exit(),
+        Err(error) => selfsense::commands::exit_with_usage(error, commands::command(), &matches),
     };
     selfsense::init_logging(cli.verbose);
     selfsense::finish(commands::run(cli.command))

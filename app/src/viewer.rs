@@ -219,9 +219,9 @@ fn hostname() -> Option<String> {
     usable.then(|| name.to_owned())
 }
 
-/// The recorder's live preview: the web viewer on 127.0.0.1 with the
-/// camera and the joint positions.
-pub fn open_preview(web_port: u16, grpc_port: u16) -> anyhow::Result<Viewer> {
+/// The recorder's live preview at `target` (and `save`): the camera and the
+/// joint positions.
+pub fn open_preview(target: &Target, save: Option<&std::path::Path>) -> anyhow::Result<Viewer> {
     let blueprint = Blueprint::new(
         Horizontal::new([
             Spatial2DView::new("Camera").with_origin("camera").into(),
@@ -231,13 +231,7 @@ pub fn open_preview(web_port: u16, grpc_port: u16) -> anyhow::Result<Viewer> {
         ])
         .with_column_shares([3.0, 2.0]),
     );
-    let target = Target::Web {
-        bind: IpAddr::from([127, 0, 0, 1]),
-        web_port,
-        grpc_port,
-        memory_limit: "10%".to_owned(),
-    };
-    open_with("selfsense_record", &target, None, blueprint)
+    open_with("selfsense_record", target, save, blueprint)
 }
 
 /// Logs what the recorder hands over until it stops sending.

@@ -10,7 +10,8 @@
 //! * [`raster`]: a CPU triangle rasteriser with depth and part ids;
 //! * [`probe`]: the robot alone at low resolution, each part's visible
 //!   pixels (what the automatic labels and the simulator's goals use);
-//! * [`rng`]: the seeded generator everything random follows.
+//! * [`rng`]: the seeded generator everything random follows;
+//! * [`stats`]: the nearest-rank percentile every report uses.
 //!
 //! It depends on no other crate of ours.
 
@@ -33,6 +34,7 @@ pub mod probe;
 pub mod raster;
 pub mod rng;
 pub mod robot;
+pub mod stats;
 
 pub use camera::{CameraModel, Eye};
 pub use error::{Error, Result};

@@ -7,19 +7,22 @@
 //! *proprio-self*: some point of an arm projects inside the image. The sample
 //! is *self* when it is image-self: the robot's arms are in view.
 
-use std::collections::{BTreeMap, HashMap, HashSet};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use selfsense_body::math::{Pose, Vec3};
 use selfsense_body::probe::RobotProbe;
 use selfsense_body::{CameraModel, Eye, RobotModel};
-use selfsense_recorder::ros2msg::{CameraInfo, GroundTruth, JointState, SyncedSample};
-use selfsense_recorder::session::SessionReader;
+use selfsense_recorder::ros2msg::CameraInfo;
+use selfsense_recorder::session::SampleJoin;
 
 use crate::error::{Error, Result};
 use crate::label::{Label, Provenance, Tag};
 use crate::resize::span;
 use crate::store::Change;
+
+/// The `camera_info` topic beside an image topic (the recorder's).
+pub use selfsense_recorder::topics::camera_info_topic;
 
 /// Settings of the automatic labeller.
 #[derive(Debug, Clone)]
@@ -97,16 +100,10 @@ impl AutoReport {
     }
 }
 
-/// The `camera_info` topic beside an image topic.
-#[must_use]
-pub fn camera_info_topic(image_topic: &str) -> String {
-    match image_topic.rsplit_once('/') {
-        Some((namespace, _)) => format!("{namespace}/camera_info"),
-        None => "camera_info".to_owned(),
-    }
-}
-
-/// Labels every synchronised sample of `session` (two streaming passes).
+/// Labels every synchronised sample of `session`: one streaming pass of its
+/// sample join, image payloads passed over — not the sample table, for the
+/// joint positions at full precision and the ground truth's visible
+/// fractions, which the table does not keep.
 pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
     if !(config.coverage_threshold > 0.0 && config.coverage_threshold < 1.0) {
         return Err(Error::InvalidArgument(format!(
@@ -114,52 +111,30 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
             config.coverage_threshold
         )));
     }
-    // Pass 1: samples, camera info, ground truth.
-    let mut samples: Vec<SyncedSample> = Vec::new();
-    let mut infos: HashMap<String, CameraInfo> = HashMap::new();
-    let mut truth: HashMap<u64, GroundTruth> = HashMap::new();
-    let mut reader = SessionReader::open(session)?;
-    reader.require_description()?;
-    for message in reader.by_ref() {
-        let message = message?;
-        if message.is::<SyncedSample>() {
-            samples.push(message.decode()?);
-        } else if message.is::<CameraInfo>() && !infos.contains_key(&message.channel.topic) {
-            infos.insert(message.channel.topic.clone(), message.decode()?);
-        } else if message.is::<GroundTruth>() {
-            let t: GroundTruth = message.decode()?;
-            truth.insert(t.header.stamp.as_nanos(), t);
-        }
-    }
-    if samples.is_empty() {
+    let mut join = SampleJoin::stream(session)?;
+    join.require_description()?;
+    let samples = join.by_ref().collect::<std::result::Result<Vec<_>, _>>()?;
+    let unmatched = join.unmatched().clone();
+    if samples.is_empty() && unmatched.samples == 0 {
         return Err(Error::Unlabellable {
             problem: "the session has no synchronised samples (/selfsense/samples); record it with `selfsense record`, which pairs images with joint states".to_owned(),
             path: session.to_owned(),
         });
     }
-    let image_topic = samples[0].image_topic.clone();
-    let info_topic = camera_info_topic(&image_topic);
-    let info = infos.get(&info_topic).ok_or_else(|| Error::Unlabellable {
+    let info_topic = camera_info_topic(join.image_topic().unwrap_or_default());
+    let info = join.camera_info()?.ok_or_else(|| Error::Unlabellable {
         problem: format!("the session has no camera info on {info_topic}, needed to project the arms; record that topic too (`--camera-info-topic`)"),
         path: session.to_owned(),
     })?;
-    // Pass 2: the joint states the samples use.
-    let wanted: HashSet<(String, u32)> = samples
-        .iter()
-        .map(|s| (s.joint_topic.clone(), s.joint_sequence))
-        .collect();
-    let mut joints: HashMap<(String, u32), JointState> = HashMap::new();
-    let mut reader = SessionReader::open(session)?;
-    for message in reader.by_ref() {
-        let message = message?;
-        let key = (message.channel.topic.clone(), message.sequence);
-        if wanted.contains(&key) {
-            joints.insert(key, message.decode()?);
-        }
+    if let Some(first) = unmatched.first {
+        return Err(Error::Unlabellable {
+            problem: format!("{first}; run `selfsense recover` on it"),
+            path: session.to_owned(),
+        });
     }
 
     let robot = RobotModel::baxter()?;
-    let camera = camera_from_info(info)?;
+    let camera = camera_from_info(&info)?;
     let mut probe = RobotProbe::with_width(&robot, &camera, config.probe_width);
     let arm_links: Vec<usize> = robot
         .links()
@@ -175,16 +150,7 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
     let mut labels = Vec::with_capacity(samples.len());
     let mut agreement = Agreement::default();
     for sample in &samples {
-        let key = (sample.joint_topic.clone(), sample.joint_sequence);
-        let joint_state = joints.get(&key).ok_or_else(|| Error::Unlabellable {
-            problem: format!(
-                "sample at {} names joint state {} on {}, which is not in the file; run `selfsense recover` on it",
-                sample.header.stamp.as_nanos(),
-                sample.joint_sequence,
-                sample.joint_topic
-            ),
-            path: session.to_owned(),
-        })?;
+        let joint_state = &sample.joints;
         let mut q = robot.zero_positions();
         for (name, position) in joint_state.name.iter().zip(&joint_state.position) {
             if let Some(j) = robot.joint(name) {
@@ -204,7 +170,7 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
         } else {
             Tag::Environment
         };
-        let stamp = sample.header.stamp.as_nanos();
+        let stamp = sample.stamp_nanos;
         labels.push(Label {
             stamp_nanos: stamp,
             tag,
@@ -214,16 +180,16 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
             proprio_self: Some(proprio_self),
             coverage: Some(coverage),
         });
-        if let Some(t) = truth.get(&stamp) {
+        if let Some(is_self) = sample.truth {
             agreement.compared += 1;
-            if t.is_self == image_self {
+            if is_self == image_self {
                 agreement.agreed += 1;
             } else {
                 agreement.disagreements.push(Disagreement {
                     stamp_nanos: stamp,
                     label: tag,
                     coverage,
-                    truth_fraction: t.visible_fraction.iter().sum(),
+                    truth_fraction: sample.visible_fraction.unwrap_or_default(),
                 });
             }
         }
@@ -440,13 +406,5 @@ mod tests {
         assert!(confidence(0.03, 0.003) > 0.9);
         assert!(confidence(0.0003, 0.003) > 0.9);
         assert!(confidence(0.0, 0.003) > 0.98);
-    }
-
-    #[test]
-    fn camera_info_topic_is_the_sibling() {
-        assert_eq!(
-            camera_info_topic("/zed/zed_node/left/image_rect_color"),
-            "/zed/zed_node/left/camera_info"
-        );
     }
 }

@@ -6,9 +6,10 @@
 //!
 //! * `images.u8` — every used sample's image, resized to `size × size`, RGB,
 //!   row-major, one after another (memory-mappable, no decoding at training);
-//! * `proprio.f32` — 51 little-endian `f32` per sample: for each of Baxter's
-//!   17 joints in `topics::BAXTER_JOINT_NAMES` order, velocity, effort and
-//!   position (the reference code's 51 values);
+//! * `proprio.f32` — 51 little-endian `f32` per sample, the layout of
+//!   [`crate::proprio::Proprio`] (for each of Baxter's 17 joints in
+//!   `topics::BAXTER_JOINT_NAMES` order, velocity, effort and position: the
+//!   reference code's 51 values);
 //! * `masks.u8` (built with [`DatasetConfig::masks`]) — every used sample's
 //!   arm silhouette from the kinematics ([`crate::auto::ArmMasks`]),
 //!   `size × size` bytes, 0 (no arm) to 255 (all arm);
@@ -26,8 +27,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use selfsense_body::rng::Rng;
-use selfsense_recorder::ros2msg::{CameraInfo, Image, JointState, SyncedSample};
-use selfsense_recorder::session::{RawMessage, SessionReader};
+use selfsense_recorder::ros2msg::{Image, JointState};
+use selfsense_recorder::session::{RawMessage, SampleJoin};
 use selfsense_recorder::sim::SceneKind;
 use selfsense_recorder::topics;
 
@@ -35,10 +36,10 @@ use crate::resize::area_resize_rgb;
 
 use crate::error::{Error, Result};
 use crate::label::Tag;
+use crate::proprio::{MissingJoint, Proprio};
 use crate::store::{LabelStore, sidecar_path};
 
-/// Proprioception values per sample: 17 joints × (velocity, effort, position).
-pub const PROPRIO_LEN: usize = 51;
+pub use crate::proprio::PROPRIO_LEN;
 
 /// The manifest format this builder writes and [`DatasetReader`] reads.
 pub const MANIFEST_FORMAT: u32 = 1;
@@ -343,20 +344,15 @@ pub fn shuffle<T>(v: &mut [T], rng: &mut Rng) {
 
 struct Loaded {
     records: Vec<SampleRecord>,
-    proprio: Vec<[f32; PROPRIO_LEN]>,
+    proprio: Vec<Proprio>,
     positions: Vec<Vec<f64>>,
 }
-
-/// How long (log time) a recorded image or joint state waits for the
-/// synchronised sample that names it; older unpaired ones are forgotten, so
-/// memory stays bounded however long the session.
-const PENDING_WINDOW_NANOS: u64 = 5_000_000_000;
 
 /// A sample whose messages were found, before the stationary filter.
 struct Found {
     stamp: u64,
     joint_stamp: u64,
-    proprio: [f32; PROPRIO_LEN],
+    proprio: Proprio,
     positions: Vec<f64>,
     speed: f64,
 }
@@ -463,9 +459,9 @@ impl InOrder<'_> {
 }
 
 /// Reads one labelled session in a single pass: each synchronised sample
-/// takes the image and joint state it names (written before it), images are
-/// resized on worker threads while reading goes on, and the used samples'
-/// resized images are appended to `images` in order.
+/// with the image and joint state it names (the session's sample join),
+/// images resized on worker threads while reading goes on, and the used
+/// samples' resized images appended to `images` in order.
 fn load_session(
     index: usize,
     path: &Path,
@@ -474,8 +470,8 @@ fn load_session(
     mut masks: Option<&mut PartialFile>,
     loaded: &mut Loaded,
 ) -> Result<(SessionEntry, Vec<String>)> {
-    let mut reader = SessionReader::open(path)?;
-    let description = reader.require_description()?;
+    let mut join = SampleJoin::with_images(path)?;
+    let description = join.require_description()?;
     // The session is open already: its labels by its id, not a second open.
     let labels = LabelStore::read(&sidecar_path(path), &description.session_id)?.current();
     let entry = SessionEntry {
@@ -507,7 +503,7 @@ fn load_session(
     };
     std::thread::scope(|scope| -> Result<()> {
         // Both channels are bounded by the jobs in flight: results are
-        // drained after every message read.
+        // drained after every sample read.
         let (job_tx, job_rx) = std::sync::mpsc::sync_channel::<(usize, RawMessage)>(2 * workers);
         let job_rx = std::sync::Arc::new(std::sync::Mutex::new(job_rx));
         let (done_tx, done_rx) = std::sync::mpsc::channel();
@@ -539,76 +535,53 @@ fn load_session(
                 .map_err(|e| Error::io("starting a resize thread", path, e))?;
         }
         drop(done_tx);
-        let mut pending_images: HashMap<(String, u32), (u64, RawMessage)> = HashMap::new();
-        let mut pending_joints: HashMap<(String, u32), (u64, JointState)> = HashMap::new();
-        let mut infos: HashMap<String, CameraInfo> = HashMap::new();
-        for m in reader.by_ref() {
-            let m = m?;
-            let log = m.log_time_nanos;
-            if m.is::<Image>() {
-                pending_images.insert((m.channel.topic.clone(), m.sequence), (log, m));
-            } else if masks.is_some() && m.is::<CameraInfo>() {
-                if !infos.contains_key(&m.channel.topic) {
-                    infos.insert(m.channel.topic.clone(), m.decode()?);
-                }
-            } else if m.is::<JointState>() {
-                pending_joints.insert((m.channel.topic.clone(), m.sequence), (log, m.decode()?));
-            } else if m.is::<SyncedSample>() {
-                let sample: SyncedSample = m.decode()?;
-                let stamp = sample.header.stamp.as_nanos();
-                if masks.is_some() && order.masks.is_none() {
-                    // The camera beside the samples' image topic, as the labeller projects with.
-                    let topic = crate::auto::camera_info_topic(&sample.image_topic);
-                    let info = infos.get(&topic).ok_or_else(|| Error::Unlabellable {
-                        problem: format!("no camera info on {topic} comes before its first sample, and the arms' masks need it; record that topic too, or build without --masks"),
-                        path: path.to_owned(),
-                    })?;
-                    order.masks = Some(crate::auto::ArmMasks::new(info, size)?);
-                }
-                let missing = |what: &str| Error::Unlabellable {
+        loop {
+            let sample = join.next().transpose()?;
+            if let Some(unmatched) = &join.unmatched().first {
+                return Err(Error::Unlabellable {
+                    problem: format!("{unmatched}; run `selfsense recover`"),
+                    path: path.to_owned(),
+                });
+            }
+            let Some(sample) = sample else { break };
+            let stamp = sample.stamp_nanos;
+            if masks.is_some() && order.masks.is_none() {
+                // The camera beside the samples' image topic, as the labeller projects with.
+                let info = sample.camera.as_deref().ok_or_else(|| Error::Unlabellable {
+                    problem: format!("no camera info on {} comes before its first sample, and the arms' masks need it; record that topic too, or build without --masks", topics::camera_info_topic(join.image_topic().unwrap_or_default())),
+                    path: path.to_owned(),
+                })?;
+                order.masks = Some(crate::auto::ArmMasks::new(info, size)?);
+            }
+            if !labels.contains_key(&stamp) {
+                return Err(Error::Unlabellable {
                     problem: format!(
-                        "sample at {stamp} names {what} missing from the file; run `selfsense recover`"
+                        "sample at {stamp} has no label; run `selfsense label {} --auto` (or label it by hand) first",
+                        path.display()
+                    ),
+                    path: sidecar_path(path),
+                });
+            }
+            let joints = &sample.joints;
+            let names = joint_names.get_or_insert_with(|| joints.name.clone());
+            if *names != joints.name && sorted(names.clone()) != sorted(joints.name.clone()) {
+                return Err(Error::Unlabellable {
+                    problem: format!(
+                        "its joint states change their joint names mid-session ({:?} then {:?}); record each robot configuration as its own session",
+                        names, joints.name
                     ),
                     path: path.to_owned(),
-                };
-                if !labels.contains_key(&stamp) {
-                    return Err(Error::Unlabellable {
-                        problem: format!(
-                            "sample at {stamp} has no label; run `selfsense label {} --auto` (or label it by hand) first",
-                            path.display()
-                        ),
-                        path: sidecar_path(path),
-                    });
-                }
-                let (_, image) = pending_images
-                    .remove(&(sample.image_topic.clone(), sample.image_sequence))
-                    .ok_or_else(|| missing("an image"))?;
-                let (_, joints) = pending_joints
-                    .remove(&(sample.joint_topic.clone(), sample.joint_sequence))
-                    .ok_or_else(|| missing("a joint state"))?;
-                let names = joint_names.get_or_insert_with(|| joints.name.clone());
-                if *names != joints.name && sorted(names.clone()) != sorted(joints.name.clone()) {
-                    return Err(Error::Unlabellable {
-                        problem: format!(
-                            "its joint states change their joint names mid-session ({:?} then {:?}); record each robot configuration as its own session",
-                            names, joints.name
-                        ),
-                        path: path.to_owned(),
-                    });
-                }
-                order
-                    .waiting
-                    .push_back(proprioception(stamp, &joints, path)?);
-                job_tx.send((order.queued, image)).map_err(|_| stopped())?;
-                order.queued += 1;
+                });
             }
-            let horizon = log.saturating_sub(PENDING_WINDOW_NANOS);
-            if pending_images.len() > 64 {
-                pending_images.retain(|_, (t, _)| *t >= horizon);
-            }
-            if pending_joints.len() > 1024 {
-                pending_joints.retain(|_, (t, _)| *t >= horizon);
-            }
+            order
+                .waiting
+                .push_back(proprioception(stamp, joints, path)?);
+            let image = sample.image.ok_or_else(|| Error::Unlabellable {
+                problem: format!("sample at {stamp} came without its image"),
+                path: path.to_owned(),
+            })?;
+            job_tx.send((order.queued, image)).map_err(|_| stopped())?;
+            order.queued += 1;
             order.ready.extend(done_rx.try_iter());
             order.emit(images, masks.as_deref_mut(), loaded)?;
         }
@@ -638,51 +611,30 @@ fn sorted(mut v: Vec<String>) -> Vec<String> {
     v
 }
 
-/// The 51 proprioception values of one joint state (velocity, effort,
-/// position of each of Baxter's 17 joints in `topics::BAXTER_JOINT_NAMES`
-/// order), as the dataset stores them; `None` names a missing joint.
-///
-/// # Errors
-/// A joint is missing; the error names it.
-pub fn proprio_values(joints: &JointState) -> std::result::Result<[f32; PROPRIO_LEN], String> {
-    let mut out = [0f32; PROPRIO_LEN];
-    for (j, name) in topics::BAXTER_JOINT_NAMES.iter().enumerate() {
-        let k = joints.index_of(name).ok_or_else(|| {
-            format!("the joint states lack {name:?}: Baxter's 17 joints are needed, in any order")
-        })?;
-        let value = |v: &[f64]| v.get(k).copied().unwrap_or(0.0) as f32;
-        out[3 * j] = value(&joints.velocity);
-        out[3 * j + 1] = value(&joints.effort);
-        out[3 * j + 2] = value(&joints.position);
-    }
-    Ok(out)
-}
-
-/// The 51 proprioception values of one joint state, in
-/// `topics::BAXTER_JOINT_NAMES` order, and the arms' top joint speed.
+/// One sample's proprioception, its joint positions at full precision (for
+/// the masks and the pose comparison) and the arms' top joint speed.
 fn proprioception(stamp: u64, joints: &JointState, path: &Path) -> Result<Found> {
-    let mut proprio = [0f32; PROPRIO_LEN];
-    let mut positions = Vec::with_capacity(topics::BAXTER_JOINT_NAMES.len());
-    let mut speed = 0f64;
-    for (j, name) in topics::BAXTER_JOINT_NAMES.iter().enumerate() {
-        let k = joints.index_of(name).ok_or_else(|| Error::Unlabellable {
-            problem: format!("its joint states lack {name:?}: every session must carry Baxter's 17 joints, in any order"),
-            path: path.to_owned(),
-        })?;
-        let value = |v: &[f64]| v.get(k).copied().unwrap_or(0.0);
-        let (velocity, effort, position) = (
-            value(&joints.velocity),
-            value(&joints.effort),
-            value(&joints.position),
-        );
-        proprio[3 * j] = velocity as f32;
-        proprio[3 * j + 1] = effort as f32;
-        proprio[3 * j + 2] = position as f32;
-        positions.push(position);
-        if name.starts_with("left_") || name.starts_with("right_") {
-            speed = speed.max(velocity.abs());
-        }
-    }
+    let proprio = Proprio::from_joint_state(joints).map_err(|MissingJoint(name)| Error::Unlabellable {
+        problem: format!("its joint states lack {name:?}: every session must carry Baxter's 17 joints, in any order"),
+        path: path.to_owned(),
+    })?;
+    // Every joint is there (checked above).
+    let value = |series: &[f64], name: &str| {
+        joints
+            .index_of(name)
+            .and_then(|k| series.get(k))
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let positions = topics::BAXTER_JOINT_NAMES
+        .iter()
+        .map(|name| value(&joints.position, name))
+        .collect();
+    let speed = topics::BAXTER_JOINT_NAMES
+        .iter()
+        .filter(|name| name.starts_with("left_") || name.starts_with("right_"))
+        .map(|name| value(&joints.velocity, name).abs())
+        .fold(0f64, f64::max);
     Ok(Found {
         stamp,
         joint_stamp: joints.header.stamp.as_nanos(),
@@ -857,7 +809,7 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
     let proprio_bytes: Vec<u8> = loaded
         .proprio
         .iter()
-        .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+        .flat_map(|p| p.values().iter().flat_map(|v| v.to_le_bytes()))
         .collect();
     write_file(&out.join("proprio.f32"), &proprio_bytes)?;
     let json =

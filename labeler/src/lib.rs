@@ -11,6 +11,9 @@
 //!   session (`NAME.mcap.labels.ndjson`): every change kept with its
 //!   provenance and time, undo and redo, atomic appends;
 //! * [`exchange`]: CSV and NDJSON import and export;
+//! * [`dataset`]: the dataset builder and reader; [`proprio`]: the 51
+//!   proprioception values per sample, their layout defined once;
+//!   [`input`]: one sample made into a network's input;
 //! * [`ui`]: the keyboard-first review window (egui), `selfsense label SESSION`.
 //!
 //! ```no_run
@@ -28,7 +31,9 @@ pub mod auto;
 pub mod dataset;
 pub mod error;
 pub mod exchange;
+pub mod input;
 pub mod label;
+pub mod proprio;
 pub mod resize;
 pub mod store;
 pub mod ui;

@@ -76,7 +76,6 @@ pub fn compute(arch: Arch, size: u32, budget: Duration) -> Result<Figures> {
             lat.push(t.elapsed().as_secs_f64());
         }
     });
-    lat.sort_by(f64::total_cmp);
     let (n, took) = tch::no_grad(|| {
         repeat(budget, || {
             let _ = m.net.forward_t(&x64, &p64, false);
@@ -92,7 +91,7 @@ pub fn compute(arch: Arch, size: u32, budget: Duration) -> Result<Figures> {
         opt.backward_step(&loss);
     });
     Ok(Figures {
-        latency_p50_ms: 1000.0 * lat[lat.len() / 2],
+        latency_p50_ms: 1000.0 * selfsense_body::stats::percentile(&lat, 0.5).unwrap_or(f64::NAN),
         inference_samples_per_sec: inference,
         train_samples_per_sec: 64.0 * n as f64 / took.as_secs_f64(),
     })

@@ -12,7 +12,8 @@ use crate::error::{Error, Result};
 use crate::eval::EvalReport;
 use crate::mi::{BINS, final_layer_weights, mutual_information};
 use crate::plot;
-use crate::saliency::{Input, Method, saliency};
+use crate::predict::Input;
+use crate::saliency::{Method, saliency};
 
 /// Writes a report's JSON, Markdown and figures into `dir`.
 pub fn write_report(report: &EvalReport, dir: &Path) -> Result<()> {

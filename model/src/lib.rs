@@ -11,6 +11,9 @@
 //!   split's proprioception statistics), saved as safetensors + JSON;
 //! * [`data`] — dataset items to normalised tensors, with a prefetching
 //!   [`data::Loader`];
+//! * [`predict`] — one sample (image, joint state, camera model) to the
+//!   network's input ([`predict::preparer`]) and its prediction
+//!   ([`predict::p_self`]), what live inference uses;
 //! * [`train::train`], [`eval::evaluate`], [`saliency::saliency`],
 //!   [`mi::mutual_information`], and [`plot`] for their figures.
 //!
@@ -46,6 +49,7 @@ pub mod figures;
 pub mod mi;
 pub mod net;
 pub mod plot;
+pub mod predict;
 pub mod saliency;
 pub mod train;
 

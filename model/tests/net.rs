@@ -2,7 +2,8 @@
 
 use selfsense_model::checkpoint::Model;
 use selfsense_model::config::{Arch, CheckpointInfo, TrainConfig};
-use selfsense_model::saliency::{Input, Method, p_self, saliency};
+use selfsense_model::predict::{Input, p_self};
+use selfsense_model::saliency::{Method, saliency};
 use tch::{Device, Kind, Tensor};
 
 fn info(arch: Arch, size: u32) -> CheckpointInfo {

@@ -40,3 +40,25 @@ pub const LEFT_GRIPPER_JOINT_NAMES: [&str; 2] =
 /// Joints of the short right-gripper messages on [`JOINT_STATES`].
 pub const RIGHT_GRIPPER_JOINT_NAMES: [&str; 2] =
     ["r_gripper_l_finger_joint", "r_gripper_r_finger_joint"];
+
+/// The `camera_info` topic beside an image topic (the ZED wrapper's layout:
+/// `…/left/image_rect_color` → `…/left/camera_info`).
+#[must_use]
+pub fn camera_info_topic(image_topic: &str) -> String {
+    match image_topic.rsplit_once('/') {
+        Some((namespace, _)) => format!("{namespace}/camera_info"),
+        None => "camera_info".to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn camera_info_topic_is_the_sibling() {
+        assert_eq!(
+            super::camera_info_topic(super::LEFT_IMAGE),
+            super::LEFT_CAMERA_INFO
+        );
+        assert_eq!(super::camera_info_topic("image"), "camera_info");
+    }
+}

@@ -122,7 +122,7 @@ fn seconds_flags_out_of_range_are_usage_errors() {
         &["bench", "record", "--seconds", "inf"],
         &["sim", "--duration", "1e300"],
         &["sim", "--wait-for-subscribers", "1e30"],
-        &["demo", "--headless", "--seconds", "1e300", "--out", output],
+        &["demo", "--headless", "--seconds", "1e300", "-o", output],
         &["sim", "--duration", "soon"],
     ];
     for args in cases {
@@ -262,7 +262,7 @@ fn info_says_a_truncated_file_is_damaged_and_how_to_repair_it() {
     );
     assert!(text.contains(&format!("why: {why}")), "{text}");
     let recover = format!(
-        "`selfsense recover {} {}`",
+        "`selfsense recover {} -o {}`",
         path.display(),
         dir.join("cut-recovered.mcap").display()
     );
@@ -460,7 +460,7 @@ for scene in front_computers front_towel in_lab front_glass; do
 done
 "$SELFSENSE" info --json in_lab-self.mcap > info.json
 mkdir kept
-"$SELFSENSE" recover in_lab-self.mcap kept/recovered.mcap > recover.out
+"$SELFSENSE" recover in_lab-self.mcap -o kept/recovered.mcap > recover.out
 "$SELFSENSE" dataset ./*.mcap --size 32 -o dataset > dataset.out
 set +e
 "$SELFSENSE" train dataset --group 1 -o run > train.out 2> train.err
@@ -471,6 +471,7 @@ cp "$SELFSENSE" copied/selfsense
 copied/selfsense info in_lab-self.mcap > copied.out 2> copied.err
 echo $? > copied.rc
 env -u SELFSENSE_TORCH copied/selfsense train dataset -o run2 > /dev/null 2> copied-train.err
+echo $? > copied-train.rc
 "#;
     let _ = Cmd::new("/usr/bin/unshare")
         .args(["-m", "bash", "-euo", "pipefail", "-c", script])
@@ -502,7 +503,12 @@ env -u SELFSENSE_TORCH copied/selfsense train dataset -o run2 > /dev/null 2> cop
         read("train.err")
     );
     assert_eq!(read("copied.rc").trim(), "0", "{}", read("copied.err"));
-    assert!(read("copied.out").contains("in_lab"), "{}", read("copied.out"));
+    assert!(
+        read("copied.out").contains("in_lab"),
+        "{}",
+        read("copied.out")
+    );
+    assert_eq!(read("copied-train.rc").trim(), "1");
     assert!(
         read("copied-train.err").contains("needs the model part"),
         "{}",
@@ -577,4 +583,419 @@ fn info_on_a_missing_or_foreign_file_says_what_to_do() {
         "{}",
         out.stderr
     );
+}
+
+/// A usage error (exit code 2, nothing on stdout) whose message names every
+/// one of `names`.
+fn assert_usage_error(args: &[&str], names: &[&str]) {
+    let out = selfsense().args(args).run();
+    assert_eq!(out.code, Some(2), "{args:?}: {out:?}");
+    assert!(out.stdout.is_empty(), "{args:?}: {}", out.stdout);
+    for name in names {
+        assert!(
+            out.stderr.contains(name),
+            "{args:?}: {name:?} not named in {}",
+            out.stderr
+        );
+    }
+}
+
+/// A flag of one source given with another is refused while parsing,
+/// naming both, instead of being ignored: the simulator's under `--source
+/// mcap` or `ros2`, the DDS flags under `--source sim`, a recording with the
+/// simulator.
+#[test]
+fn a_flag_of_another_source_is_a_usage_error_naming_both() {
+    let dir = TestDir::new();
+    let output = dir.join("never.mcap");
+    let output = output.to_str().unwrap();
+    let cases: [(&[&str], &[&str]); 10] = [
+        (
+            &[
+                "infer", "--model", "m", "--source", "mcap", "s.mcap", "--fps", "15",
+            ],
+            &["--fps", "--source mcap"],
+        ),
+        (
+            &[
+                "infer", "--model", "m", "--source", "mcap", "s.mcap", "--scene", "in_lab",
+            ],
+            &["--scene", "--source mcap"],
+        ),
+        (
+            &[
+                "infer",
+                "--model",
+                "m",
+                "--source",
+                "ros2",
+                "--resolution",
+                "160x90",
+            ],
+            &["--resolution", "--source ros2"],
+        ),
+        (
+            &[
+                "infer",
+                "--model",
+                "m",
+                "--source",
+                "sim",
+                "--domain-id",
+                "3",
+            ],
+            &["--domain-id", "--source sim"],
+        ),
+        (
+            &["infer", "--model", "m", "s.mcap"],
+            &["FILE", "--source sim"],
+        ),
+        (
+            &[
+                "infer",
+                "--model",
+                "m",
+                "--source",
+                "ros2",
+                "--as-fast-as-possible",
+            ],
+            &["--as-fast-as-possible", "--source ros2"],
+        ),
+        (
+            &["record", "-o", output, "--fps", "15"],
+            &["--fps", "--source ros2"],
+        ),
+        (
+            &["record", "-o", output, "--source", "ros2", "--seed", "3"],
+            &["--seed", "--source ros2"],
+        ),
+        (
+            &[
+                "record",
+                "-o",
+                output,
+                "--source",
+                "sim",
+                "--image-topic",
+                "/a",
+            ],
+            &["--image-topic", "--source sim"],
+        ),
+        (
+            &["record", "-o", output, "--source", "sim", "--best-effort"],
+            &["--best-effort", "--source sim"],
+        ),
+    ];
+    for (args, names) in cases {
+        assert_usage_error(args, names);
+    }
+    assert_usage_error(&["infer", "--model", "m", "--source", "mcap"], &["<FILE>"]);
+    assert!(!dir.join("never.mcap").exists());
+    // What describes a session, and the topic to pair on, go with every
+    // source.
+    let session = dir.join("described.mcap");
+    let _ = selfsense()
+        .args([
+            "record", "--source", "ros2", "--scene", "in_lab", "--class", "self",
+        ])
+        .args(["--sync-topic", "/zed/zed_node/left/image_rect_color"])
+        .args(["--duration", "0.1", "--quiet", "-o"])
+        .arg(&session)
+        .run_ok();
+    let _ = selfsense()
+        .args([
+            "record", "--source", "sim", "--scene", "in_lab", "--class", "self",
+        ])
+        .args(["--sync-topic", "/zed/zed_node/left/image_rect_color"])
+        .args([
+            "--duration",
+            "0.5",
+            "--resolution",
+            "32x18",
+            "--quiet",
+            "-o",
+        ])
+        .arg(dir.join("described-sim.mcap"))
+        .run_ok();
+}
+
+/// `label --auto` (and the other modes without a window: `--undo`,
+/// `--redo`, `--export`, `--import`) refuses the window's flags, naming
+/// them, and `--threshold` needs `--auto`.
+#[test]
+fn label_refuses_window_flags_without_the_window() {
+    let window: [&[&str]; 8] = [
+        &["--at", "3"],
+        &["--screenshot", "x.png"],
+        &["--predictions", "p.csv"],
+        &["--low-confidence", "0.5"],
+        &["--model", "run"],
+        &["--viewer", "spawn"],
+        &["--web-port", "9000"],
+        &["--save", "x.rrd"],
+    ];
+    let headless: [&[&str]; 5] = [
+        &["--auto"],
+        &["--undo"],
+        &["--redo"],
+        &["--export", "out.csv"],
+        &["--import", "in.csv"],
+    ];
+    for mode in headless {
+        for flag in window {
+            let args: Vec<&str> = ["label", "s.mcap"]
+                .into_iter()
+                .chain(mode.iter().copied())
+                .chain(flag.iter().copied())
+                .collect();
+            assert_usage_error(&args, &[mode[0], flag[0], "cannot be used with"]);
+        }
+    }
+    assert_usage_error(&["label", "s.mcap", "--threshold", "0.1"], &["--auto"]);
+    assert_usage_error(&["label", "s.mcap", "--viewer", "none"], &["--save"]);
+}
+
+/// The simulator's flags are one set: `sim`, `record --source sim` and
+/// `infer --source sim` list the same defaults, refuse the same frame rate
+/// and take the same ones.
+#[test]
+fn the_simulator_takes_the_same_flags_and_defaults_everywhere() {
+    let dir = TestDir::new();
+    let commands: [&[&str]; 3] = [
+        &["sim"],
+        &["record", "--source", "sim"],
+        &["infer", "--source", "sim"],
+    ];
+    let flags = [
+        "--scene",
+        "--class",
+        "--seed",
+        "--layout-seed",
+        "--fps",
+        "--resolution",
+    ];
+    let defaults = |command: &[&str]| -> Vec<String> {
+        let help = selfsense()
+            .arg(command[0])
+            .arg("--help")
+            .env("COLUMNS", "100")
+            .run_ok()
+            .stdout;
+        flags
+            .iter()
+            .map(|flag| {
+                let start = help
+                    .find(&format!("      {flag} <"))
+                    .unwrap_or_else(|| panic!("{flag} missing from {command:?} --help"));
+                let block = &help[start..];
+                let end = block[1..].find("\n      --").map_or(block.len(), |e| e + 1);
+                let block = &block[..end];
+                let default = block
+                    .split("[default: ")
+                    .nth(1)
+                    .and_then(|d| d.split(']').next())
+                    .unwrap_or_else(|| panic!("{flag} of {command:?} has no default: {block}"));
+                format!("{flag} {default}")
+            })
+            .collect()
+    };
+    let sim = defaults(commands[0]);
+    assert_eq!(
+        sim,
+        [
+            "--scene front_computers",
+            "--class mixed",
+            "--seed 0",
+            "--layout-seed 0",
+            "--fps 30",
+            "--resolution 1280x720"
+        ]
+    );
+    for command in &commands[1..] {
+        assert_eq!(defaults(command), sim, "{command:?}");
+    }
+    let output = dir.join("s.mcap");
+    let output = output.to_str().unwrap();
+    for command in commands {
+        let mut args: Vec<&str> = command.to_vec();
+        match command[0] {
+            "record" => args.extend(["-o", output]),
+            "infer" => args.extend(["--model", "no-such-run"]),
+            _ => {}
+        }
+        for bad in ["25", "0", "120"] {
+            let mut bad_args = args.clone();
+            bad_args.extend(["--fps", bad]);
+            assert_usage_error(&bad_args, &["--fps", "15, 30 or 60"]);
+        }
+    }
+    // The frame rates the ZED has are taken by all three.
+    let snapshots = dir.join("snapshots");
+    for fps in ["15", "30", "60"] {
+        let _ = selfsense()
+            .args(["sim", "--resolution", "32x18", "--fps", fps, "--snapshot"])
+            .arg(&snapshots)
+            .run_ok();
+        let session = dir.join(&format!("fps{fps}.mcap"));
+        let _ = selfsense()
+            .args([
+                "record",
+                "--source",
+                "sim",
+                "--resolution",
+                "32x18",
+                "--fps",
+                fps,
+            ])
+            .args([
+                "--duration",
+                "0.5",
+                "--as-fast-as-possible",
+                "--quiet",
+                "-o",
+            ])
+            .arg(&session)
+            .run_ok();
+        // Parsed, then stopped by the missing model.
+        let out = selfsense()
+            .args([
+                "infer",
+                "--source",
+                "sim",
+                "--resolution",
+                "32x18",
+                "--fps",
+                fps,
+            ])
+            .args([
+                "--model",
+                "no-such-run",
+                "--viewer",
+                "none",
+                "--predictions",
+                "p.csv",
+            ])
+            .run_expecting(1);
+        assert!(out.stderr.contains("no-such-run"), "{}", out.stderr);
+    }
+}
+
+/// `recover BROKEN -o FIXED`, as every other command writes its output;
+/// the older `recover BROKEN FIXED` still works; one of them, not both.
+#[test]
+fn recover_writes_to_o_or_to_the_older_second_argument() {
+    let dir = TestDir::new();
+    let path = dir.join("session.mcap");
+    let _facts = fixtures::write_reference_session(&path, ChunkCompression::None);
+    let fixed = dir.join("fixed.mcap");
+    let out = selfsense()
+        .arg("recover")
+        .arg(&path)
+        .arg("-o")
+        .arg(&fixed)
+        .run_ok();
+    assert!(out.stdout.contains("(verified)"), "{}", out.stdout);
+    assert!(fixed.is_file());
+    let older = dir.join("older.mcap");
+    let _ = selfsense().arg("recover").arg(&path).arg(&older).run_ok();
+    assert!(older.is_file());
+    let path = path.to_str().unwrap();
+    assert_usage_error(&["recover", path], &["--output"]);
+    assert_usage_error(&["recover", path, "-o", "a.mcap", "b.mcap"], &["--output"]);
+    assert!(!dir.join("a.mcap").exists() && !dir.join("b.mcap").exists());
+}
+
+/// The help of every command that writes files names its output
+/// `-o, --output`, and none has a `--out` flag.
+#[test]
+fn every_output_flag_is_o_output() {
+    for name in SUBCOMMANDS {
+        let help = selfsense().arg(name).arg("--help").run_ok().stdout;
+        let flags: Vec<&str> = help
+            .lines()
+            .map(str::trim_start)
+            .filter(|l| l.starts_with('-'))
+            .collect();
+        assert!(
+            !flags
+                .iter()
+                .any(|l| l.contains("--out ") || l.contains("--out=")),
+            "`{name}` has a --out flag: {flags:#?}"
+        );
+        let writes = [
+            "record",
+            "recover",
+            "dataset",
+            "train",
+            "saliency",
+            "weights-mi",
+            "experiment",
+            "demo",
+            "eval",
+        ]
+        .contains(&name);
+        assert_eq!(
+            flags.iter().any(|l| l.starts_with("-o, --output <")),
+            writes,
+            "`{name}`: {flags:#?}"
+        );
+    }
+}
+
+/// `record`, `label`, `infer`, `review` and `demo` take one viewer flag
+/// family, with the same spellings; a web viewer flag with another viewer
+/// is refused.
+#[test]
+fn every_viewer_takes_the_same_flags() {
+    let family = [
+        "--viewer <VIEWER>",
+        "--save <FILE.rrd>",
+        "--bind <BIND>",
+        "--web-port <WEB_PORT>",
+        "--grpc-port <GRPC_PORT>",
+        "--server-memory-limit <SERVER_MEMORY_LIMIT>",
+        "--connect-url <CONNECT_URL>",
+    ];
+    for name in ["record", "label", "infer", "review", "demo"] {
+        let help = selfsense().arg(name).arg("--help").run_ok().stdout;
+        for flag in family {
+            assert!(
+                help.contains(&format!("      {flag}")),
+                "`{name}` lacks {flag}"
+            );
+        }
+        assert!(
+            !help.contains("--rerun"),
+            "`{name}`: an old spelling:\n{help}"
+        );
+    }
+    let dir = TestDir::new();
+    let output = dir.join("never.mcap");
+    let output = output.to_str().unwrap();
+    assert_usage_error(
+        &["record", "-o", output, "--web-port", "9000"],
+        &["--web-port", "--viewer none"],
+    );
+    assert_usage_error(
+        &[
+            "infer", "--model", "m", "--viewer", "spawn", "--save", "x.rrd",
+        ],
+        &["--save", "--viewer spawn"],
+    );
+    assert_usage_error(
+        &[
+            "review",
+            "s.mcap",
+            "--viewer",
+            "web",
+            "--connect-url",
+            "rerun+http://h:1/proxy",
+        ],
+        &["--connect-url", "--viewer web"],
+    );
+    assert_usage_error(
+        &["demo", "--headless", "--web-port", "9000"],
+        &["--headless", "--web-port"],
+    );
+    assert!(!dir.join("never.mcap").exists());
 }

@@ -33,7 +33,7 @@ fn the_headless_demo_writes_every_output_and_exits_0() {
             "32",
             "--live-samples",
             "12",
-            "--out",
+            "-o",
         ])
         .arg(&out)
         .run_ok();
@@ -96,8 +96,8 @@ fn the_headless_demo_writes_every_output_and_exits_0() {
     assert!(out.join(MARKER).is_file());
 }
 
-/// `demo --out DIR` never writes into (or deletes from) a non-empty
-/// directory it did not make: `--out .` in a user's project is refused,
+/// `demo -o DIR` never writes into (or deletes from) a non-empty
+/// directory it did not make: `-o .` in a user's project is refused,
 /// before any work, and every file is left as it was.
 #[test]
 fn the_demo_refuses_a_non_empty_directory_it_did_not_make() {
@@ -116,7 +116,7 @@ fn the_demo_refuses_a_non_empty_directory_it_did_not_make() {
     let before = listing(dir.path());
     for out in [dir.path().to_owned(), std::path::PathBuf::from(".")] {
         let run = selfsense()
-            .args(["demo", "--headless", "--out"])
+            .args(["demo", "--headless", "--output"])
             .arg(&out)
             .current_dir(dir.path())
             .run_expecting(1);
@@ -125,12 +125,13 @@ fn the_demo_refuses_a_non_empty_directory_it_did_not_make() {
             "{}",
             run.stderr
         );
-        assert_eq!(listing(dir.path()), before, "--out {}", out.display());
+        assert_eq!(listing(dir.path()), before, "--output {}", out.display());
     }
     for name in ["sessions/mine.mcap", "report.md", "notes.txt"] {
         assert_eq!(std::fs::read_to_string(dir.join(name)).unwrap(), name);
     }
-    // A file is not a directory to write into.
+    // A file is not a directory to write into (`--out`, the older
+    // spelling, is still taken).
     let run = selfsense()
         .args(["demo", "--headless", "--out"])
         .arg(dir.join("notes.txt"))
@@ -171,26 +172,38 @@ fn demo_script(args: &[&str], cwd: &std::path::Path) -> Vec<String> {
 }
 
 /// Every form the README shows: `scripts/demo` alone writes to out/demo in
-/// the checkout; the user's `--out DIR` (or `--out=DIR`) is passed through
-/// as the only `--out` (clap refuses two).
+/// the checkout; the user's `-o DIR` (or `--output=DIR`, or the older
+/// `--out DIR`) is passed through as the only output flag (clap refuses two).
 #[test]
 fn scripts_demo_passes_the_users_out_through_once() {
     let dir = TestDir::new();
     let default_out = workspace_root().join("out/demo");
     assert_eq!(
         demo_script(&[], dir.path()),
-        ["demo", "--out", default_out.to_str().unwrap()]
+        ["demo", "--output", default_out.to_str().unwrap()]
+    );
+    assert_eq!(
+        demo_script(&["--headless", "-o", "DIR"], dir.path()),
+        ["demo", "--headless", "-o", "DIR"]
+    );
+    assert_eq!(
+        demo_script(
+            &["--headless", "--output=my dir", "--epochs", "1"],
+            dir.path()
+        ),
+        ["demo", "--headless", "--output=my dir", "--epochs", "1"]
     );
     assert_eq!(
         demo_script(&["--headless", "--out", "DIR"], dir.path()),
         ["demo", "--headless", "--out", "DIR"]
     );
     assert_eq!(
-        demo_script(&["--headless", "--out=my dir", "--epochs", "1"], dir.path()),
-        ["demo", "--headless", "--out=my dir", "--epochs", "1"]
-    );
-    assert_eq!(
         demo_script(&["--headless"], dir.path()),
-        ["demo", "--out", default_out.to_str().unwrap(), "--headless"]
+        [
+            "demo",
+            "--output",
+            default_out.to_str().unwrap(),
+            "--headless"
+        ]
     );
 }

@@ -86,7 +86,12 @@ fn the_command_reference_is_the_commands_own_help() {
         );
     }
     // Every command is in it.
-    for name in ["sim", "record", "info", "recover", "label", "dataset", "train", "infer", "bench"] {
-        assert!(current.contains(&format!("## `selfsense {name}`")), "{name}");
+    for name in [
+        "sim", "record", "info", "recover", "label", "dataset", "train", "infer", "bench",
+    ] {
+        assert!(
+            current.contains(&format!("## `selfsense {name}`")),
+            "{name}"
+        );
     }
 }

@@ -515,6 +515,7 @@ fn the_sample_table_lists_what_a_full_read_finds() {
     let _ = selfsense()
         .arg("recover")
         .arg(&session)
+        .arg("-o")
         .arg(&recovered)
         .run_ok();
     assert!(read_sample_table(&recovered).unwrap().is_none());

@@ -350,7 +350,12 @@ wait $pid || true
             .parse()
             .unwrap();
         let fixed = dir.join("fixed.mcap");
-        let report = selfsense().arg("recover").arg(&out).arg(&fixed).run();
+        let report = selfsense()
+            .arg("recover")
+            .arg(&out)
+            .arg("-o")
+            .arg(&fixed)
+            .run();
         assert!(matches!(report.code, Some(0 | 3)), "{report:?}");
         let mut reader = SessionReader::open(&fixed).unwrap();
         assert!(reader.require_description().is_ok());
@@ -423,6 +428,7 @@ umount "{mount}"
     let _ = selfsense()
         .arg("recover")
         .arg(dir.join("full.mcap"))
+        .arg("-o")
         .arg(&fixed)
         .run_ok();
 

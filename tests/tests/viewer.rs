@@ -219,7 +219,7 @@ fn the_served_web_viewer_renders_in_headless_chromium() {
             "--resolution",
             "320x180",
             "--fps",
-            "10",
+            "15",
             // A short stream, kept and served after it ends: infer then
             // leaves the two cores to Chromium, whose start-up under load
             // once took over two minutes (CI, 2026-12-16).
@@ -289,7 +289,7 @@ fn the_served_web_viewer_renders_in_headless_chromium() {
 }
 
 #[test]
-fn record_rerun_serves_a_live_preview_while_recording() {
+fn record_viewer_web_serves_a_live_preview_while_recording() {
     use std::io::{Read as _, Write as _};
     let dir = TestDir::new();
     let (web, grpc) = (free_port(), free_port());
@@ -307,12 +307,13 @@ fn record_rerun_serves_a_live_preview_while_recording() {
             "--duration",
             "6",
             "--quiet",
-            "--rerun",
+            "--viewer",
+            "web",
         ])
         .args([
-            "--rerun-web-port",
+            "--web-port",
             &web.to_string(),
-            "--rerun-grpc-port",
+            "--grpc-port",
             &grpc.to_string(),
             "-o",
         ])

@@ -2,11 +2,21 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode};
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use selfsense::{eprintln, print, println};
+use selfsense::{eprintln, println};
+use selfsense_labeler::Tag;
+use selfsense_labeler::auto::{AutoConfig, auto_label};
+use selfsense_labeler::dataset::DatasetConfig;
+use selfsense_labeler::store::LabelStore;
+use selfsense_model::config::TrainConfig;
+use selfsense_model::experiment::{Protocol, run_protocol};
+use selfsense_model::train::RunOptions;
+use selfsense_recorder::record::{RecordConfig, sim};
+use selfsense_recorder::session::SessionClass;
+use selfsense_recorder::sim::{SceneKind, SimConfig, SimSource};
 
 /// `selfsense demo`: the whole product on the simulated robot — record a
 /// self and an environment session in each of the paper's four scenes,
@@ -15,7 +25,7 @@ use selfsense::{eprintln, print, println};
 /// then serve live inference on a fresh simulated session in the Rerun web
 /// viewer on 127.0.0.1 until Ctrl-C.
 ///
-/// `--headless --out DIR` runs the same without a viewer and ends with
+/// `--headless -o DIR` runs the same without a viewer and ends with
 /// everything in DIR: `sessions/` (recordings and label sidecars),
 /// `dataset/`, `experiment/` (checkpoints, evaluations, figures),
 /// `predictions.rrd`, and `report.md` (the paper-style table, confusion
@@ -29,11 +39,18 @@ use selfsense::{eprintln, print, println};
 /// 15 fps, 320×180 → 2,400 samples; 64×64 images; 3 epochs a group, batch 32.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Run without a viewer and write everything to --out.
-    #[arg(long)]
+    /// Run without a viewer and write everything to --output.
+    #[arg(long, conflicts_with_all = selfsense::commands::args::ViewerArgs::IDS)]
     headless: bool,
     /// Output directory: new, empty, or an earlier demo's.
-    #[arg(long, default_value = "out/demo")]
+    #[arg(
+        short,
+        long = "output",
+        value_name = "DIR",
+        // The older spelling, for scripts written before `-o`.
+        alias = "out",
+        default_value = "out/demo"
+    )]
     out: PathBuf,
     /// Simulated seconds per session (at least 8).
     #[arg(long, default_value = "20", value_parser = selfsense::commands::args::parse_seconds)]
@@ -47,15 +64,10 @@ pub struct Args {
     /// Samples of the live (or headless) inference session.
     #[arg(long, default_value_t = 150)]
     live_samples: u64,
-    /// Web viewer port.
-    #[arg(long, default_value_t = 9090)]
-    web_port: u16,
-    /// gRPC proxy port.
-    #[arg(long, default_value_t = 9876)]
-    grpc_port: u16,
+    // Where the live inference streams (not with --headless).
+    #[command(flatten, next_help_heading = "Viewer")]
+    viewer: selfsense::commands::args::Checked<selfsense::commands::args::ViewerArgs>,
 }
-
-const SCENES: [&str; 4] = ["front_computers", "front_towel", "in_lab", "front_glass"];
 
 /// The file that marks a directory as the demo's own.
 const MARKER: &str = ".selfsense-demo";
@@ -72,10 +84,10 @@ const MADE_BY_THE_DEMO: [&str; 5] = [SESSIONS, DATASET, EXPERIMENT, REPORT, PRED
 /// run made there. Refuses any other non-empty directory, and deletes
 /// nothing the demo did not make.
 fn prepare_out(out: &Path) -> anyhow::Result<()> {
-    let pick = "give --out an empty or new directory";
+    let pick = "give --output an empty or new directory";
     match std::fs::metadata(out) {
         Ok(meta) if !meta.is_dir() => {
-            anyhow::bail!("--out is not a directory; {pick}: {}", out.display())
+            anyhow::bail!("--output is not a directory; {pick}: {}", out.display())
         }
         Ok(_) => {}
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -124,27 +136,37 @@ fn prepare_out(out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The training recipe: what raised unseen-scene accuracy on the simulator
+/// (docs/experiment.md), beyond the paper.
+fn recipe(epochs: usize) -> TrainConfig {
+    TrainConfig {
+        epochs,
+        batch_size: 32,
+        balance: true,
+        crop: 0.1,
+        paste: 0.5,
+        jitter: 0.2,
+        flip: false,
+        scene_batches: true,
+        proprio_mask: true,
+        ..TrainConfig::default()
+    }
+}
+
 fn stage(n: usize, what: &str) {
     eprintln!("\n== {n}/5 {what}");
 }
 
-/// Runs this binary with `args`, its output shown; fails naming the stage.
-fn selfsense(args: &[&str], quiet: bool) -> anyhow::Result<String> {
-    let exe = std::env::current_exe()?;
-    let mut cmd = Command::new(exe);
-    cmd.args(args).stderr(std::process::Stdio::inherit());
-    let out = cmd.output()?;
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    if !quiet {
-        print!("{stdout}");
-    }
-    anyhow::ensure!(
-        out.status.success(),
-        "`selfsense {}` failed ({}):\n{stdout}",
-        args.join(" "),
-        out.status
-    );
-    Ok(stdout)
+/// `selfsense infer` with `args`, in this process: parsed and checked as
+/// the command line is, then run.
+fn infer_here(args: &[&str]) -> anyhow::Result<ExitCode> {
+    use clap::FromArgMatches as _;
+    let argv = std::iter::once("selfsense").chain(args.iter().copied());
+    let matches = super::command()
+        .try_get_matches_from(argv)
+        .context("the demo's inference arguments")?;
+    let cli = super::Cli::from_arg_matches(&matches)?;
+    super::run(cli.command)
 }
 
 fn path(p: &Path) -> &str {
@@ -172,42 +194,33 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     let t = Instant::now();
     let mut files = Vec::new();
-    let seconds = args.seconds.as_secs_f64().to_string();
-    for (i, scene) in SCENES.iter().enumerate() {
-        for (k, class) in ["self", "environment"].iter().enumerate() {
-            let file = sessions.join(format!("{scene}_{class}.mcap"));
-            let seed = (2 * i + k + 1).to_string();
-            let summary = selfsense(
-                &[
-                    "record",
-                    "--source",
-                    "sim",
-                    "--scene",
-                    scene,
-                    "--class",
-                    class,
-                    "--seed",
-                    &seed,
-                    "--resolution",
-                    "320x180",
-                    "--mono",
-                    "--fps",
-                    "15",
-                    "--duration",
-                    &seconds,
-                    "--as-fast-as-possible",
-                    "--quiet",
-                    "--note",
-                    "selfsense demo",
-                    "-o",
-                    path(&file),
-                ],
-                true,
-            )?;
+    for (i, scene) in SceneKind::ALL.into_iter().enumerate() {
+        for (k, class) in [SessionClass::SelfInView, SessionClass::Environment]
+            .into_iter()
+            .enumerate()
+        {
+            let file = sessions.join(format!("{}_{}.mcap", scene.name(), class.as_str()));
+            let config = SimConfig {
+                scene,
+                class,
+                seed: (2 * i + k + 1) as u64,
+                fps: 15,
+                duration_secs: args.seconds.as_secs_f64(),
+                width: 320,
+                height: 180,
+                stereo: false,
+                start_nanos: selfsense_recorder::session::unix_nanos_now(),
+                ..SimConfig::default()
+            };
+            let mut description = sim::description(&config);
+            "selfsense demo".clone_into(&mut description.note);
+            let record = RecordConfig::new(file.clone(), description);
+            let summary = sim::record(SimSource::new(config)?, record, sim::Pace::AsFastAsPossible)
+                .with_context(|| format!("recording {}", file.display()))?;
             eprintln!(
-                "  {}: {}",
+                "  {}: {} synchronised samples",
                 file.display(),
-                summary.lines().last().unwrap_or_default().trim()
+                summary.status.samples
             );
             files.push(file);
         }
@@ -217,11 +230,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     stage(2, "labelling every sample automatically from kinematics");
     let t = Instant::now();
     for file in &files {
-        let report = selfsense(&["label", path(file), "--auto"], true)?;
+        let report = auto_label(file, &AutoConfig::default())
+            .with_context(|| format!("labelling {}", file.display()))?;
+        let selves = report
+            .labels
+            .iter()
+            .filter(|l| l.tag == Tag::SelfInView)
+            .count();
+        let _ = LabelStore::open_for(file)?.apply(report.change())?;
         eprintln!(
-            "  {}: {}",
+            "  {}: {} samples, {selves} self, {} environment",
             file.display(),
-            report.lines().take(2).collect::<Vec<_>>().join(" ")
+            report.labels.len(),
+            report.labels.len() - selves
         );
     }
     timings.push(("label", t.elapsed().as_secs_f64()));
@@ -231,12 +252,24 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         "building the leave-one-scene-out dataset with the confounding cases",
     );
     let t = Instant::now();
-    let size = args.size.to_string();
-    let mut build = vec!["dataset"];
-    build.extend(files.iter().map(|f| path(f)));
     // With the arms' masks, which the network is shown (`--proprio-mask`).
-    build.extend(["--size", &size, "--case5", "--masks", "-o", path(&dataset)]);
-    selfsense(&build, false)?;
+    let built = selfsense_labeler::dataset::build(
+        &files,
+        &dataset,
+        &DatasetConfig {
+            size: args.size,
+            case5: true,
+            masks: true,
+            ..DatasetConfig::default()
+        },
+    )?;
+    println!(
+        "dataset {}: {} samples from {} sessions, {} items",
+        dataset.display(),
+        built.samples.len(),
+        built.sessions.len(),
+        built.items.len()
+    );
     timings.push(("dataset", t.elapsed().as_secs_f64()));
 
     stage(
@@ -244,36 +277,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         "training and evaluating the four groups (the paper's protocol)",
     );
     let t = Instant::now();
-    let epochs = args.epochs.to_string();
-    selfsense(
-        &[
-            "experiment",
-            path(&dataset),
-            "-o",
-            path(&experiment),
-            "--epochs",
-            &epochs,
-            "--batch-size",
-            "32",
-            // What raised unseen-scene accuracy on the simulator (BENCHMARKS.md).
-            "--balance",
-            "--crop",
-            "0.1",
-            "--paste",
-            "0.5",
-            "--jitter",
-            "0.2",
-            "--no-flip",
-            "--scene-batches",
-            "--proprio-mask",
-            "--adapt-bn",
-            "--saliency",
-            "2",
-        ],
-        true,
-    )?;
+    let protocol = Protocol {
+        dataset: &dataset,
+        output: &experiment,
+        saliency: 2,
+        adapt_bn: true,
+        config: recipe(args.epochs),
+        options: RunOptions {
+            device: selfsense_model::default_device(),
+            resume: false,
+            pretrained: None,
+            image_size_check: None,
+        },
+    };
+    let (table, _) = run_protocol(&protocol, &mut super::experiment::Terminal)?;
     timings.push(("train + evaluate 4 groups", t.elapsed().as_secs_f64()));
-    let table = std::fs::read_to_string(experiment.join("report.md"))?;
     for line in table
         .lines()
         .filter(|l| l.starts_with("| ") && l.contains(" %"))
@@ -302,7 +320,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             "--save",
             path(&rrd),
         ]);
-        selfsense(&infer, false)?;
+        let _ = infer_here(&infer)?;
         timings.push(("inference", t.elapsed().as_secs_f64()));
         write_report(out, &table, &timings, started.elapsed().as_secs_f64())?;
         println!("\nheadless demo done: {}", out.join(REPORT).display());
@@ -313,17 +331,16 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         5,
         "live inference on a fresh simulated session in the Rerun web viewer",
     );
-    let exe = std::env::current_exe()?;
-    let status = Command::new(exe)
-        .args(live_session(&model, "640x360"))
-        .args([
-            "--web-port",
-            &args.web_port.to_string(),
-            "--grpc-port",
-            &args.grpc_port.to_string(),
-        ])
-        .status()?;
-    anyhow::ensure!(status.success(), "live inference failed ({status})");
+    let viewer: Vec<String> = args
+        .viewer
+        .to_flags()
+        .into_iter()
+        .map(|f| f.to_string_lossy().into_owned())
+        .collect();
+    let mut live = live_session(&model, "640x360");
+    live.extend(viewer.iter().map(String::as_str));
+    let code = infer_here(&live)?;
+    anyhow::ensure!(code == ExitCode::SUCCESS, "live inference failed");
     Ok(ExitCode::SUCCESS)
 }
 
@@ -342,6 +359,8 @@ fn live_session<'a>(model: &'a Path, resolution: &'a str) -> Vec<&'a str> {
         "mixed",
         "--seed",
         "99",
+        "--fps",
+        "15",
         "--resolution",
         resolution,
     ]
@@ -413,7 +432,7 @@ mod tests {
         );
         assert!(!dir.join(MARKER).exists());
         let file = dir.join("sessions/mine.mcap");
-        assert!(prepare_out(&file).is_err(), "a file taken as --out");
+        assert!(prepare_out(&file).is_err(), "a file taken as --output");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

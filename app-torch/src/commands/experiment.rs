@@ -36,7 +36,7 @@ pub struct Args {
 }
 
 /// Trains with a progress bar on stderr and says each result there.
-struct Terminal;
+pub struct Terminal;
 
 impl Observer for Terminal {
     fn train(

@@ -1,7 +1,6 @@
 //! `selfsense infer`: its command line, and the run that feeds a source
 //! through the live engine ([`crate::engine`]).
 
-use std::net::IpAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -9,12 +8,10 @@ use std::sync::atomic::Ordering;
 use std::time::Instant;
 
 use selfsense_model::checkpoint::Model;
-use selfsense_recorder::session::SessionClass;
-use selfsense_recorder::sim::SimConfig;
 
 use crate::engine::{Session, adapt_to_stream, percentile, serve_until_stopped};
 use crate::live::{self, Pace};
-use selfsense::commands::args::{ClassArg, Resolution, SceneArg};
+use selfsense::commands::args::{Checked, Modes, OnlyWith, SimArgs, ViewerArgs};
 use selfsense::viewer::{self, Target};
 use selfsense::{eprintln, print, println};
 
@@ -24,11 +21,13 @@ use selfsense::{eprintln, print, println};
 /// matrix and the latency to Rerun — by default the web viewer, served on
 /// 127.0.0.1 (the URL is printed); `--viewer spawn|connect|none`, `--save FILE.rrd`.
 ///
-/// Sources: `sim` (the simulated robot, in real time), `mcap FILE` (a
-/// recording, in real time or `--as-fast-as-possible`), `ros2` (live topics,
-/// as `selfsense record` subscribes them: loopback unless
-/// `--discovery-range subnet`). When inference is slower than the
-/// camera, frames are skipped and counted, never queued without bound.
+/// Sources: `sim` (the simulated robot, in real time; the simulator's flags
+/// as `selfsense sim` takes them), `mcap FILE` (a recording, in real time or
+/// `--as-fast-as-possible`), `ros2` (live topics, as `selfsense record`
+/// subscribes them: loopback unless `--discovery-range subnet`). A flag of
+/// one source given with another is a usage error. When inference is slower
+/// than the camera, frames are skipped and counted, never queued without
+/// bound.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// A checkpoint (`best.safetensors`) or a run directory.
@@ -38,10 +37,10 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = SourceArg::Sim)]
     source: SourceArg,
     /// The recording, for `--source mcap`.
+    #[arg(required_if_eq("source", "mcap"))]
     file: Option<PathBuf>,
-    #[command(flatten)]
-    out: OutputArgs,
-    /// Replay a recording as fast as inference goes (nothing skipped).
+    /// Run the simulator or replay the recording as fast as inference goes
+    /// (nothing skipped) instead of in real time.
     #[arg(long)]
     as_fast_as_possible: bool,
     /// Stop after this many samples.
@@ -65,65 +64,62 @@ pub struct Args {
     /// libtorch's default): on two cores one leaves a core to predictions.
     #[arg(long, default_value_t = 1)]
     saliency_threads: usize,
-    /// Simulator scene.
-    #[arg(long, value_enum, default_value_t = SceneArg::InLab)]
-    scene: SceneArg,
-    /// Simulator class.
-    #[arg(long, value_enum, default_value_t = ClassArg::Mixed)]
-    class: ClassArg,
-    /// Simulator frame rate.
-    #[arg(long, default_value_t = 15)]
-    fps: u32,
-    /// Simulator frame size.
-    #[arg(long, default_value = "640x360")]
-    resolution: Resolution,
-    /// Simulator seed of the motion and noise.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Simulator scene layout (furniture, clutter, light).
-    #[arg(long, default_value_t = 0)]
-    layout_seed: u64,
+    #[command(flatten, next_help_heading = "Simulator (--source sim)")]
+    sim: SimArgs,
     /// Simulated seconds.
     #[arg(long, default_value = "600", value_parser = selfsense::commands::args::parse_seconds)]
     duration: std::time::Duration,
-    /// Image topic to pair with joint states (`--source ros2`).
-    #[arg(long, default_value = selfsense_recorder::topics::LEFT_IMAGE)]
+    /// Image topic to pair with joint states.
+    #[arg(
+        long,
+        default_value = selfsense_recorder::topics::LEFT_IMAGE,
+        help_heading = "ROS 2 (--source ros2)"
+    )]
     image_topic: String,
-    /// Joint-state topic (`--source ros2`).
-    #[arg(long, default_value = selfsense_recorder::topics::JOINT_STATES)]
+    /// Joint-state topic.
+    #[arg(
+        long,
+        default_value = selfsense_recorder::topics::JOINT_STATES,
+        help_heading = "ROS 2 (--source ros2)"
+    )]
     joint_topic: String,
-    #[command(flatten)]
+    #[command(flatten, next_help_heading = "ROS 2 (--source ros2)")]
     dds: selfsense::commands::args::DdsArgs,
-}
-
-/// Where the stream goes (shared with `review`).
-#[derive(Debug, Clone, clap::Args)]
-pub struct OutputArgs {
-    /// Viewer: `web` (served here; the default without `--save`), `spawn`
-    /// (native viewer), `connect` (`--connect-url`), `none`.
-    #[arg(long, value_enum)]
-    viewer: Option<ViewerArg>,
-    /// Also write the stream to this `.rrd`.
-    #[arg(long, value_name = "FILE.rrd")]
-    pub save: Option<PathBuf>,
-    /// Address the web viewer and gRPC proxy bind.
-    #[arg(long, default_value = "127.0.0.1")]
-    bind: IpAddr,
-    /// Web viewer port.
-    #[arg(long, default_value_t = 9090)]
-    web_port: u16,
-    /// gRPC proxy port.
-    #[arg(long, default_value_t = 9876)]
-    grpc_port: u16,
-    /// The proxy's memory limit (oldest data dropped first), e.g. `25%` or `2GB`.
-    #[arg(long, default_value = "25%")]
-    server_memory_limit: String,
-    /// The viewer to stream to with `--viewer connect`.
-    #[arg(long, default_value = "rerun+http://127.0.0.1:9876/proxy")]
-    connect_url: String,
-    /// Exit when the source ends instead of serving until Ctrl-C (web viewer).
+    #[command(flatten, next_help_heading = "Viewer")]
+    out: Checked<ViewerArgs>,
+    /// Exit when the source ends instead of serving the web viewer until Ctrl-C.
     #[arg(long)]
     exit_when_done: bool,
+}
+
+impl Modes for Args {
+    const MODES: &'static [OnlyWith] = &[
+        OnlyWith {
+            flags: &["SimArgs", "duration"],
+            mode: "source",
+            values: &["sim"],
+        },
+        OnlyWith {
+            flags: &["file"],
+            mode: "source",
+            values: &["mcap"],
+        },
+        OnlyWith {
+            flags: &["as_fast_as_possible"],
+            mode: "source",
+            values: &["sim", "mcap"],
+        },
+        OnlyWith {
+            flags: &["image_topic", "joint_topic", "DdsArgs"],
+            mode: "source",
+            values: &["ros2"],
+        },
+        OnlyWith {
+            flags: &["exit_when_done"],
+            mode: "viewer",
+            values: &["web"],
+        },
+    ];
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -136,48 +132,9 @@ pub enum SourceArg {
     Ros2,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ViewerArg {
-    /// The bundled web viewer, served on --bind.
-    Web,
-    /// The native viewer (`rerun` from rerun-sdk on PATH).
-    Spawn,
-    /// A running viewer at --connect-url.
-    Connect,
-    /// No viewer (write --save).
-    None,
-}
-
-impl OutputArgs {
-    /// Whether to keep serving the web viewer after the stream ends.
-    #[must_use]
-    pub fn keep_serving(&self) -> bool {
-        !self.exit_when_done
-    }
-
-    /// The validated target.
-    pub fn target(&self) -> Target {
-        let viewer = self.viewer.unwrap_or(if self.save.is_some() {
-            ViewerArg::None
-        } else {
-            ViewerArg::Web
-        });
-        match viewer {
-            ViewerArg::Web => Target::Web {
-                bind: self.bind,
-                web_port: self.web_port,
-                grpc_port: self.grpc_port,
-                memory_limit: self.server_memory_limit.clone(),
-            },
-            ViewerArg::Spawn => Target::Spawn,
-            ViewerArg::Connect => Target::Connect(self.connect_url.clone()),
-            ViewerArg::None => Target::None,
-        }
-    }
-}
-
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    if args.out.target() == Target::None && args.out.save.is_none() && args.predictions.is_none() {
+    let target = args.out.target()?;
+    if target == Target::None && args.out.save.is_none() && args.predictions.is_none() {
         anyhow::bail!(
             "nowhere to send the stream: give --viewer, --save FILE.rrd or --predictions FILE"
         );
@@ -191,18 +148,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let source = match args.source {
         SourceArg::Sim => live::sim(
-            SimConfig {
-                scene: args.scene.into(),
-                class: SessionClass::from(args.class),
-                seed: args.seed,
-                layout_seed: args.layout_seed,
-                fps: args.fps,
-                duration_secs: args.duration.as_secs_f64(),
-                width: args.resolution.width,
-                height: args.resolution.height,
-                stereo: false,
-                ..SimConfig::default()
-            },
+            // The network sees the left eye only.
+            args.sim.config(
+                args.duration.as_secs_f64(),
+                false,
+                selfsense_recorder::sim::SimConfig::default().start_nanos,
+            ),
             pace,
             Arc::clone(&stop),
             args.max_samples,
@@ -238,7 +189,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         Vec::new()
     };
-    let target = args.out.target();
     let viewer = viewer::open("selfsense_infer", &target, args.out.save.as_deref())?;
     if let Some(url) = &viewer.url {
         println!("web viewer: {url}");
@@ -313,7 +263,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(file) = &args.predictions {
         export_predictions(&session, file)?;
     }
-    if let (Some(url), true) = (&viewer.url, args.out.keep_serving()) {
+    if let (Some(url), false) = (&viewer.url, args.exit_when_done) {
         serve_until_stopped(url, &stop);
     }
     Ok(ExitCode::SUCCESS)

@@ -36,8 +36,8 @@ pub enum Command {
     Saliency(saliency::Args),
     WeightsMi(weights_mi::Args),
     Experiment(experiment::Args),
-    Infer(infer::Args),
-    Review(review::Args),
+    Infer(selfsense::commands::args::Checked<infer::Args>),
+    Review(selfsense::commands::args::Checked<review::Args>),
     Demo(demo::Args),
     Bench(bench::Args),
 }

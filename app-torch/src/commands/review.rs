@@ -7,9 +7,9 @@ use std::sync::atomic::Ordering;
 
 use selfsense_model::checkpoint::Model;
 
-use super::infer::OutputArgs;
 use crate::engine::{Session, serve_until_stopped};
 use crate::live::{self, Pace};
+use selfsense::commands::args::{Checked, Modes, OnlyWith, ViewerArgs};
 use selfsense::viewer;
 use selfsense::{print, println};
 
@@ -30,10 +30,22 @@ pub struct Args {
     #[arg(long, value_name = "FILE", conflicts_with = "model")]
     predictions: Option<PathBuf>,
     /// Saliency every Nth sample (0: never), with --model.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, requires = "model")]
     saliency_stride: u64,
-    #[command(flatten)]
-    out: OutputArgs,
+    #[command(flatten, next_help_heading = "Viewer")]
+    out: Checked<ViewerArgs>,
+    /// Exit when the recording has been sent instead of serving the web
+    /// viewer until Ctrl-C.
+    #[arg(long)]
+    exit_when_done: bool,
+}
+
+impl Modes for Args {
+    const MODES: &'static [OnlyWith] = &[OnlyWith {
+        flags: &["exit_when_done"],
+        mode: "viewer",
+        values: &["web"],
+    }];
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -51,7 +63,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     )?;
     let viewer = viewer::open(
         "selfsense_review",
-        &args.out.target(),
+        &args.out.target()?,
         args.out.save.as_deref(),
     )?;
     if let Some(url) = &viewer.url {
@@ -88,7 +100,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if model.is_some() || given {
         print!("{}", session.confusion_markdown());
     }
-    if let (Some(url), true) = (&viewer.url, args.out.keep_serving()) {
+    if let (Some(url), false) = (&viewer.url, args.exit_when_done) {
         serve_until_stopped(url, &stop);
     }
     Ok(ExitCode::SUCCESS)

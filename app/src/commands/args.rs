@@ -1,8 +1,20 @@
-//! Command-line choices shared by several subcommands, as `clap::ValueEnum`s
-//! that map onto the library types.
+//! Command-line choices shared by several subcommands: `clap::ValueEnum`s
+//! that map onto the library types, and the flag sets that several commands
+//! flatten, each with one set of defaults and one validation — [`SimArgs`]
+//! (the simulator), [`ViewerArgs`] (where a Rerun stream goes), [`DdsArgs`]
+//! (ROS 2). Flags that only one mode of a command takes (the simulator's
+//! under `--source sim`, the web viewer's under `--viewer web`) are declared
+//! with [`Modes`] and checked by [`Checked`] while the command line is
+//! parsed, so giving one in another mode is a usage error naming both.
 
+use std::net::IpAddr;
+use std::path::PathBuf;
+
+use clap::parser::ValueSource;
 use selfsense_recorder::session::SessionClass;
-use selfsense_recorder::sim::SceneKind;
+use selfsense_recorder::sim::{SceneKind, SimConfig};
+
+use crate::viewer::Target;
 
 /// One of the paper's four scenes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -80,11 +92,367 @@ impl std::str::FromStr for Resolution {
     }
 }
 
+impl Resolution {
+    /// The ZED's HD720 mode.
+    pub const HD720: Self = Self {
+        width: 1280,
+        height: 720,
+    };
+}
+
+impl std::fmt::Display for Resolution {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}", self.width, self.height)
+    }
+}
+
 /// A ZED frame rate: 15, 30 or 60.
 pub fn parse_fps(s: &str) -> Result<u32, String> {
     match s.parse::<u32>() {
         Ok(fps @ (15 | 30 | 60)) => Ok(fps),
         _ => Err(format!("{s:?} is not a ZED frame rate: use 15, 30 or 60")),
+    }
+}
+
+/// The simulated Baxter + ZED, as every command that runs the simulator
+/// takes it (`sim`, `record --source sim`, `infer --source sim`): the same
+/// flags, defaults and checks everywhere.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimArgs {
+    /// Scene: what the simulator renders, and the scene a recording's
+    /// description names.
+    #[arg(long, value_enum, default_value_t = SceneArg::FrontComputers)]
+    pub scene: SceneArg,
+    /// What the session shows: the arms in view (self), out of view
+    /// (environment), or both (mixed).
+    #[arg(long, value_enum, default_value_t = ClassArg::Mixed)]
+    pub class: ClassArg,
+    /// Seed of the simulator's motion and noise: the same seeds give the
+    /// same frames and joint streams.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Seed of the simulated scene's layout: furniture, clutter and light
+    /// (the same for every session of a scene unless changed).
+    #[arg(long, default_value_t = 0)]
+    pub layout_seed: u64,
+    /// Simulated camera frame rate: 15, 30 or 60, as the ZED.
+    #[arg(long, default_value_t = 30, value_parser = parse_fps)]
+    pub fps: u32,
+    /// Simulated image size; the ZED's HD720 intrinsics are scaled to it.
+    #[arg(long, default_value_t = Resolution::HD720)]
+    pub resolution: Resolution,
+}
+
+impl SimArgs {
+    /// The simulator's configuration: `duration_secs` of motion from
+    /// `start_nanos`, the right eye rendered too when `stereo`.
+    #[must_use]
+    pub fn config(&self, duration_secs: f64, stereo: bool, start_nanos: u64) -> SimConfig {
+        SimConfig {
+            scene: self.scene.into(),
+            class: self.class.into(),
+            seed: self.seed,
+            layout_seed: self.layout_seed,
+            fps: self.fps,
+            duration_secs,
+            width: self.resolution.width,
+            height: self.resolution.height,
+            stereo,
+            start_nanos,
+            ..SimConfig::default()
+        }
+    }
+
+    /// The settings that make a simulated session what it is, as a
+    /// recording notes its source: `sim seed=1 layout=0 fps=15 320x180`.
+    #[must_use]
+    pub fn summary(&self) -> String {
+        format!(
+            "sim seed={} layout={} fps={} {}",
+            self.seed, self.layout_seed, self.fps, self.resolution
+        )
+    }
+}
+
+/// A rule of a command whose flags depend on a mode flag's value: `flags`
+/// are taken only when `mode` has one of `values`. Given in any other mode
+/// (on the command line, not by default) they are a usage error naming
+/// both — what clap's own `conflicts_with` cannot say, as it looks only at
+/// which flags are present, not at their values.
+#[derive(Debug, Clone, Copy)]
+pub struct OnlyWith {
+    /// The flags, by id (a field's name), or groups of them (a flattened
+    /// struct's name, e.g. `SimArgs`).
+    pub flags: &'static [&'static str],
+    /// The mode flag's id.
+    pub mode: &'static str,
+    /// The mode's values (as typed) that take `flags`.
+    pub values: &'static [&'static str],
+}
+
+/// Flags that depend on a mode: implemented by each command (or flag set)
+/// that has such flags, and checked by [`Checked`].
+pub trait Modes {
+    /// Which flags each mode takes.
+    const MODES: &'static [OnlyWith];
+}
+
+/// `T`'s flags, parsed as `T` is after its [`Modes`] are checked: a flag
+/// given in a mode that does not take it is a usage error (exit code 2)
+/// before any work starts.
+#[derive(Debug, Clone)]
+pub struct Checked<T>(pub T);
+
+impl<T> std::ops::Deref for Checked<T> {
+    type Target = T;
+
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+impl<T: clap::Args + Modes> clap::Args for Checked<T> {
+    fn group_id() -> Option<clap::Id> {
+        T::group_id()
+    }
+
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        T::augment_args(cmd)
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        T::augment_args_for_update(cmd)
+    }
+}
+
+impl<T: clap::Args + Modes> clap::FromArgMatches for Checked<T> {
+    fn from_arg_matches(matches: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        check_modes::<T>(matches)?;
+        T::from_arg_matches(matches).map(Self)
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &clap::ArgMatches) -> Result<(), clap::Error> {
+        check_modes::<T>(matches)?;
+        self.0.update_from_arg_matches(matches)
+    }
+}
+
+/// The first flag of `T` given in a mode that does not take it, as clap's
+/// usage error: "the argument '--fps <FPS>' cannot be used with '--source
+/// mcap': --fps is for --source sim".
+fn check_modes<T: clap::Args + Modes>(matches: &clap::ArgMatches) -> Result<(), clap::Error> {
+    let mut cmd = T::augment_args(clap::Command::new("selfsense"));
+    cmd.build();
+    let find = |id: &str| cmd.get_arguments().find(|a| a.get_id() == id);
+    for rule in T::MODES {
+        // As clap's own checks of its attributes: a name that is no flag
+        // would leave its rule unchecked.
+        debug_assert!(
+            rule.flags
+                .iter()
+                .chain([&rule.mode])
+                .all(|&id| find(id).is_some() || cmd.get_groups().any(|g| g.get_id() == id)),
+            "a mode rule names a flag that is not there: {rule:?}"
+        );
+        let Ok(Some(mut raw)) = matches.try_get_raw(rule.mode) else {
+            continue;
+        };
+        let value = raw
+            .next()
+            .map(|v| v.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if rule.values.contains(&value.as_str()) {
+            continue;
+        }
+        let members =
+            rule.flags
+                .iter()
+                .flat_map(|&id| match cmd.get_groups().find(|g| g.get_id() == id) {
+                    Some(group) => group.get_args().map(clap::Id::as_str).collect(),
+                    None => vec![id],
+                });
+        for id in members {
+            if matches.value_source(id) != Some(ValueSource::CommandLine) {
+                continue;
+            }
+            let name = |id: &str| {
+                find(id).map_or_else(
+                    || id.to_owned(),
+                    |a| {
+                        a.get_long()
+                            .map_or_else(|| a.to_string(), |l| format!("--{l}"))
+                    },
+                )
+            };
+            let given = find(id).map_or_else(|| id.to_owned(), ToString::to_string);
+            let mode = name(rule.mode);
+            let default = if matches.value_source(rule.mode) == Some(ValueSource::CommandLine) {
+                ""
+            } else {
+                " (the default)"
+            };
+            return Err(clap::Error::raw(
+                clap::error::ErrorKind::ArgumentConflict,
+                format!(
+                    "the argument '{given}' cannot be used with '{mode} {value}'{default}: {} is for {mode} {}",
+                    name(id),
+                    rule.values.join(" or ")
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Which Rerun viewer a stream goes to, as `--viewer` takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ViewerArg {
+    /// The bundled web viewer and its gRPC proxy, served on --bind (the URL
+    /// is printed).
+    Web,
+    /// The native viewer (`rerun` on PATH, from rerun-sdk).
+    Spawn,
+    /// A running viewer at --connect-url.
+    Connect,
+    /// No viewer: only --save, if given.
+    None,
+}
+
+/// Where a command streams to Rerun: the same flags, with the same meaning,
+/// in every command that opens a viewer (`record`, `label`, `infer`,
+/// `review`, `demo`). The web viewer's flags go with `--viewer web` only,
+/// `--connect-url` with `--viewer connect` only, `--save` with `web` or
+/// `none`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ViewerArgs {
+    /// Viewer: `web` (the bundled web viewer, served here; the URL is
+    /// printed), `spawn` (the native viewer), `connect` (a running viewer at
+    /// --connect-url) or `none` (also the default when --save is given
+    /// without --viewer).
+    #[arg(
+        long,
+        value_enum,
+        default_value_t = ViewerArg::Web,
+        default_value_if("save", clap::builder::ArgPredicate::IsPresent, Some("none"))
+    )]
+    pub viewer: ViewerArg,
+    /// Also write the stream to this `.rrd` file.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub save: Option<PathBuf>,
+    /// Address the web viewer and its gRPC proxy bind (neither asks who
+    /// connects: any other than loopback is warned about).
+    #[arg(long, default_value = "127.0.0.1")]
+    pub bind: IpAddr,
+    /// Web viewer port (0: a free one).
+    #[arg(long, default_value_t = 9090)]
+    pub web_port: u16,
+    /// gRPC proxy port (0: a free one).
+    #[arg(long, default_value_t = 9876)]
+    pub grpc_port: u16,
+    /// The proxy's memory limit (oldest data dropped first), e.g. `25%` or `2GB`.
+    #[arg(long, default_value = "25%", value_parser = parse_memory_limit)]
+    pub server_memory_limit: String,
+    /// The running viewer `--viewer connect` streams to.
+    #[arg(long, default_value = "rerun+http://127.0.0.1:9876/proxy")]
+    pub connect_url: String,
+}
+
+/// A Rerun server memory limit: `25%` of this machine's memory, `2GB`.
+fn parse_memory_limit(s: &str) -> Result<String, String> {
+    rerun::MemoryLimit::parse(s)
+        .map(|_| s.to_owned())
+        .map_err(|e| format!("{s:?} is not a memory limit like 25% or 2GB: {e}"))
+}
+
+impl Modes for ViewerArgs {
+    const MODES: &'static [OnlyWith] = &[
+        OnlyWith {
+            flags: &["bind", "web_port", "grpc_port", "server_memory_limit"],
+            mode: "viewer",
+            values: &["web"],
+        },
+        OnlyWith {
+            flags: &["connect_url"],
+            mode: "viewer",
+            values: &["connect"],
+        },
+        OnlyWith {
+            flags: &["save"],
+            mode: "viewer",
+            values: &["web", "none"],
+        },
+    ];
+}
+
+impl ViewerArgs {
+    /// The ids of every flag here, for a command's `conflicts_with_all`.
+    pub const IDS: [&'static str; 7] = [
+        "viewer",
+        "save",
+        "bind",
+        "web_port",
+        "grpc_port",
+        "server_memory_limit",
+        "connect_url",
+    ];
+
+    /// Where the stream goes; a port given as 0 becomes a free one.
+    pub fn target(&self) -> anyhow::Result<Target> {
+        Ok(match self.viewer {
+            ViewerArg::Web => Target::Web {
+                bind: self.bind,
+                web_port: self.free_if_zero(self.web_port)?,
+                grpc_port: self.free_if_zero(self.grpc_port)?,
+                memory_limit: self.server_memory_limit.clone(),
+            },
+            ViewerArg::Spawn => Target::Spawn,
+            ViewerArg::Connect => Target::Connect(self.connect_url.clone()),
+            ViewerArg::None => Target::None,
+        })
+    }
+
+    /// The same choice as flags for another selfsense command (`label`'s
+    /// `O` runs `review`, `demo` runs `infer`): only those its viewer takes.
+    #[must_use]
+    pub fn to_flags(&self) -> Vec<std::ffi::OsString> {
+        let mut flags: Vec<std::ffi::OsString> = Vec::new();
+        let mut add = |flag: &str, value: std::ffi::OsString| {
+            flags.push(flag.into());
+            flags.push(value);
+        };
+        let viewer = match self.viewer {
+            ViewerArg::Web => "web",
+            ViewerArg::Spawn => "spawn",
+            ViewerArg::Connect => "connect",
+            ViewerArg::None => "none",
+        };
+        add("--viewer", viewer.into());
+        match self.viewer {
+            ViewerArg::Web => {
+                add("--bind", self.bind.to_string().into());
+                add("--web-port", self.web_port.to_string().into());
+                add("--grpc-port", self.grpc_port.to_string().into());
+                add(
+                    "--server-memory-limit",
+                    self.server_memory_limit.clone().into(),
+                );
+            }
+            ViewerArg::Connect => add("--connect-url", self.connect_url.clone().into()),
+            ViewerArg::Spawn | ViewerArg::None => {}
+        }
+        if let Some(save) = &self.save {
+            add("--save", save.clone().into_os_string());
+        }
+        flags
+    }
+
+    fn free_if_zero(&self, port: u16) -> anyhow::Result<u16> {
+        if port != 0 {
+            return Ok(port);
+        }
+        let listener = std::net::TcpListener::bind((self.bind, 0))
+            .map_err(|e| anyhow::anyhow!("finding a free port on {}: {e}", self.bind))?;
+        Ok(listener.local_addr()?.port())
     }
 }
 
@@ -280,6 +648,119 @@ mod tests {
         );
         assert!("640".parse::<Resolution>().is_err());
         assert!(parse_fps("25").is_err());
+    }
+
+    /// A command with the viewer's flags, as `infer` flattens them.
+    #[derive(Debug, clap::Parser)]
+    struct WithViewer {
+        #[command(flatten)]
+        viewer: Checked<ViewerArgs>,
+    }
+
+    fn viewer(args: &[&str]) -> Result<ViewerArgs, clap::Error> {
+        use clap::Parser as _;
+        WithViewer::try_parse_from(std::iter::once("test").chain(args.iter().copied()))
+            .map(|w| w.viewer.0)
+    }
+
+    #[test]
+    fn a_viewer_flag_of_another_viewer_is_a_usage_error_naming_both() {
+        for (args, names) in [
+            (
+                &["--viewer", "none", "--web-port", "1"][..],
+                ["--web-port", "--viewer none"],
+            ),
+            (
+                &["--save", "x.rrd", "--bind", "0.0.0.0"],
+                ["--bind", "--viewer none"],
+            ),
+            (
+                &["--connect-url", "rerun+http://h:1/proxy"],
+                ["--connect-url", "--viewer web"],
+            ),
+            (
+                &["--viewer", "spawn", "--save", "x.rrd"],
+                ["--save", "--viewer spawn"],
+            ),
+        ] {
+            let error = viewer(args).unwrap_err();
+            assert_eq!(
+                error.kind(),
+                clap::error::ErrorKind::ArgumentConflict,
+                "{args:?}"
+            );
+            assert_eq!(error.exit_code(), 2);
+            let text = error.to_string();
+            for name in names {
+                assert!(text.contains(name), "{args:?}: {text}");
+            }
+        }
+        assert!(viewer(&["--server-memory-limit", "lots"]).is_err());
+    }
+
+    #[test]
+    fn the_viewer_defaults_to_web_or_to_none_with_save_and_passes_on_as_flags() {
+        assert_eq!(viewer(&[]).unwrap().viewer, ViewerArg::Web);
+        assert_eq!(
+            viewer(&["--save", "x.rrd"]).unwrap().viewer,
+            ViewerArg::None
+        );
+        for args in [
+            &["--viewer", "web", "--web-port", "9000", "--bind", "::1"][..],
+            &[
+                "--viewer",
+                "connect",
+                "--connect-url",
+                "rerun+http://h:1/proxy",
+            ],
+            &["--viewer", "spawn"],
+            &["--save", "x.rrd"],
+        ] {
+            let parsed = viewer(args).unwrap();
+            let flags: Vec<String> = parsed
+                .to_flags()
+                .into_iter()
+                .map(|f| f.into_string().unwrap())
+                .collect();
+            let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
+            let again = viewer(&flags).unwrap();
+            assert_eq!(
+                again.target().ok(),
+                parsed.target().ok(),
+                "{args:?} → {flags:?}"
+            );
+            assert_eq!(again.save, parsed.save);
+        }
+        let Target::Web { web_port, .. } = viewer(&["--web-port", "0"]).unwrap().target().unwrap()
+        else {
+            panic!("not the web viewer")
+        };
+        assert_ne!(web_port, 0, "port 0 is a free one");
+    }
+
+    #[test]
+    fn the_simulators_defaults_are_the_zeds() {
+        use clap::Parser as _;
+        #[derive(clap::Parser)]
+        struct WithSim {
+            #[command(flatten)]
+            sim: SimArgs,
+        }
+        let sim = WithSim::parse_from(["test"]).sim;
+        let zed = SimConfig::default();
+        let config = sim.config(1.0, true, 0);
+        assert_eq!(
+            (
+                config.fps,
+                config.width,
+                config.height,
+                config.seed,
+                config.scene
+            ),
+            (zed.fps, zed.width, zed.height, zed.seed, zed.scene)
+        );
+        assert_eq!(sim.class, ClassArg::Mixed);
+        assert!(WithSim::try_parse_from(["test", "--fps", "25"]).is_err());
     }
 
     #[test]

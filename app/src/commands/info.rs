@@ -84,7 +84,7 @@ fn render(path: &std::path::Path, o: &SessionOverview) -> String {
         "file:      {shown_path} ({:.1} MB, {state})",
         megabytes(o.file_bytes)
     );
-    let recover = format!("selfsense recover {shown_path} {}", recovered_name(path));
+    let recover = format!("selfsense recover {shown_path} -o {}", recovered_name(path));
     match &o.damaged {
         Some(why) => {
             let _ = writeln!(

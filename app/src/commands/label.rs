@@ -14,6 +14,8 @@ use selfsense_labeler::store::{Change, LabelStore};
 use selfsense_labeler::ui;
 use selfsense_labeler::{Provenance, Tag};
 
+use super::args::{Checked, ViewerArg, ViewerArgs};
+
 /// `selfsense label session.mcap --auto`: label every synchronised sample as
 /// self or environment from the robot's kinematics (headless), or open the
 /// keyboard-first review window without `--auto`; labels go to a sidecar,
@@ -26,16 +28,26 @@ use selfsense_labeler::{Provenance, Tag};
 ///
 /// The sidecar is `SESSION.labels.ndjson`: every change is appended with its
 /// provenance and time, so `--undo`/`--redo` step through the history.
-/// `--export`/`--import` take `.csv` or `.ndjson`.
+/// `--export`/`--import` take `.csv` or `.ndjson`. These and `--auto` run
+/// without the window, so the window's flags are refused beside them.
 #[derive(Debug, clap::Args)]
+#[command(group(
+    clap::ArgGroup::new("headless")
+        .multiple(true)
+        .args(["auto", "undo", "redo", "export", "import"])
+        .conflicts_with_all(WINDOW_FLAGS)
+))]
+#[command(mut_arg("web_port", |a| a.default_value("0")))]
+#[command(mut_arg("grpc_port", |a| a.default_value("0")))]
+#[command(mut_arg("save", |a| a.required_if_eq("viewer", "none")))]
 pub struct Args {
     /// The session file.
     session: PathBuf,
     /// Label automatically from kinematics (headless).
     #[arg(long)]
     auto: bool,
-    /// Fraction of the image the robot must cover to count as self.
-    #[arg(long, default_value_t = AutoConfig::default().coverage_threshold)]
+    /// Fraction of the image the robot must cover to count as self (with `--auto`).
+    #[arg(long, default_value_t = AutoConfig::default().coverage_threshold, requires = "auto")]
     threshold: f64,
     /// Write the current labels to FILE (.csv or .ndjson); needs no write
     /// access to the session's folder.
@@ -55,17 +67,17 @@ pub struct Args {
     /// .ndjson in the export format, e.g. from `selfsense infer --predictions`).
     #[arg(long, value_name = "FILE")]
     predictions: Option<PathBuf>,
-    /// Window: `N` stops at automatic labels below this confidence.
-    #[arg(long, default_value_t = selfsense_labeler::ui::review::DEFAULT_LOW_CONFIDENCE)]
+    /// Window: `N` stops at automatic labels below this confidence (above 0, at most 1).
+    #[arg(
+        long,
+        default_value_t = selfsense_labeler::ui::review::DEFAULT_LOW_CONFIDENCE,
+        value_parser = parse_low_confidence
+    )]
     low_confidence: f32,
     /// Window: `O` passes this checkpoint or run to `selfsense review`, so
     /// Rerun shows the model's predictions too.
     #[arg(long, value_name = "RUN")]
     model: Option<PathBuf>,
-    /// Window: where `O` shows the session: `web` (served on 127.0.0.1, the
-    /// address shown in the window) or `spawn` (the native `rerun` viewer).
-    #[arg(long, value_enum, default_value_t = RerunViewer::Web)]
-    rerun_viewer: RerunViewer,
     /// Window: start this many seconds into the session (default: where
     /// the last review of it left off).
     #[arg(long, value_name = "SECONDS")]
@@ -74,15 +86,33 @@ pub struct Args {
     /// frame is shown, then close (for CI and bug reports).
     #[arg(long, value_name = "FILE.png")]
     screenshot: Option<PathBuf>,
+    // Where `O` shows the session: `selfsense review` with these flags (the
+    // web viewer's address is shown in the window; free ports unless given).
+    #[command(flatten, next_help_heading = "Window: the viewer `O` opens")]
+    viewer: Checked<ViewerArgs>,
 }
 
-/// Which Rerun viewer `--rerun` opens.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum RerunViewer {
-    /// The bundled web viewer, served on 127.0.0.1.
-    Web,
-    /// The native viewer (`rerun` on PATH).
-    Spawn,
+/// The flags only the window takes.
+const WINDOW_FLAGS: [&str; 12] = [
+    "predictions",
+    "low_confidence",
+    "model",
+    "at",
+    "screenshot",
+    ViewerArgs::IDS[0],
+    ViewerArgs::IDS[1],
+    ViewerArgs::IDS[2],
+    ViewerArgs::IDS[3],
+    ViewerArgs::IDS[4],
+    ViewerArgs::IDS[5],
+    ViewerArgs::IDS[6],
+];
+
+fn parse_low_confidence(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(c) if c > 0.0 && c <= 1.0 => Ok(c),
+        _ => Err(format!("{s:?} is not a confidence above 0 and at most 1")),
+    }
 }
 
 /// Runs `selfsense label`.
@@ -164,14 +194,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 }
 
 fn window(args: &Args) -> anyhow::Result<ExitCode> {
-    if !(args.low_confidence > 0.0 && args.low_confidence <= 1.0) {
-        anyhow::bail!(
-            "--low-confidence must be in (0, 1], got {}",
-            args.low_confidence
-        );
-    }
     let rerun = ReviewProcess {
-        viewer: args.rerun_viewer,
+        viewer: args.viewer.0.clone(),
         model: args.model.clone(),
         child: None,
     };
@@ -200,7 +224,7 @@ fn window(args: &Args) -> anyhow::Result<ExitCode> {
 /// labels it shows are the saved ones, which is every change made), stopped
 /// when the window closes or `O` is pressed again.
 struct ReviewProcess {
-    viewer: RerunViewer,
+    viewer: ViewerArgs,
     model: Option<PathBuf>,
     child: Option<std::process::Child>,
 }
@@ -218,18 +242,7 @@ impl ReviewProcess {
         if let Some(model) = &self.model {
             command.arg("--model").arg(model);
         }
-        match self.viewer {
-            RerunViewer::Web => {
-                command
-                    .args(["--viewer", "web", "--web-port"])
-                    .arg(free_port()?.to_string())
-                    .arg("--grpc-port")
-                    .arg(free_port()?.to_string());
-            }
-            RerunViewer::Spawn => {
-                command.args(["--viewer", "spawn"]);
-            }
-        }
+        command.args(self.viewer.to_flags());
         let mut child = command
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -240,8 +253,17 @@ impl ReviewProcess {
             .take()
             .context("no stdout from selfsense review")?;
         self.child = Some(child);
-        if self.viewer == RerunViewer::Spawn {
-            return Ok("the native viewer".to_owned());
+        match self.viewer.viewer {
+            ViewerArg::Web => {}
+            ViewerArg::Spawn => return Ok("the native viewer".to_owned()),
+            ViewerArg::Connect => return Ok(self.viewer.connect_url.clone()),
+            ViewerArg::None => {
+                return Ok(self
+                    .viewer
+                    .save
+                    .as_ref()
+                    .map_or_else(String::new, |f| f.display().to_string()));
+            }
         }
         // The web viewer's address is the review's first line of output.
         let (tx, rx) = std::sync::mpsc::channel();
@@ -269,10 +291,4 @@ impl Drop for ReviewProcess {
     fn drop(&mut self) {
         self.stop();
     }
-}
-
-fn free_port() -> anyhow::Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port())
 }

@@ -38,7 +38,7 @@ pub struct Cli {
 )]
 pub enum Command {
     Sim(sim::Args),
-    Record(record::Args),
+    Record(args::Checked<record::Args>),
     Info(info::Args),
     Recover(recover::Args),
     Label(label::Args),
@@ -168,7 +168,23 @@ pub fn parse() -> Parsed {
     }
     match Cli::from_arg_matches(&matches) {
         Ok(cli) => Parsed::Here(Box::new(cli)),
-        Err(error) => error.format(&mut Cli::command()).exit(),
+        Err(error) => exit_with_usage(error, command(), &matches),
+    }
+}
+
+/// Prints `error` (found after clap's own checks: a flag given in a mode
+/// that does not take it) with the usage of the subcommand `matches` names,
+/// and exits with clap's code for it (2, a usage error).
+pub fn exit_with_usage(
+    error: clap::Error,
+    mut cli: clap::Command,
+    matches: &clap::ArgMatches,
+) -> ! {
+    cli.build();
+    let name = matches.subcommand_name().unwrap_or_default().to_owned();
+    match cli.find_subcommand_mut(&name) {
+        Some(command) => error.format(command).exit(),
+        None => error.format(&mut cli).exit(),
     }
 }
 

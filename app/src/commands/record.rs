@@ -13,12 +13,12 @@ use selfsense_recorder::record::{
     RecordConfig, RecordSummary, Recording, StatusSnapshot, StopReason,
 };
 use selfsense_recorder::session::{Checksums, SessionDescription, WriterOptions, unix_nanos_now};
-use selfsense_recorder::sim::{SimConfig, SimSource};
+use selfsense_recorder::sim::SimSource;
 use selfsense_recorder::topics;
 
 use super::args::{
-    ChecksumsArg, ClassArg, CompressionArg, DdsArgs, Resolution, SceneArg, parse_bytes,
-    parse_key_value, parse_seconds,
+    Checked, ChecksumsArg, CompressionArg, DdsArgs, Modes, OnlyWith, SimArgs, ViewerArg,
+    ViewerArgs, parse_bytes, parse_key_value, parse_seconds,
 };
 
 /// `selfsense record -o session.mcap --scene in_lab --class self`: record the
@@ -26,11 +26,19 @@ use super::args::{
 /// sim`) into a rosbag2-compatible MCAP file, pairing each image with its
 /// nearest joint state.
 ///
+/// The simulator's flags (`--seed`, `--fps`, …) go with `--source sim`, the
+/// topic and DDS flags with `--source ros2`; `--scene` and `--class` describe
+/// the session either way. `--viewer web` (or `spawn`, `connect`, `--save
+/// FILE.rrd`) shows a live preview in Rerun: the synchronised camera at up
+/// to 10 Hz and the joint positions, never slowing the recording (it drops
+/// when behind).
+///
 /// A live status line shows per-topic rates, MB/s, drops, sync skew and file
 /// size. Space (on a terminal) or SIGUSR1 pauses and resumes; Ctrl-C or
 /// SIGTERM finishes the file properly. Chunks are flushed at least every
 /// second, so a crash loses at most about a second (`selfsense recover`).
 #[derive(Debug, clap::Args)]
+#[command(mut_arg("viewer", |a| a.default_value("none")))]
 #[expect(
     clippy::struct_excessive_bools,
     reason = "independent command-line switches"
@@ -42,12 +50,8 @@ pub struct Args {
     /// Where messages come from.
     #[arg(long, value_enum, default_value = "ros2")]
     source: SourceArg,
-    /// Scene name stored in the session description (and simulated with `--source sim`).
-    #[arg(long, value_enum, default_value = "front_computers")]
-    scene: SceneArg,
-    /// What the session shows.
-    #[arg(long, value_enum, default_value = "mixed")]
-    class: ClassArg,
+    #[command(flatten)]
+    sim: SimArgs,
     /// Free-text note stored in the file.
     #[arg(long, default_value = "")]
     note: String,
@@ -117,19 +121,6 @@ pub struct Args {
     sync_topic: Option<String>,
     #[command(flatten)]
     dds: DdsArgs,
-    /// Simulator seed of the motion and noise (`--source sim`).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Simulator scene layout: furniture, clutter and light (`--source sim`;
-    /// the same for every session of a scene unless changed).
-    #[arg(long, default_value_t = 0)]
-    layout_seed: u64,
-    /// Simulator frame rate (`--source sim`).
-    #[arg(long, default_value_t = 30, value_parser = super::args::parse_fps)]
-    fps: u32,
-    /// Simulator image size (`--source sim`).
-    #[arg(long, default_value = "1280x720")]
-    resolution: Resolution,
     /// Simulate the left eye only (`--source sim`).
     #[arg(long)]
     mono: bool,
@@ -139,17 +130,36 @@ pub struct Args {
     /// No live status line.
     #[arg(long)]
     quiet: bool,
-    /// Live preview in the Rerun web viewer (served on 127.0.0.1, URL
-    /// printed): the synchronised camera at up to 10 Hz and the joint
-    /// positions; it never slows the recording (it drops when behind).
-    #[arg(long)]
-    rerun: bool,
-    /// Web viewer port of `--rerun`.
-    #[arg(long, default_value_t = 9090)]
-    rerun_web_port: u16,
-    /// gRPC proxy port of `--rerun`.
-    #[arg(long, default_value_t = 9876)]
-    rerun_grpc_port: u16,
+    #[command(flatten, next_help_heading = "Live preview")]
+    viewer: Checked<ViewerArgs>,
+}
+
+impl Modes for Args {
+    const MODES: &'static [OnlyWith] = &[
+        OnlyWith {
+            flags: &[
+                "seed",
+                "layout_seed",
+                "fps",
+                "resolution",
+                "mono",
+                "as_fast_as_possible",
+            ],
+            mode: "source",
+            values: &["sim"],
+        },
+        OnlyWith {
+            flags: &[
+                "image_topics",
+                "compressed_topics",
+                "camera_info_topics",
+                "joint_topic",
+                "DdsArgs",
+            ],
+            mode: "source",
+            values: &["ros2"],
+        },
+    ];
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -163,10 +173,11 @@ enum SourceArg {
 /// Runs `selfsense record`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut config = config(args)?;
-    let preview = if args.rerun {
+    let preview = if args.viewer.viewer != ViewerArg::None || args.viewer.save.is_some() {
         let (tx, rx) = crossbeam_channel::bounded(4);
         config.preview = Some(tx);
-        let viewer = crate::viewer::open_preview(args.rerun_web_port, args.rerun_grpc_port)?;
+        let viewer =
+            crate::viewer::open_preview(&args.viewer.target()?, args.viewer.save.as_deref())?;
         if let Some(url) = &viewer.url {
             eprintln!("live preview: {url}");
         }
@@ -186,19 +197,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let feeder = recording.feeder();
     let source = match args.source {
         SourceArg::Sim => {
-            let sim = SimSource::new(SimConfig {
-                scene: args.scene.into(),
-                class: args.class.into(),
-                seed: args.seed,
-                layout_seed: args.layout_seed,
-                fps: args.fps,
-                duration_secs: args.duration.map_or(60.0, |d| d.as_secs_f64()),
-                width: args.resolution.width,
-                height: args.resolution.height,
-                stereo: !args.mono,
-                start_nanos: unix_nanos_now(),
-                ..SimConfig::default()
-            })?;
+            let sim = SimSource::new(args.sim.config(
+                args.duration.map_or(60.0, |d| d.as_secs_f64()),
+                !args.mono,
+                unix_nanos_now(),
+            ))?;
             let pace = if args.as_fast_as_possible {
                 Pace::AsFastAsPossible
             } else {
@@ -282,8 +285,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 
 fn config(args: &Args) -> anyhow::Result<RecordConfig> {
     let mut description = SessionDescription::new(
-        selfsense_recorder::sim::SceneKind::from(args.scene).name(),
-        args.class.into(),
+        selfsense_recorder::sim::SceneKind::from(args.sim.scene).name(),
+        args.sim.class.into(),
     );
     description.note.clone_from(&args.note);
     description.meta.extend(args.meta.iter().cloned());
@@ -291,14 +294,7 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
         "source".to_owned(),
         match args.source {
             SourceArg::Ros2 => "ros2".to_owned(),
-            SourceArg::Sim => format!(
-                "sim seed={} layout={} fps={} {}x{}",
-                args.seed,
-                args.layout_seed,
-                args.fps,
-                args.resolution.width,
-                args.resolution.height
-            ),
+            SourceArg::Sim => args.sim.summary(),
         },
     );
     anyhow::ensure!(

@@ -3,11 +3,12 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context as _;
 use selfsense_recorder::session::recover;
 
-/// `selfsense recover broken.mcap fixed.mcap`: rebuild a valid session file
-/// from whatever a crashed recording left readable; exit code 0 when nothing
-/// was lost, 3 when something was.
+/// `selfsense recover broken.mcap -o fixed.mcap`: rebuild a valid session
+/// file from whatever a crashed recording left readable; exit code 0 when
+/// nothing was lost, 3 when something was.
 ///
 /// The output is read back before success is claimed. The input is never
 /// modified.
@@ -16,18 +17,28 @@ pub struct Args {
     /// The damaged (or unfinished) session file.
     broken: PathBuf,
     /// Where to write the rebuilt file (must not exist).
-    out: PathBuf,
+    #[arg(short, long, value_name = "FIXED", required_unless_present = "fixed")]
+    output: Option<PathBuf>,
+    /// The older spelling of `-o FIXED`, kept for scripts.
+    #[arg(value_name = "FIXED", hide = true, conflicts_with = "output")]
+    fixed: Option<PathBuf>,
 }
 
 /// Runs `selfsense recover`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let report = recover(&args.broken, &args.out)?;
+    // clap requires one of them.
+    let output = args
+        .output
+        .as_deref()
+        .or(args.fixed.as_deref())
+        .context("give the file to write: selfsense recover BROKEN -o FIXED")?;
+    let report = recover(&args.broken, output)?;
     println!(
         "recovered {} messages on {} channels and {} metadata records into {} (verified)",
         report.messages,
         report.channels,
         report.metadata,
-        args.out.display()
+        output.display()
     );
     if report.input_was_complete && !report.lost_data() {
         println!("the input was complete: nothing was lost");

@@ -8,38 +8,21 @@ use anyhow::Context as _;
 use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::{SceneKind, SimConfig, SimFrame, SimSource};
 
-use super::args::{ClassArg, DdsArgs, Resolution, SceneArg, parse_seconds};
+use super::args::{DdsArgs, SimArgs, parse_seconds};
 
 /// `selfsense sim --scene front_towel --class self --fps 30 --duration 60`:
 /// publish the simulated Baxter + ZED over ROS 2 (loopback) on the standard
 /// topics; `--snapshot DIR` writes PNG frames of every scene instead.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Scene to simulate.
-    #[arg(long, value_enum, default_value = "front_computers")]
-    scene: SceneArg,
-    /// Where the arms go: in view (self), out of view (environment), or both.
-    #[arg(long, value_enum, default_value = "self")]
-    class: ClassArg,
-    /// Seed of the motion and noise: the same seeds give the same frames and joint streams.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Scene layout: furniture, clutter and light (the same for every session
-    /// of a scene unless changed).
-    #[arg(long, default_value_t = 0)]
-    layout_seed: u64,
-    /// Camera frame rate.
-    #[arg(long, default_value_t = 30, value_parser = super::args::parse_fps)]
-    fps: u32,
+    #[command(flatten)]
+    sim: SimArgs,
+    /// Render and publish only the left eye.
+    #[arg(long)]
+    mono: bool,
     /// Seconds to run.
     #[arg(long, default_value = "60", value_parser = parse_seconds)]
     duration: Duration,
-    /// Image size; the ZED's HD720 intrinsics are scaled to it.
-    #[arg(long, default_value = "1280x720")]
-    resolution: Resolution,
-    /// Render only the left eye.
-    #[arg(long)]
-    mono: bool,
     /// Wait up to SECONDS for a subscriber on the images and the joint
     /// states before the clock starts, so a recorder started first gets
     /// every message (a real camera driver publishes at once, and a reader
@@ -48,8 +31,16 @@ pub struct Args {
     wait_for_subscribers: Option<Duration>,
     #[command(flatten)]
     dds: DdsArgs,
-    /// Write PNG snapshots of all four scenes (self and environment) to DIR and exit.
-    #[arg(long, value_name = "DIR")]
+    /// Write PNG snapshots of all four scenes (self and environment) to DIR
+    /// and exit, publishing nothing.
+    #[arg(
+        long,
+        value_name = "DIR",
+        conflicts_with_all = [
+            "scene", "class", "duration", "wait_for_subscribers",
+            "domain_id", "discovery_range", "best_effort", "qos_depth",
+        ]
+    )]
     snapshot: Option<PathBuf>,
 }
 
@@ -80,20 +71,18 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     // The clock starts now, after any wait.
-    let mut config = config(
-        args,
-        args.scene.into(),
-        args.class.into(),
+    let config = args.sim.config(
         args.duration.as_secs_f64(),
+        !args.mono,
+        selfsense_recorder::session::unix_nanos_now(),
     );
-    config.start_nanos = selfsense_recorder::session::unix_nanos_now();
     let source = SimSource::new(config)?;
     let stop = super::args::stop_flag()?;
     eprintln!(
         "selfsense sim: publishing {} ({}) at {} fps on ROS domain {} ({:?} discovery) for {} s; Ctrl-C stops",
-        SceneKind::from(args.scene),
-        SessionClass::from(args.class),
-        args.fps,
+        SceneKind::from(args.sim.scene),
+        SessionClass::from(args.sim.class),
+        args.sim.fps,
         options.domain_id,
         options.discovery,
         args.duration.as_secs_f64()
@@ -127,18 +116,14 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn config(args: &Args, scene: SceneKind, class: SessionClass, duration_secs: f64) -> SimConfig {
+/// `args`' simulator for 20 s of `scene` and `class`.
+fn config(args: &Args, scene: SceneKind, class: SessionClass) -> SimConfig {
     SimConfig {
         scene,
         class,
-        seed: args.seed,
-        layout_seed: args.layout_seed,
-        fps: args.fps,
-        duration_secs,
-        width: args.resolution.width,
-        height: args.resolution.height,
-        stereo: !args.mono,
-        ..SimConfig::default()
+        ..args
+            .sim
+            .config(20.0, !args.mono, SimConfig::default().start_nanos)
     }
 }
 
@@ -147,7 +132,7 @@ fn snapshot(args: &Args, dir: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     for scene in SceneKind::ALL {
         for class in [SessionClass::SelfInView, SessionClass::Environment] {
-            let mut source = SimSource::new(config(args, scene, class, 20.0))?;
+            let mut source = SimSource::new(config(args, scene, class))?;
             let goals: Vec<f64> = source
                 .segments()
                 .iter()

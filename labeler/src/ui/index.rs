@@ -1,16 +1,13 @@
 //! What the review window knows of a session before it shows a frame: every
 //! synchronised sample with its stamp, where its image is, the joint state
-//! it was paired with and the simulator's ground truth. Built by one
+//! it was paired with and the simulator's ground truth — the session's
+//! sample join ([`SampleJoin`]), from the file's sample table or one
 //! streaming pass that decodes the small messages and skips image payloads.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use selfsense_recorder::ros2msg::{
-    CameraInfo, CompressedImage, GroundTruth, Image, JointState, RosMessage, SyncedSample,
-};
-use selfsense_recorder::session::samples::SampleTable;
-use selfsense_recorder::session::{SessionDescription, SessionReader};
+use selfsense_recorder::ros2msg::CameraInfo;
+use selfsense_recorder::session::{JoinedSample, SampleJoin, SessionDescription};
 
 use crate::error::{Error, Result};
 
@@ -51,85 +48,37 @@ pub struct SampleIndex {
 }
 
 impl SampleIndex {
-    /// The samples of `session`: from the sample table the recorder stores
-    /// in the file's summary when there is one (a few reads, whatever the
-    /// file's size), else by reading the file once.
+    /// The samples of `session` (its sample join): from the sample table
+    /// the recorder stores in the file's summary when there is one (a few
+    /// reads, whatever the file's size), else by reading the file once.
     pub fn build(session: &Path) -> Result<Self> {
-        match selfsense_recorder::session::samples::read_sample_table(session)? {
-            Some(table) if !table.rows.is_empty() => Self::from_table(session, table),
-            _ => Self::scan(session),
-        }
-    }
-
-    fn from_table(session: &Path, table: SampleTable) -> Result<Self> {
-        let description = SessionReader::open(session)?.require_description()?.clone();
-        let n = table.rows.len();
-        let width = table.joint_names.len();
-        let mut index = Self {
-            path: session.to_owned(),
-            description,
-            image_topic: table.image_topic,
-            samples: Vec::with_capacity(n),
-            position: Vec::with_capacity(n * width),
-            velocity: Vec::with_capacity(n * width),
-            effort: Vec::with_capacity(n * width),
-            camera_info: table.camera_info,
-            joint_names: table.joint_names,
-        };
-        for row in table.rows {
-            let (position, rest) = row.values.split_at(width);
-            let (velocity, effort) = rest.split_at(width);
-            index.position.extend_from_slice(position);
-            index.velocity.extend_from_slice(velocity);
-            index.effort.extend_from_slice(effort);
-            index.samples.push(Sample {
-                stamp_nanos: row.stamp_nanos,
-                image_log_time: row.image_log_time,
-                skew_nanos: row.skew_nanos,
-                truth: row.truth,
-            });
-        }
-        Ok(index)
+        Self::from_join(session, SampleJoin::open(session)?)
     }
 
     /// Reads `session` once, decoding the small messages (what
     /// [`Self::build`] does for files without a sample table).
     pub fn scan(session: &Path) -> Result<Self> {
-        let reader = SessionReader::open(session)?;
-        let description = reader.require_description()?.clone();
-        let mut reader = reader.skipping(&[Image::TYPE_NAME, CompressedImage::TYPE_NAME]);
-        let mut joints: HashMap<(String, u32), JointState> = HashMap::new();
-        let mut infos: HashMap<String, CameraInfo> = HashMap::new();
-        let mut truth: HashMap<(String, u32), bool> = HashMap::new();
-        let mut paired: Vec<(SyncedSample, JointState)> = Vec::new();
-        let mut missing = 0usize;
-        for message in reader.by_ref() {
-            let message = message?;
-            if message.is::<JointState>() {
-                joints.insert(
-                    (message.channel.topic.clone(), message.sequence),
-                    message.decode()?,
-                );
-            } else if message.is::<SyncedSample>() {
-                let sample: SyncedSample = message.decode()?;
-                // The writer puts a sample after the joint state it names.
-                match joints.get(&(sample.joint_topic.clone(), sample.joint_sequence)) {
-                    Some(j) => paired.push((sample.clone(), j.clone())),
-                    None => missing += 1,
-                }
-                // Joint states far older than the newest pairing are never used.
-                if joints.len() > 2048 {
-                    let keep_from = sample.joint_sequence.saturating_sub(1024);
-                    joints.retain(|(_, seq), _| *seq >= keep_from);
-                }
-            } else if message.is::<GroundTruth>() {
-                let t: GroundTruth = message.decode()?;
-                truth.insert((t.image_topic.clone(), t.image_sequence), t.is_self);
-            } else if message.is::<CameraInfo>() && !infos.contains_key(&message.channel.topic) {
-                infos.insert(message.channel.topic.clone(), message.decode()?);
-            }
+        Self::from_join(session, SampleJoin::stream(session)?)
+    }
+
+    fn from_join(session: &Path, mut join: SampleJoin) -> Result<Self> {
+        let description = join.require_description()?.clone();
+        let mut index = Self {
+            path: session.to_owned(),
+            description,
+            image_topic: String::new(),
+            joint_names: Vec::new(),
+            samples: Vec::new(),
+            position: Vec::new(),
+            velocity: Vec::new(),
+            effort: Vec::new(),
+            camera_info: None,
+        };
+        for sample in join.by_ref() {
+            index.push(&sample?);
         }
-        if paired.is_empty() {
+        if index.samples.is_empty() {
+            let missing = join.unmatched().samples;
             return Err(Error::Unlabellable {
                 problem: if missing > 0 {
                     format!(
@@ -141,41 +90,44 @@ impl SampleIndex {
                 path: session.to_owned(),
             });
         }
-        let image_topic = paired[0].0.image_topic.clone();
-        let joint_names = paired[0].1.name.clone();
-        let n = paired.len();
-        let width = joint_names.len();
-        let mut index = Self {
-            path: session.to_owned(),
-            description,
-            camera_info: infos.remove(&crate::auto::camera_info_topic(&image_topic)),
-            image_topic,
-            samples: Vec::with_capacity(n),
-            position: vec![0.0; n * width],
-            velocity: vec![0.0; n * width],
-            effort: vec![0.0; n * width],
-            joint_names,
-        };
-        for (i, (sample, state)) in paired.iter().enumerate() {
-            for (column, name) in index.joint_names.iter().enumerate() {
-                let Some(k) = state.index_of(name) else {
-                    continue;
-                };
-                let at = i * width + column;
-                index.position[at] = state.position.get(k).copied().unwrap_or(0.0) as f32;
-                index.velocity[at] = state.velocity.get(k).copied().unwrap_or(0.0) as f32;
-                index.effort[at] = state.effort.get(k).copied().unwrap_or(0.0) as f32;
-            }
-            index.samples.push(Sample {
-                stamp_nanos: sample.header.stamp.as_nanos(),
-                image_log_time: sample.image_log_time,
-                skew_nanos: sample.skew_nanos,
-                truth: truth
-                    .get(&(sample.image_topic.clone(), sample.image_sequence))
-                    .copied(),
-            });
-        }
+        join.image_topic()
+            .unwrap_or_default()
+            .clone_into(&mut index.image_topic);
+        index.camera_info = join.camera_info()?;
         Ok(index)
+    }
+
+    /// Adds one joined sample, its joint values in the first sample's
+    /// joint order (0 where a joint or quantity is not recorded).
+    fn push(&mut self, sample: &JoinedSample) {
+        let state = &sample.joints;
+        if self.samples.is_empty() {
+            self.joint_names.clone_from(&state.name);
+        }
+        let width = self.joint_names.len();
+        let at = self.position.len();
+        for series in [&mut self.position, &mut self.velocity, &mut self.effort] {
+            series.resize(at + width, 0.0);
+        }
+        for (column, name) in self.joint_names.iter().enumerate() {
+            // The same order as the first sample's (always, from the table).
+            let k = if state.name.get(column) == Some(name) {
+                Some(column)
+            } else {
+                state.index_of(name)
+            };
+            let Some(k) = k else { continue };
+            let value = |v: &[f64]| v.get(k).copied().unwrap_or(0.0) as f32;
+            self.position[at + column] = value(&state.position);
+            self.velocity[at + column] = value(&state.velocity);
+            self.effort[at + column] = value(&state.effort);
+        }
+        self.samples.push(Sample {
+            stamp_nanos: sample.stamp_nanos,
+            image_log_time: sample.image_log_time,
+            skew_nanos: sample.skew_nanos,
+            truth: sample.truth,
+        });
     }
 
     /// Number of samples.

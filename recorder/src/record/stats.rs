@@ -228,20 +228,17 @@ impl LiveStats {
     #[must_use]
     pub fn snapshot(&self, paused: bool) -> StatusSnapshot {
         let elapsed_secs = self.started.elapsed().as_secs_f64();
-        self.with(|inner| {
-            let mut skews: Vec<u64> = inner.recent_skews.iter().copied().collect();
-            StatusSnapshot {
-                elapsed_secs,
-                topics: inner.topics.clone(),
-                samples: inner.samples,
-                unpaired: inner.unpaired,
-                skew: skew_overview(&mut skews),
-                file_bytes: inner.file_bytes,
-                written_bytes: inner.written_bytes,
-                files: inner.files,
-                paused,
-                queued_bytes: self.queued_bytes.load(Ordering::Acquire),
-            }
+        self.with(|inner| StatusSnapshot {
+            elapsed_secs,
+            topics: inner.topics.clone(),
+            samples: inner.samples,
+            unpaired: inner.unpaired,
+            skew: skew_overview(inner.recent_skews.make_contiguous()),
+            file_bytes: inner.file_bytes,
+            written_bytes: inner.written_bytes,
+            files: inner.files,
+            paused,
+            queued_bytes: self.queued_bytes.load(Ordering::Acquire),
         })
     }
 }

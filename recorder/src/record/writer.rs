@@ -13,7 +13,7 @@ use crate::error::{Error, Result};
 use crate::record::stats::LiveStats;
 use crate::record::sync::{ApproximateSync, Pairing};
 use crate::record::{Incoming, Payload, PreviewItem, RecordConfig, RecordSummary, StopReason};
-use crate::ros2msg::{GroundTruth, Header, JointState, SyncedSample};
+use crate::ros2msg::{GroundTruth, Header, SyncedSample};
 use crate::session::{SessionWriter, StreamingFile};
 use crate::topics;
 
@@ -36,12 +36,6 @@ fn numbered(output: &Path, part: usize) -> PathBuf {
         .extension()
         .map_or_else(|| "mcap".into(), |s| s.to_string_lossy().into_owned());
     output.with_file_name(format!("{stem}_{part:04}.{ext}"))
-}
-
-fn is_full_joint_state(message: &JointState) -> bool {
-    topics::BAXTER_JOINT_NAMES
-        .iter()
-        .all(|name| message.name.iter().any(|n| n == name))
 }
 
 pub(crate) struct Sink {
@@ -315,7 +309,7 @@ impl Sink {
                     self.stats.malformed(&topic);
                     return Ok(None);
                 }
-                let full = is_full_joint_state(&joints);
+                let full = crate::session::is_full_joint_state(&joints.name);
                 let r = self.writer().write(&topic, &joints, log)?;
                 if full && *topic == *self.config.joint_topic {
                     let pairings = self.sync.push_joint(r);

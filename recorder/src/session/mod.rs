@@ -13,7 +13,10 @@
 //!   written at the end;
 //! * the [`samples::SampleTable`] (every synchronised sample's stamps, joint
 //!   values and ground truth) is the attachment `selfsense/samples`, written
-//!   at the end, so a reader can list the samples from the summary alone.
+//!   at the end, so a reader can list the samples from the summary alone;
+//! * [`SampleJoin`] joins each sample with the joint state, image, ground
+//!   truth and camera model it names, from the table or by one streaming
+//!   pass, by one rule (in [`SampleJoin`]'s documentation).
 //!
 //! [`SyncedSample`]: crate::ros2msg::SyncedSample
 //! [`GroundTruth`]: crate::ros2msg::GroundTruth
@@ -23,6 +26,7 @@
 mod chunk_crc;
 mod description;
 mod disk;
+mod join;
 mod overview;
 mod reader;
 mod recover;
@@ -34,6 +38,10 @@ use std::collections::BTreeMap;
 pub use chunk_crc::{ChunkCrcs, PARALLEL_HASH_BYTES};
 pub use description::{SessionClass, SessionDescription, splitmix64, unix_nanos_now};
 pub use disk::{DEFAULT_WINDOW_BYTES, StreamingFile};
+pub use join::{
+    JOIN_WINDOW_NANOS, JoinedSample, Piece, SampleJoin, Unmatched, UnmatchedSample,
+    is_full_joint_state,
+};
 pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
 pub use reader::{
     ChannelInfo, FileLayout, MAX_RECORD_BYTES, RawMessage, SessionReader, read_layout,

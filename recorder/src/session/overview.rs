@@ -148,25 +148,21 @@ impl SessionOverview {
             message_count,
             channels,
             sample_count: skews.len() as u64,
-            skew: skew_overview(&mut skews),
+            skew: skew_overview(&skews),
             statistics: reader.statistics().cloned(),
             damaged,
         })
     }
 }
 
-/// Percentiles of absolute skews (nearest-rank).
+/// Percentiles of absolute skews ([`selfsense_body::stats::percentile`], nearest-rank).
 #[must_use]
-pub fn skew_overview(skews: &mut [u64]) -> Option<SkewOverview> {
-    if skews.is_empty() {
-        return None;
-    }
-    skews.sort_unstable();
-    let rank = |p: f64| skews[((p * skews.len() as f64).ceil() as usize).clamp(1, skews.len()) - 1];
+pub fn skew_overview(skews: &[u64]) -> Option<SkewOverview> {
+    use selfsense_body::stats::percentile;
     Some(SkewOverview {
-        p50_nanos: rank(0.50),
-        p99_nanos: rank(0.99),
-        max_nanos: skews[skews.len() - 1],
+        p50_nanos: percentile(skews, 0.50)?,
+        p99_nanos: percentile(skews, 0.99)?,
+        max_nanos: percentile(skews, 1.0)?,
     })
 }
 
@@ -176,9 +172,9 @@ mod tests {
 
     #[test]
     fn percentiles_are_nearest_rank() {
-        let mut v: Vec<u64> = (1..=100).rev().collect();
-        let s = skew_overview(&mut v).unwrap();
+        let v: Vec<u64> = (1..=100).rev().collect();
+        let s = skew_overview(&v).unwrap();
         assert_eq!((s.p50_nanos, s.p99_nanos, s.max_nanos), (50, 99, 100));
-        assert_eq!(skew_overview(&mut []), None);
+        assert_eq!(skew_overview(&[]), None);
     }
 }

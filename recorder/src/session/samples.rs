@@ -13,13 +13,12 @@
 //! skew (i64), truth (u8: 0 environment, 1 self, 2 unknown), then
 //! position, velocity and effort for each joint (f32).
 
-use std::collections::HashMap;
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::ros2msg::{CameraInfo, GroundTruth, JointState, RosMessage, SyncedSample};
+use crate::ros2msg::{CameraInfo, CompressedImage, Image, RosMessage};
 
 /// Name of the attachment.
 pub const SAMPLE_TABLE: &str = "selfsense/samples";
@@ -174,56 +173,49 @@ impl<'a> Cursor<'a> {
     }
 }
 
-/// What the writer keeps to build the table as messages go by.
+/// What the writer keeps to build the table as messages go by: the sample
+/// join ([`super::join`]) fed each message as it is written, so the table
+/// holds exactly the samples a streaming pass over the file joins.
 #[derive(Default)]
 pub(crate) struct SampleTableBuilder {
-    /// Recent joint-state payloads by (topic, sequence).
-    joints: HashMap<(String, u32), Vec<u8>>,
-    camera_infos: HashMap<String, Vec<u8>>,
-    truth: HashMap<(String, u32), bool>,
+    join: super::join::Joiner,
     table: SampleTable,
-    /// Image sequence of each row, to attach ground truth at the end.
-    image_sequences: Vec<u32>,
 }
 
 impl SampleTableBuilder {
     /// Takes note of a message being written (payloads that do not decode
     /// are left out of the table; the message itself is still written).
-    pub(crate) fn observe(&mut self, type_name: &str, topic: &str, sequence: u32, payload: &[u8]) {
-        if type_name == JointState::TYPE_NAME {
-            self.joints
-                .insert((topic.to_owned(), sequence), payload.to_vec());
-        } else if type_name == CameraInfo::TYPE_NAME {
-            if !self.camera_infos.contains_key(topic) {
-                self.camera_infos.insert(topic.to_owned(), payload.to_vec());
-            }
-        } else if type_name == GroundTruth::TYPE_NAME {
-            if let Ok(t) = GroundTruth::from_cdr(payload) {
-                self.truth
-                    .insert((t.image_topic, t.image_sequence), t.is_self);
-            }
-        } else if type_name == SyncedSample::TYPE_NAME
-            && let Ok(sample) = SyncedSample::from_cdr(payload)
-        {
+    /// Images are not kept: the table has no payloads.
+    pub(crate) fn observe(
+        &mut self,
+        type_name: &str,
+        topic: &str,
+        sequence: u32,
+        log_time_nanos: u64,
+        payload: &[u8],
+    ) {
+        if type_name == Image::TYPE_NAME || type_name == CompressedImage::TYPE_NAME {
+            return;
+        }
+        let message = super::join::Message {
+            schema_name: type_name,
+            topic,
+            sequence,
+            log_time_nanos,
+            payload,
+        };
+        if let Ok(Some(sample)) = self.join.push(&message) {
             self.add(&sample);
         }
     }
 
-    fn add(&mut self, sample: &SyncedSample) {
-        let key = (sample.joint_topic.clone(), sample.joint_sequence);
-        let Some(state) = self
-            .joints
-            .get(&key)
-            .and_then(|p| JointState::from_cdr(p).ok())
-        else {
-            return;
-        };
+    fn add(&mut self, sample: &super::join::JoinedSample) {
+        let state = &sample.joints;
         if self.table.rows.is_empty() {
-            self.table.image_topic.clone_from(&sample.image_topic);
+            if let Some(topic) = self.join.image_topic() {
+                topic.clone_into(&mut self.table.image_topic);
+            }
             self.table.joint_names.clone_from(&state.name);
-        }
-        if sample.image_topic != self.table.image_topic {
-            return;
         }
         let n = self.table.joint_names.len();
         let mut values = vec![0f32; 3 * n];
@@ -238,36 +230,24 @@ impl SampleTableBuilder {
             }
         }
         self.table.rows.push(SampleRow {
-            stamp_nanos: sample.header.stamp.as_nanos(),
+            stamp_nanos: sample.stamp_nanos,
             image_log_time: sample.image_log_time,
             skew_nanos: sample.skew_nanos,
-            truth: None,
+            truth: sample.truth,
             values,
         });
-        self.image_sequences.push(sample.image_sequence);
-        // Joint states far older than this pairing are never used.
-        if self.joints.len() > 4096 {
-            let keep_from = sample.joint_sequence.saturating_sub(2048);
-            self.joints.retain(|(_, seq), _| *seq >= keep_from);
-        }
     }
 
     /// The encoded table; `None` when the file has no samples.
     pub(crate) fn finish(mut self) -> Option<Vec<u8>> {
+        if let Some(last) = self.join.finish() {
+            self.add(&last);
+        }
         if self.table.rows.is_empty() {
             return None;
         }
-        for (row, seq) in self.table.rows.iter_mut().zip(&self.image_sequences) {
-            row.truth = self
-                .truth
-                .get(&(self.table.image_topic.clone(), *seq))
-                .copied();
-        }
-        let info_topic = match self.table.image_topic.rsplit_once('/') {
-            Some((namespace, _)) => format!("{namespace}/camera_info"),
-            None => "camera_info".to_owned(),
-        };
-        let info = self.camera_infos.get(&info_topic).map(Vec::as_slice);
+        let info_topic = crate::topics::camera_info_topic(&self.table.image_topic);
+        let info = self.join.first_camera_payload(&info_topic);
         Some(self.table.encode(info))
     }
 }
@@ -314,7 +294,7 @@ pub fn read_sample_table(path: &Path) -> Result<Option<SampleTable>> {
         .map_err(|e| Error::io("reading the sample table", path, e))?;
     let damaged = |problem: String| {
         Error::InvalidArgument(format!(
-            "the sample table of {} is damaged ({problem}); `selfsense recover {} FIXED.mcap` rewrites the file without it",
+            "the sample table of {} is damaged ({problem}); `selfsense recover {} -o FIXED.mcap` rewrites the file without it",
             path.display(),
             path.display()
         ))

@@ -210,7 +210,8 @@ impl<W: Write + Seek> SessionWriter<W> {
             .write_to_known_channel(&header, payload)
             .map_err(|e| Error::mcap("writing a message", &self.path, e))?;
         self.payload_bytes += payload.len() as u64;
-        self.samples.observe(M::TYPE_NAME, topic, sequence, payload);
+        self.samples
+            .observe(M::TYPE_NAME, topic, sequence, log_time_nanos, payload);
         Ok(MessageRef {
             topic: topic.to_owned(),
             sequence,

@@ -9,6 +9,7 @@ use selfsense_recorder::session::{ChunkCompression, SessionClass};
 use selfsense_recorder::sim::SceneKind;
 
 use super::{Args, labelled_sim_session, tempfile_dir};
+use crate::engine::percentile;
 
 /// `bench label`: opening a `--samples` session in the review window (what
 /// it reads before its first frame) against a sequential read of the file,
@@ -56,8 +57,7 @@ pub(super) fn label(args: &Args) -> anyhow::Result<ExitCode> {
             samples = review.len();
             opens.push(secs);
         }
-        opens.sort_by(f64::total_cmp);
-        let open = opens[1];
+        let open = percentile(&opens, 0.5);
         println!(
             "| open {samples} samples ({:.1} GB, chunks {name}), median of 3 | {open:.2} s | sequential read of the file {read_secs:.2} s | {:.2}× |",
             bytes as f64 / 1e9,
@@ -129,8 +129,7 @@ pub(super) fn label(args: &Args) -> anyhow::Result<ExitCode> {
             }
             waits.push(asked.elapsed().as_secs_f64() * 1e3);
         }
-        waits.sort_by(f64::total_cmp);
-        let p99 = waits[(waits.len() * 99 / 100).min(waits.len() - 1)];
+        let p99 = percentile(&waits, 0.99);
         println!(
             "| step through {n} frames of 1280×720 at {rate:.0} Hz | {stalls} frames late, p99 wait {p99:.1} ms | a frame every {:.1} ms | {:.1} % on time |",
             1e3 / rate,

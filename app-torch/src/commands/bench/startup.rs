@@ -8,6 +8,7 @@ use anyhow::Context as _;
 use selfsense::println;
 use serde::Deserialize;
 
+use selfsense_body::stats::percentile;
 use selfsense_recorder::record::{self, RecordConfig};
 use selfsense_recorder::sim::{SimConfig, SimSource};
 
@@ -73,13 +74,11 @@ struct Figures {
 }
 
 fn median(runs: &[Run]) -> Figures {
-    let mut walls: Vec<f64> = runs.iter().map(|r| r.wall_secs).collect();
-    walls.sort_by(f64::total_cmp);
-    let mut rss: Vec<u64> = runs.iter().map(|r| r.max_rss_bytes).collect();
-    rss.sort_unstable();
+    let walls: Vec<f64> = runs.iter().map(|r| r.wall_secs).collect();
+    let rss: Vec<u64> = runs.iter().map(|r| r.max_rss_bytes).collect();
     Figures {
-        wall_secs: walls[walls.len() / 2],
-        max_rss_bytes: rss[rss.len() / 2],
+        wall_secs: percentile(&walls, 0.5).unwrap_or(f64::NAN),
+        max_rss_bytes: percentile(&rss, 0.5).unwrap_or(0),
     }
 }
 
