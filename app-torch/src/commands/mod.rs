@@ -13,19 +13,10 @@ pub mod weights_mi;
 
 use std::process::ExitCode;
 
-use clap::{CommandFactory as _, Parser, Subcommand};
+use clap::{CommandFactory as _, Subcommand};
 
-/// A Baxter robot's sense of self: record what it sees and feels, label it,
-/// train the paper's network, and watch it predict in Rerun.
-#[derive(Debug, Parser)]
-#[command(name = "selfsense", version, long_version = long_version(), propagate_version = true)]
-pub struct Cli {
-    /// More log output on stderr (-v info, -vv debug); `SELFSENSE_LOG` overrides.
-    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
-    pub verbose: u8,
-    #[command(subcommand)]
-    pub command: Command,
-}
+/// The whole command line: `selfsense`'s top level with every command.
+pub type Cli = selfsense::commands::Cli<Command>;
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
@@ -45,11 +36,10 @@ pub enum Command {
 /// The command line, each model command's one-line help taken from
 /// [`selfsense::commands::MODEL_COMMANDS`] so both executables list the same.
 pub fn command() -> clap::Command {
-    selfsense::commands::MODEL_COMMANDS
-        .iter()
-        .fold(Cli::command(), |cli, &(name, about)| {
-            cli.mut_subcommand(name, |c| c.about(about))
-        })
+    selfsense::commands::MODEL_COMMANDS.iter().fold(
+        Cli::command().long_version(long_version()),
+        |cli, &(name, about)| cli.mut_subcommand(name, |c| c.about(about)),
+    )
 }
 
 /// Runs the parsed command line.

@@ -19,15 +19,17 @@ use clap::{CommandFactory as _, FromArgMatches as _, Parser, Subcommand};
 
 /// A Baxter robot's sense of self: record what it sees and feels, label it,
 /// train the paper's network, and watch it predict in Rerun.
+// Generic over its commands: `selfsense-torch` adds the model commands to
+// these, under the same top level. (A doc comment here would be help text.)
 #[derive(Debug, Parser)]
 #[command(name = "selfsense", version, long_version = long_version(), propagate_version = true)]
-pub struct Cli {
+pub struct Cli<C: Subcommand = Command> {
     /// More log output on stderr (-v info, -vv debug); `SELFSENSE_LOG` overrides.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     pub verbose: u8,
     /// What to do.
     #[command(subcommand)]
-    pub command: Command,
+    pub command: C,
 }
 
 /// The commands that need no libtorch.
@@ -121,7 +123,7 @@ pub const MODEL_PART: &str = "selfsense-torch";
 pub fn command() -> clap::Command {
     MODEL_COMMANDS
         .iter()
-        .fold(Cli::command(), |cli, &(name, about)| {
+        .fold(Cli::<Command>::command(), |cli, &(name, about)| {
             cli.subcommand(
                 clap::Command::new(name)
                     .about(about)
@@ -225,7 +227,7 @@ pub fn run_model_part(name: &str) -> anyhow::Result<ExitCode> {
 }
 
 fn torch_free_names() -> Vec<String> {
-    Cli::command()
+    Cli::<Command>::command()
         .get_subcommands()
         .map(|c| c.get_name().to_owned())
         .collect()

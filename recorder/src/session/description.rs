@@ -163,6 +163,18 @@ fn new_session_id(created_unix_nanos: u64) -> String {
 
 pub use selfsense_body::splitmix64;
 
+/// `description`, or the error that says the file at `path` has none and
+/// what to do.
+pub(crate) fn required<'a>(
+    description: Option<&'a SessionDescription>,
+    path: &std::path::Path,
+) -> crate::error::Result<&'a SessionDescription> {
+    description.ok_or_else(|| crate::error::Error::Description {
+        problem: "file has no selfsense session description".to_owned(),
+        path: path.to_path_buf(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

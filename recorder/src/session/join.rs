@@ -592,10 +592,7 @@ impl<R: Read> SampleJoin<R> {
     /// # Errors
     /// The file has no session description.
     pub fn require_description(&self) -> Result<&SessionDescription> {
-        self.description.as_ref().ok_or_else(|| Error::Description {
-            problem: "file has no selfsense session description".to_owned(),
-            path: self.path.clone(),
-        })
+        super::description::required(self.description.as_ref(), &self.path)
     }
 
     /// Whether the samples come from the sample table.

@@ -152,10 +152,7 @@ impl<R: Read> SessionReader<R> {
 
     /// The description, or an error telling the user what to do.
     pub fn require_description(&self) -> Result<&SessionDescription> {
-        self.description.as_ref().ok_or_else(|| Error::Description {
-            problem: "file has no selfsense session description".to_owned(),
-            path: self.path.clone(),
-        })
+        super::description::required(self.description.as_ref(), &self.path)
     }
 
     /// The recorder's statistics; known once the reader has passed them
