@@ -100,6 +100,15 @@ impl AutoReport {
     }
 }
 
+/// Labels `session` as [`auto_label`] does and saves the labels to its
+/// sidecar as one change (what `selfsense label --auto` does); returns the
+/// report.
+pub fn auto_label_and_save(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
+    let report = auto_label(session, config)?;
+    let _ = crate::store::LabelStore::open_for(session)?.apply(report.change())?;
+    Ok(report)
+}
+
 /// Labels every synchronised sample of `session`: one streaming pass of its
 /// sample join, image payloads passed over — not the sample table, for the
 /// joint positions at full precision and the ground truth's visible

@@ -8,9 +8,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use selfsense::{eprintln, println};
 use selfsense_labeler::Tag;
-use selfsense_labeler::auto::{AutoConfig, auto_label};
+use selfsense_labeler::auto::{AutoConfig, auto_label_and_save};
 use selfsense_labeler::dataset::DatasetConfig;
-use selfsense_labeler::store::LabelStore;
 use selfsense_model::config::TrainConfig;
 use selfsense_model::experiment::{Protocol, run_protocol};
 use selfsense_model::train::RunOptions;
@@ -230,14 +229,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     stage(2, "labelling every sample automatically from kinematics");
     let t = Instant::now();
     for file in &files {
-        let report = auto_label(file, &AutoConfig::default())
+        let report = auto_label_and_save(file, &AutoConfig::default())
             .with_context(|| format!("labelling {}", file.display()))?;
         let selves = report
             .labels
             .iter()
             .filter(|l| l.tag == Tag::SelfInView)
             .count();
-        let _ = LabelStore::open_for(file)?.apply(report.change())?;
         eprintln!(
             "  {}: {} samples, {selves} self, {} environment",
             file.display(),

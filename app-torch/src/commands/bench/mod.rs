@@ -217,8 +217,7 @@ pub(super) fn labelled_sim_session(
     resolution: selfsense::commands::args::Resolution,
     compression: selfsense_recorder::session::ChunkCompression,
 ) -> anyhow::Result<()> {
-    use selfsense_labeler::auto::{AutoConfig, auto_label};
-    use selfsense_labeler::store::LabelStore;
+    use selfsense_labeler::auto::{AutoConfig, auto_label_and_save};
     use selfsense_recorder::record::{RecordConfig, sim};
     use selfsense_recorder::sim::{SimConfig, SimSource};
     let config = SimConfig {
@@ -237,9 +236,8 @@ pub(super) fn labelled_sim_session(
     record.max_samples = Some(samples);
     let _ = sim::record(SimSource::new(config)?, record, sim::Pace::AsFastAsPossible)
         .with_context(|| format!("recording {}", path.display()))?;
-    let report = auto_label(path, &AutoConfig::default())
+    let _ = auto_label_and_save(path, &AutoConfig::default())
         .with_context(|| format!("labelling {}", path.display()))?;
-    let _ = LabelStore::open_for(path)?.apply(report.change())?;
     Ok(())
 }
 
