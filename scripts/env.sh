@@ -13,6 +13,22 @@ selfsense_die() {
     exit 1
 }
 
+# What a first install takes on disk: torch and its CUDA libraries unpacked
+# into .venv, and pip's downloaded wheels in TMPDIR while it works
+# (SELFSENSE_INSTALL_GB overrides the figure).
+selfsense_install_gb="${SELFSENSE_INSTALL_GB:-10}"
+
+# Refuses to start an install that would fill the disk half-way through.
+selfsense_check_space() {
+    local dir free_gb
+    for dir in "$selfsense_root" "${TMPDIR:-/tmp}"; do
+        free_gb="$(python3 -c 'import shutil, sys; print(shutil.disk_usage(sys.argv[1]).free // 10**9)' "$dir" 2>/dev/null)" \
+            || continue
+        [ "$free_gb" -ge "$selfsense_install_gb" ] \
+            || selfsense_die "the disk holding $dir has $free_gb GB free; installing torch $selfsense_torch_version needs about $selfsense_install_gb GB there (.venv and pip's downloads). Free some space (or point TMPDIR at a roomier disk), then rerun."
+    done
+}
+
 selfsense_ensure_python() {
     command -v python3 >/dev/null 2>&1 \
         || selfsense_die "python3 not found. Install Python 3.10 or newer with venv and pip (Debian: apt-get install python3 python3-venv python3-pip), then rerun."
@@ -28,8 +44,9 @@ selfsense_ensure_python() {
     local stamp="$selfsense_venv/.selfsense-requirements"
     if ! cmp -s "$selfsense_requirements" "$stamp"; then
         echo "selfsense setup: installing Python requirements (torch $selfsense_torch_version is a large download the first time)" >&2
+        selfsense_check_space
         "$selfsense_venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$selfsense_requirements" \
-            || selfsense_die "pip install -r tests/python/requirements.txt failed (see above). Check that PyPI is reachable, then rerun."
+            || selfsense_die "pip install -r tests/python/requirements.txt failed (see above). Check that PyPI is reachable and that the disks holding .venv and TMPDIR have about ${selfsense_install_gb} GB free (df -h), then rerun."
         cp "$selfsense_requirements" "$stamp"
     fi
     local found

@@ -221,16 +221,17 @@ impl<'a> Session<'a> {
     /// frame whose image or joint state cannot be used is left out and
     /// counted (`bad_frames`), so one bad frame never ends the run.
     pub fn log(&mut self, s: &LiveSample, skipped: u64) -> anyhow::Result<()> {
-        let checked = match (s.image.validate(), Proprio::from_joint_state(&s.joints)) {
+        // The frame decoded once (any encoding, or JPEG/PNG), for the view and the network.
+        let checked = match (s.image.rows(), Proprio::from_joint_state(&s.joints)) {
             (Err(e), _) => Err(format!("its image cannot be used ({e})")),
             (_, Err(missing)) => Err(format!(
                 "its joint state cannot be used (the joint states lack {:?}: Baxter's 17 joints are needed, in any order)",
                 missing.0
             )),
-            (Ok(_), Ok(proprio)) => Ok(proprio),
+            (Ok(rows), Ok(proprio)) => Ok((rows, proprio)),
         };
-        let proprio = match checked {
-            Ok(proprio) => proprio,
+        let (rows, proprio) = match checked {
+            Ok(checked) => checked,
             Err(problem) => {
                 self.bad_frames += 1;
                 if self.bad_frames <= NAMED_BAD_FRAMES {
@@ -248,8 +249,8 @@ impl<'a> Session<'a> {
         let first = *self.first_stamp.get_or_insert(s.stamp_nanos);
         let t_secs = s.stamp_nanos.saturating_sub(first) as f64 * 1e-9;
         // The frame, at most `VIEW_WIDTH` wide: the viewer's copy, not the recording.
-        let (w, h) = view_size(s.image.width, s.image.height);
-        let rgb = image::RgbImage::from_raw(w, h, area_resize_rgb_to(&s.image, w, h)?)
+        let (w, h) = view_size(rows.width(), rows.height());
+        let rgb = image::RgbImage::from_raw(w, h, area_resize_rgb_to(&rows, w, h)?)
             .ok_or_else(|| anyhow::anyhow!("frame size mismatch"))?;
         let mut jpeg = Vec::new();
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 80).encode_image(&rgb)?;
@@ -310,7 +311,7 @@ impl<'a> Session<'a> {
                 None
             }
             (Some(model), Some(preparer)) => {
-                let input = preparer.prepare(s.index, &s.image, &s.joints, s.camera.as_ref())?;
+                let input = preparer.prepare(s.index, &rows, &s.joints, s.camera.as_ref())?;
                 let p_self = selfsense_model::predict::p_self(model, (&input).into());
                 if !p_self.is_finite() {
                     self.non_finite += 1;
@@ -513,7 +514,7 @@ pub fn adapt_to_stream(
         if !(preparer.takes_masks() && sample.camera.is_none()) {
             inputs.push(preparer.prepare(
                 sample.index,
-                &sample.image,
+                &sample.image.rows()?,
                 &sample.joints,
                 sample.camera.as_ref(),
             )?);

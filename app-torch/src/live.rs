@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
 use selfsense_labeler::Tag;
-use selfsense_recorder::ros2msg::{CameraInfo, Image, JointState};
+use selfsense_recorder::ros2msg::sensor_msgs::ImageMessage;
+use selfsense_recorder::ros2msg::{CameraInfo, JointState};
 use selfsense_recorder::session::{SampleJoin, is_full_joint_state};
 use selfsense_recorder::sim::{SimConfig, SimEvent, SimSource};
 use selfsense_recorder::topics::camera_info_topic;
@@ -26,8 +27,9 @@ pub struct LiveSample {
     pub stamp_nanos: u64,
     /// When the source produced it (frame arrival).
     pub arrival: Instant,
-    /// The camera frame.
-    pub image: Image,
+    /// The camera frame: raw in any encoding, or JPEG/PNG, decoded when
+    /// it is used ([`ImageMessage::rows`]).
+    pub image: ImageMessage,
     /// The paired joint state.
     pub joints: JointState,
     /// The image's camera model, when one has arrived (the camera info
@@ -191,7 +193,7 @@ pub fn sim(
                             index: 0,
                             stamp_nanos: frame.capture_nanos,
                             arrival: Instant::now(),
-                            image: frame.left,
+                            image: ImageMessage::Raw(frame.left),
                             joints: j,
                             camera: Some(camera),
                             truth: Some(frame.ground_truth.is_self),
@@ -225,6 +227,7 @@ pub fn session(
         &id,
     )?
     .current();
+    let path = path.to_owned();
     spawn(
         "infer-session",
         pace,
@@ -242,7 +245,15 @@ pub fn session(
                     index: 0,
                     stamp_nanos: s.stamp_nanos,
                     arrival: Instant::now(),
-                    image: image.decode()?,
+                    image: ImageMessage::from_cdr(&image.channel.schema_name, &image.payload)
+                        .map_err(|e| {
+                            anyhow::anyhow!(
+                                "image {} on {} does not decode ({e}); `selfsense recover` rebuilds a damaged file: {}",
+                                image.sequence,
+                                image.channel.topic,
+                                path.display()
+                            )
+                        })?,
                     joints: s.joints,
                     camera: s.camera,
                     truth: s.truth,
@@ -353,14 +364,25 @@ pub fn ros2(
                             truth.clear();
                         }
                     }
-                    Payload::EncodedImage(encoded) if *incoming.topic == *sync_topic => {
+                    payload @ (Payload::EncodedImage(_) | Payload::CompressedImage(_))
+                        if *incoming.topic == *sync_topic =>
+                    {
                         let Some(j) = joints.clone() else { continue };
                         // Decoded here, off the DDS readers' thread; one that
                         // does not decode was counted malformed nowhere else.
-                        let Ok(image) = encoded.decode() else {
-                            continue;
+                        // Its pixels are decoded (and a bad frame counted)
+                        // where it is used.
+                        let image = match payload {
+                            Payload::EncodedImage(encoded) => {
+                                let Ok(image) = encoded.decode() else {
+                                    continue;
+                                };
+                                ImageMessage::Raw(image)
+                            }
+                            Payload::CompressedImage(image) => ImageMessage::Compressed(image),
+                            _ => continue,
                         };
-                        let stamp = image.header.stamp.as_nanos();
+                        let stamp = image.stamp_nanos();
                         let sample = LiveSample {
                             index: 0,
                             stamp_nanos: stamp,

@@ -1,7 +1,19 @@
-//! The ZED stereo camera on Baxter's head: intrinsics, mount and
-//! projection.
+//! A stereo camera rigidly mounted on a robot link: intrinsics, mount and
+//! projection. The built-in one is the ZED on Baxter's head
+//! (`assets/camera/zed.toml`); a camera file in the same form
+//! ([`CameraModel::from_toml`]) describes another camera or mount.
+//!
+//! The file's keys are [`CameraModel`]'s fields: the intrinsics at the
+//! camera's own resolution (`width`, `height`, `fx`, `fy`, `cx`, `cy`, all
+//! in pixels), `baseline_m`, the mount (`mount_parent`, a link of the
+//! robot; `mount_xyz`, the left eye's optical centre in that link, metres;
+//! `mount_pitch_down_rad`, and optionally `mount_yaw_left_rad` and
+//! `mount_roll_rad`, see [`CameraModel::mount_from_left`]) and the timing
+//! figures the simulator uses (`latency_ms`, `latency_jitter_ms`,
+//! `capture_jitter_ms`). Unknown keys are refused, so a misspelt one is not
+//! silently ignored.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::math::{Mat3, Pose, Vec3};
@@ -19,7 +31,8 @@ pub enum Eye {
 }
 
 /// A pinhole stereo camera rigidly mounted on a robot link.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CameraModel {
     /// Model name, e.g. `zed`.
     pub name: String,
@@ -43,6 +56,13 @@ pub struct CameraModel {
     pub mount_xyz: [f64; 3],
     /// Downward pitch of the optical axis, radians.
     pub mount_pitch_down_rad: f64,
+    /// Turn of the optical axis to the left (about the link's z), radians.
+    #[serde(default)]
+    pub mount_yaw_left_rad: f64,
+    /// Roll about the link's x axis (positive turns the link's y towards
+    /// its z: the camera's right side goes down), radians.
+    #[serde(default)]
+    pub mount_roll_rad: f64,
     /// Mean delay from capture to publication, ms.
     pub latency_ms: f64,
     /// Standard deviation of that delay, ms.
@@ -54,10 +74,81 @@ pub struct CameraModel {
 impl CameraModel {
     /// The ZED at HD720 on Baxter's head, from `assets/camera/zed.toml`.
     pub fn zed() -> Result<Self> {
-        toml::from_str(ZED_TOML).map_err(|e| Error::Asset {
-            name: "camera description".to_owned(),
-            problem: e.to_string(),
-        })
+        Self::from_toml(ZED_TOML)
+    }
+
+    /// The text of the built-in camera file (`assets/camera/zed.toml`).
+    #[must_use]
+    pub fn zed_toml() -> &'static str {
+        ZED_TOML
+    }
+
+    /// Parses a camera file and checks its figures.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let camera: Self = toml::from_str(text).map_err(|e| camera_error(e.to_string()))?;
+        camera.validate()?;
+        Ok(camera)
+    }
+
+    /// The camera as a camera file (what [`Self::from_toml`] reads back).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| camera_error(e.to_string()))
+    }
+
+    /// Refuses figures that cannot describe a camera: an image size outside
+    /// 1 to 8192 pixels, focal lengths that are not positive, anything not
+    /// finite, negative timing figures, an empty mount link.
+    pub fn validate(&self) -> Result<()> {
+        let size_ok = |v: u32| (1..=8192).contains(&v);
+        if !(size_ok(self.width) && size_ok(self.height)) {
+            return Err(camera_error(format!(
+                "image size {}x{} is outside 1 to 8192 pixels a side",
+                self.width, self.height
+            )));
+        }
+        if !(self.fx.is_finite() && self.fx > 0.0 && self.fy.is_finite() && self.fy > 0.0) {
+            return Err(camera_error(format!(
+                "focal lengths fx {} and fy {} must be positive numbers of pixels",
+                self.fx, self.fy
+            )));
+        }
+        let finite = [
+            ("cx", self.cx),
+            ("cy", self.cy),
+            ("baseline_m", self.baseline_m),
+            ("mount_xyz[0]", self.mount_xyz[0]),
+            ("mount_xyz[1]", self.mount_xyz[1]),
+            ("mount_xyz[2]", self.mount_xyz[2]),
+            ("mount_pitch_down_rad", self.mount_pitch_down_rad),
+            ("mount_yaw_left_rad", self.mount_yaw_left_rad),
+            ("mount_roll_rad", self.mount_roll_rad),
+        ];
+        if let Some((key, value)) = finite.iter().find(|(_, v)| !v.is_finite()) {
+            return Err(camera_error(format!("{key} is {value}, not a number")));
+        }
+        let timing = [
+            ("latency_ms", self.latency_ms),
+            ("latency_jitter_ms", self.latency_jitter_ms),
+            ("capture_jitter_ms", self.capture_jitter_ms),
+        ];
+        if let Some((key, value)) = timing
+            .iter()
+            .find(|(_, v)| !(v.is_finite() && (0.0..=10_000.0).contains(v)))
+        {
+            return Err(camera_error(format!(
+                "{key} is {value}, and timing figures are 0 to 10000 ms"
+            )));
+        }
+        if self.baseline_m < 0.0 {
+            return Err(camera_error(format!(
+                "baseline_m is {}, and the right eye is to the left eye's right (0 or more)",
+                self.baseline_m
+            )));
+        }
+        if self.mount_parent.trim().is_empty() {
+            return Err(camera_error("mount_parent names no link of the robot"));
+        }
+        Ok(())
     }
 
     /// The same camera at another resolution (intrinsics scaled; the field of view is kept).
@@ -77,7 +168,10 @@ impl CameraModel {
     }
 
     /// `mount_from_left_optical`: optical z forward, x right, y down; the
-    /// link's x forward, y left, z up; then pitched down about the link's y.
+    /// link's x forward, y left, z up; rolled about the link's x by
+    /// `mount_roll_rad`, then pitched down about the link's y by
+    /// `mount_pitch_down_rad`, then turned left about the link's z by
+    /// `mount_yaw_left_rad`.
     #[must_use]
     pub fn mount_from_left(&self) -> Pose {
         let level = Mat3::from_columns(
@@ -85,9 +179,11 @@ impl CameraModel {
             Vec3::new(0.0, 0.0, -1.0),
             Vec3::new(1.0, 0.0, 0.0),
         );
+        let roll = Mat3::from_axis_angle(Vec3::new(1.0, 0.0, 0.0), self.mount_roll_rad);
         let pitch = Mat3::from_axis_angle(Vec3::new(0.0, 1.0, 0.0), self.mount_pitch_down_rad);
+        let yaw = Mat3::from_axis_angle(Vec3::new(0.0, 0.0, 1.0), self.mount_yaw_left_rad);
         Pose {
-            rotation: pitch * level,
+            rotation: yaw * pitch * roll * level,
             translation: Vec3::from_array(self.mount_xyz),
         }
     }
@@ -106,9 +202,12 @@ impl CameraModel {
 
     /// `base_from_eye`, given the robot's link poses.
     pub fn base_from_eye(&self, robot: &RobotModel, link_poses: &[Pose], eye: Eye) -> Result<Pose> {
-        let mount = robot.link(&self.mount_parent).ok_or_else(|| Error::Asset {
-            name: "camera description".to_owned(),
-            problem: format!("mount link {:?} is not in the robot", self.mount_parent),
+        let mount = robot.link(&self.mount_parent).ok_or_else(|| {
+            camera_error(format!(
+                "mount link {:?} is not a link of the robot {:?}",
+                self.mount_parent,
+                robot.name()
+            ))
         })?;
         Ok(link_poses[mount] * self.mount_from_left() * self.left_from_eye(eye))
     }
@@ -127,6 +226,13 @@ impl CameraModel {
     }
 }
 
+fn camera_error(problem: impl Into<String>) -> Error {
+    Error::Asset {
+        name: "camera description".to_owned(),
+        problem: problem.into(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,6 +248,60 @@ mod tests {
             "{}",
             hfov.to_degrees()
         );
+    }
+
+    #[test]
+    fn a_camera_file_round_trips_and_bad_figures_are_refused() {
+        let zed = CameraModel::zed().unwrap();
+        let mut moved = zed.clone();
+        moved.mount_xyz[2] += 0.05;
+        moved.mount_yaw_left_rad = 0.1;
+        moved.name = "zed-low".to_owned();
+        let text = moved.to_toml().unwrap();
+        assert_eq!(CameraModel::from_toml(&text).unwrap(), moved);
+        assert_ne!(CameraModel::from_toml(&text).unwrap(), zed);
+        // Without the optional keys, as assets/camera/zed.toml is.
+        assert_eq!(zed.mount_yaw_left_rad, 0.0);
+        for (bad, word) in [
+            (ZED_TOML.replace("fx = 700.0", "fx = -700.0"), "focal"),
+            (ZED_TOML.replace("width = 1280", "width = 0"), "image size"),
+            (
+                ZED_TOML.replace("latency_ms = 28.0", "latency_ms = nan"),
+                "latency_ms",
+            ),
+            (format!("{ZED_TOML}\nmount_pich = 1.0\n"), "mount_pich"),
+            (
+                ZED_TOML.replace("mount_parent = \"head\"", ""),
+                "mount_parent",
+            ),
+        ] {
+            let err = CameraModel::from_toml(&bad).unwrap_err().to_string();
+            assert!(err.contains(word), "{word}: {err}");
+        }
+    }
+
+    #[test]
+    fn yaw_and_roll_turn_the_view_as_documented() {
+        let zed = CameraModel::zed().unwrap();
+        let turned = CameraModel {
+            mount_yaw_left_rad: 0.3,
+            ..zed.clone()
+        };
+        let forward = |c: &CameraModel| {
+            c.mount_from_left()
+                .transform_vector(Vec3::new(0.0, 0.0, 1.0))
+        };
+        let (a, b) = (forward(&zed), forward(&turned));
+        assert!(b.y > a.y + 0.2 && (a.z - b.z).abs() < 1e-9, "{a:?} {b:?}");
+        let rolled = CameraModel {
+            mount_roll_rad: 0.3,
+            mount_pitch_down_rad: 0.0,
+            ..zed.clone()
+        };
+        let right = rolled
+            .mount_from_left()
+            .transform_vector(Vec3::new(1.0, 0.0, 0.0));
+        assert!(right.z < -0.2, "{right:?}");
     }
 
     #[test]

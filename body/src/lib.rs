@@ -3,9 +3,14 @@
 //! The robot's body, shared by the simulator, the labeller and the model:
 //!
 //! * [`robot`]: Baxter's kinematic tree from its URDF figures
-//!   (`assets/robot/baxter.toml`), forward kinematics, gravity load;
+//!   (`assets/robot/baxter.toml`), or another robot's from a file in that
+//!   form, forward kinematics, gravity load;
+//! * [`urdf`]: a robot read straight from a URDF;
 //! * [`camera`]: the ZED and its mount on Baxter's head
-//!   (`assets/camera/zed.toml`), projection;
+//!   (`assets/camera/zed.toml`), or another camera from a file in that
+//!   form, projection;
+//! * [`setup`]: a robot and camera loaded together (built in or from
+//!   files), with each file's name and SHA-256 ([`setup::SetupOrigin`]);
 //! * [`math`]: vectors, rotations and poses;
 //! * [`raster`]: a CPU triangle rasteriser with depth and part ids;
 //! * [`probe`]: the robot alone at low resolution, each part's visible
@@ -34,9 +39,12 @@ pub mod probe;
 pub mod raster;
 pub mod rng;
 pub mod robot;
+pub mod setup;
 pub mod stats;
+pub mod urdf;
 
 pub use camera::{CameraModel, Eye};
 pub use error::{Error, Result};
 pub use rng::splitmix64;
 pub use robot::{Part, RobotModel};
+pub use setup::{Setup, SetupOrigin};

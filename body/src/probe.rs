@@ -47,6 +47,7 @@ pub fn robot_shapes(robot: &RobotModel, segments: usize) -> Vec<RobotShape> {
                         Mesh::cylinder(radius, length, segments)
                     }
                     Geometry::Cuboid { size } => Mesh::cuboid(size),
+                    Geometry::Sphere { radius } => Mesh::sphere(radius, segments, segments / 2),
                 },
             })
         })

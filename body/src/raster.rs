@@ -125,6 +125,44 @@ impl Mesh {
         m
     }
 
+    /// A sphere centred on the origin: `rings` bands of latitude, each of
+    /// `segments` quads (the poles' as triangles).
+    #[must_use]
+    pub fn sphere(radius: f64, segments: usize, rings: usize) -> Self {
+        let mut m = Self::default();
+        let (segments, rings) = (segments.max(3), rings.max(2));
+        let point = |ring: usize, segment: usize| {
+            let polar = std::f64::consts::PI * ring as f64 / rings as f64;
+            let azimuth = std::f64::consts::TAU * segment as f64 / segments as f64;
+            let n = Vec3::new(
+                polar.sin() * azimuth.cos(),
+                polar.sin() * azimuth.sin(),
+                polar.cos(),
+            );
+            (n * radius, n, [azimuth * radius, polar * radius])
+        };
+        for ring in 0..rings {
+            for segment in 0..segments {
+                let corners = [
+                    point(ring, segment),
+                    point(ring + 1, segment),
+                    point(ring + 1, segment + 1),
+                    point(ring, segment + 1),
+                ];
+                let [a, b, c, d] = corners.map(|(p, n, uv)| m.push(p, n, uv));
+                // Counter-clockwise seen from outside; the poles' quads are
+                // triangles with one side of zero length.
+                if ring + 1 < rings {
+                    m.triangles.push([a, b, c]);
+                }
+                if ring > 0 {
+                    m.triangles.push([a, c, d]);
+                }
+            }
+        }
+        m
+    }
+
     /// A box centred on the origin with edge lengths `size`.
     #[must_use]
     pub fn cuboid(size: [f64; 3]) -> Self {

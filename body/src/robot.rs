@@ -1,5 +1,7 @@
-//! Baxter's kinematic tree, forward kinematics and gravity load, from
-//! `assets/robot/baxter.toml` (figures of Baxter's public URDF).
+//! A robot's kinematic tree, forward kinematics and gravity load: Baxter's
+//! from `assets/robot/baxter.toml` (figures of Baxter's public URDF), or any
+//! robot from a description in that TOML form ([`RobotModel::from_toml`]) or
+//! a URDF ([`crate::urdf`]).
 
 use std::collections::HashMap;
 
@@ -124,6 +126,24 @@ pub enum Geometry {
         /// Edge lengths along x, y, z, m.
         size: [f64; 3],
     },
+    /// A sphere centred on the origin.
+    Sphere {
+        /// Radius, m.
+        radius: f64,
+    },
+}
+
+impl Geometry {
+    /// Half the shape's extent along its own z axis, m (how far it reaches
+    /// from its centre along a cylinder's axis).
+    #[must_use]
+    pub fn half_length(&self) -> f64 {
+        match *self {
+            Self::Cylinder { length, .. } => length / 2.0,
+            Self::Cuboid { size } => size[2] / 2.0,
+            Self::Sphere { radius } => radius,
+        }
+    }
 }
 
 /// A link of the tree.
@@ -142,6 +162,7 @@ pub struct Link {
 /// A robot: links, joints in parent-before-child order, and lookups.
 #[derive(Debug, Clone)]
 pub struct RobotModel {
+    name: String,
     links: Vec<Link>,
     joints: Vec<Joint>,
     joint_index: HashMap<String, usize>,
@@ -151,14 +172,22 @@ pub struct RobotModel {
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawRobot {
+    #[serde(default = "unnamed")]
+    name: String,
     root: String,
     colors: HashMap<String, [u8; 3]>,
     joint: Vec<RawJoint>,
     link: Vec<RawLink>,
 }
 
+fn unnamed() -> String {
+    "robot".to_owned()
+}
+
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawJoint {
     name: String,
     kind: String,
@@ -174,6 +203,7 @@ struct RawJoint {
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawLink {
     name: String,
     mass: f64,
@@ -183,6 +213,7 @@ struct RawLink {
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawShape {
     kind: String,
     radius: Option<f64>,
@@ -194,11 +225,111 @@ struct RawShape {
     part: String,
 }
 
-fn asset_error(problem: impl Into<String>) -> Error {
+/// A joint of a description before the tree is built: its links by name.
+#[derive(Debug, Clone)]
+pub(crate) struct JointSpec {
+    pub name: String,
+    pub kind: JointKind,
+    pub parent: String,
+    pub child: String,
+    pub origin: Pose,
+    pub axis: Vec3,
+    pub lower: f64,
+    pub upper: f64,
+    pub effort_limit: f64,
+    pub velocity_limit: f64,
+}
+
+/// How a description names its links.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum LinkNames {
+    /// A joint may name a link that has no entry of its own (our TOML lists
+    /// only links with a mass or shapes).
+    FromJoints,
+    /// Every link a joint names must be declared (URDF).
+    Declared,
+}
+
+pub(crate) fn asset_error(problem: impl Into<String>) -> Error {
     Error::Asset {
         name: "robot description".to_owned(),
         problem: problem.into(),
     }
+}
+
+/// Refuses a link whose figures cannot be used: a mass or centre of mass
+/// that is not a finite number (or a negative mass), a shape whose size is
+/// not positive and finite, or whose placement is not finite.
+fn check_link(l: &Link) -> Result<()> {
+    if !(l.mass.is_finite() && l.mass >= 0.0) {
+        return Err(asset_error(format!(
+            "link {:?}: mass {} is not a number of kilograms of at least 0",
+            l.name, l.mass
+        )));
+    }
+    if !finite(l.com) {
+        return Err(asset_error(format!(
+            "link {:?}: its centre of mass is not finite",
+            l.name
+        )));
+    }
+    for shape in &l.shapes {
+        let sizes: Vec<f64> = match shape.geometry {
+            Geometry::Cylinder { radius, length } => vec![radius, length],
+            Geometry::Cuboid { size } => size.to_vec(),
+            Geometry::Sphere { radius } => vec![radius],
+        };
+        // Larger than a building is a unit mistake (millimetres for metres).
+        if !sizes
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0 && *v <= 100.0)
+        {
+            return Err(asset_error(format!(
+                "link {:?}: a shape's size {sizes:?} is not a positive number of metres (at most 100)",
+                l.name
+            )));
+        }
+        if !pose_is_finite(&shape.origin) {
+            return Err(asset_error(format!(
+                "link {:?}: a shape's origin is not finite",
+                l.name
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a joint whose origin, axis or limits cannot be used.
+fn check_joint(j: &JointSpec) -> Result<()> {
+    if !pose_is_finite(&j.origin) {
+        return Err(asset_error(format!(
+            "joint {:?}: its origin is not finite",
+            j.name
+        )));
+    }
+    if !finite(j.axis) || j.axis.length() < 1e-9 {
+        let axis = [j.axis.x, j.axis.y, j.axis.z];
+        return Err(asset_error(format!(
+            "joint {:?}: its axis {axis:?} is not a direction",
+            j.name
+        )));
+    }
+    let limits = [j.lower, j.upper, j.effort_limit, j.velocity_limit];
+    if !limits.iter().all(|v| v.is_finite()) || j.lower > j.upper {
+        return Err(asset_error(format!(
+            "joint {:?}: its limits (lower {}, upper {}, effort {}, velocity {}) are not finite with lower at most upper",
+            j.name, j.lower, j.upper, j.effort_limit, j.velocity_limit
+        )));
+    }
+    Ok(())
+}
+
+fn finite(v: Vec3) -> bool {
+    v.x.is_finite() && v.y.is_finite() && v.z.is_finite()
+}
+
+fn pose_is_finite(p: &Pose) -> bool {
+    finite(p.translation) && p.rotation.0.iter().flatten().all(|v| v.is_finite())
 }
 
 impl RobotModel {
@@ -207,24 +338,18 @@ impl RobotModel {
         Self::from_toml(BAXTER_TOML)
     }
 
-    /// Parses a robot description in selfsense's TOML form.
+    /// The text of the built-in robot description (`assets/robot/baxter.toml`).
+    #[must_use]
+    pub fn baxter_toml() -> &'static str {
+        BAXTER_TOML
+    }
+
+    /// Parses a robot description in selfsense's TOML form (the layout of
+    /// `assets/robot/baxter.toml`: `name`, `root`, `[colors]`, `[[joint]]`,
+    /// `[[link]]` with `[[link.shape]]`).
     pub fn from_toml(text: &str) -> Result<Self> {
         let raw: RawRobot = toml::from_str(text).map_err(|e| asset_error(e.to_string()))?;
-        let mut link_index = HashMap::new();
-        let mut links = Vec::new();
-        let mut add_link = |name: &str, links: &mut Vec<Link>| -> usize {
-            *link_index.entry(name.to_owned()).or_insert_with(|| {
-                links.push(Link {
-                    name: name.to_owned(),
-                    mass: 0.0,
-                    com: Vec3::default(),
-                    shapes: Vec::new(),
-                });
-                links.len() - 1
-            })
-        };
-        add_link(&raw.root, &mut links);
-        let mut joints = Vec::new();
+        let mut joints = Vec::with_capacity(raw.joint.len());
         for j in &raw.joint {
             let kind = match j.kind.as_str() {
                 "fixed" => JointKind::Fixed,
@@ -232,18 +357,16 @@ impl RobotModel {
                 "prismatic" => JointKind::Prismatic,
                 other => {
                     return Err(asset_error(format!(
-                        "joint {}: unknown kind {other:?}",
+                        "joint {}: unknown kind {other:?} (use fixed, revolute or prismatic)",
                         j.name
                     )));
                 }
             };
-            let parent = add_link(&j.parent, &mut links);
-            let child = add_link(&j.child, &mut links);
-            joints.push(Joint {
+            joints.push(JointSpec {
                 name: j.name.clone(),
                 kind,
-                parent,
-                child,
+                parent: j.parent.clone(),
+                child: j.child.clone(),
                 origin: Pose::from_xyz_rpy(j.xyz, j.rpy),
                 axis: Vec3::from_array(j.axis.unwrap_or([0.0, 0.0, 1.0])),
                 lower: j.lower.unwrap_or(0.0),
@@ -252,8 +375,8 @@ impl RobotModel {
                 velocity_limit: j.velocity.unwrap_or(0.0),
             });
         }
+        let mut links = Vec::with_capacity(raw.link.len());
         for l in raw.link {
-            let index = add_link(&l.name, &mut links);
             let mut shapes = Vec::new();
             for s in l.shape {
                 let geometry = match (s.kind.as_str(), s.radius, s.length, s.size) {
@@ -261,9 +384,10 @@ impl RobotModel {
                         Geometry::Cylinder { radius, length }
                     }
                     ("box", _, _, Some(size)) => Geometry::Cuboid { size },
+                    ("sphere", Some(radius), _, _) => Geometry::Sphere { radius },
                     _ => {
                         return Err(asset_error(format!(
-                            "link {}: bad shape {:?}",
+                            "link {}: bad shape {:?} (a cylinder needs radius and length, a box size, a sphere radius)",
                             l.name, s.kind
                         )));
                     }
@@ -272,7 +396,10 @@ impl RobotModel {
                     asset_error(format!("link {}: unknown colour {:?}", l.name, s.color))
                 })?;
                 let part = Part::parse(&s.part).ok_or_else(|| {
-                    asset_error(format!("link {}: unknown part {:?}", l.name, s.part))
+                    asset_error(format!(
+                        "link {}: unknown part {:?} (use left_arm, left_gripper, right_arm or right_gripper)",
+                        l.name, s.part
+                    ))
                 })?;
                 shapes.push(Shape {
                     geometry,
@@ -281,34 +408,139 @@ impl RobotModel {
                     part,
                 });
             }
-            let link = &mut links[index];
-            link.mass = l.mass;
-            link.com = Vec3::from_array(l.com);
-            link.shapes = shapes;
+            links.push(Link {
+                name: l.name,
+                mass: l.mass,
+                com: Vec3::from_array(l.com),
+                shapes,
+            });
+        }
+        Self::assemble(raw.name, &raw.root, joints, links, LinkNames::FromJoints)
+    }
+
+    /// Builds the tree from joints and links named by their links: checks
+    /// every name, every number and that the joints form one tree rooted at
+    /// `root`, and orders the joints parent before child.
+    pub(crate) fn assemble(
+        name: String,
+        root: &str,
+        joint_specs: Vec<JointSpec>,
+        link_specs: Vec<Link>,
+        names: LinkNames,
+    ) -> Result<Self> {
+        let mut link_index: HashMap<String, usize> = HashMap::new();
+        let mut links: Vec<Link> = Vec::new();
+        let blank = |name: &str| Link {
+            name: name.to_owned(),
+            mass: 0.0,
+            com: Vec3::default(),
+            shapes: Vec::new(),
+        };
+        if names == LinkNames::FromJoints {
+            link_index.insert(root.to_owned(), 0);
+            links.push(blank(root));
+        }
+        for l in link_specs {
+            check_link(&l)?;
+            match link_index.get(&l.name) {
+                Some(_) if names == LinkNames::Declared => {
+                    return Err(asset_error(format!("link {:?} is declared twice", l.name)));
+                }
+                Some(&i) => links[i] = l,
+                None => {
+                    link_index.insert(l.name.clone(), links.len());
+                    links.push(l);
+                }
+            }
+        }
+        let Some(&root_index) = link_index.get(root) else {
+            return Err(asset_error(format!(
+                "the root link {root:?} is not declared"
+            )));
+        };
+        let mut joints = Vec::with_capacity(joint_specs.len());
+        let mut joint_index = HashMap::new();
+        for j in joint_specs {
+            check_joint(&j)?;
+            if joint_index.insert(j.name.clone(), joints.len()).is_some() {
+                return Err(asset_error(format!("joint {:?} is declared twice", j.name)));
+            }
+            let mut find = |role: &str, link: &str| -> Result<usize> {
+                if let Some(&i) = link_index.get(link) {
+                    return Ok(i);
+                }
+                if names == LinkNames::Declared {
+                    return Err(asset_error(format!(
+                        "joint {:?} names {link:?} as its {role}, and no link has that name; add the link or fix the joint",
+                        j.name
+                    )));
+                }
+                link_index.insert(link.to_owned(), links.len());
+                links.push(blank(link));
+                Ok(links.len() - 1)
+            };
+            let parent = find("parent", &j.parent)?;
+            let child = find("child", &j.child)?;
+            joints.push(Joint {
+                name: j.name,
+                kind: j.kind,
+                parent,
+                child,
+                origin: j.origin,
+                axis: j.axis.normalized(),
+                lower: j.lower,
+                upper: j.upper,
+                effort_limit: j.effort_limit,
+                velocity_limit: j.velocity_limit,
+            });
         }
         // Order joints parent-before-child and check the tree.
+        let mut by_child: Vec<Option<usize>> = vec![None; links.len()];
+        for (i, j) in joints.iter().enumerate() {
+            if j.child == root_index {
+                return Err(asset_error(format!(
+                    "joint {:?} makes the root link {root:?} a child",
+                    j.name
+                )));
+            }
+            if let Some(other) = by_child[j.child].replace(i) {
+                return Err(asset_error(format!(
+                    "link {:?} has two parents (joints {:?} and {:?})",
+                    links[j.child].name, joints[other].name, j.name
+                )));
+            }
+        }
+        // Passes over the joints in their order, each taking those whose
+        // parent is placed.
         let mut ordered = Vec::with_capacity(joints.len());
+        let mut taken = vec![false; joints.len()];
         let mut placed = vec![false; links.len()];
-        placed[0] = true;
+        placed[root_index] = true;
         while ordered.len() < joints.len() {
             let before = ordered.len();
             for (i, j) in joints.iter().enumerate() {
-                if !ordered.contains(&i) && placed[j.parent] {
-                    if placed[j.child] {
-                        return Err(asset_error(format!(
-                            "link of joint {} has two parents",
-                            j.name
-                        )));
-                    }
+                if !taken[i] && placed[j.parent] {
+                    taken[i] = true;
                     placed[j.child] = true;
                     ordered.push(i);
                 }
             }
             if ordered.len() == before {
-                return Err(asset_error(
-                    "joints do not form a tree rooted at the root link",
-                ));
+                let stray = joints
+                    .iter()
+                    .zip(&taken)
+                    .find(|(_, t)| !**t)
+                    .map_or_else(String::new, |(j, _)| format!(" (joint {:?})", j.name));
+                return Err(asset_error(format!(
+                    "the joints do not form one tree rooted at the root link {root:?}{stray}: a loop, or a part not joined to the root"
+                )));
             }
+        }
+        if let Some(stray) = (0..links.len()).find(|&l| l != root_index && by_child[l].is_none()) {
+            return Err(asset_error(format!(
+                "link {:?} is joined to nothing: give it a joint, or remove it",
+                links[stray].name
+            )));
         }
         let joints: Vec<Joint> = ordered.into_iter().map(|i| joints[i].clone()).collect();
         let joint_index = joints
@@ -333,12 +565,19 @@ impl RobotModel {
             })
             .collect();
         Ok(Self {
+            name,
             links,
             joints,
             joint_index,
             link_index,
             subtree,
         })
+    }
+
+    /// The robot's name (`baxter`).
+    #[must_use]
+    pub fn name(&self) -> &str {
+        &self.name
     }
 
     /// Links, indexed as in [`Self::forward`]'s output.

@@ -1,18 +1,23 @@
-//! The automatic labeller: each sample's joint positions through Baxter's
-//! forward kinematics and the recorded camera model.
+//! The automatic labeller: each sample's joint positions through the
+//! robot's forward kinematics and the recorded camera model.
 //!
 //! *image-self*: the arms and grippers, rendered at low resolution through
-//! the recorded intrinsics (`CameraInfo`) from the ZED's mount on the head,
-//! cover at least `coverage_threshold` of the image (occlusion counted).
+//! the recorded intrinsics (`CameraInfo`) from the camera's mount (the ZED
+//! on Baxter's head unless [`AutoConfig::setup`] says otherwise), cover at
+//! least `coverage_threshold` of the image (occlusion counted).
 //! *proprio-self*: some point of an arm projects inside the image. The sample
 //! is *self* when it is image-self: the robot's arms are in view.
+//!
+//! The robot and camera used are recorded with the labels
+//! ([`crate::store::Change::setup`]): each file's name and SHA-256.
 
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::Arc;
 
 use selfsense_body::math::{Pose, Vec3};
 use selfsense_body::probe::RobotProbe;
-use selfsense_body::{CameraModel, Eye, RobotModel};
+use selfsense_body::{CameraModel, Eye, RobotModel, Setup, SetupOrigin};
 use selfsense_recorder::ros2msg::CameraInfo;
 use selfsense_recorder::session::SampleJoin;
 
@@ -32,6 +37,10 @@ pub struct AutoConfig {
     pub coverage_threshold: f64,
     /// Width of the coverage render, pixels.
     pub probe_width: u32,
+    /// The robot and the camera's mount (`--robot`, `--camera`); the
+    /// built-in Baxter and ZED when `None`. The recorded intrinsics are
+    /// used either way.
+    pub setup: Option<Arc<Setup>>,
 }
 
 impl Default for AutoConfig {
@@ -39,7 +48,16 @@ impl Default for AutoConfig {
         Self {
             coverage_threshold: selfsense_body::probe::DEFAULT_SELF_VISIBLE_FRACTION,
             probe_width: 320,
+            setup: None,
         }
+    }
+}
+
+/// `setup`, or the built-in one.
+fn setup_or_built_in(setup: Option<&Arc<Setup>>) -> Result<Arc<Setup>> {
+    match setup {
+        Some(setup) => Ok(Arc::clone(setup)),
+        None => Ok(Arc::new(Setup::built_in()?)),
     }
 }
 
@@ -86,17 +104,24 @@ pub struct AutoReport {
     pub labels: Vec<Label>,
     /// Agreement with the simulator's ground truth, when the session has it.
     pub agreement: Option<Agreement>,
+    /// The robot and camera files the labels were computed with.
+    pub setup: SetupOrigin,
 }
 
 impl AutoReport {
-    /// The labels as one change for the label store.
+    /// The labels as one change for the label store, with the robot and
+    /// camera they were computed with.
     #[must_use]
     pub fn change(&self) -> Change {
         Change::new(
             Provenance::AutoKinematics,
-            "automatic labels from kinematics",
+            &format!(
+                "automatic labels from kinematics (robot {}, camera {})",
+                self.setup.robot.file, self.setup.camera.file
+            ),
             self.labels.clone(),
         )
+        .with_setup(self.setup.clone())
     }
 }
 
@@ -142,9 +167,10 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
         });
     }
 
-    let robot = RobotModel::baxter()?;
-    let camera = camera_from_info(&info)?;
-    let mut probe = RobotProbe::with_width(&robot, &camera, config.probe_width);
+    let setup = setup_or_built_in(config.setup.as_ref())?;
+    let robot = &setup.robot;
+    let camera = camera_from_info(&setup.camera, &info)?;
+    let mut probe = RobotProbe::with_width(robot, &camera, config.probe_width);
     let arm_links: Vec<usize> = robot
         .links()
         .iter()
@@ -166,7 +192,7 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
                 q[j] = *position;
             }
         }
-        let (poses, camera_from_base) = posed(&robot, &camera, &q)?;
+        let (poses, camera_from_base) = posed(robot, &camera, &q)?;
         let (counts, total) = probe.visible(&camera_from_base, &poses);
         let coverage = f64::from(counts.iter().sum::<u32>()) / f64::from(total);
         let image_self = coverage >= config.coverage_threshold;
@@ -207,6 +233,7 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
     Ok(AutoReport {
         labels,
         agreement: (agreement.compared > 0).then_some(agreement),
+        setup: setup.origin.clone(),
     })
 }
 
@@ -218,17 +245,17 @@ fn posed(robot: &RobotModel, camera: &CameraModel, q: &[f64]) -> Result<(Vec<Pos
     Ok((poses, camera_from_base))
 }
 
-/// The ZED's model with the recorded intrinsics, once they are checked
-/// (`CameraInfo::validate`): the image size and focal lengths size every
-/// buffer the projection and masks allocate.
-fn camera_from_info(info: &CameraInfo) -> Result<CameraModel> {
+/// `mounted` (its mount) with the recorded intrinsics, once they are
+/// checked (`CameraInfo::validate`): the image size and focal lengths size
+/// every buffer the projection and masks allocate.
+fn camera_from_info(mounted: &CameraModel, info: &CameraInfo) -> Result<CameraModel> {
     info.validate().map_err(|e| {
         Error::InvalidArgument(format!(
             "the recorded camera model cannot be used ({e}); fix or drop the camera_info messages of camera frame {:?}",
             info.header.frame_id
         ))
     })?;
-    let mut camera = CameraModel::zed()?;
+    let mut camera = mounted.clone();
     camera.width = info.width;
     camera.height = info.height;
     camera.fx = info.k[0];
@@ -252,10 +279,15 @@ pub struct ArmProjector {
 }
 
 impl ArmProjector {
-    /// Baxter with the camera described by `info`.
+    /// Baxter with the camera described by `info`, on the ZED's mount.
     pub fn new(info: &CameraInfo) -> Result<Self> {
-        let robot = RobotModel::baxter()?;
-        let camera = camera_from_info(info)?;
+        Self::with_setup(info, &Setup::built_in()?)
+    }
+
+    /// `setup`'s robot, with the camera described by `info` on `setup`'s mount.
+    pub fn with_setup(info: &CameraInfo, setup: &Setup) -> Result<Self> {
+        let robot = setup.robot.clone();
+        let camera = camera_from_info(&setup.camera, info)?;
         let is_arm = |name: &str| {
             (name.starts_with("left_") || name.starts_with("right_"))
                 && !name.ends_with("arm_mount")
@@ -331,13 +363,23 @@ pub struct ArmMasks {
 }
 
 impl ArmMasks {
-    /// Masks of `size × size` for the camera described by `info`.
+    /// Masks of `size × size` for the camera described by `info`, on
+    /// Baxter with the ZED's mount.
     ///
     /// # Errors
     /// The robot description does not load.
     pub fn new(info: &CameraInfo, size: u32) -> Result<Self> {
-        let robot = RobotModel::baxter()?;
-        let camera = camera_from_info(info)?;
+        Self::with_setup(info, size, &Setup::built_in()?)
+    }
+
+    /// Masks of `size × size` for the camera described by `info`, on
+    /// `setup`'s robot and mount.
+    ///
+    /// # Errors
+    /// The recorded camera model cannot be used.
+    pub fn with_setup(info: &CameraInfo, size: u32, setup: &Setup) -> Result<Self> {
+        let robot = setup.robot.clone();
+        let camera = camera_from_info(&setup.camera, info)?;
         // Twice the output's columns: the squeezed rows still get more than
         // one probe row each at the ZED's 16:9.
         let probe = RobotProbe::with_width(&robot, &camera, (2 * size).clamp(64, 1024));

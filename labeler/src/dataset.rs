@@ -1,6 +1,8 @@
 //! The dataset builder: labelled sessions of several scenes → the paper's
-//! leave-one-scene-out groups and confounding cases, with images
-//! pre-processed once.
+//! leave-one-scene-out groups (one per scene the sessions hold) and
+//! confounding cases, with images pre-processed once; or, for sessions of
+//! too few scenes, one seeded random split of the items
+//! ([`Split::Random`]).
 //!
 //! Layout of a dataset directory:
 //!
@@ -15,8 +17,8 @@
 //!   `size × size` bytes, 0 (no arm) to 255 (all arm);
 //! * `manifest.json` — the sessions, every sample's provenance (session,
 //!   image stamp, joint stamp, label), the items of each case (image sample,
-//!   proprioception sample, label), the four groups' train/validation/test
-//!   item lists, and statistics.
+//!   proprioception sample, label), the groups' train/validation/test item
+//!   lists, statistics, and `split`: which [`Split`] made the groups.
 //!
 //! Same inputs and seed, same bytes.
 
@@ -27,9 +29,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use selfsense_body::rng::Rng;
-use selfsense_recorder::ros2msg::{Image, JointState};
+use selfsense_recorder::ros2msg::JointState;
+use selfsense_recorder::ros2msg::sensor_msgs::ImageMessage;
 use selfsense_recorder::session::{RawMessage, SampleJoin};
-use selfsense_recorder::sim::SceneKind;
 use selfsense_recorder::topics;
 
 use crate::resize::area_resize_rgb;
@@ -76,7 +78,30 @@ pub struct DatasetConfig {
     /// Also write each sample's arm silhouette (`masks.u8`), for training
     /// with pasted backgrounds (`train --paste`).
     pub masks: bool,
+    /// How the items are split into groups.
+    pub split: Split,
+    /// The robot and camera mount the masks are drawn with; the built-in
+    /// Baxter and ZED when `None`.
+    pub setup: Option<std::sync::Arc<selfsense_body::Setup>>,
 }
+
+/// How a dataset's items are split into train, validation and test.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// One group per scene the sessions hold, testing on that scene's items
+    /// and training on the others' (the paper's protocol); needs sessions
+    /// of at least two scenes.
+    #[default]
+    LeaveOneSceneOut,
+    /// One group: a seeded [`RANDOM_TEST_FRACTION`] of the items to test,
+    /// the rest to train and validate on. No scene is unseen, so it measures
+    /// less than the paper's protocol does.
+    Random,
+}
+
+/// The share of the items [`Split::Random`] tests on.
+pub const RANDOM_TEST_FRACTION: f64 = 0.2;
 
 impl Default for DatasetConfig {
     fn default() -> Self {
@@ -89,6 +114,8 @@ impl Default for DatasetConfig {
             case5: false,
             validation_fraction: 0.2,
             masks: false,
+            split: Split::LeaveOneSceneOut,
+            setup: None,
         }
     }
 }
@@ -120,12 +147,13 @@ pub struct Item {
     pub case: u8,
 }
 
-/// Train, validation and test items of one leave-one-scene-out group.
+/// Train, validation and test items of one group.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Group {
-    /// 1 to 4, as the paper's Table I.
+    /// 1 to the number of groups; the paper's four scenes, when the
+    /// sessions hold them, in its Table I order first.
     pub number: u8,
-    /// The unseen scene.
+    /// The unseen scene; empty for a random split ([`Split::Random`]).
     pub test_scene: String,
     /// Item indices.
     pub train: Vec<usize>,
@@ -150,7 +178,7 @@ pub struct Manifest {
     pub samples: Vec<SampleRecord>,
     /// Every item of every case.
     pub items: Vec<Item>,
-    /// The four groups.
+    /// The groups.
     pub groups: Vec<Group>,
     /// Items per scene and case.
     pub statistics: BTreeMap<String, BTreeMap<String, usize>>,
@@ -209,7 +237,7 @@ impl Manifest {
             }
         }
         let items = self.items.len();
-        let groups = GROUP_TEST_SCENES.len();
+        let groups = self.groups.len();
         for group in &self.groups {
             let number = group.number;
             if !(1..=groups).contains(&usize::from(number)) {
@@ -254,9 +282,32 @@ pub struct SessionEntry {
     pub scene: String,
 }
 
-/// The paper's Table I order of unseen scenes: group 1 tests on front
-/// computers, 2 front towel, 3 in lab, 4 front glass.
-pub const GROUP_TEST_SCENES: [SceneKind; 4] = SceneKind::ALL;
+/// The paper's four scenes in its Table I order of unseen scenes: group 1
+/// tests on front computers, 2 front towel, 3 in lab, 4 front glass. A
+/// dataset's groups take the scenes its sessions hold: these first, in this
+/// order, then any others by name.
+pub const GROUP_TEST_SCENES: [&str; 4] =
+    ["front_computers", "front_towel", "in_lab", "front_glass"];
+
+/// The scenes `scenes` names, once each, in group order (see
+/// [`GROUP_TEST_SCENES`]).
+#[must_use]
+pub fn group_order<'a>(scenes: impl IntoIterator<Item = &'a str>) -> Vec<String> {
+    let mut found: Vec<String> = scenes.into_iter().map(str::to_owned).collect();
+    found.sort();
+    found.dedup();
+    let rank = |s: &String| {
+        GROUP_TEST_SCENES
+            .iter()
+            .position(|g| g == s)
+            .unwrap_or(GROUP_TEST_SCENES.len())
+    };
+    found.sort_by_key(|s| rank(s));
+    found
+}
+
+/// The most groups a dataset has (group numbers are a byte).
+pub const MAX_GROUPS: usize = 255;
 
 /// Builds the confounding cases from one pool of self and environment
 /// samples (indices into the samples list), as the paper's reference code
@@ -516,17 +567,15 @@ fn load_session(
                     loop {
                         let job = job_rx.lock().map_or(None, |rx| rx.recv().ok());
                         let Some((i, raw)) = job else { break };
-                        let out =
-                            raw.decode::<Image>()
-                                .map_err(|e| e.to_string())
-                                .and_then(|image| {
-                                    area_resize_rgb(&image, size).map_err(|e| {
-                                        format!(
-                                            "image {} on {} cannot be used: {e}",
-                                            raw.sequence, raw.channel.topic
-                                        )
-                                    })
-                                });
+                        // Any image message: raw in any encoding, or JPEG/PNG.
+                        let out = ImageMessage::from_cdr(&raw.channel.schema_name, &raw.payload)
+                            .and_then(|image| area_resize_rgb(&image.rows()?, size))
+                            .map_err(|e| {
+                                format!(
+                                    "image {} on {} cannot be used: {e}",
+                                    raw.sequence, raw.channel.topic
+                                )
+                            });
                         if done_tx.send((i, out)).is_err() {
                             break;
                         }
@@ -551,7 +600,10 @@ fn load_session(
                     problem: format!("no camera info on {} comes before its first sample, and the arms' masks need it; record that topic too, or build without --masks", topics::camera_info_topic(join.image_topic().unwrap_or_default())),
                     path: path.to_owned(),
                 })?;
-                order.masks = Some(crate::auto::ArmMasks::new(info, size)?);
+                order.masks = Some(match &config.setup {
+                    Some(setup) => crate::auto::ArmMasks::with_setup(info, size, setup)?,
+                    None => crate::auto::ArmMasks::new(info, size)?,
+                });
             }
             if !labels.contains_key(&stamp) {
                 return Err(Error::Unlabellable {
@@ -657,6 +709,9 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
             config.size
         )));
     }
+    if config.split == Split::LeaveOneSceneOut {
+        check_scenes(sessions)?;
+    }
     std::fs::create_dir_all(out)
         .map_err(|e| Error::io("creating the dataset directory", out, e))?;
     let mut images = PartialFile::create(out.join("images.u8"))?;
@@ -757,24 +812,37 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
     // An item belongs to the scene of its image.
     let item_scene: Vec<String> = items.iter().map(|it| scene_of(it.image)).collect();
     let mut groups = Vec::new();
-    for (g, test_scene) in GROUP_TEST_SCENES.iter().enumerate() {
-        let test: Vec<usize> = (0..items.len())
-            .filter(|&i| item_scene[i] == test_scene.name())
-            .collect();
-        let mut rest: Vec<usize> = (0..items.len())
-            .filter(|&i| item_scene[i] != test_scene.name())
-            .collect();
-        shuffle(&mut rest, &mut rng);
-        let n_val = (rest.len() as f64 * config.validation_fraction).round() as usize;
-        let validation = rest[..n_val].to_vec();
-        let train = rest[n_val..].to_vec();
-        groups.push(Group {
-            number: g as u8 + 1,
-            test_scene: test_scene.name().to_owned(),
-            train,
-            validation,
-            test,
-        });
+    let mut group =
+        |rng: &mut Rng, number: usize, test_scene: &str, test: Vec<usize>, mut rest: Vec<usize>| {
+            shuffle(&mut rest, rng);
+            let n_val = (rest.len() as f64 * config.validation_fraction).round() as usize;
+            let validation = rest[..n_val].to_vec();
+            let train = rest[n_val..].to_vec();
+            groups.push(Group {
+                number: number as u8,
+                test_scene: test_scene.to_owned(),
+                train,
+                validation,
+                test,
+            });
+        };
+    match config.split {
+        Split::LeaveOneSceneOut => {
+            let order = group_order(entries.iter().map(|e| e.scene.as_str()));
+            for (g, test_scene) in order.iter().enumerate() {
+                let (test, rest): (Vec<usize>, Vec<usize>) =
+                    (0..items.len()).partition(|&i| item_scene[i] == *test_scene);
+                group(&mut rng, g + 1, test_scene, test, rest);
+            }
+        }
+        Split::Random => {
+            let mut all: Vec<usize> = (0..items.len()).collect();
+            shuffle(&mut all, &mut rng);
+            let n_test = (all.len() as f64 * RANDOM_TEST_FRACTION).round() as usize;
+            let rest = all.split_off(n_test);
+            all.sort_unstable();
+            group(&mut rng, 1, "", all, rest);
+        }
     }
     let mut statistics: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
     for (it, scene) in items.iter().zip(&item_scene) {
@@ -812,10 +880,42 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
         .flat_map(|p| p.values().iter().flat_map(|v| v.to_le_bytes()))
         .collect();
     write_file(&out.join("proprio.f32"), &proprio_bytes)?;
-    let json =
-        serde_json::to_vec_pretty(&manifest).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+    // The split beside the manifest's fields (read back by
+    // `DatasetReader::split`).
+    let json = serde_json::to_value(&manifest)
+        .and_then(|mut value| {
+            if let Some(fields) = value.as_object_mut() {
+                fields.insert("split".to_owned(), serde_json::to_value(config.split)?);
+            }
+            serde_json::to_vec_pretty(&value)
+        })
+        .map_err(|e| Error::InvalidArgument(e.to_string()))?;
     write_file(&out.join("manifest.json"), &json)?;
     Ok(manifest)
+}
+
+/// Refuses sessions of fewer scenes than a leave-one-scene-out group needs
+/// (one to test on, another to train on), from their descriptions alone,
+/// before anything is read or written.
+fn check_scenes(sessions: &[PathBuf]) -> Result<()> {
+    let mut scenes = Vec::new();
+    for path in sessions {
+        let reader = selfsense_recorder::session::SessionReader::open(path)?;
+        scenes.push(reader.require_description()?.scene.clone());
+    }
+    let order = group_order(scenes.iter().map(String::as_str));
+    if order.len() > MAX_GROUPS {
+        return Err(Error::InvalidArgument(format!(
+            "the sessions hold {} scenes, and a dataset has at most {MAX_GROUPS} groups; build it from fewer scenes, or with `--split random`",
+            order.len()
+        )));
+    }
+    match order.as_slice() {
+        [only] => Err(Error::InvalidArgument(format!(
+            "the sessions hold only one scene ({only:?}), and a leave-one-scene-out group needs two: one unseen, to test on, and another to train on; add sessions of another scene, or build with `--split random` (a seeded 80/20 split of the items, with no unseen scene)"
+        ))),
+        _ => Ok(()),
+    }
 }
 
 /// Writes atomically: a temporary file renamed into place.
@@ -830,6 +930,7 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 /// with positioned reads, so memory stays small whatever the dataset's size.
 pub struct DatasetReader {
     manifest: Manifest,
+    split: Split,
     images: std::fs::File,
     masks: Option<std::fs::File>,
     proprio: Vec<f32>,
@@ -853,6 +954,12 @@ impl DatasetReader {
         struct Format {
             format: u32,
         }
+        /// The split beside the manifest's fields (absent: the paper's).
+        #[derive(Deserialize)]
+        struct SplitKey {
+            #[serde(default)]
+            split: Split,
+        }
         let manifest_path = dir.join("manifest.json");
         let bytes = std::fs::read(&manifest_path)
             .map_err(|e| Error::io("reading the dataset manifest", &manifest_path, e))?;
@@ -871,6 +978,8 @@ impl DatasetReader {
         }
         let manifest: Manifest = serde_json::from_slice(&bytes)
             .map_err(|e| rebuild(format!("the manifest does not parse ({e})")))?;
+        let SplitKey { split } = serde_json::from_slice(&bytes)
+            .map_err(|e| rebuild(format!("the manifest's split does not parse ({e})")))?;
         manifest.validate().map_err(rebuild)?;
         let n = manifest.samples.len();
         let images_path = dir.join("images.u8");
@@ -932,11 +1041,18 @@ impl DatasetReader {
         };
         Ok(Self {
             manifest,
+            split,
             images,
             masks,
             proprio,
             dir: dir.to_owned(),
         })
+    }
+
+    /// How the dataset's groups were made (the manifest's `split`).
+    #[must_use]
+    pub fn split(&self) -> Split {
+        self.split
     }
 
     /// The manifest.
@@ -1041,6 +1157,16 @@ impl DatasetReader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn groups_take_the_papers_scenes_in_its_order_then_others_by_name() {
+        let order = group_order(["kitchen", "in_lab", "atrium", "front_computers", "in_lab"]);
+        assert_eq!(order, ["front_computers", "in_lab", "atrium", "kitchen"]);
+        assert_eq!(
+            group_order(GROUP_TEST_SCENES.iter().rev().copied()),
+            GROUP_TEST_SCENES
+        );
+    }
 
     /// A valid 16×16 dataset of three samples and three items (cases 1, 2
     /// and 4) in one group, written into `dir` with `edit` applied to its

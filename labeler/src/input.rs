@@ -1,5 +1,7 @@
-//! The network's input from one sample, torch-free: its image resized to
-//! the network's size by area averaging (as the dataset builder resizes),
+//! The network's input from one sample, torch-free: its image (any
+//! encoding or compression, as the recorder's `ros2msg::sensor_msgs::frame`
+//! decodes it) resized to the network's size by area averaging (as the
+//! dataset builder resizes),
 //! its joint state's 51 proprioception values ([`Proprio`]) and, for a
 //! network trained with the arms' mask, the mask drawn where the joint
 //! state puts the arms through the frame's camera model (as
@@ -10,7 +12,8 @@
 
 use std::sync::Arc;
 
-use selfsense_recorder::ros2msg::{CameraInfo, Image, JointState};
+use selfsense_recorder::ros2msg::sensor_msgs::PixelRows;
+use selfsense_recorder::ros2msg::{CameraInfo, JointState};
 
 use crate::auto::ArmMasks;
 use crate::error::{Error, Result};
@@ -57,18 +60,19 @@ impl Preparer {
         self.takes_masks
     }
 
-    /// The network's input from a sample's image, joint state and (for a
-    /// network that takes the arms' mask) camera model; `index` names the
-    /// frame in errors.
+    /// The network's input from a sample's decoded image
+    /// ([`ImageMessage::rows`](selfsense_recorder::ros2msg::sensor_msgs::ImageMessage::rows)),
+    /// joint state and (for a network that takes the arms' mask) camera
+    /// model; `index` names the frame in errors.
     ///
     /// # Errors
-    /// The image cannot be used, the joint state lacks one of Baxter's 17
+    /// The network's size is 0, the joint state lacks one of Baxter's 17
     /// joints, the network takes masks and no camera model came with the
     /// frame, or the camera model or robot description cannot be used.
     pub fn prepare(
         &mut self,
         index: u64,
-        image: &Image,
+        image: &PixelRows<'_>,
         joints: &JointState,
         camera: Option<&Arc<CameraInfo>>,
     ) -> Result<Prepared> {
@@ -108,7 +112,7 @@ impl Preparer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use selfsense_recorder::ros2msg::Header;
+    use selfsense_recorder::ros2msg::{Header, Image};
     use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
 
     fn frame() -> (Image, JointState, Arc<CameraInfo>) {
@@ -138,6 +142,7 @@ mod tests {
     #[test]
     fn a_sample_is_resized_with_its_proprioception_and_mask_when_asked() {
         let (image, joints, camera) = frame();
+        let image = PixelRows::of_image(&image).unwrap();
         let plain = Preparer::new(4, false)
             .prepare(0, &image, &joints, None)
             .unwrap();

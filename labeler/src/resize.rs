@@ -1,14 +1,15 @@
-//! Area-average resizing straight from a recorded image's encoding to a
-//! square RGB training image, in one pass over the source pixels.
+//! Area-average resizing of a camera frame's pixels to a training or view
+//! image, RGB, in one pass over the source pixels.
 //!
 //! Every output pixel is the mean of the source pixels whose box it covers
-//! (integer box bounds; when enlarging, the nearest source pixel). Compared
-//! with decoding to RGB and then filtering, this reads each source byte once
-//! and never allocates a full-size intermediate, which is what makes the
-//! dataset builder's cost per sample small (see `BENCHMARKS.md`).
+//! (integer box bounds; when enlarging, the nearest source pixel). The
+//! source is a frame's [`PixelRows`] (the recorder's one decoding of every
+//! image message), which for the 8-bit encodings are the message's own
+//! bytes: each source byte is read once and no full-size intermediate is
+//! made, which is what makes the dataset builder's cost per sample small
+//! (see `BENCHMARKS.md`).
 
-use selfsense_recorder::ros2msg::sensor_msgs::PixelEncoding;
-use selfsense_recorder::ros2msg::{CdrError, Image};
+use selfsense_recorder::ros2msg::sensor_msgs::{FrameError, PixelRows};
 
 /// The source span `[start, end)` that output index `i` of `out` covers in `len`.
 pub(crate) fn span(i: usize, out: usize, len: usize) -> (usize, usize) {
@@ -17,40 +18,34 @@ pub(crate) fn span(i: usize, out: usize, len: usize) -> (usize, usize) {
     (start, end)
 }
 
-/// Resizes `image` to `size × size` RGB (3 bytes a pixel, row-major).
+/// Resizes `rows` to `size × size` RGB (3 bytes a pixel, row-major).
 ///
 /// # Errors
-/// The image's encoding is not one we decode, or its data is short.
-pub fn area_resize_rgb(image: &Image, size: u32) -> Result<Vec<u8>, CdrError> {
-    area_resize_rgb_to(image, size, size)
+/// `size` is 0.
+pub fn area_resize_rgb(rows: &PixelRows<'_>, size: u32) -> Result<Vec<u8>, FrameError> {
+    area_resize_rgb_to(rows, size, size)
 }
 
-/// Resizes `image` to `out_width × out_height` RGB (3 bytes a pixel, row-major).
+/// Resizes `rows` to `out_width × out_height` RGB (3 bytes a pixel, row-major).
 ///
 /// # Errors
-/// The image's encoding is not one we decode, its data is short, or an
-/// output side is 0.
+/// An output side is 0.
 pub fn area_resize_rgb_to(
-    image: &Image,
+    rows: &PixelRows<'_>,
     out_width: u32,
     out_height: u32,
-) -> Result<Vec<u8>, CdrError> {
-    let encoding = image.validate()?;
-    let (width, height) = (image.width as usize, image.height as usize);
+) -> Result<Vec<u8>, FrameError> {
+    if out_width == 0 || out_height == 0 {
+        return Err(FrameError::Empty {
+            width: out_width,
+            height: out_height,
+        });
+    }
+    let (width, height) = (rows.width() as usize, rows.height() as usize);
     let (out_w, out_h) = (out_width as usize, out_height as usize);
-    if out_w == 0 || out_h == 0 {
-        return Err(CdrError::Inconsistent("an output side is 0".to_owned()));
-    }
-    if width == 0 || height == 0 {
-        return Err(CdrError::Inconsistent("the image has no pixels".to_owned()));
-    }
-    let bpp = encoding.bytes_per_pixel();
+    let bpp = rows.bytes_per_pixel();
     // Which byte of a pixel holds red, green and blue.
-    let channels: [usize; 3] = match encoding {
-        PixelEncoding::Bgra8 | PixelEncoding::Bgr8 => [2, 1, 0],
-        PixelEncoding::Rgba8 | PixelEncoding::Rgb8 => [0, 1, 2],
-        PixelEncoding::Mono8 => [0, 0, 0],
-    };
+    let channels = rows.channels();
     let columns: Vec<(usize, usize)> = (0..out_w).map(|i| span(i, out_w, width)).collect();
     let mut out = vec![0u8; out_w * out_h * 3];
     let mut sums = vec![0u32; out_w * 3];
@@ -58,7 +53,7 @@ pub fn area_resize_rgb_to(
         let (y0, y1) = span(oy, out_h, height);
         sums.fill(0);
         for y in y0..y1 {
-            let row = &image.data[y * image.step as usize..][..width * bpp];
+            let row = rows.row(y);
             for ((x0, x1), sum) in columns.iter().zip(sums.chunks_exact_mut(3)) {
                 for px in row[x0 * bpp..x1 * bpp].chunks_exact(bpp) {
                     sum[0] += u32::from(px[channels[0]]);
@@ -84,6 +79,8 @@ pub fn area_resize_rgb_to(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use selfsense_recorder::ros2msg::Image;
+    use selfsense_recorder::ros2msg::sensor_msgs::{CompressedImage, ImageMessage, PixelEncoding};
 
     fn image(width: u32, height: u32, encoding: &str, data: Vec<u8>) -> Image {
         let bpp = PixelEncoding::parse(encoding).unwrap().bytes_per_pixel() as u32;
@@ -95,6 +92,10 @@ mod tests {
             data,
             ..Image::default()
         }
+    }
+
+    fn resize(image: &Image, size: u32) -> Result<Vec<u8>, FrameError> {
+        area_resize_rgb(&PixelRows::of_image(image)?, size)
     }
 
     #[test]
@@ -110,7 +111,7 @@ mod tests {
                 });
             }
         }
-        let out = area_resize_rgb(&image(4, 2, "bgra8", data), 2).unwrap();
+        let out = resize(&image(4, 2, "bgra8", data), 2).unwrap();
         assert_eq!(out, vec![0, 0, 200, 100, 0, 0, 0, 0, 200, 100, 0, 0]);
     }
 
@@ -120,15 +121,17 @@ mod tests {
         let data: Vec<u8> = (0..2)
             .flat_map(|y| (0..4).flat_map(move |x| [10 * x + y; 3]))
             .collect();
-        let out = area_resize_rgb_to(&image(4, 2, "rgb8", data), 2, 1).unwrap();
+        let source = image(4, 2, "rgb8", data);
+        let rows = PixelRows::of_image(&source).unwrap();
+        let out = area_resize_rgb_to(&rows, 2, 1).unwrap();
         // Means of {0,10,1,11} = 5.5 → 6 and {20,30,21,31} = 25.5 → 26.
         assert_eq!(out, vec![6, 6, 6, 26, 26, 26]);
-        assert!(area_resize_rgb_to(&image(1, 1, "rgb8", vec![0; 3]), 0, 1).is_err());
+        assert!(area_resize_rgb_to(&rows, 0, 1).is_err());
     }
 
     #[test]
     fn mean_is_rounded_and_mono_is_grey() {
-        let out = area_resize_rgb(&image(2, 1, "mono8", vec![10, 13]), 1).unwrap();
+        let out = resize(&image(2, 1, "mono8", vec![10, 13]), 1).unwrap();
         assert_eq!(out, vec![12, 12, 12]);
     }
 
@@ -141,13 +144,36 @@ mod tests {
             "rgb8",
             data.iter().copied().cycle().take(75).collect(),
         );
-        assert_eq!(area_resize_rgb(&src, 5).unwrap(), src.to_rgb8().unwrap());
+        assert_eq!(resize(&src, 5).unwrap(), src.to_rgb8().unwrap());
+        // Depth too: the resize reads what the decoding made.
+        let depth: Vec<u8> = (0..25u16).flat_map(|v| (v * 100).to_le_bytes()).collect();
+        let depth = image(5, 5, "16UC1", depth);
+        assert_eq!(resize(&depth, 5).unwrap(), depth.to_rgb8().unwrap());
+    }
+
+    #[test]
+    fn a_compressed_frame_resizes_like_its_raw_pixels() {
+        let raw = image(4, 4, "rgb8", (0..48).map(|i| (i * 5) as u8).collect());
+        let mut png = std::io::Cursor::new(Vec::new());
+        image::RgbImage::from_raw(4, 4, raw.data.clone())
+            .unwrap()
+            .write_to(&mut png, image::ImageFormat::Png)
+            .unwrap();
+        let compressed = ImageMessage::Compressed(CompressedImage {
+            format: "png".into(),
+            data: png.into_inner(),
+            ..CompressedImage::default()
+        });
+        assert_eq!(
+            area_resize_rgb(&compressed.rows().unwrap(), 2).unwrap(),
+            resize(&raw, 2).unwrap()
+        );
     }
 
     #[test]
     fn enlarging_repeats_pixels_and_short_data_is_an_error() {
-        let out = area_resize_rgb(&image(1, 1, "rgb8", vec![1, 2, 3]), 2).unwrap();
+        let out = resize(&image(1, 1, "rgb8", vec![1, 2, 3]), 2).unwrap();
         assert_eq!(out, [1, 2, 3].repeat(4));
-        assert!(area_resize_rgb(&image(2, 2, "rgb8", vec![0; 5]), 2).is_err());
+        assert!(resize(&image(2, 2, "rgb8", vec![0; 5]), 2).is_err());
     }
 }

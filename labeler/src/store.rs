@@ -50,6 +50,11 @@ pub struct Change {
     pub time_unix_nanos: u64,
     /// The labels.
     pub labels: Vec<Label>,
+    /// For labels computed from the kinematics: the robot and camera files
+    /// they were computed with (name and SHA-256 of each). Absent in
+    /// changes made by hand, and in sidecars older than this field.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub setup: Option<selfsense_body::SetupOrigin>,
 }
 
 impl Change {
@@ -61,7 +66,15 @@ impl Change {
             note: note.to_owned(),
             time_unix_nanos: selfsense_recorder::session::unix_nanos_now(),
             labels,
+            setup: None,
         }
+    }
+
+    /// The same change, recording the robot and camera it was computed with.
+    #[must_use]
+    pub fn with_setup(mut self, setup: selfsense_body::SetupOrigin) -> Self {
+        self.setup = Some(setup);
+        self
     }
 }
 
@@ -701,6 +714,24 @@ mod tests {
             note,
             vec![label(stamp, Tag::SelfInView, Provenance::Manual)],
         )
+    }
+
+    #[test]
+    fn a_changes_set_up_is_kept_and_old_lines_without_one_still_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.mcap.labels.ndjson");
+        let mut store = LabelStore::open(&path, "sid").unwrap();
+        let setup = selfsense_body::Setup::built_in().unwrap().origin;
+        let _ = store.apply(one(1, "plain")).unwrap();
+        let _ = store
+            .apply(one(2, "auto").with_setup(setup.clone()))
+            .unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(!text.lines().nth(1).unwrap().contains("setup"), "{text}");
+        assert!(text.lines().nth(2).unwrap().contains(&setup.robot.sha256));
+        let again = LabelStore::read(&path, "sid").unwrap();
+        assert_eq!(again.history()[0].change.setup, None);
+        assert_eq!(again.history()[1].change.setup, Some(setup));
     }
 
     fn ids(store: &LabelStore) -> Vec<u64> {

@@ -3,8 +3,10 @@
 //! adapting the batch norm to a stream):
 //!
 //! * [`preparer`] gives what makes the network's input from a sample
-//!   ([`Preparer::prepare`]): its image resized to the model's size by area
-//!   averaging (as the dataset builder resizes), its joint state's 51
+//!   ([`Preparer::prepare`]): its image (a raw image in any encoding the
+//!   recorder decodes, or a JPEG/PNG compressed one, decoded once by the
+//!   recorder's `ros2msg::sensor_msgs::frame`) resized to the model's size
+//!   by area averaging (as the dataset builder resizes), its joint state's 51
 //!   proprioception values and, for a model trained with `--proprio-mask`,
 //!   the arms' mask drawn where the joint state puts them through the
 //!   frame's camera model (torch-free, so the labeller's; the model does

@@ -4,7 +4,7 @@
 
 use std::net::{IpAddr, Ipv4Addr};
 
-use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::dds::rustdds::{DomainParticipant, DomainParticipantBuilder};
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
@@ -121,6 +121,13 @@ pub const SOCKET_RECEIVE_BUFFER_BYTES: usize = 32 << 20;
 
 /// A ROS 2 node on a participant restricted as `options` says.
 pub fn node(name: &str, options: &DdsOptions) -> Result<Node> {
+    node_and_participant(name, options).map(|(node, _)| node)
+}
+
+/// [`node`], with its DDS participant: what discovery found
+/// ([`DomainParticipant::discovered_writers`]) and readers of topics
+/// whose type is known only by name ([`crate::record::dds`]).
+pub fn node_and_participant(name: &str, options: &DdsOptions) -> Result<(Node, DomainParticipant)> {
     let mut builder = DomainParticipantBuilder::new(options.domain_id)
         .socket_receive_buffer_size(SOCKET_RECEIVE_BUFFER_BYTES);
     if options.discovery == DiscoveryRange::Localhost {
@@ -129,13 +136,43 @@ pub fn node(name: &str, options: &DdsOptions) -> Result<Node> {
     let participant = builder
         .build()
         .map_err(|e| dds_error("creating a DDS participant", e))?;
-    let context = Context::from_domain_participant(participant)
+    let context = Context::from_domain_participant(participant.clone())
         .map_err(|e| dds_error("creating a context", e))?;
     let node_name =
         NodeName::new("/selfsense", name).map_err(|e| dds_error("naming the node", e))?;
-    context
+    let node = context
         .new_node(node_name, NodeOptions::new().enable_rosout(false))
-        .map_err(|e| dds_error("creating the node", e))
+        .map_err(|e| dds_error("creating the node", e))?;
+    Ok((node, participant))
+}
+
+/// The ROS 2 topic a DDS topic carries: `rt/a/b` → `/a/b`; `None` for
+/// DDS topics that are not ROS topics (services `rq/`, `rr/`, DDS's own).
+#[must_use]
+pub fn ros_topic_of_dds(dds_topic: &str) -> Option<&str> {
+    dds_topic
+        .strip_prefix("rt")
+        .filter(|t| t.len() > 1 && t.starts_with('/'))
+}
+
+/// The DDS topic of a ROS 2 topic: `/a/b` → `rt/a/b`.
+#[must_use]
+pub fn dds_topic_of_ros(topic: &str) -> String {
+    format!("rt{topic}")
+}
+
+/// rosbag2's name of a DDS type: `std_msgs::msg::dds_::String_` →
+/// `std_msgs/msg/String`; `None` for a type not named as ROS 2 names them.
+#[must_use]
+pub fn ros_type_of_dds(dds_type: &str) -> Option<String> {
+    let parts: Vec<&str> = dds_type.split("::").collect();
+    let [package, kind @ .., "dds_", name] = parts.as_slice() else {
+        return None;
+    };
+    let name = name.strip_suffix('_')?;
+    let valid = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    (valid(package) && valid(name) && !kind.is_empty() && kind.iter().all(|k| valid(k)))
+        .then(|| format!("{package}/{}/{name}", kind.join("/")))
 }
 
 /// Splits `/a/b/c` into ROS namespace `/a/b` and base name `c`.
@@ -179,6 +216,30 @@ mod tests {
         assert!(topic_name("/zed/zed_node/left/image_rect_color").is_ok());
         assert!(topic_name("/robot/joint_states").is_ok());
         assert!(topic_name("joint_states").is_err());
+    }
+
+    #[test]
+    fn dds_names_map_to_ros_names() {
+        assert_eq!(ros_topic_of_dds("rt/chatter"), Some("/chatter"));
+        assert_eq!(
+            ros_topic_of_dds("rt/robot/joint_states"),
+            Some("/robot/joint_states")
+        );
+        assert_eq!(ros_topic_of_dds("rq/add_two_intsRequest"), None);
+        assert_eq!(ros_topic_of_dds("DCPSParticipant"), None);
+        assert_eq!(ros_topic_of_dds("rt/"), None);
+        assert_eq!(dds_topic_of_ros("/chatter"), "rt/chatter");
+        assert_eq!(
+            ros_type_of_dds("std_msgs::msg::dds_::String_").as_deref(),
+            Some("std_msgs/msg/String")
+        );
+        assert_eq!(
+            ros_type_of_dds("geometry_msgs::msg::dds_::PoseStamped_").as_deref(),
+            Some("geometry_msgs/msg/PoseStamped")
+        );
+        assert_eq!(ros_type_of_dds("MyPlainDdsType"), None);
+        assert_eq!(ros_type_of_dds("std_msgs::msg::String"), None);
+        assert_eq!(ros_type_of_dds("pkg::msg::dds_::Bad-Name_"), None);
     }
 
     #[test]

@@ -42,9 +42,14 @@ pub const RIGHT_GRIPPER_JOINT_NAMES: [&str; 2] =
     ["r_gripper_l_finger_joint", "r_gripper_r_finger_joint"];
 
 /// The `camera_info` topic beside an image topic (the ZED wrapper's layout:
-/// `…/left/image_rect_color` → `…/left/camera_info`).
+/// `…/left/image_rect_color` → `…/left/camera_info`). A compressed topic
+/// (`image_transport`'s `…/image_rect_color/compressed`) has the same
+/// calibration as its raw image.
 #[must_use]
 pub fn camera_info_topic(image_topic: &str) -> String {
+    let image_topic = image_topic
+        .strip_suffix("/compressed")
+        .unwrap_or(image_topic);
     match image_topic.rsplit_once('/') {
         Some((namespace, _)) => format!("{namespace}/camera_info"),
         None => "camera_info".to_owned(),
@@ -60,5 +65,9 @@ mod tests {
             super::LEFT_CAMERA_INFO
         );
         assert_eq!(super::camera_info_topic("image"), "camera_info");
+        assert_eq!(
+            super::camera_info_topic("/cameras/head_camera/image/compressed"),
+            "/cameras/head_camera/camera_info"
+        );
     }
 }

@@ -48,7 +48,15 @@ fn every_member_has_a_row() {
 
 /// Workspace members from the top down: each may depend only on those
 /// after it.
-const LAYERS: [&str; 6] = ["app-torch", "app", "model", "labeler", "recorder", "body"];
+const LAYERS: [&str; 7] = [
+    "app-torch",
+    "app",
+    "model",
+    "import",
+    "labeler",
+    "recorder",
+    "body",
+];
 
 fn manifest(member: &str) -> String {
     std::fs::read_to_string(workspace_root().join(member).join("Cargo.toml")).unwrap()

@@ -415,7 +415,7 @@ fn a_missing_model_part_is_named_with_what_to_install() {
         "needs the model part",
         "/nonexistent/selfsense-torch",
         "cargo install --locked --path app-torch",
-        "sim, record, info, recover, label, dataset",
+        "sim, record, import, info, recover, label, dataset",
     ] {
         assert!(err.contains(expected), "{expected:?} in: {err}");
     }

@@ -221,7 +221,7 @@ fn an_unlabelled_session_is_a_clear_error() {
     let err = selfsense()
         .arg("dataset")
         .arg(&path)
-        .arg("-o")
+        .args(["--split", "random", "-o"])
         .arg(dir.join("d"))
         .run_expecting(1)
         .stderr;
@@ -260,13 +260,13 @@ fn joint_names_that_differ_between_sessions_are_a_clear_error() {
     let _ = selfsense()
         .arg("dataset")
         .arg(&a)
-        .arg("-o")
+        .args(["--split", "random", "-o"])
         .arg(dir.join("ok"))
         .run_ok();
     let err = selfsense()
         .arg("dataset")
         .args([&a, &b])
-        .arg("-o")
+        .args(["--split", "random", "-o"])
         .arg(dir.join("d"))
         .run_expecting(1)
         .stderr;

@@ -5,10 +5,13 @@
 
 mod architecture;
 mod cli;
+mod compressed;
 mod dataset;
 mod demo;
 mod docs;
 mod fault_table;
+mod import;
+mod info_foreign;
 mod interop_dds;
 mod interop_readers;
 mod label;
@@ -17,5 +20,7 @@ mod label_ui;
 mod model;
 mod model_inputs;
 mod record;
+mod record_foreign;
 mod setup;
+mod setups;
 mod viewer;

@@ -224,7 +224,7 @@ fn readers_wait_for_a_save_in_progress_and_cut_nothing() {
         .arg("dataset")
         .arg(&a)
         .arg(&b)
-        .args(["--size", "16", "-o"])
+        .args(["--size", "16", "--split", "random", "-o"])
         .arg(dir.join("ds"))
         .spawn();
     std::thread::sleep(std::time::Duration::from_secs(4));
@@ -284,7 +284,7 @@ chmod 0555 "{ro}"
 mount -o remount,ro "{ro}"
 run() {{ name=$1; shift; set +e; "$SELFSENSE" "$@" > "{out}/$name.out" 2> "{out}/$name.err"; echo $? > "{out}/$name.rc"; set -e; }}
 run export label "{ro}/a.mcap" --export "{out}/a.csv"
-run dataset dataset "{ro}/a.mcap" "{ro}/b.mcap" --size 16 -o "{out}/ds"
+run dataset dataset "{ro}/a.mcap" "{ro}/b.mcap" --size 16 --split random -o "{out}/ds"
 run auto label "{ro}/a.mcap" --auto
 run unlabelled label "{ro}/u.mcap" --export "{out}/u.csv"
 ls -a "{ro}" > "{out}/ls"

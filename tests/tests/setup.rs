@@ -1,5 +1,6 @@
 //! The set-up script says what to install when Python is missing
-//! or torch is the wrong version.
+//! or torch is the wrong version, and what to free when the disk is too
+//! small for the install.
 
 use selfsense_tests::{Cmd, TestDir, workspace_root};
 
@@ -65,5 +66,42 @@ fn wrong_torch_version_says_what_to_install() {
         out.stderr.contains("pip install torch==2.13.0"),
         "{}",
         out.stderr
+    );
+}
+
+#[test]
+fn a_disk_too_small_for_torch_is_refused_before_pip_starts() {
+    // A project copy with no .venv yet, on a disk "smaller" than the install.
+    let dir = TestDir::new();
+    let root = dir.path();
+    std::fs::create_dir_all(root.join("scripts")).unwrap();
+    std::fs::create_dir_all(root.join("tests/python")).unwrap();
+    std::fs::copy(
+        workspace_root().join("scripts/env.sh"),
+        root.join("scripts/env.sh"),
+    )
+    .unwrap();
+    std::fs::write(
+        root.join("tests/python/requirements.txt"),
+        "torch==2.13.0\n",
+    )
+    .unwrap();
+    let out = Cmd::new("/bin/bash")
+        .arg("-c")
+        .arg(format!(
+            "source '{}'",
+            root.join("scripts/env.sh").display()
+        ))
+        .env("SELFSENSE_INSTALL_GB", "100000000")
+        .run_expecting(1);
+    assert!(
+        out.stderr.contains("needs about 100000000 GB there"),
+        "{}",
+        out.stderr
+    );
+    assert!(out.stderr.contains("Free some space"), "{}", out.stderr);
+    assert!(
+        !root.join(".venv/.selfsense-requirements").exists(),
+        "nothing was installed"
     );
 }

@@ -11,7 +11,7 @@ use selfsense_model::checkpoint::Model;
 
 use crate::engine::{Session, adapt_to_stream, percentile, serve_until_stopped};
 use crate::live::{self, Pace};
-use selfsense::commands::args::{Checked, Modes, OnlyWith, SimArgs, ViewerArgs};
+use selfsense::commands::args::{Checked, Modes, OnlyWith, SetupArgs, SimArgs, ViewerArgs};
 use selfsense::viewer::{self, Target};
 use selfsense::{eprintln, print, println};
 
@@ -22,7 +22,8 @@ use selfsense::{eprintln, print, println};
 /// 127.0.0.1 (the URL is printed); `--viewer spawn|connect|none`, `--save FILE.rrd`.
 ///
 /// Sources: `sim` (the simulated robot, in real time; the simulator's flags
-/// as `selfsense sim` takes them), `mcap FILE` (a recording, in real time or
+/// as `selfsense sim` takes them, `--scene-file`, `--robot` and `--camera`
+/// included), `mcap FILE` (a recording, in real time or
 /// `--as-fast-as-possible`), `ros2` (live topics, as `selfsense record`
 /// subscribes them: loopback unless `--discovery-range subnet`). A flag of
 /// one source given with another is a usage error. When inference is slower
@@ -66,6 +67,8 @@ pub struct Args {
     saliency_threads: usize,
     #[command(flatten, next_help_heading = "Simulator (--source sim)")]
     sim: SimArgs,
+    #[command(flatten, next_help_heading = "Simulator (--source sim)")]
+    setup: SetupArgs,
     /// Simulated seconds.
     #[arg(long, default_value = "600", value_parser = selfsense::commands::args::parse_seconds)]
     duration: std::time::Duration,
@@ -95,7 +98,7 @@ pub struct Args {
 impl Modes for Args {
     const MODES: &'static [OnlyWith] = &[
         OnlyWith {
-            flags: &["SimArgs", "duration"],
+            flags: &["SimArgs", "SetupArgs", "duration"],
             mode: "source",
             values: &["sim"],
         },
@@ -149,11 +152,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let source = match args.source {
         SourceArg::Sim => live::sim(
             // The network sees the left eye only.
-            args.sim.config(
-                args.duration.as_secs_f64(),
-                false,
-                selfsense_recorder::sim::SimConfig::default().start_nanos,
-            ),
+            selfsense_recorder::sim::SimConfig {
+                setup: Some(args.setup.load()?),
+                ..args.sim.config(
+                    args.duration.as_secs_f64(),
+                    false,
+                    selfsense_recorder::sim::SimConfig::default().start_nanos,
+                )?
+            },
             pace,
             Arc::clone(&stop),
             args.max_samples,

@@ -19,6 +19,10 @@ use clap::{CommandFactory as _, Subcommand};
 pub type Cli = selfsense::commands::Cli<Command>;
 
 #[derive(Debug, Subcommand)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "parsed once per process, and a boxed variant would only move the flags to the heap"
+)]
 pub enum Command {
     #[command(flatten)]
     TorchFree(selfsense::commands::Command),

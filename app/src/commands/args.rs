@@ -1,44 +1,28 @@
 //! Command-line choices shared by several subcommands: `clap::ValueEnum`s
 //! that map onto the library types, and the flag sets that several commands
 //! flatten, each with one set of defaults and one validation — [`SimArgs`]
-//! (the simulator), [`ViewerArgs`] (where a Rerun stream goes), [`DdsArgs`]
-//! (ROS 2). Flags that only one mode of a command takes (the simulator's
+//! (the simulator), [`SetupArgs`] (the robot and camera files),
+//! [`ViewerArgs`] (where a Rerun stream goes), [`DdsArgs`] (ROS 2). Flags that only one mode of a command takes (the simulator's
 //! under `--source sim`, the web viewer's under `--viewer web`) are declared
 //! with [`Modes`] and checked by [`Checked`] while the command line is
 //! parsed, so giving one in another mode is a usage error naming both.
 
 use std::net::IpAddr;
 use std::path::PathBuf;
+use std::sync::Arc;
 
+use anyhow::Context as _;
 use clap::parser::ValueSource;
+use selfsense_body::{Setup, SetupOrigin};
 use selfsense_recorder::session::SessionClass;
+use selfsense_recorder::sim::scene::{SceneDescription, check_scene_name};
 use selfsense_recorder::sim::{SceneKind, SimConfig};
 
 use crate::viewer::Target;
 
-/// One of the paper's four scenes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-#[value(rename_all = "snake_case")]
-pub enum SceneArg {
-    /// Office desk with monitors beyond the table.
-    FrontComputers,
-    /// Glass partition with a corridor behind it.
-    FrontGlass,
-    /// Striped towels on the table and as a backdrop.
-    FrontTowel,
-    /// Robotics lab with shelves and the yellow pot.
-    InLab,
-}
-
-impl From<SceneArg> for SceneKind {
-    fn from(s: SceneArg) -> Self {
-        match s {
-            SceneArg::FrontComputers => Self::FrontComputers,
-            SceneArg::FrontGlass => Self::FrontGlass,
-            SceneArg::FrontTowel => Self::FrontTowel,
-            SceneArg::InLab => Self::InLab,
-        }
-    }
+/// A scene name from the command line: free text, one line, not empty.
+pub fn parse_scene_name(s: &str) -> Result<String, String> {
+    check_scene_name(s).map(|()| s.to_owned())
 }
 
 /// What a session shows.
@@ -119,10 +103,16 @@ pub fn parse_fps(s: &str) -> Result<u32, String> {
 /// flags, defaults and checks everywhere.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SimArgs {
-    /// Scene: what the simulator renders, and the scene a recording's
-    /// description names.
-    #[arg(long, value_enum, default_value_t = SceneArg::FrontComputers)]
-    pub scene: SceneArg,
+    /// Scene: the name a recording's description gives it (free text). The
+    /// simulator renders the paper's four by name (`front_computers`,
+    /// `front_glass`, `front_towel`, `in_lab`); any other scene from its
+    /// file, with --scene-file.
+    #[arg(long, default_value = "front_computers", value_parser = parse_scene_name)]
+    pub scene: String,
+    /// A scene file for the simulator to render (the format of
+    /// assets/scenes/*.toml); the scene's name is the file's `name`.
+    #[arg(long, value_name = "FILE", conflicts_with = "scene")]
+    pub scene_file: Option<PathBuf>,
     /// What the session shows: the arms in view (self), out of view
     /// (environment), or both (mixed).
     #[arg(long, value_enum, default_value_t = ClassArg::Mixed)]
@@ -145,11 +135,36 @@ pub struct SimArgs {
 
 impl SimArgs {
     /// The simulator's configuration: `duration_secs` of motion from
-    /// `start_nanos`, the right eye rendered too when `stereo`.
-    #[must_use]
-    pub fn config(&self, duration_secs: f64, stereo: bool, start_nanos: u64) -> SimConfig {
-        SimConfig {
-            scene: self.scene.into(),
+    /// `start_nanos`, the right eye rendered too when `stereo`, on the
+    /// built-in robot and camera (set [`SimConfig::setup`] for others).
+    ///
+    /// # Errors
+    /// The scene file cannot be read or is invalid, or `--scene` names no
+    /// built-in scene and no `--scene-file` is given.
+    pub fn config(
+        &self,
+        duration_secs: f64,
+        stereo: bool,
+        start_nanos: u64,
+    ) -> anyhow::Result<SimConfig> {
+        let (scene, scene_file) = match &self.scene_file {
+            Some(path) => (
+                SceneKind::FrontComputers,
+                Some(Arc::new(SceneDescription::load(path)?)),
+            ),
+            None => (
+                self.scene.parse::<SceneKind>().map_err(|_| {
+                    anyhow::anyhow!(
+                        "the simulator has no built-in scene {:?} (it has front_computers, front_glass, front_towel and in_lab); give the scene's file with --scene-file FILE",
+                        self.scene
+                    )
+                })?,
+                None,
+            ),
+        };
+        Ok(SimConfig {
+            scene,
+            scene_file,
             class: self.class.into(),
             seed: self.seed,
             layout_seed: self.layout_seed,
@@ -160,17 +175,70 @@ impl SimArgs {
             stereo,
             start_nanos,
             ..SimConfig::default()
-        }
+        })
     }
 
     /// The settings that make a simulated session what it is, as a
-    /// recording notes its source: `sim seed=1 layout=0 fps=15 320x180`.
+    /// recording notes its source: `sim seed=1 layout=0 fps=15 320x180`
+    /// (and `scene-file=FILE` when one is given).
     #[must_use]
     pub fn summary(&self) -> String {
+        let file = self
+            .scene_file
+            .as_ref()
+            .map_or_else(String::new, |f| format!(" scene-file={}", f.display()));
         format!(
-            "sim seed={} layout={} fps={} {}",
+            "sim seed={} layout={} fps={} {}{file}",
             self.seed, self.layout_seed, self.fps, self.resolution
         )
+    }
+}
+
+/// The robot and camera files, as every command that computes what the
+/// camera sees of the robot takes them (`sim`, `record --source sim`,
+/// `label --auto`, `dataset`, `infer --source sim`): the built-in Baxter
+/// and ZED unless given.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SetupArgs {
+    /// Robot description: our TOML (as assets/robot/baxter.toml) or a URDF
+    /// (`.urdf`, read directly) [default: the built-in Baxter].
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Camera model and its mount on a link of the robot, a TOML file as
+    /// assets/camera/zed.toml [default: the built-in ZED on Baxter's head].
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
+}
+
+impl SetupArgs {
+    /// The ids of both flags, for a command's rules.
+    pub const IDS: [&'static str; 2] = ["robot", "camera"];
+
+    /// Loads the robot and camera (the camera's mount link must be the
+    /// robot's) and warns on stderr about every approximation made reading
+    /// the robot (a URDF's mesh-only links).
+    ///
+    /// # Errors
+    /// A file is missing, unreadable or invalid; the message names it.
+    pub fn load(&self) -> anyhow::Result<Arc<Setup>> {
+        let setup = Setup::load(self.robot.as_deref(), self.camera.as_deref())
+            .context("loading the robot and camera")?;
+        for warning in &setup.warnings {
+            eprintln!("warning: {warning}");
+        }
+        Ok(Arc::new(setup))
+    }
+
+    /// The set-up's files as a recording's description keeps them
+    /// (`robot_file`, `robot_sha256`, `camera_file`, `camera_sha256`).
+    #[must_use]
+    pub fn meta(origin: &SetupOrigin) -> [(String, String); 4] {
+        [
+            ("robot_file".to_owned(), origin.robot.file.clone()),
+            ("robot_sha256".to_owned(), origin.robot.sha256.clone()),
+            ("camera_file".to_owned(), origin.camera.file.clone()),
+            ("camera_sha256".to_owned(), origin.camera.sha256.clone()),
+        ]
     }
 }
 
@@ -748,7 +816,7 @@ mod tests {
         }
         let sim = WithSim::parse_from(["test"]).sim;
         let zed = SimConfig::default();
-        let config = sim.config(1.0, true, 0);
+        let config = sim.config(1.0, true, 0).unwrap();
         assert_eq!(
             (
                 config.fps,
@@ -761,6 +829,16 @@ mod tests {
         );
         assert_eq!(sim.class, ClassArg::Mixed);
         assert!(WithSim::try_parse_from(["test", "--fps", "25"]).is_err());
+        // Any scene name parses; the simulator renders the built-in ones by
+        // name, others only from their file.
+        let kitchen = WithSim::parse_from(["test", "--scene", "Ada's kitchen"]).sim;
+        let err = kitchen.config(1.0, true, 0).unwrap_err().to_string();
+        assert!(err.contains("--scene-file"), "{err}");
+        assert!(WithSim::try_parse_from(["test", "--scene", ""]).is_err());
+        assert!(
+            WithSim::try_parse_from(["test", "--scene", "in_lab", "--scene-file", "x.toml"])
+                .is_err()
+        );
     }
 
     #[test]

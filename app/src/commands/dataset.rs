@@ -4,7 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use selfsense_labeler::Label;
-use selfsense_labeler::dataset::{self, DatasetConfig};
+use selfsense_labeler::dataset::{self, DatasetConfig, Split};
+
+use super::args::SetupArgs;
 
 /// `selfsense dataset sessions/*.mcap -o dataset/`: build the paper's
 /// leave-one-scene-out groups and confounding cases from labelled sessions,
@@ -13,9 +15,19 @@ use selfsense_labeler::dataset::{self, DatasetConfig};
 /// Every session must be labelled (`selfsense label SESSION --auto`). The
 /// directory gets `images.u8` (RGB, SIZE×SIZE each), `proprio.f32` (51
 /// values a sample: velocity, effort, position of Baxter's 17 joints) and
-/// `manifest.json` (provenance of every item, the four groups' splits,
+/// `manifest.json` (provenance of every item, the groups' splits,
 /// statistics). The same inputs and seed give the same bytes.
+///
+/// There is one group per scene the sessions hold (scene names are the
+/// sessions' own: the paper's four first, in its order, then others by
+/// name), each testing on its scene unseen; that needs sessions of at least
+/// two scenes. `--split random` makes one group instead, testing on a
+/// seeded 20 % of the items, with no unseen scene. `--masks` draws the arms
+/// with the built-in Baxter and ZED mount, or `--robot FILE` and `--camera
+/// FILE`.
 #[derive(Debug, clap::Args)]
+#[command(mut_arg("robot", |a| a.requires("masks")))]
+#[command(mut_arg("camera", |a| a.requires("masks")))]
 pub struct Args {
     /// Labelled session files, of several scenes.
     #[arg(required = true)]
@@ -29,6 +41,11 @@ pub struct Args {
     /// Seed of the case permutations and the 80/20 splits.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// How items are split: `leave-one-scene-out` (one group per scene,
+    /// that scene unseen) or `random` (one group, a seeded 80/20 split of
+    /// the items, no unseen scene).
+    #[arg(long, value_enum, default_value_t = SplitArg::LeaveOneSceneOut)]
+    split: SplitArg,
     /// Keep only samples whose arm joints move slower than this (rad/s), like
     /// the paper's samples taken at motion goals.
     #[arg(long)]
@@ -49,6 +66,27 @@ pub struct Args {
     /// (`masks.u8`, one byte a pixel), for `train --paste`.
     #[arg(long)]
     masks: bool,
+    // The robot and camera the masks are drawn with.
+    #[command(flatten, next_help_heading = "With --masks: the robot and camera")]
+    setup: SetupArgs,
+}
+
+/// How `dataset` splits the items, as `--split` takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SplitArg {
+    /// One group per scene, testing on that scene unseen.
+    LeaveOneSceneOut,
+    /// One group: a seeded 80/20 split of the items.
+    Random,
+}
+
+impl From<SplitArg> for Split {
+    fn from(s: SplitArg) -> Self {
+        match s {
+            SplitArg::LeaveOneSceneOut => Self::LeaveOneSceneOut,
+            SplitArg::Random => Self::Random,
+        }
+    }
 }
 
 /// Runs `selfsense dataset`.
@@ -61,7 +99,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             Label::MAX_CONFIDENCE
         );
     }
+    let setup = if args.masks {
+        Some(args.setup.load()?)
+    } else {
+        None
+    };
     let config = DatasetConfig {
+        split: args.split.into(),
+        setup,
         size: args.size,
         seed: args.seed,
         stationary_max_speed: args.stationary,
@@ -86,10 +131,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         println!("  {scene}: {}", cells.join(", "));
     }
     for g in &manifest.groups {
+        let tested = if g.test_scene.is_empty() {
+            "random split, no unseen scene".to_owned()
+        } else {
+            format!("unseen {}", g.test_scene)
+        };
         println!(
-            "  group {} (unseen {}): {} train, {} validation, {} test",
+            "  group {} ({tested}): {} train, {} validation, {} test",
             g.number,
-            g.test_scene,
             g.train.len(),
             g.validation.len(),
             g.test.len()

@@ -14,7 +14,7 @@ use selfsense_labeler::store::{Change, LabelStore};
 use selfsense_labeler::ui;
 use selfsense_labeler::{Provenance, Tag};
 
-use super::args::{Checked, ViewerArg, ViewerArgs};
+use super::args::{Checked, SetupArgs, ViewerArg, ViewerArgs};
 
 /// `selfsense label session.mcap --auto`: label every synchronised sample as
 /// self or environment from the robot's kinematics (headless), or open the
@@ -27,19 +27,31 @@ use super::args::{Checked, ViewerArg, ViewerArgs};
 /// shows every key. Each change is saved as it is made.
 ///
 /// The sidecar is `SESSION.labels.ndjson`: every change is appended with its
-/// provenance and time, so `--undo`/`--redo` step through the history.
-/// `--export`/`--import` take `.csv` or `.ndjson`. These and `--auto` run
-/// without the window, so the window's flags are refused beside them.
+/// provenance and time, so `--undo`/`--redo` step through the history and
+/// `--history` lists it. `--export`/`--import` take `.csv` or `.ndjson`.
+/// These and `--auto` run without the window, so the window's flags are
+/// refused beside them.
+///
+/// `--auto` computes the labels with the built-in Baxter and ZED mount, or
+/// with `--robot FILE` and `--camera FILE` (a lab's own description or a
+/// corrected mount): run it again with them to relabel, and the change
+/// records which files (name and SHA-256) it was computed with.
 #[derive(Debug, clap::Args)]
 #[command(group(
     clap::ArgGroup::new("headless")
         .multiple(true)
-        .args(["auto", "undo", "redo", "export", "import"])
+        .args(["auto", "undo", "redo", "export", "import", "history"])
         .conflicts_with_all(WINDOW_FLAGS)
 ))]
+#[command(mut_arg("robot", |a| a.requires("auto")))]
+#[command(mut_arg("camera", |a| a.requires("auto")))]
 #[command(mut_arg("web_port", |a| a.default_value("0")))]
 #[command(mut_arg("grpc_port", |a| a.default_value("0")))]
 #[command(mut_arg("save", |a| a.required_if_eq("viewer", "none")))]
+#[expect(
+    clippy::struct_excessive_bools,
+    reason = "independent command-line switches"
+)]
 pub struct Args {
     /// The session file.
     session: PathBuf,
@@ -49,6 +61,9 @@ pub struct Args {
     /// Fraction of the image the robot must cover to count as self (with `--auto`).
     #[arg(long, default_value_t = AutoConfig::default().coverage_threshold, requires = "auto")]
     threshold: f64,
+    // The robot and camera `--auto` computes with.
+    #[command(flatten, next_help_heading = "With --auto: the robot and camera")]
+    setup: SetupArgs,
     /// Write the current labels to FILE (.csv or .ndjson); needs no write
     /// access to the session's folder.
     #[arg(long, value_name = "FILE")]
@@ -63,6 +78,11 @@ pub struct Args {
     /// Redo the most recently undone change.
     #[arg(long)]
     redo: bool,
+    /// List every change in the sidecar, oldest first: its id, whether it
+    /// is in effect, its time, provenance, note and label count, and for
+    /// automatic labels the robot and camera files with their SHA-256.
+    #[arg(long)]
+    history: bool,
     /// Window: a model's predictions to show beside the labels (.csv or
     /// .ndjson in the export format, e.g. from `selfsense infer --predictions`).
     #[arg(long, value_name = "FILE")]
@@ -117,9 +137,21 @@ fn parse_low_confidence(s: &str) -> Result<f32, String> {
 
 /// Runs `selfsense label`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    if !(args.auto || args.undo || args.redo || args.export.is_some() || args.import.is_some()) {
+    if !(args.auto
+        || args.undo
+        || args.redo
+        || args.history
+        || args.export.is_some()
+        || args.import.is_some())
+    {
         return window(args);
     }
+    // The robot and camera files are checked before anything is read.
+    let setup = if args.auto {
+        Some(args.setup.load()?)
+    } else {
+        None
+    };
     // An import is checked whole before anything is saved.
     let imported = match &args.import {
         Some(file) => {
@@ -141,6 +173,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if args.auto {
         let config = AutoConfig {
             coverage_threshold: args.threshold,
+            setup,
             ..AutoConfig::default()
         };
         let report = auto::auto_label(&args.session, &config)?;
@@ -151,6 +184,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             report.labels.len(),
             counts.get(&Tag::SelfInView).copied().unwrap_or(0),
             counts.get(&Tag::Environment).copied().unwrap_or(0)
+        );
+        println!(
+            "  robot {}, camera {}",
+            report.setup.robot, report.setup.camera
         );
         if let Some(agreement) = &report.agreement {
             println!(
@@ -189,8 +226,41 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let n = store.export(file)?;
         println!("exported {n} labels to {}", file.display());
     }
+    if args.history {
+        print_history(&store);
+    }
     println!("labels: {}", store.path().display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// Every change of the sidecar, one line each (and one per set-up file).
+fn print_history(store: &LabelStore) {
+    let history = store.history();
+    if history.is_empty() {
+        println!("no changes yet");
+    }
+    for item in history {
+        let change = &item.change;
+        let secs = change.time_unix_nanos / 1_000_000_000;
+        println!(
+            "change {} ({}): {}, {} labels, Unix time {secs} s: {}",
+            item.id,
+            if item.applied { "in effect" } else { "undone" },
+            change.provenance.as_str(),
+            change.labels.len(),
+            change.note
+        );
+        if let Some(setup) = &change.setup {
+            println!(
+                "  robot  {} sha256 {}",
+                setup.robot.file, setup.robot.sha256
+            );
+            println!(
+                "  camera {} sha256 {}",
+                setup.camera.file, setup.camera.sha256
+            );
+        }
+    }
 }
 
 fn window(args: &Args) -> anyhow::Result<ExitCode> {

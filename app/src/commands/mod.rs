@@ -4,6 +4,7 @@
 
 pub mod args;
 pub mod dataset;
+pub mod import;
 pub mod info;
 pub mod label;
 pub mod record;
@@ -35,12 +36,17 @@ pub struct Cli<C: Subcommand = Command> {
 /// The commands that need no libtorch.
 #[derive(Debug, Subcommand)]
 #[allow(
+    clippy::large_enum_variant,
+    reason = "parsed once per process, and a boxed variant would only move the flags to the heap"
+)]
+#[allow(
     missing_docs,
     reason = "clap shows each variant's `Args` doc comment as its help, which a doc comment here would replace"
 )]
 pub enum Command {
     Sim(sim::Args),
     Record(args::Checked<record::Args>),
+    Import(args::Checked<import::Args>),
     Info(info::Args),
     Recover(recover::Args),
     Label(label::Args),
@@ -52,6 +58,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     match command {
         Command::Sim(args) => sim::run(&args),
         Command::Record(args) => record::run(&args),
+        Command::Import(args) => import::run(&args),
         Command::Info(args) => info::run(&args),
         Command::Recover(args) => recover::run(&args),
         Command::Label(args) => label::run(&args),

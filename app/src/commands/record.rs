@@ -7,17 +7,17 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::Context as _;
-use selfsense_recorder::record::dds::DdsTopics;
+use selfsense_recorder::record::dds::{DdsTopics, ExtraTopics};
 use selfsense_recorder::record::sim::Pace;
 use selfsense_recorder::record::{
     RecordConfig, RecordSummary, Recording, StatusSnapshot, StopReason,
 };
 use selfsense_recorder::session::{Checksums, SessionDescription, WriterOptions, unix_nanos_now};
-use selfsense_recorder::sim::SimSource;
+use selfsense_recorder::sim::{SimConfig, SimSource};
 use selfsense_recorder::topics;
 
 use super::args::{
-    Checked, ChecksumsArg, CompressionArg, DdsArgs, Modes, OnlyWith, SimArgs, ViewerArg,
+    Checked, ChecksumsArg, CompressionArg, DdsArgs, Modes, OnlyWith, SetupArgs, SimArgs, ViewerArg,
     ViewerArgs, parse_bytes, parse_key_value, parse_seconds,
 };
 
@@ -28,7 +28,11 @@ use super::args::{
 ///
 /// The simulator's flags (`--seed`, `--fps`, …) go with `--source sim`, the
 /// topic and DDS flags with `--source ros2`; `--scene` and `--class` describe
-/// the session either way. `--viewer web` (or `spawn`, `connect`, `--save
+/// the session either way. `--topic NAME` (repeatable) and `--all` record
+/// further topics of any type, stored as they come (a type selfsense does
+/// not know is stored without a definition: DDS discovery names types but
+/// does not describe them); `--exclude REGEX` leaves some of those out.
+/// `--viewer web` (or `spawn`, `connect`, `--save
 /// FILE.rrd`) shows a live preview in Rerun: the synchronised camera at up
 /// to 10 Hz and the joint positions, never slowing the recording (it drops
 /// when behind).
@@ -39,6 +43,7 @@ use super::args::{
 /// second, so a crash loses at most about a second (`selfsense recover`).
 #[derive(Debug, clap::Args)]
 #[command(mut_arg("viewer", |a| a.default_value("none")))]
+#[command(group(clap::ArgGroup::new("extra").args(["extra_topics", "all"]).multiple(true)))]
 #[expect(
     clippy::struct_excessive_bools,
     reason = "independent command-line switches"
@@ -52,6 +57,8 @@ pub struct Args {
     source: SourceArg,
     #[command(flatten)]
     sim: SimArgs,
+    #[command(flatten)]
+    setup: SetupArgs,
     /// Free-text note stored in the file.
     #[arg(long, default_value = "")]
     note: String,
@@ -119,6 +126,19 @@ pub struct Args {
     /// Image topic paired with joint states [default: the first image topic].
     #[arg(long)]
     sync_topic: Option<String>,
+    /// A further topic of any type, stored as it comes (repeatable); its
+    /// type is the one its publisher announces.
+    #[arg(long = "topic", value_name = "NAME", value_parser = parse_topic)]
+    extra_topics: Vec<String>,
+    /// Also every other topic discovered, stored as it comes (as `ros2 bag
+    /// record --all`; hidden topics, a name part starting with `_`, aside).
+    #[arg(long)]
+    all: bool,
+    /// Leave out of `--topic` and `--all` the topics this regular
+    /// expression matches anywhere in their name (as `ros2 bag record
+    /// --exclude-regex`); the typed topics are always recorded.
+    #[arg(long, value_name = "REGEX", value_parser = parse_regex, requires = "extra")]
+    exclude: Option<regex::Regex>,
     #[command(flatten)]
     dds: DdsArgs,
     /// Simulate the left eye only (`--source sim`).
@@ -144,6 +164,8 @@ impl Modes for Args {
                 "resolution",
                 "mono",
                 "as_fast_as_possible",
+                "scene_file",
+                "SetupArgs",
             ],
             mode: "source",
             values: &["sim"],
@@ -154,6 +176,9 @@ impl Modes for Args {
                 "compressed_topics",
                 "camera_info_topics",
                 "joint_topic",
+                "extra_topics",
+                "all",
+                "exclude",
                 "DdsArgs",
             ],
             mode: "source",
@@ -172,7 +197,7 @@ enum SourceArg {
 
 /// Runs `selfsense record`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let mut config = config(args)?;
+    let (mut config, sim_config) = config(args)?;
     let preview = if args.viewer.viewer != ViewerArg::None || args.viewer.save.is_some() {
         let (tx, rx) = crossbeam_channel::bounded(4);
         config.preview = Some(tx);
@@ -197,11 +222,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let feeder = recording.feeder();
     let source = match args.source {
         SourceArg::Sim => {
-            let sim = SimSource::new(args.sim.config(
-                args.duration.map_or(60.0, |d| d.as_secs_f64()),
-                !args.mono,
-                unix_nanos_now(),
-            ))?;
+            let sim = SimSource::new(
+                sim_config.context("the simulator's settings were made with --source sim")?,
+            )?;
             let pace = if args.as_fast_as_possible {
                 Pace::AsFastAsPossible
             } else {
@@ -214,6 +237,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         SourceArg::Ros2 => {
             let options = args.dds.options()?;
             let topics = dds_topics(args);
+            let extra = ExtraTopics {
+                named: args.extra_topics.clone(),
+                all: args.all,
+                exclude: args.exclude.clone(),
+            };
             eprintln!(
                 "selfsense record: ROS domain {} ({:?} discovery), {} image, {} camera-info topics and {}",
                 options.domain_id,
@@ -222,9 +250,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 topics.camera_infos.len(),
                 topics.joint_states
             );
+            if extra.all {
+                eprintln!("selfsense record: also every other topic discovered, as it comes");
+            } else if !extra.named.is_empty() {
+                eprintln!(
+                    "selfsense record: also {}, as they come",
+                    extra.named.join(", ")
+                );
+            }
             std::thread::Builder::new()
                 .name("dds-reader".into())
-                .spawn(move || selfsense_recorder::record::dds::feed(&options, &topics, &feeder))?
+                .spawn(move || {
+                    selfsense_recorder::record::dds::feed_with(&options, &topics, &extra, &feeder)
+                })?
         }
     };
     let bar = (!args.quiet).then(|| {
@@ -283,11 +321,35 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
 }
 
-fn config(args: &Args) -> anyhow::Result<RecordConfig> {
+/// The recording's settings, and the simulator's for `--source sim` (its
+/// scene, robot and camera files read and checked, and named in the
+/// description: the scene file's name, the robot's and camera's names, each
+/// file's name and SHA-256 as `robot_file`, `robot_sha256`, `camera_file`,
+/// `camera_sha256`).
+fn config(args: &Args) -> anyhow::Result<(RecordConfig, Option<SimConfig>)> {
+    let sim = match args.source {
+        SourceArg::Sim => {
+            let setup = args.setup.load()?;
+            Some(SimConfig {
+                setup: Some(setup),
+                ..args.sim.config(
+                    args.duration.map_or(60.0, |d| d.as_secs_f64()),
+                    !args.mono,
+                    unix_nanos_now(),
+                )?
+            })
+        }
+        SourceArg::Ros2 => None,
+    };
     let mut description = SessionDescription::new(
-        selfsense_recorder::sim::SceneKind::from(args.sim.scene).name(),
+        sim.as_ref().map_or(&args.sim.scene, |s| s.scene_name()),
         args.sim.class.into(),
     );
+    if let Some(setup) = sim.as_ref().and_then(|s| s.setup.as_ref()) {
+        setup.robot.name().clone_into(&mut description.robot);
+        description.camera_model.clone_from(&setup.camera.name);
+        description.meta.extend(SetupArgs::meta(&setup.origin));
+    }
     description.note.clone_from(&args.note);
     description.meta.extend(args.meta.iter().cloned());
     description.meta.insert(
@@ -334,7 +396,19 @@ fn config(args: &Args) -> anyhow::Result<RecordConfig> {
         .or_else(|| images.first().cloned())
         .or_else(|| args.compressed_topics.first().cloned())
         .unwrap_or_else(|| topics::LEFT_IMAGE.to_owned());
-    Ok(config)
+    Ok((config, sim))
+}
+
+/// A `--topic` name: a ROS 2 topic name, starting with `/`.
+fn parse_topic(text: &str) -> Result<String, String> {
+    selfsense_recorder::ros2::topic_name(text)
+        .map(|_| text.to_owned())
+        .map_err(|e| e.to_string())
+}
+
+/// `--exclude`'s regular expression.
+fn parse_regex(text: &str) -> Result<regex::Regex, String> {
+    regex::Regex::new(text).map_err(|e| format!("not a regular expression: {e}"))
 }
 
 fn dds_topics(args: &Args) -> DdsTopics {

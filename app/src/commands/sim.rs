@@ -8,15 +8,21 @@ use anyhow::Context as _;
 use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::{SceneKind, SimConfig, SimFrame, SimSource};
 
-use super::args::{DdsArgs, SimArgs, parse_seconds};
+use super::args::{DdsArgs, SetupArgs, SimArgs, parse_seconds};
 
 /// `selfsense sim --scene front_towel --class self --fps 30 --duration 60`:
 /// publish the simulated Baxter + ZED over ROS 2 (loopback) on the standard
 /// topics; `--snapshot DIR` writes PNG frames of every scene instead.
+///
+/// `--scene-file FILE` renders a scene of your own (the format of
+/// `assets/scenes/*.toml`); `--robot FILE` and `--camera FILE` simulate
+/// another robot description or camera mount.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     #[command(flatten)]
     sim: SimArgs,
+    #[command(flatten)]
+    setup: SetupArgs,
     /// Render and publish only the left eye.
     #[arg(long)]
     mono: bool,
@@ -31,8 +37,9 @@ pub struct Args {
     wait_for_subscribers: Option<Duration>,
     #[command(flatten)]
     dds: DdsArgs,
-    /// Write PNG snapshots of all four scenes (self and environment) to DIR
-    /// and exit, publishing nothing.
+    /// Write PNG snapshots of all four built-in scenes, or of the
+    /// --scene-file's scene (self and environment), to DIR and exit,
+    /// publishing nothing.
     #[arg(
         long,
         value_name = "DIR",
@@ -62,6 +69,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 fn publish(args: &Args) -> anyhow::Result<ExitCode> {
     use selfsense_recorder::sim::publish::{SimPublisher, run_realtime};
     let options = args.dds.options()?;
+    // Files are checked before anything is published.
+    let setup = args.setup.load()?;
+    args.sim.config(1.0, !args.mono, 0)?;
     let mut publisher = SimPublisher::new(&options)?;
     if let Some(timeout) = args.wait_for_subscribers {
         let waited = publisher.wait_for_subscribers(!args.mono, timeout)?;
@@ -71,16 +81,19 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     // The clock starts now, after any wait.
-    let config = args.sim.config(
-        args.duration.as_secs_f64(),
-        !args.mono,
-        selfsense_recorder::session::unix_nanos_now(),
-    );
+    let config = SimConfig {
+        setup: Some(setup),
+        ..args.sim.config(
+            args.duration.as_secs_f64(),
+            !args.mono,
+            selfsense_recorder::session::unix_nanos_now(),
+        )?
+    };
+    let scene = config.scene_name().to_owned();
     let source = SimSource::new(config)?;
     let stop = super::args::stop_flag()?;
     eprintln!(
-        "selfsense sim: publishing {} ({}) at {} fps on ROS domain {} ({:?} discovery) for {} s; Ctrl-C stops",
-        SceneKind::from(args.sim.scene),
+        "selfsense sim: publishing {scene} ({}) at {} fps on ROS domain {} ({:?} discovery) for {} s; Ctrl-C stops",
         SessionClass::from(args.sim.class),
         args.sim.fps,
         options.domain_id,
@@ -116,23 +129,35 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `args`' simulator for 20 s of `scene` and `class`.
-fn config(args: &Args, scene: SceneKind, class: SessionClass) -> SimConfig {
-    SimConfig {
-        scene,
-        class,
+/// Two frames at rest at a goal per scene and class, and the right eye of
+/// the first: the four built-in scenes, or the scene file's.
+fn snapshot(args: &Args, dir: &Path) -> anyhow::Result<()> {
+    let setup = args.setup.load()?;
+    let base = SimConfig {
+        setup: Some(setup),
         ..args
             .sim
-            .config(20.0, !args.mono, SimConfig::default().start_nanos)
-    }
-}
-
-/// Two frames at rest at a goal per scene and class, and the right eye of the first.
-fn snapshot(args: &Args, dir: &Path) -> anyhow::Result<()> {
+            .config(20.0, !args.mono, SimConfig::default().start_nanos)?
+    };
+    let scenes: Vec<SimConfig> = if base.scene_file.is_some() {
+        vec![base]
+    } else {
+        SceneKind::ALL
+            .into_iter()
+            .map(|scene| SimConfig {
+                scene,
+                ..base.clone()
+            })
+            .collect()
+    };
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    for scene in SceneKind::ALL {
+    for scene_config in scenes {
+        let scene = file_stem(scene_config.scene_name());
         for class in [SessionClass::SelfInView, SessionClass::Environment] {
-            let mut source = SimSource::new(config(args, scene, class))?;
+            let mut source = SimSource::new(SimConfig {
+                class,
+                ..scene_config.clone()
+            })?;
             let goals: Vec<f64> = source
                 .segments()
                 .iter()
@@ -160,6 +185,20 @@ fn snapshot(args: &Args, dir: &Path) -> anyhow::Result<()> {
     }
     println!("snapshots written to {}", dir.display());
     Ok(())
+}
+
+/// A scene name as part of a file name: characters other than letters,
+/// digits, `-` and `_` become `_`.
+fn file_stem(name: &str) -> String {
+    name.chars()
+        .map(|c| {
+            if c.is_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }
 
 fn write_png(path: &Path, frame: &SimFrame, right: bool) -> anyhow::Result<()> {

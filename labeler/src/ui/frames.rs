@@ -14,7 +14,7 @@ use std::sync::Arc;
 
 use crossbeam_channel::{Receiver, Sender};
 use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions};
-use selfsense_recorder::ros2msg::{CompressedImage, Image, RosMessage};
+use selfsense_recorder::ros2msg::sensor_msgs::ImageMessage;
 
 use crate::error::{Error, Result};
 
@@ -302,31 +302,59 @@ impl Decoder {
     }
 }
 
-/// Decodes a raw or compressed image message to RGBA.
+/// Decodes an image message (raw in any encoding, or JPEG/PNG) to RGBA,
+/// by the recorder's one rule.
 fn decode(schema: &str, data: &[u8]) -> std::result::Result<Frame, String> {
-    if schema == Image::TYPE_NAME {
-        let image = Image::from_cdr(data).map_err(|e| e.to_string())?;
-        let rgb = image.to_rgb8().map_err(|e| e.to_string())?;
-        let mut rgba = Vec::with_capacity(rgb.len() / 3 * 4);
-        for px in rgb.chunks_exact(3) {
-            rgba.extend_from_slice(&[px[0], px[1], px[2], 255]);
-        }
-        Ok(Frame {
-            width: image.width as usize,
-            height: image.height as usize,
-            rgba,
-        })
-    } else if schema == CompressedImage::TYPE_NAME {
-        let image = CompressedImage::from_cdr(data).map_err(|e| e.to_string())?;
-        let decoded = image::load_from_memory(&image.data)
-            .map_err(|e| format!("decoding its {} image: {e}", image.format))?
-            .to_rgba8();
-        Ok(Frame {
-            width: decoded.width() as usize,
-            height: decoded.height() as usize,
-            rgba: decoded.into_raw(),
-        })
-    } else {
-        Err(format!("{schema} is not an image type"))
+    let image = ImageMessage::from_cdr(schema, data).map_err(|e| e.to_string())?;
+    let rows = image.rows().map_err(|e| e.to_string())?;
+    Ok(Frame {
+        width: rows.width() as usize,
+        height: rows.height() as usize,
+        rgba: rows.to_rgba8(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use selfsense_recorder::ros2msg::sensor_msgs::CompressedImage;
+    use selfsense_recorder::ros2msg::{Image, RosMessage};
+
+    #[test]
+    fn raw_and_compressed_frames_decode_to_rgba() {
+        let raw = Image {
+            width: 2,
+            height: 1,
+            encoding: "bgr8".into(),
+            step: 6,
+            data: vec![1, 2, 3, 4, 5, 6],
+            ..Image::default()
+        };
+        let frame = decode(Image::TYPE_NAME, &raw.to_cdr()).unwrap();
+        assert_eq!((frame.width, frame.height), (2, 1));
+        assert_eq!(frame.rgba, [3, 2, 1, 255, 6, 5, 4, 255]);
+
+        let mut png = std::io::Cursor::new(Vec::new());
+        image::RgbImage::from_raw(2, 1, vec![3, 2, 1, 6, 5, 4])
+            .unwrap()
+            .write_to(&mut png, image::ImageFormat::Png)
+            .unwrap();
+        let compressed = CompressedImage {
+            format: "png".into(),
+            data: png.into_inner(),
+            ..CompressedImage::default()
+        };
+        let frame = decode(CompressedImage::TYPE_NAME, &compressed.to_cdr()).unwrap();
+        assert_eq!(frame.rgba, [3, 2, 1, 255, 6, 5, 4, 255]);
+
+        let broken = CompressedImage {
+            format: "jpeg".into(),
+            data: vec![0xFF, 0xD8, 0xFF, 0xE0, 0, 1],
+            ..CompressedImage::default()
+        };
+        let err = decode(CompressedImage::TYPE_NAME, &broken.to_cdr()).unwrap_err();
+        assert!(err.contains("\"jpeg\" data"), "{err}");
+        let err = decode("sensor_msgs/msg/JointState", &[]).unwrap_err();
+        assert!(err.contains("not an image type"), "{err}");
     }
 }

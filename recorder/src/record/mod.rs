@@ -27,7 +27,7 @@ use crossbeam_channel::{Sender, TrySendError};
 
 use crate::error::{Error, Result};
 use crate::ros2msg::{CameraInfo, CompressedImage, EncodedImage, GroundTruth, Image, JointState};
-use crate::session::{SessionDescription, WriterOptions};
+use crate::session::{ForeignSchema, SessionDescription, WriterOptions};
 use crate::topics;
 
 pub use stats::{LiveStats, StatusSnapshot, TopicStatus};
@@ -52,6 +52,20 @@ pub enum Payload {
     JointState(JointState),
     /// `selfsense_msgs/GroundTruth`.
     GroundTruth(GroundTruth),
+    /// A message of a type selfsense stores as it came (extra topics,
+    /// `/tf`, `/robot_description`): its CDR payload and schema.
+    Foreign(ForeignMessage),
+}
+
+/// A CDR payload of a type selfsense does not decode (see [`Payload::Foreign`]).
+#[derive(Debug, Clone)]
+pub struct ForeignMessage {
+    /// Its type's schema, shared by every message of the topic.
+    pub schema: Arc<ForeignSchema>,
+    /// Full CDR payload, encapsulation header included.
+    pub cdr: Vec<u8>,
+    /// Header stamp, or the receive time for a type without one (MCAP's publish time).
+    pub publish_time_nanos: u64,
 }
 
 impl Payload {
@@ -63,6 +77,7 @@ impl Payload {
             Self::CameraInfo(_) => 350,
             Self::JointState(m) => m.name.len() as u64 * 40 + 32,
             Self::GroundTruth(m) => m.part.len() as u64 * 32 + 80,
+            Self::Foreign(m) => m.cdr.len() as u64 + 32,
         }
     }
 }

@@ -28,7 +28,7 @@ fn topic(name: &str) -> Arc<str> {
 /// class, and a `source` entry naming the seeds, rate and size.
 #[must_use]
 pub fn description(config: &SimConfig) -> SessionDescription {
-    let mut description = SessionDescription::new(config.scene.name(), config.class);
+    let mut description = SessionDescription::new(config.scene_name(), config.class);
     description.meta.insert(
         "source".to_owned(),
         format!(

@@ -323,6 +323,15 @@ impl Sink {
                 self.pending_truth.push((log, truth));
                 self.write_ready_truth(false)?;
             }
+            Payload::Foreign(message) => {
+                self.writer().write_foreign(
+                    &topic,
+                    &message.schema,
+                    &message.cdr,
+                    log,
+                    message.publish_time_nanos,
+                )?;
+            }
         }
         self.stats.written(&topic);
         Ok(None)

@@ -1043,6 +1043,46 @@ mod tests {
     }
 
     #[test]
+    fn a_compressed_image_topic_joins_from_the_table_and_a_stream_alike() {
+        let (dir, path) = temp("compressed");
+        let topic = "/zed/zed_node/left/image_rect_color/compressed";
+        let mut f = Fixture::new(&path);
+        // Its camera model is the raw image's, beside `image_rect_color`.
+        f.camera(0);
+        for n in 0..5u64 {
+            let stamp = n * 33 * MS;
+            let j = f.joints(stamp, n as f64);
+            let image = CompressedImage {
+                header: Header::new(stamp + MS, topics::LEFT_OPTICAL_FRAME),
+                format: "jpeg".into(),
+                data: vec![0xFF, 0xD8, n as u8],
+            };
+            let i = f.writer.write(topic, &image, stamp + 2 * MS).unwrap();
+            f.truth(&i, n % 2 == 0);
+            f.sample(&i, &j);
+        }
+        f.finish();
+        let table = SampleJoin::open(&path).unwrap();
+        assert!(table.from_table());
+        assert_eq!(table.image_topic(), Some(topic));
+        assert_eq!(table.camera_info().unwrap().map(|c| c.width), Some(1));
+        let from_table = all(table);
+        let streamed = all(SampleJoin::with_images(&path).unwrap());
+        assert_eq!(from_table.len(), 5);
+        assert_eq!(
+            from_table.iter().map(as_table).collect::<Vec<_>>(),
+            streamed.iter().map(as_table).collect::<Vec<_>>()
+        );
+        for (n, s) in streamed.iter().enumerate() {
+            let image: CompressedImage = s.image.as_ref().unwrap().decode().unwrap();
+            assert_eq!(image.data[2], n as u8);
+            assert_eq!(s.truth, Some(n % 2 == 0));
+            assert!(s.camera.is_some());
+        }
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
     fn a_full_joint_state_names_all_of_baxters_joints() {
         let names = |v: &[&str]| v.iter().map(|s| (*s).to_owned()).collect::<Vec<_>>();
         let mut all = names(&topics::BAXTER_JOINT_NAMES);

@@ -42,13 +42,17 @@ pub use join::{
     JOIN_WINDOW_NANOS, JoinedSample, Piece, SampleJoin, Unmatched, UnmatchedSample,
     is_full_joint_state,
 };
-pub use overview::{ChannelOverview, SessionOverview, SkewOverview, skew_overview};
+pub use overview::{
+    ChannelOverview, FileFormat, SessionOverview, SkewOverview, skew_overview, utc_iso8601,
+};
 pub use reader::{
     ChannelInfo, FileLayout, MAX_RECORD_BYTES, RawMessage, SessionReader, read_layout,
     read_summary, verify_chunk_data,
 };
 pub use recover::{RecoverReport, recover};
-pub use writer::{Checksums, ChunkCompression, MessageRef, SessionWriter, WriterOptions};
+pub use writer::{
+    Checksums, ChunkCompression, ForeignSchema, MessageRef, SessionWriter, WriterOptions,
+};
 
 /// Creates `path` for writing, refusing to replace an existing file.
 pub(crate) fn create_new(

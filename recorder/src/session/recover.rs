@@ -22,7 +22,7 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 
 use crate::error::{Error, Result};
 use crate::session::reader::{inner_lengths_fit, linear_options};
-use crate::session::{MAX_RECORD_BYTES, SessionReader, read_layout, read_summary};
+use crate::session::{FileFormat, MAX_RECORD_BYTES, SessionReader, read_layout, read_summary};
 use crate::topics;
 
 /// Opcode and length in front of every record.
@@ -81,7 +81,8 @@ impl RecoverReport {
 
 /// Copies every readable schema, channel, message and metadata record of
 /// `broken` into a new, finished `out`, then reads `out` back to check it.
-/// Nothing is written when `broken` is not an MCAP file.
+/// Nothing is written when `broken` is not an MCAP file (a ROS 1 bag is
+/// pointed to `selfsense import`; see [`FileFormat::refusal`]).
 pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
     if broken == out {
         return Err(Error::InvalidArgument(
@@ -89,9 +90,11 @@ pub fn recover(broken: &Path, out: &Path) -> Result<RecoverReport> {
         ));
     }
     let mut input = Input::open(broken)?;
-    if input.len < mcap::MAGIC.len() as u64 || input.read_at(0, mcap::MAGIC.len())? != mcap::MAGIC {
+    // A ROS 1 bag, an sqlite3 bag or anything else is refused before the
+    // output is created, by what its first bytes say it is.
+    if let Some(why) = FileFormat::of_bytes(&input.read_at(0, 16)?).refusal() {
         return Err(Error::InvalidArgument(format!(
-            "this is not an MCAP file (it does not start with MCAP's magic bytes), so there is nothing to recover and nothing was written: {}",
+            "there is nothing to recover and nothing was written: {why}: {}",
             broken.display()
         )));
     }

@@ -92,8 +92,20 @@ pub struct MessageRef {
 
 struct ChannelState {
     id: u16,
-    type_name: &'static str,
+    type_name: String,
     next_sequence: u32,
+}
+
+/// The schema of a message type selfsense does not know, stored as it came
+/// (a `/tf` or `/robot_description` carried over from a bag).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ForeignSchema {
+    /// rosbag2's schema name, e.g. `tf2_msgs/msg/TFMessage`.
+    pub name: String,
+    /// MCAP schema encoding: `ros2msg` (or empty when the source had no definition).
+    pub encoding: String,
+    /// The definition in rosbag2's concatenated form (may be empty).
+    pub data: Vec<u8>,
 }
 
 /// Writes one session file. Call [`Self::finish`]: dropping the writer
@@ -102,7 +114,7 @@ pub struct SessionWriter<W: Write + Seek> {
     mcap: mcap::Writer<ChunkCrcs<W>>,
     path: PathBuf,
     channels: HashMap<String, ChannelState>,
-    schemas: HashMap<&'static str, u16>,
+    schemas: HashMap<String, u16>,
     payload_bytes: u64,
     samples: super::samples::SampleTableBuilder,
     /// The last message's CDR bytes, kept for its allocation.
@@ -197,7 +209,51 @@ impl<W: Write + Seek> SessionWriter<W> {
         log_time_nanos: u64,
         publish_time_nanos: u64,
     ) -> Result<MessageRef> {
-        let channel = self.channel::<M>(topic)?;
+        let written = self.write_payload(
+            topic,
+            M::TYPE_NAME,
+            || (String::from("ros2msg"), M::schema_text().into_bytes()),
+            payload,
+            (log_time_nanos, publish_time_nanos),
+        )?;
+        self.samples.observe(
+            M::TYPE_NAME,
+            topic,
+            written.sequence,
+            log_time_nanos,
+            payload,
+        );
+        Ok(written)
+    }
+
+    /// Writes a CDR payload of a type selfsense does not decode, on a
+    /// channel with `schema` (the first message on `topic` fixes it).
+    pub fn write_foreign(
+        &mut self,
+        topic: &str,
+        schema: &ForeignSchema,
+        payload: &[u8],
+        log_time_nanos: u64,
+        publish_time_nanos: u64,
+    ) -> Result<MessageRef> {
+        self.write_payload(
+            topic,
+            &schema.name,
+            || (schema.encoding.clone(), schema.data.clone()),
+            payload,
+            (log_time_nanos, publish_time_nanos),
+        )
+    }
+
+    fn write_payload(
+        &mut self,
+        topic: &str,
+        type_name: &str,
+        schema: impl FnOnce() -> (String, Vec<u8>),
+        payload: &[u8],
+        (log_time_nanos, publish_time_nanos): (u64, u64),
+    ) -> Result<MessageRef> {
+        let channel = self.channel(topic, type_name, schema)?;
         let sequence = channel.next_sequence;
         channel.next_sequence += 1;
         let header = MessageHeader {
@@ -210,8 +266,6 @@ impl<W: Write + Seek> SessionWriter<W> {
             .write_to_known_channel(&header, payload)
             .map_err(|e| Error::mcap("writing a message", &self.path, e))?;
         self.payload_bytes += payload.len() as u64;
-        self.samples
-            .observe(M::TYPE_NAME, topic, sequence, log_time_nanos, payload);
         Ok(MessageRef {
             topic: topic.to_owned(),
             sequence,
@@ -220,24 +274,31 @@ impl<W: Write + Seek> SessionWriter<W> {
         })
     }
 
-    fn channel<M: RosMessage>(&mut self, topic: &str) -> Result<&mut ChannelState> {
+    /// The channel of `topic`, added (with its schema, made by `schema`:
+    /// encoding and data) on its first message.
+    fn channel(
+        &mut self,
+        topic: &str,
+        type_name: &str,
+        schema: impl FnOnce() -> (String, Vec<u8>),
+    ) -> Result<&mut ChannelState> {
         if let Some(existing) = self.channels.get(topic) {
-            if existing.type_name != M::TYPE_NAME {
+            if existing.type_name != type_name {
                 return Err(Error::InvalidArgument(format!(
-                    "topic {topic} carries {} already; cannot also write {}",
+                    "topic {topic} carries {} already; cannot also write {type_name}",
                     existing.type_name,
-                    M::TYPE_NAME
                 )));
             }
         } else {
-            let schema_id = if let Some(id) = self.schemas.get(M::TYPE_NAME) {
+            let schema_id = if let Some(id) = self.schemas.get(type_name) {
                 *id
             } else {
+                let (encoding, data) = schema();
                 let id = self
                     .mcap
-                    .add_schema(M::TYPE_NAME, "ros2msg", M::schema_text().as_bytes())
+                    .add_schema(type_name, &encoding, &data)
                     .map_err(|e| Error::mcap("adding a schema", &self.path, e))?;
-                self.schemas.insert(M::TYPE_NAME, id);
+                self.schemas.insert(type_name.to_owned(), id);
                 id
             };
             let id = self
@@ -248,7 +309,7 @@ impl<W: Write + Seek> SessionWriter<W> {
                 topic.to_owned(),
                 ChannelState {
                     id,
-                    type_name: M::TYPE_NAME,
+                    type_name: type_name.to_owned(),
                     next_sequence: 0,
                 },
             );

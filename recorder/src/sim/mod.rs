@@ -3,8 +3,9 @@
 //! `selfsense_body`'s.
 //!
 //! * [`camera`]: the ZED's frames, topics and `CameraInfo` messages;
-//! * [`scene`]: the paper's four scenes (`assets/scenes/*.toml`) with
-//!   seeded clutter and colour distractors;
+//! * [`scene`]: scenes with seeded clutter and colour distractors: the
+//!   paper's four built in (`assets/scenes/*.toml`), or any scene file in
+//!   that format (`--scene-file`);
 //! * [`render`]: the arms drawn as shaded solids over the scene, with
 //!   exposure variation and sensor noise, and each part's visible pixels
 //!   (the ground truth);

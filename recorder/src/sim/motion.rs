@@ -148,10 +148,7 @@ impl<'a> GoalSampler<'a> {
             for shape in &link.shapes {
                 let centre = shape.origin.translation;
                 let axis = shape.origin.transform_vector(Vec3::new(0.0, 0.0, 1.0));
-                let half = match shape.geometry {
-                    selfsense_body::robot::Geometry::Cylinder { length, .. } => length / 2.0,
-                    selfsense_body::robot::Geometry::Cuboid { size } => size[2] / 2.0,
-                };
+                let half = shape.geometry.half_length();
                 points.push(poses[i].transform_point(centre + axis * half));
                 points.push(poses[i].transform_point(centre - axis * half));
             }

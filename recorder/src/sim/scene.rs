@@ -1,9 +1,21 @@
-//! The four scenes of the paper, from `assets/scenes/*.toml`: fixed
-//! furniture with seeded jitter, procedural clutter and colour distractors,
-//! and procedural materials; rendered once per session and eye into a
-//! background the robot is then drawn over.
+//! The simulator's scenes: the paper's four, built in from
+//! `assets/scenes/*.toml`, or any scene file in that form
+//! ([`SceneDescription::load`], `--scene-file`): fixed furniture with seeded
+//! jitter, procedural clutter and colour distractors, and procedural
+//! materials; rendered once per session and eye into a background the robot
+//! is then drawn over.
+//!
+//! A scene file's keys: `name` (free text: what sessions recorded in it and
+//! the datasets built from them call the scene), `ambient`, `key_light`
+//! (towards the light, base frame), `key_intensity`, `warmth`, one
+//! `[[object]]` per piece of furniture (`kind` `box` with `size`, or
+//! `cylinder` with `radius` and `height`; `center`, optional `jitter`,
+//! `yaw`, `roll`, `probability`, `material`, `color`, `color2`) and a
+//! `[clutter]` table (`count` range, `region_min`/`region_max`,
+//! `surface_z`, `size` range, `palette`). Unknown keys are refused.
 
 use std::fmt;
+use std::path::Path;
 use std::str::FromStr;
 
 use serde::Deserialize;
@@ -78,6 +90,7 @@ impl FromStr for SceneKind {
 }
 
 #[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct SceneFile {
     name: String,
     ambient: f64,
@@ -89,6 +102,7 @@ struct SceneFile {
 }
 
 #[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct ObjectSpec {
     kind: String,
     size: Option<[f64; 3]>,
@@ -108,6 +122,7 @@ struct ObjectSpec {
 }
 
 #[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct ClutterSpec {
     count: [usize; 2],
     region_min: [f64; 2],
@@ -186,8 +201,8 @@ pub struct SceneObject {
 /// A scene placed for one session.
 #[derive(Debug, Clone)]
 pub struct Scene {
-    /// Which scene.
-    pub kind: SceneKind,
+    /// The scene's name (its file's `name`).
+    pub name: String,
     /// Objects, glass last.
     pub objects: Vec<SceneObject>,
     /// Ambient light factor.
@@ -211,18 +226,182 @@ fn asset_error(name: &str, problem: impl Into<String>) -> Error {
     }
 }
 
-impl Scene {
-    /// Places `kind` for a session with `seed`: jitter, optional objects,
-    /// clutter, light variation.
-    pub fn build(kind: SceneKind, seed: u64) -> Result<Self> {
-        let file: SceneFile = toml::from_str(kind.description())
-            .map_err(|e| asset_error(kind.name(), e.to_string()))?;
-        if file.name != kind.name() {
+/// The most objects a scene file may place, and the most clutter.
+const MAX_OBJECTS: usize = 10_000;
+
+/// The longest scene name, characters.
+pub const MAX_SCENE_NAME_CHARS: usize = 100;
+
+/// A scene as its file describes it, checked, before it is placed.
+#[derive(Debug, Clone)]
+pub struct SceneDescription {
+    file: SceneFile,
+}
+
+impl SceneDescription {
+    /// One of the paper's four, compiled in.
+    pub fn built_in(kind: SceneKind) -> Result<Self> {
+        let described = Self::from_toml(kind.description()).map_err(|e| match e {
+            Error::Asset { problem, .. } => asset_error(kind.name(), problem),
+            other => other,
+        })?;
+        if described.name() != kind.name() {
             return Err(asset_error(
                 kind.name(),
-                format!("file names itself {:?}", file.name),
+                format!("file names itself {:?}", described.name()),
             ));
         }
+        Ok(described)
+    }
+
+    /// Parses and checks a scene file's text: every object's geometry and
+    /// material, every figure finite and in range.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let file: SceneFile =
+            toml::from_str(text).map_err(|e| asset_error("file", e.to_string()))?;
+        check_scene(&file)?;
+        Ok(Self { file })
+    }
+
+    /// Reads a scene file (at most 1 MiB); errors name the file.
+    pub fn load(path: &Path) -> Result<Self> {
+        use std::io::Read as _;
+        const MAX_BYTES: u64 = 1024 * 1024;
+        let fail = |problem: String| Error::Asset {
+            name: "scene file".to_owned(),
+            problem: format!("{problem}: {}", path.display()),
+        };
+        let file =
+            std::fs::File::open(path).map_err(|e| fail(format!("cannot open the file ({e})")))?;
+        let mut bytes = Vec::new();
+        file.take(MAX_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| fail(format!("cannot read the file ({e})")))?;
+        if bytes.len() as u64 > MAX_BYTES {
+            return Err(fail(
+                "the file is larger than 1 MiB, which no scene file is; check that it is the right file"
+                    .to_owned(),
+            ));
+        }
+        let text =
+            String::from_utf8(bytes).map_err(|_| fail("the file is not UTF-8 text".to_owned()))?;
+        Self::from_toml(&text).map_err(|e| match e {
+            Error::Asset { name, problem } => Error::Asset {
+                name,
+                problem: format!("{problem}; fix the file: {}", path.display()),
+            },
+            other => other,
+        })
+    }
+
+    /// The scene's name, as sessions recorded in it carry it.
+    #[must_use]
+    pub fn name(&self) -> &str {
+        &self.file.name
+    }
+}
+
+/// Checks a scene name: free text, but one line of printable characters,
+/// 1 to [`MAX_SCENE_NAME_CHARS`] long.
+///
+/// # Errors
+/// The name is empty, too long, or holds a control character.
+pub fn check_scene_name(name: &str) -> std::result::Result<(), String> {
+    if name.trim().is_empty() {
+        return Err("a scene name must not be empty".to_owned());
+    }
+    if name.chars().count() > MAX_SCENE_NAME_CHARS {
+        return Err(format!(
+            "the scene name {name:?} is longer than {MAX_SCENE_NAME_CHARS} characters"
+        ));
+    }
+    if name.chars().any(char::is_control) {
+        return Err(format!(
+            "the scene name {name:?} holds a control character; use one line of text"
+        ));
+    }
+    Ok(())
+}
+
+fn check_scene(file: &SceneFile) -> Result<()> {
+    let bad = |problem: String| asset_error(&format!("{:?}", file.name), problem);
+    check_scene_name(&file.name).map_err(bad)?;
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !finite(&[file.ambient, file.key_intensity, file.warmth]) || !finite(&file.key_light) {
+        return Err(bad(
+            "ambient, key_light, key_intensity and warmth must be numbers".to_owned(),
+        ));
+    }
+    if file.object.len() > MAX_OBJECTS {
+        return Err(bad(format!("more than {MAX_OBJECTS} objects")));
+    }
+    let size_ok = |v: f64| v.is_finite() && v > 0.0 && v <= 1000.0;
+    for (i, spec) in file.object.iter().enumerate() {
+        match (spec.kind.as_str(), spec.size, spec.radius, spec.height) {
+            ("box", Some(size), _, _) if size.iter().all(|&v| size_ok(v)) => {}
+            ("cylinder", _, Some(r), Some(h)) if size_ok(r) && size_ok(h) => {}
+            _ => {
+                return Err(bad(format!(
+                    "object {i}: bad geometry (a box needs size = [x, y, z], a cylinder radius and height, all positive metres)"
+                )));
+            }
+        }
+        if MaterialKind::parse(&spec.material).is_none() {
+            return Err(bad(format!(
+                "object {i}: unknown material {:?} (use solid, wood, carpet, wall, fabric, metal, screen, poster, towel, whiteboard, shelf or glass)",
+                spec.material
+            )));
+        }
+        if !finite(&spec.center) || !finite(&spec.jitter) || !finite(&[spec.yaw, spec.roll]) {
+            return Err(bad(format!("object {i}: its placement is not finite")));
+        }
+        if spec.probability.is_some_and(|p| !(0.0..=1.0).contains(&p)) {
+            return Err(bad(format!(
+                "object {i}: probability is not between 0 and 1"
+            )));
+        }
+    }
+    let c = &file.clutter;
+    if c.count[0] > c.count[1] || c.count[1] > MAX_OBJECTS {
+        return Err(bad(format!(
+            "clutter count {:?} is not a range [least, most] with most at most {MAX_OBJECTS}",
+            c.count
+        )));
+    }
+    if c.count[1] > 0 && c.palette.is_empty() {
+        return Err(bad(
+            "clutter needs a palette of at least one colour".to_owned()
+        ));
+    }
+    if !(size_ok(c.size[0]) && size_ok(c.size[1]) && c.size[0] <= c.size[1]) {
+        return Err(bad(format!(
+            "clutter size {:?} is not a range of positive metres",
+            c.size
+        )));
+    }
+    if !finite(&c.region_min)
+        || !finite(&c.region_max)
+        || !c.surface_z.is_finite()
+        || c.region_min[0] > c.region_max[0]
+        || c.region_min[1] > c.region_max[1]
+    {
+        return Err(bad(
+            "clutter region_min must be below region_max, all finite".to_owned(),
+        ));
+    }
+    Ok(())
+}
+
+impl Scene {
+    /// Places the built-in `kind` for a session with `seed` (see [`Self::place`]).
+    pub fn build(kind: SceneKind, seed: u64) -> Result<Self> {
+        Self::place(&SceneDescription::built_in(kind)?, seed)
+    }
+
+    /// Places a described scene for a session with `seed`: jitter, optional
+    /// objects, clutter, light variation.
+    pub fn place(description: &SceneDescription, seed: u64) -> Result<Self> {
+        let file = &description.file;
         let mut rng = Rng::new(seed, 0x5CE7E);
         let mut objects = Vec::new();
         for (i, spec) in file.object.iter().enumerate() {
@@ -235,15 +414,12 @@ impl Scene {
                 ("box", Some(size), _, _) => Mesh::cuboid(size),
                 ("cylinder", _, Some(r), Some(h)) => Mesh::cylinder(r, h, 24),
                 _ => {
-                    return Err(asset_error(
-                        kind.name(),
-                        format!("object {i}: bad geometry"),
-                    ));
+                    return Err(asset_error(&file.name, format!("object {i}: bad geometry")));
                 }
             };
             let material = MaterialKind::parse(&spec.material).ok_or_else(|| {
                 asset_error(
-                    kind.name(),
+                    &file.name,
                     format!("object {i}: unknown material {:?}", spec.material),
                 )
             })?;
@@ -266,7 +442,8 @@ impl Scene {
             });
         }
         let clutter = &file.clutter;
-        let count = clutter.count[0] + rng.below(clutter.count[1] - clutter.count[0] + 1);
+        let count =
+            clutter.count[0] + rng.below(clutter.count[1].saturating_sub(clutter.count[0]) + 1);
         for _ in 0..count {
             let size = rng.range(clutter.size[0], clutter.size[1]);
             let height = size * rng.range(0.5, 2.2);
@@ -299,7 +476,7 @@ impl Scene {
         let key = Vec3::from_array(file.key_light)
             + Vec3::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), 0.0);
         Ok(Self {
-            kind,
+            name: file.name.clone(),
             objects,
             ambient: file.ambient * rng.range(0.85, 1.15),
             key_light: key.normalized(),
@@ -544,6 +721,40 @@ mod tests {
                 }
             }
             assert!(red && yellow, "{kind}: red {red} yellow {yellow}");
+        }
+    }
+
+    #[test]
+    fn a_scene_file_with_its_own_name_places_like_the_built_in() {
+        let text = SceneKind::InLab
+            .description()
+            .replace("name = \"in_lab\"", "name = \"Ada's kitchen\"");
+        let custom = SceneDescription::from_toml(&text).unwrap();
+        assert_eq!(custom.name(), "Ada's kitchen");
+        let a = Scene::place(&custom, 3).unwrap();
+        let b = Scene::build(SceneKind::InLab, 3).unwrap();
+        assert_eq!(a.name, "Ada's kitchen");
+        assert_eq!(a.objects.len(), b.objects.len());
+        assert!(
+            a.objects
+                .iter()
+                .zip(&b.objects)
+                .all(|(x, y)| x.pose == y.pose)
+        );
+        for (bad, word) in [
+            (
+                text.replace("material = \"wood\"", "material = \"oak\""),
+                "oak",
+            ),
+            (
+                text.replace("name = \"Ada's kitchen\"", "name = \"\""),
+                "empty",
+            ),
+            (format!("{text}\nlights = 3\n"), "lights"),
+            (text.replace("count = [5, 11]", "count = [12, 11]"), "count"),
+        ] {
+            let err = SceneDescription::from_toml(&bad).unwrap_err().to_string();
+            assert!(err.contains(word), "{word}: {err}");
         }
     }
 

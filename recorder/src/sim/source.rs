@@ -8,7 +8,7 @@ use crate::session::SessionClass;
 use crate::sim::camera;
 use crate::sim::motion::{ArmState, Goal, GoalSampler, Segment, Side};
 use crate::sim::render::Renderer;
-use crate::sim::scene::{Scene, SceneKind};
+use crate::sim::scene::{Scene, SceneDescription, SceneKind};
 use crate::topics;
 use selfsense_body::camera::{CameraModel, Eye};
 use selfsense_body::math::Pose;
@@ -19,8 +19,12 @@ use selfsense_body::robot::{ARM_JOINT_SUFFIXES, Part, RobotModel};
 /// Settings of a simulated session.
 #[derive(Debug, Clone)]
 pub struct SimConfig {
-    /// Which of the paper's scenes.
+    /// Which of the paper's scenes (unless `scene_file` is given).
     pub scene: SceneKind,
+    /// A scene read from a file (`--scene-file`), placed instead of `scene`.
+    pub scene_file: Option<std::sync::Arc<SceneDescription>>,
+    /// The robot and the camera on it; the built-in Baxter and ZED when `None`.
+    pub setup: Option<std::sync::Arc<selfsense_body::Setup>>,
     /// Where the arms go: in view, out of view, or both.
     pub class: SessionClass,
     /// Motion, timing and sensor noise follow from this.
@@ -51,6 +55,8 @@ impl Default for SimConfig {
     fn default() -> Self {
         Self {
             scene: SceneKind::FrontComputers,
+            scene_file: None,
+            setup: None,
             class: SessionClass::SelfInView,
             seed: 0,
             layout_seed: 0,
@@ -62,6 +68,16 @@ impl Default for SimConfig {
             start_nanos: 1_700_000_000_000_000_000,
             self_visible_fraction: DEFAULT_SELF_VISIBLE_FRACTION,
         }
+    }
+}
+
+impl SimConfig {
+    /// The name of the scene simulated: the scene file's, else the built-in one's.
+    #[must_use]
+    pub fn scene_name(&self) -> &str {
+        self.scene_file
+            .as_ref()
+            .map_or_else(|| self.scene.name(), |d| d.name())
     }
 }
 
@@ -136,7 +152,8 @@ pub struct SimSource {
     renderer: Renderer,
     segments: Vec<Segment>,
     arm_joints: [[usize; 7]; 2],
-    finger_joints: [[usize; 2]; 2],
+    /// The fingers' joints, where the robot has them.
+    finger_joints: [[Option<usize>; 2]; 2],
     published: Vec<(String, Option<(usize, usize)>)>,
     next_joint: u64,
     next_gripper: u64,
@@ -167,9 +184,15 @@ impl SimSource {
                 "duration must be positive".to_owned(),
             ));
         }
-        let robot = RobotModel::baxter()?;
-        let camera = CameraModel::zed()?.scaled(config.width, config.height);
-        let scene = Scene::build(config.scene, config.layout_seed)?;
+        let (robot, camera) = match &config.setup {
+            Some(setup) => (setup.robot.clone(), setup.camera.clone()),
+            None => (RobotModel::baxter()?, CameraModel::zed()?),
+        };
+        let camera = camera.scaled(config.width, config.height);
+        let scene = match &config.scene_file {
+            Some(description) => Scene::place(description, config.layout_seed)?,
+            None => Scene::build(config.scene, config.layout_seed)?,
+        };
         let renderer = Renderer::new(&robot, &camera, &scene, config.seed)?;
         let camera_from_base = renderer.camera_from_base(Eye::Left);
         let segments = plan(&robot, &camera, camera_from_base, &config);
@@ -180,16 +203,16 @@ impl SimSource {
             })
         };
         let mut arm_joints = [[0; 7]; 2];
-        let mut finger_joints = [[0; 2]; 2];
+        let mut finger_joints = [[None; 2]; 2];
         for (i, side) in [Side::Left, Side::Right].into_iter().enumerate() {
             for (k, suffix) in ARM_JOINT_SUFFIXES.iter().enumerate() {
                 arm_joints[i][k] = joint(&format!("{}_{suffix}", side.prefix()))?;
             }
             for (k, finger) in ["l", "r"].iter().enumerate() {
-                finger_joints[i][k] = joint(&format!(
+                finger_joints[i][k] = robot.joint(&format!(
                     "{}_gripper_{finger}_finger_joint",
                     side.gripper_prefix()
-                ))?;
+                ));
             }
         }
         // Where each published name's value comes from: (arm, joint) or a fixed zero.
@@ -281,8 +304,11 @@ impl SimSource {
                 q[self.arm_joints[arm][k]] = state.q[arm][k];
             }
             let travel = 0.020_833 * state.open[arm];
-            q[self.finger_joints[arm][0]] = travel;
-            q[self.finger_joints[arm][1]] = -travel;
+            for (finger, sign) in self.finger_joints[arm].iter().zip([1.0, -1.0]) {
+                if let Some(j) = *finger {
+                    q[j] = sign * travel;
+                }
+            }
         }
         q
     }

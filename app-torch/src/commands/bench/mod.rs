@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 
 mod dataset;
+mod import;
 mod infer;
 mod label;
 mod model;
@@ -21,7 +22,8 @@ pub struct Args {
     /// What to measure.
     #[arg(value_enum)]
     target: Target,
-    /// Seconds to spend on each measurement.
+    /// Seconds to spend on each measurement (`bench import`: seconds of
+    /// recording to import).
     #[arg(long, default_value = "5", value_parser = selfsense::commands::args::parse_seconds)]
     seconds: Duration,
     /// A built dataset, for `bench dataset`: measure reads only. Without it,
@@ -76,6 +78,9 @@ enum Target {
     /// The torch-free `selfsense` starting, and summarising a demo-size
     /// session, against `true` and a Python MCAP summary.
     Startup,
+    /// Importing a ROS 1 bag and rosbag2 bags (MCAP, sqlite3) of
+    /// `--seconds` of 720p against reading the same files sequentially.
+    Import,
 }
 
 /// Runs `selfsense bench`.
@@ -92,6 +97,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Target::Infer => infer::infer(args),
         Target::Label => label::label(args),
         Target::Startup => startup::startup(args),
+        Target::Import => import::import_bench(args),
     }
 }
 

@@ -22,7 +22,15 @@ pub struct Image {
     pub data: Vec<u8>,
 }
 
-/// The pixel encodings selfsense can turn into RGB.
+/// The pixel encodings selfsense can turn into RGB (`sensor_msgs`'
+/// `image_encodings` names). How each becomes 8-bit RGB is
+/// [`super::frame`]'s rule: 8-bit colour and grey as they are, 16-bit
+/// colour and `mono16` scaled from their full range, depth (`16UC1`,
+/// `32FC1`) stretched over the frame's valid values.
+///
+/// Not accepted: `8UC3`, `8UC4` and the other generic `NUCn` types beyond
+/// the single-channel ones listed, which ROS defines without a colour
+/// order (`cv_bridge` refuses to turn them into colour), Bayer and YUV.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PixelEncoding {
     /// 8-bit blue, green, red, alpha.
@@ -33,8 +41,24 @@ pub enum PixelEncoding {
     Bgr8,
     /// 8-bit red, green, blue.
     Rgb8,
-    /// 8-bit grey.
+    /// 8-bit grey (`mono8`, or the generic single channel `8UC1`).
     Mono8,
+    /// 16-bit blue, green, red, alpha.
+    Bgra16,
+    /// 16-bit red, green, blue, alpha.
+    Rgba16,
+    /// 16-bit blue, green, red.
+    Bgr16,
+    /// 16-bit red, green, blue.
+    Rgb16,
+    /// 16-bit grey, full scale 65535.
+    Mono16,
+    /// 16-bit depth (`16UC1`; millimetres by REP 118, 0 where there is no
+    /// reading).
+    Depth16,
+    /// 32-bit float depth (`32FC1`; metres by REP 118, NaN where there is
+    /// no reading, ±inf beyond the sensor's range).
+    Depth32F,
 }
 
 impl PixelEncoding {
@@ -47,18 +71,67 @@ impl PixelEncoding {
             "bgr8" => Self::Bgr8,
             "rgb8" => Self::Rgb8,
             "mono8" | "8UC1" => Self::Mono8,
+            "bgra16" => Self::Bgra16,
+            "rgba16" => Self::Rgba16,
+            "bgr16" => Self::Bgr16,
+            "rgb16" => Self::Rgb16,
+            "mono16" => Self::Mono16,
+            "16UC1" => Self::Depth16,
+            "32FC1" => Self::Depth32F,
             _ => return None,
         })
     }
 
+    /// The names [`PixelEncoding::parse`] accepts, for messages.
+    pub const NAMES: &'static str = "bgra8, rgba8, bgr8, rgb8, mono8, 8UC1, bgra16, rgba16, bgr16, rgb16, mono16, 16UC1 and 32FC1";
+
     /// Bytes per pixel.
     #[must_use]
     pub fn bytes_per_pixel(self) -> usize {
+        self.channels() * self.bytes_per_channel()
+    }
+
+    /// Values per pixel.
+    #[must_use]
+    pub fn channels(self) -> usize {
         match self {
-            Self::Bgra8 | Self::Rgba8 => 4,
-            Self::Bgr8 | Self::Rgb8 => 3,
-            Self::Mono8 => 1,
+            Self::Bgra8 | Self::Rgba8 | Self::Bgra16 | Self::Rgba16 => 4,
+            Self::Bgr8 | Self::Rgb8 | Self::Bgr16 | Self::Rgb16 => 3,
+            Self::Mono8 | Self::Mono16 | Self::Depth16 | Self::Depth32F => 1,
         }
+    }
+
+    /// Bytes per value (`is_bigendian` orders those of a multi-byte one).
+    #[must_use]
+    pub fn bytes_per_channel(self) -> usize {
+        match self {
+            Self::Bgra8 | Self::Rgba8 | Self::Bgr8 | Self::Rgb8 | Self::Mono8 => 1,
+            Self::Bgra16
+            | Self::Rgba16
+            | Self::Bgr16
+            | Self::Rgb16
+            | Self::Mono16
+            | Self::Depth16 => 2,
+            Self::Depth32F => 4,
+        }
+    }
+
+    /// Which value of a pixel holds red, green and blue (all 0 for one
+    /// channel).
+    #[must_use]
+    pub fn rgb_channels(self) -> [usize; 3] {
+        match self {
+            Self::Bgra8 | Self::Bgr8 | Self::Bgra16 | Self::Bgr16 => [2, 1, 0],
+            Self::Rgba8 | Self::Rgb8 | Self::Rgba16 | Self::Rgb16 => [0, 1, 2],
+            Self::Mono8 | Self::Mono16 | Self::Depth16 | Self::Depth32F => [0, 0, 0],
+        }
+    }
+
+    /// Whether the values are depth, shown by stretching each frame's
+    /// range rather than by a fixed scale.
+    #[must_use]
+    pub fn is_depth(self) -> bool {
+        matches!(self, Self::Depth16 | Self::Depth32F)
     }
 }
 
@@ -77,8 +150,12 @@ fn validate_layout(
     step: u32,
     data_len: usize,
 ) -> Result<PixelEncoding, CdrError> {
-    let parsed = PixelEncoding::parse(encoding)
-        .ok_or_else(|| CdrError::Inconsistent(format!("unknown image encoding {encoding:?}")))?;
+    let parsed = PixelEncoding::parse(encoding).ok_or_else(|| {
+        CdrError::Inconsistent(format!(
+            "unknown image encoding {encoding:?} (selfsense decodes {})",
+            PixelEncoding::NAMES
+        ))
+    })?;
     if width == 0 || height == 0 {
         return Err(CdrError::Inconsistent(format!(
             "the image has no pixels ({width}×{height})"
@@ -110,26 +187,10 @@ impl Image {
         )
     }
 
-    /// The pixels as tightly packed RGB, 3 bytes a pixel.
+    /// The pixels as tightly packed RGB, 3 bytes a pixel, by
+    /// [`super::frame`]'s rule for the encoding.
     pub fn to_rgb8(&self) -> Result<Vec<u8>, CdrError> {
-        let encoding = self.validate()?;
-        let bpp = encoding.bytes_per_pixel();
-        let mut out = Vec::with_capacity(self.width as usize * self.height as usize * 3);
-        for row in self
-            .data
-            .chunks(self.step as usize)
-            .take(self.height as usize)
-        {
-            for px in row[..self.width as usize * bpp].chunks_exact(bpp) {
-                let rgb = match encoding {
-                    PixelEncoding::Bgra8 | PixelEncoding::Bgr8 => [px[2], px[1], px[0]],
-                    PixelEncoding::Rgba8 | PixelEncoding::Rgb8 => [px[0], px[1], px[2]],
-                    PixelEncoding::Mono8 => [px[0]; 3],
-                };
-                out.extend_from_slice(&rgb);
-            }
-        }
-        Ok(out)
+        super::frame::PixelRows::of_image(self).map(|rows| rows.to_rgb8())
     }
 }
 
@@ -201,6 +262,32 @@ impl EncodedImage {
             data_len: image.data.len(),
             cdr: image.to_cdr(),
         }
+    }
+
+    /// An image from its full CDR payload (as a bag stores it), kept as it
+    /// is: the fields before the pixels are read, the pixels are not copied.
+    pub fn from_cdr(cdr: Vec<u8>) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(&cdr)?;
+        let header = Header::decode(&mut r)?;
+        let height = r.u32()?;
+        let width = r.u32()?;
+        let encoding = r.string()?;
+        let _is_bigendian = r.u8()?;
+        let step = r.u32()?;
+        let at = cdr.len() - r.remaining();
+        let data_len = r.u32()? as usize;
+        if data_len > r.remaining() {
+            return Err(CdrError::LengthOverflow { len: data_len, at });
+        }
+        Ok(Self {
+            header,
+            height,
+            width,
+            encoding,
+            step,
+            data_len,
+            cdr,
+        })
     }
 
     /// The full CDR payload, encapsulation header included: what
@@ -322,5 +409,36 @@ impl<'de> serde::de::Visitor<'de> for PixelsInto<'_> {
             bytes.push(b);
         }
         self.visit_bytes(&bytes)
+    }
+}
+
+#[cfg(test)]
+mod encoded_from_cdr {
+    use super::*;
+
+    #[test]
+    fn a_stored_payload_is_kept_as_it_is_and_a_cut_one_is_refused() {
+        let image = Image {
+            header: Header::new(1_700_000_000_123_456_789, "camera"),
+            height: 2,
+            width: 3,
+            encoding: "bgr8".into(),
+            is_bigendian: 0,
+            step: 9,
+            data: (0..18).collect(),
+        };
+        let cdr = image.to_cdr();
+        let encoded = EncodedImage::from_cdr(cdr.clone()).unwrap();
+        assert_eq!(encoded.cdr(), cdr.as_slice());
+        assert_eq!((encoded.width, encoded.height, encoded.step), (3, 2, 9));
+        assert_eq!(encoded.data_len, 18);
+        assert_eq!(encoded.decode().unwrap(), image);
+        assert!(encoded.validate().is_ok());
+        for cut in [4, 20, cdr.len() - 1] {
+            assert!(
+                EncodedImage::from_cdr(cdr[..cut].to_vec()).is_err(),
+                "cut at {cut}"
+            );
+        }
     }
 }
