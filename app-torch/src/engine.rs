@@ -6,6 +6,7 @@
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -215,6 +216,12 @@ impl<'a> Session<'a> {
             bad_frames: 0,
             non_finite: 0,
         })
+    }
+
+    /// Draws the network's arm masks with `setup`'s robot and camera mount
+    /// (`--robot`, `--camera`) instead of the built-in ones.
+    pub fn use_setup(&mut self, setup: Arc<selfsense_body::Setup>) {
+        self.preparer = self.preparer.take().map(|p| p.with_setup(setup));
     }
 
     /// Runs the network on `s` (when there is one) and logs everything. A
@@ -501,9 +508,13 @@ pub fn adapt_to_stream(
     model: &mut Model,
     source: &live::Source,
     frames: usize,
+    setup: Option<Arc<selfsense_body::Setup>>,
 ) -> anyhow::Result<Vec<LiveSample>> {
     let size = model.info.image_size;
     let mut preparer = selfsense_model::predict::preparer(model);
+    if let Some(setup) = setup {
+        preparer = preparer.with_setup(setup);
+    }
     let mut first = Vec::with_capacity(frames);
     let mut inputs = Vec::with_capacity(frames);
     while first.len() < frames {

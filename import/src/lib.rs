@@ -17,7 +17,7 @@
 //!   through the recorder's own writer;
 //! * [`calibration`]: a camera's calibration from a ROS calibration YAML
 //!   file or pinhole intrinsics, for recordings without one;
-//! * [`reference`]: the paper authors' own data layout (image files, YAML
+//! * [`reference`](mod@reference): the paper authors' own data layout (image files, YAML
 //!   joint states, `me`/`env` folders) as labelled sessions.
 //!
 //! ```no_run

@@ -39,6 +39,9 @@ pub struct Preparer {
     takes_masks: bool,
     /// The arms' renderer, with the camera model it was made for.
     renderer: Option<(Arc<CameraInfo>, ArmMasks)>,
+    /// The robot and camera mount the arms are drawn with (the built-in
+    /// Baxter and ZED when `None`).
+    setup: Option<Arc<selfsense_body::Setup>>,
 }
 
 impl Preparer {
@@ -50,7 +53,17 @@ impl Preparer {
             size,
             takes_masks,
             renderer: None,
+            setup: None,
         }
+    }
+
+    /// Draws the arms' mask with `setup`'s robot and camera mount instead
+    /// of the built-in ones.
+    #[must_use]
+    pub fn with_setup(mut self, setup: Arc<selfsense_body::Setup>) -> Self {
+        self.setup = Some(setup);
+        self.renderer = None;
+        self
     }
 
     /// Whether the network takes the arms' mask, so a sample needs its
@@ -93,7 +106,10 @@ impl Preparer {
             let renderer = match &mut self.renderer {
                 Some((made_for, renderer)) if made_for == camera => renderer,
                 slot => {
-                    let renderer = ArmMasks::new(camera, self.size)?;
+                    let renderer = match &self.setup {
+                        Some(setup) => ArmMasks::with_setup(camera, self.size, setup)?,
+                        None => ArmMasks::new(camera, self.size)?,
+                    };
                     &mut slot.insert((Arc::clone(camera), renderer)).1
                 }
             };

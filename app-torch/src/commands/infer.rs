@@ -67,7 +67,7 @@ pub struct Args {
     saliency_threads: usize,
     #[command(flatten, next_help_heading = "Simulator (--source sim)")]
     sim: SimArgs,
-    #[command(flatten, next_help_heading = "Simulator (--source sim)")]
+    #[command(flatten, next_help_heading = "Robot and camera (every source)")]
     setup: SetupArgs,
     /// Simulated seconds.
     #[arg(long, default_value = "600", value_parser = selfsense::commands::args::parse_seconds)]
@@ -98,7 +98,7 @@ pub struct Args {
 impl Modes for Args {
     const MODES: &'static [OnlyWith] = &[
         OnlyWith {
-            flags: &["SimArgs", "SetupArgs", "duration"],
+            flags: &["SimArgs", "duration"],
             mode: "source",
             values: &["sim"],
         },
@@ -149,11 +149,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         Pace::RealTime
     };
+    let setup = args.setup.load()?;
     let source = match args.source {
         SourceArg::Sim => live::sim(
             // The network sees the left eye only.
             selfsense_recorder::sim::SimConfig {
-                setup: Some(args.setup.load()?),
+                setup: Some(Arc::clone(&setup)),
                 ..args.sim.config(
                     args.duration.as_secs_f64(),
                     false,
@@ -191,7 +192,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
     };
     let first = if args.adapt_bn > 0 {
-        adapt_to_stream(&mut model, &source, args.adapt_bn)?
+        adapt_to_stream(&mut model, &source, args.adapt_bn, Some(Arc::clone(&setup)))?
     } else {
         Vec::new()
     };
@@ -205,6 +206,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         args.saliency_stride,
         args.saliency_threads,
     )?;
+    session.use_setup(setup);
     let started = Instant::now();
     let streamed = (|| {
         for sample in &first {

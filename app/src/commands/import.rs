@@ -384,17 +384,7 @@ fn print_summary(input: &Path, report: &ImportReport) {
             }
         );
     }
-    let skew = s.skew.as_ref().map_or_else(String::new, |k| {
-        format!(
-            ", skew p50 {:.2} ms, p99 {:.2} ms",
-            k.p50_nanos as f64 / 1e6,
-            k.p99_nanos as f64 / 1e6
-        )
-    });
-    println!(
-        "  {} synchronised samples ({} images unpaired){skew}",
-        s.samples, s.unpaired
-    );
+    println!("{}", super::record::samples_line(s));
     if !report.carried.is_empty() {
         println!("  stored as they came: {}", report.carried.join(", "));
     }

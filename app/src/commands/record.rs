@@ -475,6 +475,22 @@ fn status_line(previous: &StatusSnapshot, now: &StatusSnapshot) -> String {
     parts.join(" · ")
 }
 
+/// The summary's line on the synchronised samples: how many, how many
+/// images went unpaired, and the skew (`record` and `import` print it).
+pub(crate) fn samples_line(s: &StatusSnapshot) -> String {
+    let skew = s.skew.as_ref().map_or_else(String::new, |k| {
+        format!(
+            ", skew p50 {:.2} ms, p99 {:.2} ms",
+            k.p50_nanos as f64 / 1e6,
+            k.p99_nanos as f64 / 1e6
+        )
+    });
+    format!(
+        "  {} synchronised samples ({} images unpaired){skew}",
+        s.samples, s.unpaired
+    )
+}
+
 fn print_summary(summary: &RecordSummary) {
     let s = &summary.status;
     let reason = match &summary.stop_reason {
@@ -508,17 +524,7 @@ fn print_summary(summary: &RecordSummary) {
             }
         );
     }
-    let skew = s.skew.as_ref().map_or_else(String::new, |k| {
-        format!(
-            ", skew p50 {:.2} ms, p99 {:.2} ms",
-            k.p50_nanos as f64 / 1e6,
-            k.p99_nanos as f64 / 1e6
-        )
-    });
-    println!(
-        "  {} synchronised samples ({} images unpaired){skew}",
-        s.samples, s.unpaired
-    );
+    println!("{}", samples_line(s));
     if s.lost() > 0 {
         eprintln!(
             "warning: {} message(s) were published but never reached the recorder (gaps in the \

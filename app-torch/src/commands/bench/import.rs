@@ -70,6 +70,32 @@ fn sequential_read(path: &Path) -> anyhow::Result<(f64, u64)> {
     Ok((started.elapsed().as_secs_f64(), total))
 }
 
+/// Copies every byte of `path` into `to` (1 MiB reads and writes, then
+/// `fsync`): the least any importer that writes a session must do.
+fn copy(path: &Path, to: &Path) -> anyhow::Result<f64> {
+    use std::io::Write as _;
+    let mut buffer = vec![0_u8; 1 << 20];
+    let started = Instant::now();
+    let mut out =
+        std::fs::File::create_new(to).with_context(|| format!("creating {}", to.display()))?;
+    for file in files(path)? {
+        let mut f =
+            std::fs::File::open(&file).with_context(|| format!("opening {}", file.display()))?;
+        loop {
+            let n = f.read(&mut buffer)?;
+            if n == 0 {
+                break;
+            }
+            out.write_all(&buffer[..n])?;
+        }
+    }
+    out.sync_all()?;
+    let secs = started.elapsed().as_secs_f64();
+    drop(out);
+    std::fs::remove_file(to).with_context(|| format!("removing {}", to.display()))?;
+    Ok(secs)
+}
+
 pub(super) fn import_bench(args: &Args) -> anyhow::Result<ExitCode> {
     let python = baseline_python(args.python.as_deref())?;
     let checkout = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -108,8 +134,11 @@ pub(super) fn import_bench(args: &Args) -> anyhow::Result<ExitCode> {
         anyhow::ensure!(status.success(), "the fixture writer failed for {format}");
         let mut bytes = 0;
         let mut read_secs = Vec::new();
+        let mut copy_secs = Vec::new();
         let mut import_secs = Vec::new();
         for round in 0..rounds {
+            evict(&input)?;
+            copy_secs.push(copy(&input, &dir.join(format!("copy-{round}")))?);
             evict(&input)?;
             let (secs, read) = sequential_read(&input)?;
             read_secs.push(secs);
@@ -131,24 +160,28 @@ pub(super) fn import_bench(args: &Args) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("removing {}", output.display()))?;
         }
         let read = median(&mut read_secs);
+        let copied = median(&mut copy_secs);
         let imported = median(&mut import_secs);
-        rows.push((format, bytes, read, imported));
+        rows.push((format, bytes, read, copied, imported));
     }
     println!(
         "## selfsense bench import — 720p bgr8 at 15 Hz, {seconds:.0} s, median of {rounds} rounds, input read from the disk\n"
     );
     println!(
-        "| input | size | sequential read | import | import vs read | goal ≥ {GOAL_RATIO:.1}× |"
+        "| input | size | sequential read | copy (read, write, fsync) | import | import vs read (goal ≥ {GOAL_RATIO:.1}×) | import vs copy |"
     );
-    println!("|---|---|---|---|---|---|");
-    for (format, bytes, read, imported) in rows {
+    println!("|---|---|---|---|---|---|---|");
+    let mb_s = |bytes: u64, secs: f64| bytes as f64 / 1e6 / secs;
+    for (format, bytes, read, copied, imported) in rows {
         let ratio = read / imported;
         println!(
-            "| {format} | {:.0} MB | {:.0} MB/s | {:.0} MB/s | {ratio:.2}× | {} |",
+            "| {format} | {:.0} MB | {:.0} MB/s | {:.0} MB/s | {:.0} MB/s | {ratio:.2}× ({}) | {:.2}× |",
             bytes as f64 / 1e6,
-            bytes as f64 / 1e6 / read,
-            bytes as f64 / 1e6 / imported,
-            if ratio >= GOAL_RATIO { "met" } else { "missed" }
+            mb_s(bytes, read),
+            mb_s(bytes, copied),
+            mb_s(bytes, imported),
+            if ratio >= GOAL_RATIO { "met" } else { "missed" },
+            copied / imported
         );
     }
     println!("\n`selfsense bench import --seconds {seconds:.0}`");
