@@ -169,11 +169,17 @@ fn a_corrected_mount_relabels_a_session_recorded_with_it() {
 #[test]
 fn baxters_urdf_labels_a_session_and_is_named_in_the_history() {
     let dir = TestDir::new();
-    let urdf = workspace_root().join("../shared/reference/baxter.urdf");
-    assert!(urdf.exists(), "Baxter's reference URDF: {}", urdf.display());
+    // Baxter as a URDF from an independent writer (Python's TOML parser and
+    // XML emitter, from our TOML's figures).
+    let urdf = dir.join("baxter.urdf");
+    let _ = selfsense_tests::python()
+        .arg(selfsense_tests::python_script("baxter_urdf.py"))
+        .arg(workspace_root().join("assets/robot/baxter.toml"))
+        .arg(&urdf)
+        .run_ok();
     let session = record(&dir, "s.mcap", "4", &[]);
     let (agreement, out) = label_auto(&session, &["--robot", urdf.to_str().unwrap()]);
-    // The URDF's arms are the TOML's; its grippers are smaller boxes.
+    // The URDF's shapes are the TOML's collision shapes.
     assert!(agreement >= 90.0, "{out}");
     let store = LabelStore::read_for(&session).unwrap();
     let setup = store.history()[0].change.setup.clone().unwrap();
