@@ -16,7 +16,7 @@ use selfsense_labeler::resize::area_resize_rgb_to;
 use selfsense_labeler::{Label, Provenance, Tag};
 use selfsense_model::checkpoint::Model;
 use selfsense_model::eval::{Confusion, confusion_markdown};
-use selfsense_model::saliency::{Method, saliency_given};
+use selfsense_model::saliency::{Method, Target, saliency_given};
 use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
 
 use crate::live::{self, LiveSample};
@@ -102,10 +102,17 @@ impl SaliencyWorker {
                     rec.set_time_sequence("sample", job.index as i64);
                     rec.set_timestamp_nanos_since_epoch("capture", job.stamp_nanos as i64);
                     let computing = Instant::now();
-                    let sal =
-                        saliency_given(&copy, (&job.input).into(), Method::Vanilla, job.p_self);
+                    let sal = saliency_given(
+                        &copy,
+                        (&job.input).into(),
+                        Method::Vanilla,
+                        Target::Predicted,
+                        None,
+                        job.p_self,
+                    )?;
                     let compute = computing.elapsed().as_secs_f64();
-                    let overlay = selfsense_model::plot::saliency_rgba(&sal.map, sal.size, 1.0);
+                    let overlay =
+                        selfsense_model::plot::saliency_rgba(&sal.overlay_map(), sal.size, 1.0);
                     let (w, h) = job.view;
                     // Logged at the network's resolution and scaled onto the
                     // frame by a transform: the viewer stretches it, we do not.

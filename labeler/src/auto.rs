@@ -168,9 +168,8 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
     }
 
     let setup = setup_or_built_in(config.setup.as_ref())?;
+    let mut arms = ArmCoverage::new(&setup, &info, config)?;
     let robot = &setup.robot;
-    let camera = camera_from_info(&setup.camera, &info)?;
-    let mut probe = RobotProbe::with_width(robot, &camera, config.probe_width);
     let arm_links: Vec<usize> = robot
         .links()
         .iter()
@@ -186,16 +185,18 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
     let mut agreement = Agreement::default();
     for sample in &samples {
         let joint_state = &sample.joints;
-        let mut q = robot.zero_positions();
-        for (name, position) in joint_state.name.iter().zip(&joint_state.position) {
-            if let Some(j) = robot.joint(name) {
-                q[j] = *position;
-            }
-        }
-        let (poses, camera_from_base) = posed(robot, &camera, &q)?;
-        let (counts, total) = probe.visible(&camera_from_base, &poses);
-        let coverage = f64::from(counts.iter().sum::<u32>()) / f64::from(total);
-        let image_self = coverage >= config.coverage_threshold;
+        let named = joint_state
+            .name
+            .iter()
+            .map(String::as_str)
+            .zip(joint_state.position.iter().copied());
+        let Measured {
+            coverage,
+            image_self,
+            poses,
+            camera_from_base,
+        } = arms.measure(named)?;
+        let camera = &arms.camera;
         let proprio_self = arm_links.iter().any(|&i| {
             let p = camera_from_base.transform_point(poses[i].transform_point(Vec3::default()));
             p.z > 0.1 && camera.project(p).is_some_and(|px| camera.contains(px))
@@ -235,6 +236,68 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
         agreement: (agreement.compared > 0).then_some(agreement),
         setup: setup.origin.clone(),
     })
+}
+
+/// The labeller's *image-self* decision, made once for [`auto_label`] and
+/// for [`crate::kinematic::KinematicRule`]: the robot posed by named joint
+/// positions, rendered by a [`RobotProbe`] of the configured width through
+/// the recorded camera model, its arms' and grippers' coverage of the image
+/// against the configured threshold.
+pub(crate) struct ArmCoverage {
+    robot: RobotModel,
+    camera: CameraModel,
+    probe: RobotProbe,
+    threshold: f64,
+}
+
+/// One pose as [`ArmCoverage`] measured it.
+pub(crate) struct Measured {
+    /// The share of the image the arms and grippers cover.
+    pub coverage: f64,
+    /// Whether that is at least the threshold: the arms are in view.
+    pub image_self: bool,
+    /// The links' poses.
+    pub poses: Vec<Pose>,
+    /// The transform from the robot's base into the camera's frame.
+    pub camera_from_base: Pose,
+}
+
+impl ArmCoverage {
+    /// `setup`'s robot with the camera described by `info` on its mount,
+    /// the probe width and threshold of `config`.
+    pub(crate) fn new(setup: &Setup, info: &CameraInfo, config: &AutoConfig) -> Result<Self> {
+        let camera = camera_from_info(&setup.camera, info)?;
+        let probe = RobotProbe::with_width(&setup.robot, &camera, config.probe_width);
+        Ok(Self {
+            robot: setup.robot.clone(),
+            camera,
+            probe,
+            threshold: config.coverage_threshold,
+        })
+    }
+
+    /// Measures the pose of the named joint positions (joints the robot
+    /// does not have are passed over; those not named are at zero).
+    pub(crate) fn measure<'a>(
+        &mut self,
+        positions: impl IntoIterator<Item = (&'a str, f64)>,
+    ) -> Result<Measured> {
+        let mut q = self.robot.zero_positions();
+        for (name, position) in positions {
+            if let Some(j) = self.robot.joint(name) {
+                q[j] = position;
+            }
+        }
+        let (poses, camera_from_base) = posed(&self.robot, &self.camera, &q)?;
+        let (counts, total) = self.probe.visible(&camera_from_base, &poses);
+        let coverage = f64::from(counts.iter().sum::<u32>()) / f64::from(total);
+        Ok(Measured {
+            coverage,
+            image_self: coverage >= self.threshold,
+            poses,
+            camera_from_base,
+        })
+    }
 }
 
 /// The links' poses for joint positions `q`, and the transform from the

@@ -1,8 +1,15 @@
 //! The dataset builder: labelled sessions of several scenes → the paper's
 //! leave-one-scene-out groups (one per scene the sessions hold) and
 //! confounding cases, with images pre-processed once; or, for sessions of
-//! too few scenes, one seeded random split of the items
-//! ([`Split::Random`]).
+//! too few scenes, one seeded random split ([`Split::Random`]).
+//!
+//! The cases are drawn by the authors' reference code's mechanics
+//! ([`Cases::Reference`], the default: pools per group — the unseen scene's
+//! samples to test, the others' split into training and validation — and
+//! one permutation shared by both classes inside each) or by one shuffle of
+//! each class per scene ([`Cases::Shuffled`]); [`crate::cases`] has both.
+//! Every group also lists its unseen scene's samples as recorded (case 0,
+//! [`Group::unpaired`]).
 //!
 //! Layout of a dataset directory:
 //!
@@ -15,10 +22,12 @@
 //! * `masks.u8` (built with [`DatasetConfig::masks`]) — every used sample's
 //!   arm silhouette from the kinematics ([`crate::auto::ArmMasks`]),
 //!   `size × size` bytes, 0 (no arm) to 255 (all arm);
-//! * `manifest.json` — the sessions, every sample's provenance (session,
-//!   image stamp, joint stamp, label), the items of each case (image sample,
-//!   proprioception sample, label), the groups' train/validation/test item
-//!   lists, statistics, and `split`: which [`Split`] made the groups.
+//! * `manifest.json` — the sessions (with their class and camera), every
+//!   sample's provenance (session, image stamp, joint stamp, label), the
+//!   pools the cases were drawn from, the items of each case (image sample,
+//!   proprioception sample, label, pool, position, partner), the groups'
+//!   train/validation/test/unpaired item lists, statistics, the mechanics
+//!   and label source used, and `split`: which [`Split`] made the groups.
 //!
 //! Same inputs and seed, same bytes.
 
@@ -29,13 +38,15 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use selfsense_body::rng::Rng;
-use selfsense_recorder::ros2msg::JointState;
 use selfsense_recorder::ros2msg::sensor_msgs::ImageMessage;
-use selfsense_recorder::session::{RawMessage, SampleJoin};
+use selfsense_recorder::ros2msg::{CameraInfo, JointState};
+use selfsense_recorder::session::{RawMessage, SampleJoin, SessionClass};
 use selfsense_recorder::topics;
 
 use crate::resize::area_resize_rgb;
 
+pub use crate::cases::{Cases, shuffle};
+use crate::cases::{reference_cases, reference_pool, shuffled_cases};
 use crate::error::{Error, Result};
 use crate::label::Tag;
 use crate::proprio::{MissingJoint, Proprio};
@@ -52,8 +63,14 @@ pub const MIN_IMAGE_SIZE: u32 = 16;
 /// Largest image side the builder makes.
 pub const MAX_IMAGE_SIZE: u32 = 1024;
 
-/// Confounding cases are numbered 1 to this (see [`confounding_cases`]).
+/// Confounding cases are numbered 1 to this (see [`crate::cases`]); case
+/// 0 is a sample as recorded ([`AS_RECORDED`]).
 pub const CASES: u8 = 5;
+
+/// The case of an item that is a sample as recorded: its own image, its
+/// own proprioception, its own label ([`Group::unpaired`]); no confounding
+/// case.
+pub const AS_RECORDED: u8 = 0;
 
 /// Settings of the builder.
 #[derive(Debug, Clone)]
@@ -69,10 +86,16 @@ pub struct DatasetConfig {
     /// automatic labels near the coverage threshold, an arm just entering or
     /// leaving view. `None` keeps every sample.
     pub min_confidence: Option<f32>,
-    /// Whether confounding pairs may take their partner from another scene.
+    /// Whether confounding pairs may take their partner from another scene
+    /// ([`Cases::Shuffled`] only: the reference mechanics' training pools
+    /// hold every other scene already).
     pub cross_scene_pairs: bool,
     /// Build case 5 (self image with self proprioception of another pose → environment).
     pub case5: bool,
+    /// How the confounding cases are drawn.
+    pub cases: Cases,
+    /// Where each sample's label comes from.
+    pub labels: LabelSource,
     /// Fraction of each training group kept for validation.
     pub validation_fraction: f64,
     /// Also write each sample's arm silhouette (`masks.u8`), for training
@@ -100,8 +123,36 @@ pub enum Split {
     Random,
 }
 
-/// The share of the items [`Split::Random`] tests on.
+/// The share of the items ([`Cases::Shuffled`]) or samples
+/// ([`Cases::Reference`]) [`Split::Random`] tests on.
 pub const RANDOM_TEST_FRACTION: f64 = 0.2;
+
+/// Where the dataset takes each sample's label from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LabelSource {
+    /// Each sample's own label, from the session's label sidecar
+    /// (`selfsense label`): with automatic labels, whether the arms are in
+    /// view in that frame.
+    #[default]
+    Frame,
+    /// The class the session was recorded as (`selfsense record --class
+    /// self|environment`) for every sample of it, as the reference code
+    /// took it from its folder names; no sidecar is read. A session
+    /// recorded as `mixed` has no such class and is refused.
+    Session,
+}
+
+impl LabelSource {
+    /// The label source in words, for reports ("labels …").
+    #[must_use]
+    pub fn description(self) -> &'static str {
+        match self {
+            Self::Frame => "per frame, from the label sidecars (`--labels frame`)",
+            Self::Session => "per session, its recorded class (`--labels session`)",
+        }
+    }
+}
 
 impl Default for DatasetConfig {
     fn default() -> Self {
@@ -112,6 +163,8 @@ impl Default for DatasetConfig {
             min_confidence: None,
             cross_scene_pairs: false,
             case5: false,
+            cases: Cases::Reference,
+            labels: LabelSource::Frame,
             validation_fraction: 0.2,
             masks: false,
             split: Split::LeaveOneSceneOut,
@@ -143,8 +196,63 @@ pub struct Item {
     pub proprio: usize,
     /// Label for training.
     pub tag: Tag,
-    /// Confounding case, 1 to 5.
+    /// Confounding case, 1 to 5; 0 for a sample as recorded
+    /// ([`AS_RECORDED`]).
     pub case: u8,
+    /// The pool (index into [`Manifest::pools`]) the case drew it from;
+    /// none for a sample as recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pool: Option<usize>,
+    /// Its position k in that pool: its samples are the pool's self and
+    /// environment samples at `permutation[k]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position: Option<usize>,
+    /// The sample of the other class at its position: case 1 the
+    /// environment sample, case 2 the self sample, cases 3 and 4 the
+    /// proprioception's sample; case 5 the proprioception's sample (a self
+    /// sample of another pose).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partner: Option<usize>,
+}
+
+impl Item {
+    /// Sample `sample` as recorded ([`AS_RECORDED`]): its own image,
+    /// proprioception and label `tag`.
+    #[must_use]
+    pub fn as_recorded(sample: usize, tag: Tag) -> Self {
+        Self {
+            image: sample,
+            proprio: sample,
+            tag,
+            case: AS_RECORDED,
+            pool: None,
+            position: None,
+            partner: None,
+        }
+    }
+}
+
+/// A pool of samples the confounding cases were drawn from, as the
+/// manifest records it: enough to check every item's samples from it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Pool {
+    /// `groupN/train`, `groupN/validation` or `groupN/test`
+    /// ([`Cases::Reference`]); the scene, or `all` with cross-scene pairs
+    /// ([`Cases::Shuffled`]).
+    pub name: String,
+    /// Its self samples S, in pool order (sample indices).
+    pub self_samples: Vec<usize>,
+    /// Its environment samples E, in pool order.
+    pub environment_samples: Vec<usize>,
+    /// The permutation of positions 0..m shared by both classes: an item
+    /// at position k takes `S[permutation[k]]` and `E[permutation[k]]`
+    /// ([`Cases::Shuffled`] records its shuffled lists as S and E, and the
+    /// identity here).
+    pub permutation: Vec<usize>,
+    /// min(|S|, |E|).
+    pub m: usize,
+    /// m / 4: each case's count.
+    pub q: usize,
 }
 
 /// Train, validation and test items of one group.
@@ -161,6 +269,13 @@ pub struct Group {
     pub validation: Vec<usize>,
     /// Item indices.
     pub test: Vec<usize>,
+    /// Item indices of the samples held out from training, as recorded
+    /// (case 0), in capture order, each sample once: the unseen scene's;
+    /// for a random split the test pool's ([`Cases::Reference`]) or the
+    /// samples no train or validation item reads ([`Cases::Shuffled`]). In
+    /// none of the other lists.
+    #[serde(default)]
+    pub unpaired: Vec<usize>,
 }
 
 /// A built dataset's manifest.
@@ -185,6 +300,16 @@ pub struct Manifest {
     /// Whether `masks.u8` holds every sample's arm silhouette.
     #[serde(default)]
     pub masks: bool,
+    /// How the confounding cases were drawn (shuffled in manifests older
+    /// than this field).
+    #[serde(default = "Cases::before_recorded")]
+    pub cases: Cases,
+    /// Where the samples' labels came from.
+    #[serde(default)]
+    pub labels: LabelSource,
+    /// The pools the cases were drawn from (items' [`Item::pool`]).
+    #[serde(default)]
+    pub pools: Vec<Pool>,
 }
 
 impl Manifest {
@@ -220,8 +345,23 @@ impl Manifest {
             }
         }
         let samples = self.samples.len();
+        for pool in &self.pools {
+            let listed = pool.self_samples.iter().chain(&pool.environment_samples);
+            if let Some(&sample) = listed.into_iter().find(|&&s| s >= samples) {
+                return Err(format!(
+                    "pool {} lists sample {sample}, {}",
+                    pool.name,
+                    past_the_end(samples, "sample")
+                ));
+            }
+        }
+        let pools = self.pools.len();
         for (i, item) in self.items.iter().enumerate() {
-            for (field, sample) in [("image", item.image), ("proprio", item.proprio)] {
+            let partner = item.partner.map(|p| ("partner", p));
+            for (field, sample) in [("image", item.image), ("proprio", item.proprio)]
+                .into_iter()
+                .chain(partner)
+            {
                 if sample >= samples {
                     return Err(format!(
                         "item {i}'s {field} is sample {sample}, {}",
@@ -229,10 +369,16 @@ impl Manifest {
                     ));
                 }
             }
-            if !(1..=CASES).contains(&item.case) {
+            if !(AS_RECORDED..=CASES).contains(&item.case) {
                 return Err(format!(
-                    "item {i}'s case is {}, and cases are 1 to {CASES}",
+                    "item {i}'s case is {}, and cases are {AS_RECORDED} to {CASES}",
                     item.case
+                ));
+            }
+            if let Some(pool) = item.pool.filter(|&p| p >= pools) {
+                return Err(format!(
+                    "item {i}'s pool is {pool}, {}",
+                    past_the_end(pools, "pool")
                 ));
             }
         }
@@ -249,6 +395,7 @@ impl Manifest {
                 ("train", &group.train),
                 ("validation", &group.validation),
                 ("test", &group.test),
+                ("unpaired", &group.unpaired),
             ] {
                 if let Some(&item) = list.iter().find(|&&item| item >= items) {
                     return Err(format!(
@@ -272,7 +419,7 @@ fn past_the_end(len: usize, what: &str) -> String {
 }
 
 /// A session in the manifest.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SessionEntry {
     /// File path as given.
     pub path: PathBuf,
@@ -280,6 +427,70 @@ pub struct SessionEntry {
     pub session_id: String,
     /// Scene name.
     pub scene: String,
+    /// The class it was recorded as (`selfsense record --class`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class: Option<SessionClass>,
+    /// Its camera's intrinsics, from its first camera info (what the
+    /// labeller projects the arms with, [`crate::kinematic::KinematicRule`]);
+    /// none when the session has no camera info.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraIntrinsics>,
+}
+
+/// The part of a recorded camera model the labeller projects with: image
+/// size and pinhole intrinsics, pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CameraIntrinsics {
+    /// Image columns.
+    pub width: u32,
+    /// Image rows.
+    pub height: u32,
+    /// Focal length along x.
+    pub fx: f64,
+    /// Focal length along y.
+    pub fy: f64,
+    /// Principal point, x.
+    pub cx: f64,
+    /// Principal point, y.
+    pub cy: f64,
+}
+
+impl CameraIntrinsics {
+    /// The intrinsics of a recorded camera model.
+    #[must_use]
+    pub fn of(info: &CameraInfo) -> Self {
+        let [fx, _, cx, _, fy, cy, ..] = info.k;
+        Self {
+            width: info.width,
+            height: info.height,
+            fx,
+            fy,
+            cx,
+            cy,
+        }
+    }
+
+    /// A camera model with these intrinsics and no distortion, which the
+    /// labeller projects exactly as it projects the one they came from.
+    #[must_use]
+    pub fn to_camera_info(&self) -> CameraInfo {
+        let Self {
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+        } = *self;
+        CameraInfo {
+            width,
+            height,
+            k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            ..CameraInfo::default()
+        }
+    }
 }
 
 /// The paper's four scenes in its Table I order of unseen scenes: group 1
@@ -308,90 +519,6 @@ pub fn group_order<'a>(scenes: impl IntoIterator<Item = &'a str>) -> Vec<String>
 
 /// The most groups a dataset has (group numbers are a byte).
 pub const MAX_GROUPS: usize = 255;
-
-/// Builds the confounding cases from one pool of self and environment
-/// samples (indices into the samples list), as the paper's reference code
-/// does: m = min(#self, #env), q = 25 % of m, one seeded permutation of each
-/// class; case 1 the first q self, case 2 the first q environment, case 3
-/// the next q environment with their image replaced by the next q self
-/// images, case 4 the next q environment with their proprioception replaced
-/// by the next q self samples'. Case 5 pairs further self images with self
-/// proprioception of a different pose.
-#[must_use]
-pub fn confounding_cases(
-    self_pool: &[usize],
-    env_pool: &[usize],
-    rng: &mut Rng,
-    case5: bool,
-    poses_differ: impl Fn(usize, usize) -> bool,
-) -> Vec<Item> {
-    let m = self_pool.len().min(env_pool.len());
-    let q = m / 4;
-    let mut s = self_pool.to_vec();
-    let mut e = env_pool.to_vec();
-    shuffle(&mut s, rng);
-    shuffle(&mut e, rng);
-    let mut items = Vec::with_capacity(4 * q);
-    for &sample in &s[..q] {
-        items.push(Item {
-            image: sample,
-            proprio: sample,
-            tag: Tag::SelfInView,
-            case: 1,
-        });
-    }
-    for &sample in &e[..q] {
-        items.push(Item {
-            image: sample,
-            proprio: sample,
-            tag: Tag::Environment,
-            case: 2,
-        });
-    }
-    for k in 0..q {
-        items.push(Item {
-            image: s[q + k],
-            proprio: e[q + k],
-            tag: Tag::Environment,
-            case: 3,
-        });
-    }
-    for k in 0..q {
-        items.push(Item {
-            image: e[2 * q + k],
-            proprio: s[2 * q + k],
-            tag: Tag::Environment,
-            case: 4,
-        });
-    }
-    if case5 && q > 1 {
-        // Self images of the last quarter, each with the proprioception of
-        // the next sample of that quarter whose pose really differs.
-        let last = &s[3 * q..4 * q];
-        for k in 0..q {
-            let partner = (1..q)
-                .map(|d| last[(k + d) % q])
-                .find(|&p| poses_differ(last[k], p));
-            if let Some(p) = partner {
-                items.push(Item {
-                    image: last[k],
-                    proprio: p,
-                    tag: Tag::Environment,
-                    case: 5,
-                });
-            }
-        }
-    }
-    items
-}
-
-/// Fisher–Yates with the project's seeded generator.
-pub fn shuffle<T>(v: &mut [T], rng: &mut Rng) {
-    for i in (1..v.len()).rev() {
-        let j = rng.below(i + 1);
-        v.swap(i, j);
-    }
-}
 
 struct Loaded {
     records: Vec<SampleRecord>,
@@ -451,7 +578,7 @@ impl PartialFile {
 struct InOrder<'a> {
     session: usize,
     path: &'a Path,
-    labels: &'a BTreeMap<u64, crate::label::Label>,
+    tags: Tags<'a>,
     stationary_max_speed: Option<f64>,
     min_confidence: Option<f32>,
     waiting: std::collections::VecDeque<Found>,
@@ -481,13 +608,22 @@ impl InOrder<'_> {
             if self.stationary_max_speed.is_some_and(|max| f.speed > max) {
                 continue;
             }
-            let label = &self.labels[&f.stamp];
-            if self
-                .min_confidence
-                .is_some_and(|min| label.confidence < min)
-            {
-                continue;
-            }
+            let tag = match self.tags {
+                Tags::Frame(labels) => {
+                    let label = labels.get(&f.stamp).ok_or_else(|| Error::Unlabellable {
+                        problem: format!("sample at {} has no label", f.stamp),
+                        path: self.path.to_owned(),
+                    })?;
+                    if self
+                        .min_confidence
+                        .is_some_and(|min| label.confidence < min)
+                    {
+                        continue;
+                    }
+                    label.tag
+                }
+                Tags::Session(tag) => tag,
+            };
             images.write(&pixels)?;
             if let Some(file) = masks.as_deref_mut() {
                 let renderer = self.masks.as_mut().ok_or_else(|| Error::Unlabellable {
@@ -500,12 +636,34 @@ impl InOrder<'_> {
                 session: self.session,
                 image_stamp_nanos: f.stamp,
                 joint_stamp_nanos: f.joint_stamp,
-                tag: label.tag,
+                tag,
             });
             loaded.proprio.push(f.proprio);
             loaded.positions.push(f.positions);
         }
         Ok(())
+    }
+}
+
+/// Where one session's samples take their labels from.
+#[derive(Clone, Copy)]
+enum Tags<'a> {
+    /// Its label sidecar's labels, by image stamp.
+    Frame(&'a BTreeMap<u64, crate::label::Label>),
+    /// Its recorded class, for every sample.
+    Session(Tag),
+}
+
+/// The label every sample of a session recorded as `class` takes with
+/// [`LabelSource::Session`].
+fn session_tag(class: SessionClass, path: &Path) -> Result<Tag> {
+    match class {
+        SessionClass::SelfInView => Ok(Tag::SelfInView),
+        SessionClass::Environment => Ok(Tag::Environment),
+        SessionClass::Mixed => Err(Error::Unlabellable {
+            problem: "the session was recorded as mixed, not as self or environment, so it has no class to label its samples with; build with `--labels frame` (each sample's own label), or leave it out".to_owned(),
+            path: path.to_owned(),
+        }),
     }
 }
 
@@ -523,12 +681,21 @@ fn load_session(
 ) -> Result<(SessionEntry, Vec<String>)> {
     let mut join = SampleJoin::with_images(path)?;
     let description = join.require_description()?;
-    // The session is open already: its labels by its id, not a second open.
-    let labels = LabelStore::read(&sidecar_path(path), &description.session_id)?.current();
-    let entry = SessionEntry {
+    let mut entry = SessionEntry {
         path: path.to_owned(),
         session_id: description.session_id.clone(),
         scene: description.scene.clone(),
+        class: Some(description.class),
+        camera: None,
+    };
+    let stored;
+    let tags = match config.labels {
+        LabelSource::Frame => {
+            // The session is open already: its labels by its id, not a second open.
+            stored = LabelStore::read(&sidecar_path(path), &entry.session_id)?.current();
+            Tags::Frame(&stored)
+        }
+        LabelSource::Session => Tags::Session(session_tag(description.class, path)?),
     };
     let workers = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     let size = config.size;
@@ -536,7 +703,7 @@ fn load_session(
     let mut order = InOrder {
         session: index,
         path,
-        labels: &labels,
+        tags,
         stationary_max_speed: config.stationary_max_speed,
         min_confidence: config.min_confidence,
         waiting: std::collections::VecDeque::new(),
@@ -605,7 +772,9 @@ fn load_session(
                     None => crate::auto::ArmMasks::new(info, size)?,
                 });
             }
-            if !labels.contains_key(&stamp) {
+            if let Tags::Frame(labels) = tags
+                && !labels.contains_key(&stamp)
+            {
                 return Err(Error::Unlabellable {
                     problem: format!(
                         "sample at {stamp} has no label; run `selfsense label {} --auto` (or label it by hand) first",
@@ -655,6 +824,8 @@ fn load_session(
     if order.next != order.queued {
         return Err(stopped());
     }
+    // The first camera model, as the labeller reads it.
+    entry.camera = join.camera_info()?.as_ref().map(CameraIntrinsics::of);
     Ok((entry, joint_names.unwrap_or_default()))
 }
 
@@ -709,6 +880,16 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
             config.size
         )));
     }
+    if config.cases == Cases::Reference && config.cross_scene_pairs {
+        return Err(Error::InvalidArgument(
+            "cross-scene pairs are a choice of the shuffled mechanics: the reference mechanics pair across the training scenes already, and never with the unseen scene; drop `--cross-scene-pairs`, or build with `--cases shuffled`".to_owned(),
+        ));
+    }
+    if config.labels == LabelSource::Session && config.min_confidence.is_some() {
+        return Err(Error::InvalidArgument(
+            "`--min-confidence` filters by the label sidecar's confidences, and `--labels session` reads no sidecar; drop one of them".to_owned(),
+        ));
+    }
     if config.split == Split::LeaveOneSceneOut {
         check_scenes(sessions)?;
     }
@@ -761,27 +942,6 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
             )));
         }
     }
-    // Cases per scene (or over all scenes when pairs may cross scenes).
-    let mut rng = Rng::new(config.seed, 0xDA7A);
-    let scene_of = |sample: usize| entries[loaded.records[sample].session].scene.clone();
-    let mut scenes: Vec<String> = entries.iter().map(|e| e.scene.clone()).collect();
-    scenes.sort();
-    scenes.dedup();
-    let pools: Vec<(String, Vec<usize>)> = if config.cross_scene_pairs {
-        vec![("all".to_owned(), (0..loaded.records.len()).collect())]
-    } else {
-        scenes
-            .iter()
-            .map(|s| {
-                (
-                    s.clone(),
-                    (0..loaded.records.len())
-                        .filter(|&i| scene_of(i) == *s)
-                        .collect(),
-                )
-            })
-            .collect()
-    };
     let positions = &loaded.positions;
     let poses_differ = |a: usize, b: usize| {
         positions[a]
@@ -789,69 +949,17 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
             .zip(&positions[b])
             .any(|(x, y)| (x - y).abs() > 0.2)
     };
-    let mut items = Vec::new();
-    for (_, pool) in &pools {
-        let selfs: Vec<usize> = pool
-            .iter()
-            .copied()
-            .filter(|&i| loaded.records[i].tag == Tag::SelfInView)
-            .collect();
-        let envs: Vec<usize> = pool
-            .iter()
-            .copied()
-            .filter(|&i| loaded.records[i].tag == Tag::Environment)
-            .collect();
-        items.extend(confounding_cases(
-            &selfs,
-            &envs,
-            &mut rng,
-            config.case5,
-            poses_differ,
-        ));
-    }
-    // An item belongs to the scene of its image.
-    let item_scene: Vec<String> = items.iter().map(|it| scene_of(it.image)).collect();
-    let mut groups = Vec::new();
-    let mut group =
-        |rng: &mut Rng, number: usize, test_scene: &str, test: Vec<usize>, mut rest: Vec<usize>| {
-            shuffle(&mut rest, rng);
-            let n_val = (rest.len() as f64 * config.validation_fraction).round() as usize;
-            let validation = rest[..n_val].to_vec();
-            let train = rest[n_val..].to_vec();
-            groups.push(Group {
-                number: number as u8,
-                test_scene: test_scene.to_owned(),
-                train,
-                validation,
-                test,
-            });
-        };
-    match config.split {
-        Split::LeaveOneSceneOut => {
-            let order = group_order(entries.iter().map(|e| e.scene.as_str()));
-            for (g, test_scene) in order.iter().enumerate() {
-                let (test, rest): (Vec<usize>, Vec<usize>) =
-                    (0..items.len()).partition(|&i| item_scene[i] == *test_scene);
-                group(&mut rng, g + 1, test_scene, test, rest);
-            }
-        }
-        Split::Random => {
-            let mut all: Vec<usize> = (0..items.len()).collect();
-            shuffle(&mut all, &mut rng);
-            let n_test = (all.len() as f64 * RANDOM_TEST_FRACTION).round() as usize;
-            let rest = all.split_off(n_test);
-            all.sort_unstable();
-            group(&mut rng, 1, "", all, rest);
-        }
-    }
-    let mut statistics: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
-    for (it, scene) in items.iter().zip(&item_scene) {
-        *statistics
-            .entry(scene.clone())
-            .or_default()
-            .entry(format!("case{}", it.case))
-            .or_insert(0) += 1;
-    }
+    let Drawn {
+        pools,
+        mut items,
+        mut groups,
+        held_out,
+        statistics,
+    } = match config.cases {
+        Cases::Reference => reference_groups(config, &entries, &loaded.records, &poses_differ),
+        Cases::Shuffled => shuffled_groups(config, &entries, &loaded.records, &poses_differ),
+    };
+    add_unpaired(&mut items, &mut groups, held_out, &loaded.records);
     let manifest = Manifest {
         format: MANIFEST_FORMAT,
         size: config.size,
@@ -862,6 +970,9 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
         groups,
         statistics,
         masks: config.masks,
+        cases: config.cases,
+        labels: config.labels,
+        pools,
     };
     images.commit()?;
     if let Some(masks) = masks {
@@ -892,6 +1003,271 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
         .map_err(|e| Error::InvalidArgument(e.to_string()))?;
     write_file(&out.join("manifest.json"), &json)?;
     Ok(manifest)
+}
+
+/// What drawing the cases made.
+#[derive(Default)]
+struct Drawn {
+    pools: Vec<Pool>,
+    items: Vec<Item>,
+    groups: Vec<Group>,
+    /// Each group's samples held out from training, in capture order.
+    held_out: Vec<Vec<usize>>,
+    statistics: BTreeMap<String, BTreeMap<String, usize>>,
+}
+
+/// Counts `items` into `statistics` under `key`, case by case (samples as
+/// recorded left out).
+fn count_cases<'a>(
+    statistics: &mut BTreeMap<String, BTreeMap<String, usize>>,
+    items: impl IntoIterator<Item = (&'a Item, String)>,
+) {
+    for (item, key) in items {
+        if item.case != AS_RECORDED {
+            *statistics
+                .entry(key)
+                .or_default()
+                .entry(format!("case{}", item.case))
+                .or_insert(0) += 1;
+        }
+    }
+}
+
+/// The samples in capture order: by image stamp, then session, then index.
+fn stamp_order(records: &[SampleRecord]) -> Vec<usize> {
+    stamp_sorted(&(0..records.len()).collect::<Vec<_>>(), records)
+}
+
+/// `samples` in capture order.
+fn stamp_sorted(samples: &[usize], records: &[SampleRecord]) -> Vec<usize> {
+    let mut sorted = samples.to_vec();
+    sorted.sort_by_key(|&i| (records[i].image_stamp_nanos, records[i].session, i));
+    sorted
+}
+
+/// `head`'s first `round(len · fraction)` entries, and the rest.
+fn cut(mut head: Vec<usize>, fraction: f64) -> (Vec<usize>, Vec<usize>) {
+    let n = ((head.len() as f64 * fraction).round() as usize).min(head.len());
+    let tail = head.split_off(n);
+    (head, tail)
+}
+
+/// The generator stream of the reference mechanics' shuffle of group g's
+/// samples before they are split: this plus g, with the dataset's seed.
+const SPLIT_STREAM: u64 = 0x5B17_0000;
+
+/// The cases and groups by [`Cases::Reference`]. Group g with unseen scene
+/// X: its test pool is X's samples in capture order; the other scenes'
+/// samples in capture order, shuffled once (stream [`SPLIT_STREAM`] + g),
+/// give the first `round(n · (1 − validation_fraction))` to the train
+/// pool and the rest to the validation pool, each in that order; the cases
+/// are drawn inside each pool ([`reference_cases`]) and go to the list of
+/// that name. A random split shuffles all samples once and gives the first
+/// [`RANDOM_TEST_FRACTION`] to test, then cuts the rest the same way.
+fn reference_groups(
+    config: &DatasetConfig,
+    entries: &[SessionEntry],
+    records: &[SampleRecord],
+    poses_differ: &impl Fn(usize, usize) -> bool,
+) -> Drawn {
+    let order = stamp_order(records);
+    let mut drawn = Drawn::default();
+    let draw = |drawn: &mut Drawn, name: String, samples: &[usize]| -> Vec<usize> {
+        let (selfs, envs): (Vec<usize>, Vec<usize>) = samples
+            .iter()
+            .partition(|&&i| records[i].tag == Tag::SelfInView);
+        let pool = reference_pool(name, selfs, envs, config.seed);
+        let items = reference_cases(&pool, drawn.pools.len(), config.case5, poses_differ);
+        count_cases(
+            &mut drawn.statistics,
+            items.iter().map(|it| (it, pool.name.clone())),
+        );
+        let first = drawn.items.len();
+        drawn.items.extend(items);
+        drawn.pools.push(pool);
+        (first..drawn.items.len()).collect()
+    };
+    let group = |drawn: &mut Drawn,
+                 number: usize,
+                 test_scene: &str,
+                 [train, validation, test]: [Vec<usize>; 3]| {
+        let train = draw(drawn, format!("group{number}/train"), &train);
+        let validation = draw(drawn, format!("group{number}/validation"), &validation);
+        let held_out = stamp_sorted(&test, records);
+        let test = draw(drawn, format!("group{number}/test"), &test);
+        drawn.held_out.push(held_out);
+        drawn.groups.push(Group {
+            number: number as u8,
+            test_scene: test_scene.to_owned(),
+            train,
+            validation,
+            test,
+            unpaired: Vec::new(),
+        });
+    };
+    let shuffled = |mut samples: Vec<usize>, number: usize| {
+        shuffle(
+            &mut samples,
+            &mut Rng::new(config.seed, SPLIT_STREAM + number as u64),
+        );
+        samples
+    };
+    let train_fraction = 1.0 - config.validation_fraction;
+    match config.split {
+        Split::LeaveOneSceneOut => {
+            let scene_of = |i: usize| entries[records[i].session].scene.as_str();
+            let scenes = group_order(entries.iter().map(|e| e.scene.as_str()));
+            for (g, scene) in scenes.iter().enumerate() {
+                let (test, rest): (Vec<usize>, Vec<usize>) =
+                    order.iter().partition(|&&i| scene_of(i) == scene);
+                let (train, validation) = cut(shuffled(rest, g + 1), train_fraction);
+                group(&mut drawn, g + 1, scene, [train, validation, test]);
+            }
+        }
+        Split::Random => {
+            let (test, rest) = cut(shuffled(order, 1), RANDOM_TEST_FRACTION);
+            let (train, validation) = cut(rest, train_fraction);
+            group(&mut drawn, 1, "", [train, validation, test]);
+        }
+    }
+    drawn
+}
+
+/// The cases and groups by [`Cases::Shuffled`]: cases per scene (or over
+/// all scenes when pairs may cross scenes, [`shuffled_cases`]); each group
+/// tests on the items whose image is of its scene and splits the others,
+/// shuffled, into validation (the first `validation_fraction`) and train.
+fn shuffled_groups(
+    config: &DatasetConfig,
+    entries: &[SessionEntry],
+    records: &[SampleRecord],
+    poses_differ: &impl Fn(usize, usize) -> bool,
+) -> Drawn {
+    let mut rng = Rng::new(config.seed, 0xDA7A);
+    let scene_of = |sample: usize| entries[records[sample].session].scene.clone();
+    let mut scenes: Vec<String> = entries.iter().map(|e| e.scene.clone()).collect();
+    scenes.sort();
+    scenes.dedup();
+    let scene_pools: Vec<(String, Vec<usize>)> = if config.cross_scene_pairs {
+        vec![("all".to_owned(), (0..records.len()).collect())]
+    } else {
+        scenes
+            .iter()
+            .map(|s| {
+                (
+                    s.clone(),
+                    (0..records.len()).filter(|&i| scene_of(i) == *s).collect(),
+                )
+            })
+            .collect()
+    };
+    let mut drawn = Drawn::default();
+    for (name, pool) in scene_pools {
+        let selfs: Vec<usize> = pool
+            .iter()
+            .copied()
+            .filter(|&i| records[i].tag == Tag::SelfInView)
+            .collect();
+        let envs: Vec<usize> = pool
+            .iter()
+            .copied()
+            .filter(|&i| records[i].tag == Tag::Environment)
+            .collect();
+        let (pool, items) = shuffled_cases(
+            name,
+            drawn.pools.len(),
+            &selfs,
+            &envs,
+            &mut rng,
+            config.case5,
+            poses_differ,
+        );
+        drawn.pools.push(pool);
+        drawn.items.extend(items);
+    }
+    let items = &drawn.items;
+    // An item belongs to the scene of its image.
+    let item_scene: Vec<String> = items.iter().map(|it| scene_of(it.image)).collect();
+    let mut groups = Vec::new();
+    let mut group =
+        |rng: &mut Rng, number: usize, test_scene: &str, test: Vec<usize>, mut rest: Vec<usize>| {
+            shuffle(&mut rest, rng);
+            let n_val = (rest.len() as f64 * config.validation_fraction).round() as usize;
+            let validation = rest[..n_val].to_vec();
+            let train = rest[n_val..].to_vec();
+            groups.push(Group {
+                number: number as u8,
+                test_scene: test_scene.to_owned(),
+                train,
+                validation,
+                test,
+                unpaired: Vec::new(),
+            });
+        };
+    match config.split {
+        Split::LeaveOneSceneOut => {
+            let order = group_order(entries.iter().map(|e| e.scene.as_str()));
+            for (g, test_scene) in order.iter().enumerate() {
+                let (test, rest): (Vec<usize>, Vec<usize>) =
+                    (0..items.len()).partition(|&i| item_scene[i] == *test_scene);
+                group(&mut rng, g + 1, test_scene, test, rest);
+            }
+        }
+        Split::Random => {
+            let mut all: Vec<usize> = (0..items.len()).collect();
+            shuffle(&mut all, &mut rng);
+            let n_test = (all.len() as f64 * RANDOM_TEST_FRACTION).round() as usize;
+            let rest = all.split_off(n_test);
+            all.sort_unstable();
+            group(&mut rng, 1, "", all, rest);
+        }
+    }
+    count_cases(&mut drawn.statistics, items.iter().zip(item_scene));
+    // Held out: the unseen scene's samples; for a random split, those no
+    // train or validation item reads.
+    let order = stamp_order(records);
+    drawn.held_out = groups
+        .iter()
+        .map(|group| match config.split {
+            Split::LeaveOneSceneOut => order
+                .iter()
+                .copied()
+                .filter(|&s| entries[records[s].session].scene == group.test_scene)
+                .collect(),
+            Split::Random => {
+                let read: HashSet<usize> = group
+                    .train
+                    .iter()
+                    .chain(&group.validation)
+                    .flat_map(|&i| [items[i].image, items[i].proprio])
+                    .collect();
+                order
+                    .iter()
+                    .copied()
+                    .filter(|s| !read.contains(s))
+                    .collect()
+            }
+        })
+        .collect();
+    drawn.groups = groups;
+    drawn
+}
+
+/// Adds each group's `held_out` samples as recorded (case 0,
+/// [`Item::as_recorded`]) to `items` and lists them in the group's
+/// [`Group::unpaired`].
+fn add_unpaired(
+    items: &mut Vec<Item>,
+    groups: &mut [Group],
+    held_out: Vec<Vec<usize>>,
+    records: &[SampleRecord],
+) {
+    for (group, samples) in groups.iter_mut().zip(held_out) {
+        for sample in samples {
+            group.unpaired.push(items.len());
+            items.push(Item::as_recorded(sample, records[sample].tag));
+        }
+    }
 }
 
 /// Refuses sessions of fewer scenes than a leave-one-scene-out group needs
@@ -1183,6 +1559,9 @@ mod tests {
             proprio,
             tag,
             case,
+            pool: None,
+            position: None,
+            partner: None,
         };
         let mut manifest = Manifest {
             format: MANIFEST_FORMAT,
@@ -1192,6 +1571,8 @@ mod tests {
                 path: PathBuf::from("s.mcap"),
                 session_id: "s".to_owned(),
                 scene: "in_lab".to_owned(),
+                class: None,
+                camera: None,
             }],
             samples: vec![
                 sample(Tag::SelfInView),
@@ -1209,9 +1590,13 @@ mod tests {
                 train: vec![0, 1],
                 validation: vec![2],
                 test: Vec::new(),
+                unpaired: Vec::new(),
             }],
             statistics: BTreeMap::new(),
             masks: true,
+            cases: Cases::Shuffled,
+            labels: LabelSource::Frame,
+            pools: Vec::new(),
         };
         edit(&mut manifest);
         let n = manifest.samples.len();
@@ -1272,7 +1657,7 @@ mod tests {
             ),
             (
                 Box::new(|m: &mut Manifest| m.items[0].case = 200),
-                "item 0's case is 200, and cases are 1 to 5",
+                "item 0's case is 200, and cases are 0 to 5",
             ),
             (
                 Box::new(|m: &mut Manifest| m.groups[0].number = 9),
@@ -1336,42 +1721,91 @@ mod tests {
     }
 
     #[test]
-    fn cases_follow_the_rules() {
-        let selfs: Vec<usize> = (0..40).collect();
-        let envs: Vec<usize> = (100..130).collect();
-        let mut rng = Rng::new(3, 0);
-        let items = confounding_cases(&selfs, &envs, &mut rng, true, |a, b| a / 2 != b / 2);
-        let q = 30 / 4;
-        let count = |c: u8| items.iter().filter(|i| i.case == c).count();
-        assert_eq!((count(1), count(2), count(3), count(4)), (q, q, q, q));
-        assert!(count(5) > 0);
-        for it in &items {
-            let (img_self, pro_self) = (it.image < 100, it.proprio < 100);
-            match it.case {
-                1 => assert!(img_self && pro_self && it.tag == Tag::SelfInView),
-                2 => assert!(!img_self && !pro_self && it.tag == Tag::Environment),
-                3 => assert!(img_self && !pro_self && it.tag == Tag::Environment),
-                4 => assert!(!img_self && pro_self && it.tag == Tag::Environment),
-                5 => assert!(
-                    img_self
-                        && pro_self
-                        && it.image / 2 != it.proprio / 2
-                        && it.tag == Tag::Environment
-                ),
-                _ => unreachable!(),
-            }
-        }
-        // No sample is used twice within a case.
-        for c in 1..=5 {
-            let mut seen = HashSet::new();
-            for it in items.iter().filter(|i| i.case == c) {
-                assert!(seen.insert(it.image), "case {c} reuses image {}", it.image);
-            }
-        }
-        // One seed, one permutation.
-        let again = confounding_cases(&selfs, &envs, &mut Rng::new(3, 0), true, |a, b| {
-            a / 2 != b / 2
+    fn samples_as_recorded_and_pools_are_checked_too() {
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), |m| {
+            m.items.push(Item::as_recorded(1, Tag::Environment));
+            m.groups[0].unpaired = vec![3];
         });
-        assert_eq!(items, again);
+        let reader = DatasetReader::open(dir.path()).unwrap();
+        assert_eq!(reader.batch(&[3]).unwrap().2, [0]);
+        for (edit, expected) in [
+            (
+                Box::new(|m: &mut Manifest| m.groups[0].unpaired = vec![3])
+                    as Box<dyn FnOnce(&mut Manifest)>,
+                "group 1's unpaired split lists item 3",
+            ),
+            (
+                Box::new(|m: &mut Manifest| m.items[0].pool = Some(0)),
+                "item 0's pool is 0, but the dataset has no pools",
+            ),
+            (
+                Box::new(|m: &mut Manifest| m.items[0].partner = Some(7)),
+                "item 0's partner is sample 7",
+            ),
+            (
+                Box::new(|m: &mut Manifest| {
+                    m.pools.push(Pool {
+                        name: "group1/test".to_owned(),
+                        self_samples: vec![0],
+                        environment_samples: vec![1, 5],
+                        permutation: vec![0],
+                        m: 1,
+                        q: 0,
+                    });
+                }),
+                "pool group1/test lists sample 5",
+            ),
+        ] {
+            let err = refusal(edit);
+            assert!(err.contains(expected), "{err}");
+        }
+    }
+
+    #[test]
+    fn a_manifest_from_before_pools_and_cases_were_recorded_reads_as_shuffled_frame_labels() {
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), |_| {});
+        let path = dir.path().join("manifest.json");
+        let mut json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        let fields = json.as_object_mut().unwrap();
+        for key in ["cases", "labels", "pools"] {
+            assert!(fields.remove(key).is_some(), "{key}");
+        }
+        for group in fields["groups"].as_array_mut().unwrap() {
+            assert!(group.as_object_mut().unwrap().remove("unpaired").is_some());
+        }
+        std::fs::write(&path, serde_json::to_vec(&json).unwrap()).unwrap();
+        let reader = DatasetReader::open(dir.path()).unwrap();
+        let manifest = reader.manifest();
+        assert_eq!(
+            (manifest.cases, manifest.labels),
+            (Cases::Shuffled, LabelSource::Frame)
+        );
+        assert!(manifest.pools.is_empty() && manifest.groups[0].unpaired.is_empty());
+        assert_eq!(manifest.items[0].pool, None);
+    }
+
+    #[test]
+    fn camera_intrinsics_give_back_the_projection_they_came_from() {
+        let info = CameraInfo {
+            width: 1280,
+            height: 720,
+            k: [700.5, 0.0, 640.25, 0.0, 701.0, 360.5, 0.0, 0.0, 1.0],
+            ..CameraInfo::default()
+        };
+        let intrinsics = CameraIntrinsics::of(&info);
+        let back = intrinsics.to_camera_info();
+        assert_eq!(
+            (back.width, back.height, back.k),
+            (info.width, info.height, info.k)
+        );
+        assert!(back.validate().is_ok());
+        let json = serde_json::to_string(&intrinsics).unwrap();
+        assert_eq!(
+            serde_json::from_str::<CameraIntrinsics>(&json).unwrap(),
+            intrinsics
+        );
     }
 }

@@ -11,7 +11,9 @@
 //!   session (`NAME.mcap.labels.ndjson`): every change kept with its
 //!   provenance and time, undo and redo, atomic appends;
 //! * [`exchange`]: CSV and NDJSON import and export;
-//! * [`dataset`]: the dataset builder and reader; [`proprio`]: the 51
+//! * [`dataset`]: the dataset builder and reader; [`cases`]: its two
+//!   mechanics of the confounding cases; [`kinematic`]: the labeller's
+//!   decision on any proprioception; [`proprio`]: the 51
 //!   proprioception values per sample, their layout defined once;
 //!   [`input`]: one sample made into a network's input;
 //! * [`ui`]: the keyboard-first review window (egui), `selfsense label SESSION`.
@@ -28,10 +30,12 @@
 //! ```
 
 pub mod auto;
+pub mod cases;
 pub mod dataset;
 pub mod error;
 pub mod exchange;
 pub mod input;
+pub mod kinematic;
 pub mod label;
 pub mod proprio;
 pub mod resize;

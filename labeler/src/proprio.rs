@@ -78,6 +78,20 @@ impl Proprio {
         &self.0
     }
 
+    /// The 51 values in the reference code's layout: three blocks of
+    /// [`JOINTS`], every velocity, then every effort, then every position,
+    /// joints in [`BAXTER_JOINT_NAMES`] order.
+    #[must_use]
+    pub fn in_blocks(&self) -> [f32; PROPRIO_LEN] {
+        let mut out = [0f32; PROPRIO_LEN];
+        for j in 0..JOINTS {
+            out[j] = self.velocity(j);
+            out[JOINTS + j] = self.effort(j);
+            out[2 * JOINTS + j] = self.position(j);
+        }
+        out
+    }
+
     /// Velocity of joint `j` (index into [`BAXTER_JOINT_NAMES`]), rad/s.
     #[must_use]
     pub fn velocity(&self, j: usize) -> f32 {
@@ -153,6 +167,12 @@ mod tests {
         assert_eq!(p.positions()[16], 16.0);
         assert_eq!(Proprio::from_slice(p.values()), Ok(p));
         assert_eq!(Proprio::from_slice(&[0.0; 3]), Err(3));
+        let blocks = p.in_blocks();
+        for j in 0..JOINTS {
+            assert_eq!(blocks[j], j as f32 * 0.5, "velocities first");
+            assert_eq!(blocks[JOINTS + j], 0.0, "then efforts");
+            assert_eq!(blocks[2 * JOINTS + j], j as f32, "then positions");
+        }
     }
 
     #[test]

@@ -52,6 +52,8 @@ impl Model {
             mean: self.info.proprio_mean.clone(),
             std: self.info.proprio_std.clone(),
             proprio_mask: self.info.train.proprio_mask,
+            input: self.info.train.proprio_input,
+            inputs: self.info.train.inputs,
         }
     }
 

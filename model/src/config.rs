@@ -38,13 +38,143 @@ pub enum OptimiserKind {
     SgdStep,
 }
 
-/// Training settings; defaults are the paper's.
+/// How the 51 proprioception values reach the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProprioInput {
+    /// Each value z-scored by the training split's statistics, in the
+    /// dataset's order (for each joint: velocity, effort, position).
+    #[default]
+    ZScored,
+    /// The raw values, as the reference code feeds them: three blocks of
+    /// 17 (all velocities, then all efforts, then all positions), joints in
+    /// the dataset's order.
+    RawBlocks,
+}
+
+/// Which inputs the network is given (the others are zeroed, at training
+/// and at evaluation alike): the ablations of an experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Inputs {
+    /// Image and proprioception.
+    #[default]
+    Both,
+    /// The image only: the proprioception is zero after normalisation.
+    ImageOnly,
+    /// The proprioception only: the image (and any mask plane) is zero
+    /// after normalisation, i.e. the ImageNet mean colour.
+    ProprioOnly,
+}
+
+/// A named training recipe: every setting of [`TrainConfig`] but the group
+/// and the seed. Explicit settings override a recipe's, and experiments
+/// name every override.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Recipe {
+    /// The paper's network and hyper-parameters: 24 epochs, batch 64,
+    /// learning rate 0.001, random flips, nothing else. Where the paper is
+    /// silent: Adam at a constant rate, and z-scored proprioception.
+    #[default]
+    Paper,
+    /// The authors' published code: its network (the raw 51 values joined
+    /// to the image features), the values raw in its three-block order,
+    /// SGD with momentum 0.9 and the rate ×0.1 every 7 epochs, 25 epochs,
+    /// batch 1, random flips.
+    ReferenceCode,
+    /// The paper's network with this project's augmentations and no
+    /// kinematic mask (beyond the paper): no flips, crops of a tenth,
+    /// classes balanced, batches scene by scene.
+    SelfsenseNoMask,
+    /// Beyond the paper: [`Recipe::SelfsenseNoMask`] plus the kinematic
+    /// forward model, the arms where the proprioception puts them as a
+    /// fourth image plane (`proprio_mask`), arms pasted onto other
+    /// backgrounds and colour jitter. Needs a dataset built with `--masks`.
+    Selfsense,
+}
+
+impl Recipe {
+    /// Every recipe, in report order.
+    pub const ALL: [Self; 4] = [
+        Self::Paper,
+        Self::ReferenceCode,
+        Self::SelfsenseNoMask,
+        Self::Selfsense,
+    ];
+
+    /// Its name on the command line and in reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::ReferenceCode => "reference-code",
+            Self::SelfsenseNoMask => "selfsense-no-mask",
+            Self::Selfsense => "selfsense",
+        }
+    }
+
+    /// Whether the recipe goes beyond the paper and its code.
+    #[must_use]
+    pub fn beyond_the_paper(self) -> bool {
+        matches!(self, Self::SelfsenseNoMask | Self::Selfsense)
+    }
+
+    /// Whether it gives the network the kinematic mask.
+    #[must_use]
+    pub fn uses_mask(self) -> bool {
+        self == Self::Selfsense
+    }
+
+    /// The recipe's settings (group 1, seed 0).
+    #[must_use]
+    pub fn config(self) -> TrainConfig {
+        let paper = TrainConfig {
+            recipe: self,
+            ..TrainConfig::default()
+        };
+        match self {
+            Self::Paper => paper,
+            Self::ReferenceCode => TrainConfig {
+                arch: Arch::ReferenceCode,
+                epochs: 25,
+                batch_size: 1,
+                optimiser: OptimiserKind::SgdStep,
+                proprio_input: ProprioInput::RawBlocks,
+                ..paper
+            },
+            Self::SelfsenseNoMask => TrainConfig {
+                flip: false,
+                crop: 0.1,
+                balance: true,
+                scene_batches: true,
+                ..paper
+            },
+            Self::Selfsense => TrainConfig {
+                flip: false,
+                crop: 0.1,
+                balance: true,
+                scene_batches: true,
+                paste: 0.5,
+                jitter: 0.2,
+                proprio_mask: true,
+                ..paper
+            },
+        }
+    }
+}
+
+/// Training settings; defaults are the paper's ([`Recipe::Paper`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[expect(
     clippy::struct_excessive_bools,
     reason = "independent training switches, as on the command line"
 )]
 pub struct TrainConfig {
+    /// The recipe these settings started from (overrides are the fields
+    /// that differ from [`Recipe::config`]).
+    #[serde(default)]
+    pub recipe: Recipe,
     /// Network.
     pub arch: Arch,
     /// Leave-one-scene-out group, 1 to 4.
@@ -108,6 +238,12 @@ pub struct TrainConfig {
     /// pixel by pixel, a forward model of its body (beyond the paper: off).
     #[serde(default)]
     pub proprio_mask: bool,
+    /// How the proprioception values are normalised and ordered.
+    #[serde(default)]
+    pub proprio_input: ProprioInput,
+    /// Which inputs the network is given (ablations zero the other).
+    #[serde(default)]
+    pub inputs: Inputs,
     /// Steps per epoch cap (0: the whole split), for quick runs.
     pub max_steps_per_epoch: usize,
 }
@@ -115,6 +251,7 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
+            recipe: Recipe::Paper,
             arch: Arch::Paper,
             group: 1,
             epochs: 24,
@@ -131,8 +268,87 @@ impl Default for TrainConfig {
             scene_batches: false,
             paste: 0.0,
             proprio_mask: false,
+            proprio_input: ProprioInput::ZScored,
+            inputs: Inputs::Both,
             max_steps_per_epoch: 0,
         }
+    }
+}
+
+impl TrainConfig {
+    /// Every setting that differs from its recipe's, as `name value`
+    /// (the group and the seed are not recipe settings).
+    #[must_use]
+    pub fn overrides(&self) -> Vec<String> {
+        let base = self.recipe.config();
+        let mut out = Vec::new();
+        let mut differs = |name: &str, here: String, there: String| {
+            if here != there {
+                out.push(format!("{name} {here} (recipe: {there})"));
+            }
+        };
+        differs(
+            "arch",
+            self.arch.name().to_owned(),
+            base.arch.name().to_owned(),
+        );
+        differs("epochs", self.epochs.to_string(), base.epochs.to_string());
+        differs(
+            "batch size",
+            self.batch_size.to_string(),
+            base.batch_size.to_string(),
+        );
+        differs(
+            "learning rate",
+            self.learning_rate.to_string(),
+            base.learning_rate.to_string(),
+        );
+        differs(
+            "optimiser",
+            format!("{:?}", self.optimiser),
+            format!("{:?}", base.optimiser),
+        );
+        differs("flips", self.flip.to_string(), base.flip.to_string());
+        differs("jitter", self.jitter.to_string(), base.jitter.to_string());
+        differs("crop", self.crop.to_string(), base.crop.to_string());
+        differs(
+            "balance",
+            self.balance.to_string(),
+            base.balance.to_string(),
+        );
+        differs("ema", self.ema.to_string(), base.ema.to_string());
+        differs(
+            "image loss",
+            self.image_loss.to_string(),
+            base.image_loss.to_string(),
+        );
+        differs(
+            "scene batches",
+            self.scene_batches.to_string(),
+            base.scene_batches.to_string(),
+        );
+        differs("paste", self.paste.to_string(), base.paste.to_string());
+        differs(
+            "proprio mask",
+            self.proprio_mask.to_string(),
+            base.proprio_mask.to_string(),
+        );
+        differs(
+            "proprio input",
+            format!("{:?}", self.proprio_input),
+            format!("{:?}", base.proprio_input),
+        );
+        differs(
+            "inputs",
+            format!("{:?}", self.inputs),
+            format!("{:?}", base.inputs),
+        );
+        differs(
+            "steps per epoch",
+            self.max_steps_per_epoch.to_string(),
+            base.max_steps_per_epoch.to_string(),
+        );
+        out
     }
 }
 

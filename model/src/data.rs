@@ -10,6 +10,7 @@ use selfsense_labeler::Tag;
 use selfsense_labeler::dataset::{DatasetReader, Item};
 use tch::{Device, Kind, Tensor};
 
+use crate::config::{Inputs, ProprioInput, TrainConfig};
 use crate::error::{Error, Result};
 
 /// Proprioception values per sample (17 joints × velocity, effort, position).
@@ -29,18 +30,67 @@ pub struct Normaliser {
     /// Whether the network also takes the proprioception's arm mask as a
     /// fourth image plane (`TrainConfig::proprio_mask`).
     pub proprio_mask: bool,
+    /// How the values are laid out for the network (`TrainConfig::proprio_input`).
+    pub input: ProprioInput,
+    /// Which inputs the network sees (`TrainConfig::inputs`).
+    pub inputs: Inputs,
 }
 
 impl Normaliser {
+    /// The identity: values raw, in the stored layout, both inputs seen.
+    #[must_use]
+    pub fn identity(proprio_mask: bool) -> Self {
+        Self {
+            mean: vec![0.0; PROPRIO_LEN],
+            std: vec![1.0; PROPRIO_LEN],
+            proprio_mask,
+            input: ProprioInput::ZScored,
+            inputs: Inputs::Both,
+        }
+    }
+
+    /// For `config`: statistics from the proprioception of `items` (the
+    /// training split) when it z-scores, the identity when it feeds raw
+    /// values; its layout, mask plane and inputs as `config` says.
+    ///
+    /// # Errors
+    /// An item is out of range or `items` is empty.
+    pub fn for_config(
+        reader: &DatasetReader,
+        items: &[usize],
+        config: &TrainConfig,
+    ) -> Result<Self> {
+        let fitted = match config.proprio_input {
+            ProprioInput::ZScored => Self::fit(reader, items)?,
+            ProprioInput::RawBlocks => {
+                if items.is_empty() {
+                    return Err(empty_training_split());
+                }
+                Self::identity(false)
+            }
+        };
+        Ok(Self {
+            proprio_mask: config.proprio_mask,
+            input: config.proprio_input,
+            inputs: config.inputs,
+            ..fitted
+        })
+    }
+
+    /// Whether the image planes reach the network (not in a
+    /// proprioception-only ablation).
+    #[must_use]
+    pub fn sees_image(&self) -> bool {
+        self.inputs != Inputs::ProprioOnly
+    }
+
     /// From the proprioception of `items` (the training split).
     ///
     /// # Errors
     /// An item is out of range or `items` is empty.
     pub fn fit(reader: &DatasetReader, items: &[usize]) -> Result<Self> {
         if items.is_empty() {
-            return Err(Error::InvalidArgument(
-                "the training split is empty; build the dataset from more sessions".to_owned(),
-            ));
+            return Err(empty_training_split());
         }
         let mut sum = [0f64; PROPRIO_LEN];
         let mut sq = [0f64; PROPRIO_LEN];
@@ -64,16 +114,35 @@ impl Normaliser {
         Ok(Self {
             mean,
             std,
-            proprio_mask: false,
+            ..Self::identity(false)
         })
     }
 
-    /// Normalises one sample's values in place.
+    /// Turns stored values (one sample's 51, or several samples' one after
+    /// another) into what the network takes, in place: each value less its
+    /// mean over its deviation, reordered into three blocks for
+    /// [`ProprioInput::RawBlocks`], zeroed for [`Inputs::ImageOnly`].
     pub fn apply(&self, values: &mut [f32]) {
         for (k, v) in values.iter_mut().enumerate() {
             *v = (*v - self.mean[k % PROPRIO_LEN]) / self.std[k % PROPRIO_LEN];
         }
+        if self.input == ProprioInput::RawBlocks {
+            for sample in values.chunks_exact_mut(PROPRIO_LEN) {
+                if let Ok(p) = selfsense_labeler::proprio::Proprio::from_slice(sample) {
+                    sample.copy_from_slice(&p.in_blocks());
+                }
+            }
+        }
+        if self.inputs == Inputs::ImageOnly {
+            values.fill(0.0);
+        }
     }
+}
+
+fn empty_training_split() -> Error {
+    Error::InvalidArgument(
+        "the training split is empty; build the dataset from more sessions".to_owned(),
+    )
 }
 
 /// One batch, on the CPU, ready to move to the device.
@@ -356,8 +425,12 @@ pub fn load_batch(
     };
     normaliser.apply(&mut proprio);
     let labels: Vec<i64> = labels.iter().map(|&l| i64::from(l)).collect();
+    let mut images = image_tensor(&images, masks.as_deref(), n, size);
+    if !normaliser.sees_image() {
+        images = images.zeros_like();
+    }
     Ok(Batch {
-        images: image_tensor(&images, masks.as_deref(), n, size),
+        images,
         proprio: Tensor::from_slice(&proprio).view([n as i64, PROPRIO_LEN as i64]),
         labels: Tensor::from_slice(&labels).to_kind(Kind::Int64),
         items: items.to_vec(),
@@ -500,48 +573,36 @@ mod tests {
     /// the left half), 1 shows none (all 10); item 0 is case 1, item 1 case 2,
     /// item 2 case 4 (sample 1's image, sample 0's proprioception).
     fn two_sample_dataset(dir: &std::path::Path) -> DatasetReader {
-        use selfsense_labeler::dataset::{Group, Manifest, SampleRecord};
-        let sample = |tag| SampleRecord {
-            session: 0,
-            image_stamp_nanos: 0,
-            joint_stamp_nanos: 0,
-            tag,
-        };
-        let item = |i, tag, case| Item {
-            image: i,
-            proprio: i,
-            tag,
-            case,
-        };
-        let manifest = Manifest {
-            format: 1,
-            size: SIDE as u32,
-            seed: 0,
-            sessions: vec![selfsense_labeler::dataset::SessionEntry {
-                path: "s.mcap".into(),
-                session_id: "s".to_owned(),
-                scene: "front_towel".to_owned(),
-            }],
-            samples: vec![sample(Tag::SelfInView), sample(Tag::Environment)],
-            items: vec![
-                item(0, Tag::SelfInView, 1),
-                item(1, Tag::Environment, 2),
+        // As JSON, so the fields a manifest may leave out take their defaults.
+        let sample = |tag: &str| serde_json::json!({"session": 0, "image_stamp_nanos": 0, "joint_stamp_nanos": 0, "tag": tag});
+        let item = |image: usize, proprio: usize, tag: &str, case: u8| serde_json::json!({"image": image, "proprio": proprio, "tag": tag, "case": case});
+        let (me, env) = (
+            serde_json::to_value(Tag::SelfInView).unwrap(),
+            serde_json::to_value(Tag::Environment).unwrap(),
+        );
+        let (me, env) = (me.as_str().unwrap(), env.as_str().unwrap());
+        let manifest = serde_json::json!({
+            "format": 1,
+            "size": SIDE,
+            "seed": 0,
+            "sessions": [{"path": "s.mcap", "session_id": "s", "scene": "front_towel"}],
+            "samples": [sample(me), sample(env)],
+            "items": [
+                item(0, 0, me, 1),
+                item(1, 1, env, 2),
                 // Case 4: sample 1's image with sample 0's proprioception.
-                Item {
-                    proprio: 0,
-                    ..item(1, Tag::Environment, 4)
-                },
+                item(1, 0, env, 4),
             ],
-            groups: vec![Group {
-                number: 1,
-                test_scene: "front_computers".to_owned(),
-                train: vec![0, 1],
-                validation: Vec::new(),
-                test: Vec::new(),
+            "groups": [{
+                "number": 1,
+                "test_scene": "front_computers",
+                "train": [0, 1],
+                "validation": [],
+                "test": [],
             }],
-            statistics: std::collections::BTreeMap::new(),
-            masks: true,
-        };
+            "statistics": {},
+            "masks": true,
+        });
         let plane = SIDE * SIDE;
         let images: Vec<u8> = [vec![200u8; 3 * plane], vec![10u8; 3 * plane]].concat();
         let mask_row = [vec![255u8; SIDE / 2], vec![0u8; SIDE / 2]].concat();
@@ -555,6 +616,63 @@ mod tests {
         )
         .unwrap();
         DatasetReader::open(dir).unwrap()
+    }
+
+    #[test]
+    #[expect(clippy::float_cmp, reason = "small integers are exact in f32")]
+    fn raw_blocks_reorder_and_ablations_zero_their_input() {
+        let stored: Vec<f32> = (0..2 * PROPRIO_LEN).map(|v| v as f32).collect();
+        let blocks = Normaliser {
+            input: ProprioInput::RawBlocks,
+            ..Normaliser::identity(false)
+        };
+        let mut values = stored.clone();
+        blocks.apply(&mut values);
+        let joints = PROPRIO_LEN / 3;
+        for sample in 0..2 {
+            let base = sample * PROPRIO_LEN;
+            for j in 0..joints {
+                // Stored per joint as velocity, effort, position.
+                assert_eq!(values[base + j], stored[base + 3 * j], "velocity {j}");
+                assert_eq!(
+                    values[base + joints + j],
+                    stored[base + 3 * j + 1],
+                    "effort {j}"
+                );
+                assert_eq!(
+                    values[base + 2 * joints + j],
+                    stored[base + 3 * j + 2],
+                    "position {j}"
+                );
+            }
+        }
+        let z = Normaliser {
+            mean: vec![1.0; PROPRIO_LEN],
+            std: vec![2.0; PROPRIO_LEN],
+            ..Normaliser::identity(false)
+        };
+        let mut values = stored[..PROPRIO_LEN].to_vec();
+        z.apply(&mut values);
+        assert_eq!(values[5], 2.0, "(5 - 1) / 2");
+        let image_only = Normaliser {
+            inputs: Inputs::ImageOnly,
+            ..z.clone()
+        };
+        let mut values = stored.clone();
+        image_only.apply(&mut values);
+        assert!(values.iter().all(|&v| v == 0.0));
+        assert!(image_only.sees_image());
+        let proprio_only = Normaliser {
+            inputs: Inputs::ProprioOnly,
+            ..z
+        };
+        assert!(!proprio_only.sees_image());
+        let dir = tempfile::tempdir().unwrap();
+        let reader = two_sample_dataset(dir.path());
+        let batch = load_batch(&reader, &[0, 1], &proprio_only, &[]).unwrap();
+        assert_eq!(batch.images.abs().sum(Kind::Float).double_value(&[]), 0.0);
+        let seen = load_batch(&reader, &[0, 1], &Normaliser::identity(false), &[]).unwrap();
+        assert!(seen.images.abs().sum(Kind::Float).double_value(&[]) > 0.0);
     }
 
     #[test]
@@ -579,11 +697,7 @@ mod tests {
             background: Some(1),
             ..Augment::default()
         }];
-        let normaliser = Normaliser {
-            mean: vec![0.0; PROPRIO_LEN],
-            std: vec![1.0; PROPRIO_LEN],
-            proprio_mask: false,
-        };
+        let normaliser = Normaliser::identity(false);
         let batch = load_batch(&reader, &[0], &normaliser, &augment).unwrap();
         let red = |v: f32| (v / 255.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0];
         let plane = Vec::<f32>::try_from(batch.images.flatten(0, -1)).unwrap();
@@ -607,11 +721,7 @@ mod tests {
     fn the_proprioceptions_mask_follows_its_sample_and_the_images_crop() {
         let dir = tempfile::tempdir().unwrap();
         let reader = two_sample_dataset(dir.path());
-        let normaliser = Normaliser {
-            mean: vec![0.0; PROPRIO_LEN],
-            std: vec![1.0; PROPRIO_LEN],
-            proprio_mask: true,
-        };
+        let normaliser = Normaliser::identity(true);
         // Item 0: sample 0's image and proprioception (arms on the left
         // half), mirrored; item 1: no arms anywhere; item 2: no arms in the
         // image, the proprioception's on the left half.

@@ -318,6 +318,26 @@ impl Confusion {
         self.counts.iter().flatten().sum()
     }
 
+    /// The mean of the two classes' recalls (the fraction of self items
+    /// called self and of environment items called environment), so that
+    /// a constant answer scores 0.5 whatever the class mix; a class with no
+    /// items is left out (0 when both are empty).
+    #[must_use]
+    pub fn balanced_accuracy(&self) -> f64 {
+        let recalls: Vec<f64> = [(0, 0), (1, 1)]
+            .iter()
+            .filter_map(|&(row, right)| {
+                let n = self.counts[row][0] + self.counts[row][1];
+                (n > 0).then(|| self.counts[row][right] as f64 / n as f64)
+            })
+            .collect();
+        if recalls.is_empty() {
+            0.0
+        } else {
+            recalls.iter().sum::<f64>() / recalls.len() as f64
+        }
+    }
+
     /// Fraction right (0 when empty).
     #[must_use]
     pub fn accuracy(&self) -> f64 {
@@ -357,6 +377,53 @@ pub enum Split {
     Test,
     /// The held-out 20 % of the training scenes.
     Validation,
+    /// The unseen scene's own samples as recorded (each its own image,
+    /// proprioception and label; case 0), unpaired.
+    Unpaired,
+}
+
+/// Which items of group `g` a split names.
+#[must_use]
+pub fn split_items(g: &selfsense_labeler::dataset::Group, split: Split) -> &[usize] {
+    match split {
+        Split::Test => &g.test,
+        Split::Validation => &g.validation,
+        Split::Unpaired => &g.unpaired,
+    }
+}
+
+/// Counts `predictions` overall and per case (`case1` …, `case0` for
+/// unpaired samples).
+///
+/// # Errors
+/// A prediction names an item outside the dataset.
+pub fn tally(
+    reader: &DatasetReader,
+    predictions: &[Prediction],
+) -> Result<(Confusion, BTreeMap<String, Confusion>)> {
+    let mut overall = Confusion::default();
+    let mut cases: BTreeMap<String, Confusion> = BTreeMap::new();
+    for p in predictions {
+        overall.add(p.label_self, p.predicted_self());
+        let case = crate::data::item(reader, p.item)?.case;
+        cases
+            .entry(format!("case{case}"))
+            .or_default()
+            .add(p.label_self, p.predicted_self());
+    }
+    Ok((overall, cases))
+}
+
+impl Split {
+    /// Its name on the command line.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Test => "test",
+            Self::Validation => "validation",
+            Self::Unpaired => "unpaired",
+        }
+    }
 }
 
 /// Evaluates `model` on group `group`'s `split` (the test split is the unseen scene).
@@ -371,21 +438,20 @@ pub fn evaluate(
     batch_size: usize,
 ) -> Result<EvalReport> {
     let g = crate::train::group(reader, group)?;
-    let items = match split {
-        Split::Test => &g.test,
-        Split::Validation => &g.validation,
-    };
-    let (predictions, loss) = predict(model, reader, items, batch_size)?;
-    let mut overall = Confusion::default();
-    let mut cases: BTreeMap<String, Confusion> = BTreeMap::new();
-    for p in &predictions {
-        overall.add(p.label_self, p.predicted_self());
-        let case = crate::data::item(reader, p.item)?.case;
-        cases
-            .entry(format!("case{case}"))
-            .or_default()
-            .add(p.label_self, p.predicted_self());
+    let items = split_items(g, split);
+    if items.is_empty() {
+        return Err(Error::InvalidArgument(format!(
+            "group {group}'s {} split is empty{}",
+            split.name(),
+            if split == Split::Unpaired {
+                "; rebuild the dataset with this selfsense, which lists the unseen scene's samples"
+            } else {
+                ""
+            }
+        )));
     }
+    let (predictions, loss) = predict(model, reader, items, batch_size)?;
+    let (overall, cases) = tally(reader, &predictions)?;
     Ok(EvalReport {
         group,
         test_scene: g.test_scene.clone(),
@@ -401,6 +467,7 @@ pub fn evaluate(
 #[must_use]
 pub fn case_description(case: &str) -> &'static str {
     match case {
+        "case0" => "a sample as recorded: its own image and proprioception (either label)",
         "case1" => "self image + its proprioception (self)",
         "case2" => "environment image + its proprioception (environment)",
         "case3" => "self image + environment proprioception (environment)",
@@ -420,6 +487,10 @@ impl EvalReport {
             Split::Test => format!("unseen scene `{}`", self.test_scene),
             Split::Validation => format!(
                 "validation split (unseen scene `{}` left out)",
+                self.test_scene
+            ),
+            Split::Unpaired => format!(
+                "unseen scene `{}`, its samples as recorded",
                 self.test_scene
             ),
         };
@@ -461,6 +532,36 @@ pub fn confusion_markdown(c: &Confusion) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn balanced_accuracy_puts_a_constant_answer_at_a_half() {
+        let mut c = Confusion::default();
+        for _ in 0..25 {
+            c.add(true, false);
+        }
+        for _ in 0..75 {
+            c.add(false, false);
+        }
+        assert!((c.accuracy() - 0.75).abs() < 1e-12);
+        assert!((c.balanced_accuracy() - 0.5).abs() < 1e-12);
+        // The kinematic rule's pattern: self right, one env case in three wrong.
+        let mut k = Confusion::default();
+        for _ in 0..25 {
+            k.add(true, true);
+        }
+        for _ in 0..50 {
+            k.add(false, false);
+        }
+        for _ in 0..25 {
+            k.add(false, true);
+        }
+        assert!((k.accuracy() - 0.75).abs() < 1e-12);
+        assert!((k.balanced_accuracy() - f64::midpoint(1.0, 2.0 / 3.0)).abs() < 1e-12);
+        let mut one_class = Confusion::default();
+        one_class.add(false, false);
+        assert!((one_class.balanced_accuracy() - 1.0).abs() < 1e-12);
+        assert!(Confusion::default().balanced_accuracy().abs() < 1e-12);
+    }
 
     #[test]
     fn non_finite_predictions_give_no_accuracy() {

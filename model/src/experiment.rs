@@ -1,53 +1,140 @@
-//! The paper's protocol: for each of the four leave-one-scene-out groups,
-//! train on three scenes and evaluate on the unseen fourth, then saliency
-//! for a few test items and the mutual information between the groups'
-//! final-layer weights, as `report.md` beside the paper's figures.
+//! An experiment: the leave-one-scene-out protocol for one or more trained
+//! rows (recipes and ablations), measured on the same items as the trivial
+//! baselines, with an optional recipe chosen on the training scenes only,
+//! saliency for every case, and the final-layer mutual information beside
+//! its null; all of it as `report.md` and `results.json`.
+//!
+//! * Baselines ([`Baseline`]) need no training: "always environment", and
+//!   the kinematic rule "self iff the proprioception puts an arm in view"
+//!   (the automatic labeller's decision on the item's proprioception,
+//!   through each session's recorded camera).
+//! * Each [`Row`] is trained on every group and scored on the group's
+//!   test items (the unseen scene's confounding cases) and on the unseen
+//!   scene's samples as recorded (the group's `unpaired` items).
+//! * A [`Selection`] picks, for each group, the candidate recipe with the
+//!   best mean balanced accuracy over nested leave-one-scene-out folds of
+//!   that group's training scenes: the unseen scene is never read.
 
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use selfsense_labeler::dataset::DatasetReader;
+use serde::Serialize;
+
+use selfsense_body::rng::Rng;
+use selfsense_labeler::dataset::{DatasetReader, Group};
 
 use crate::checkpoint::Model;
-use crate::config::TrainConfig;
+use crate::config::{Inputs, Recipe, TrainConfig};
 use crate::error::{Error, Result};
-use crate::eval::{Confusion, Split, case_description, evaluate};
+use crate::eval::{Confusion, Prediction, Split, case_description, evaluate, predict, tally};
 use crate::figures;
-use crate::saliency::Method;
 use crate::train::{RunOptions, TrainReport};
 
 /// The paper's unseen-scene accuracies (Table I), groups 1–4.
 pub const PAPER_ACCURACY: [f64; 4] = [88.1, 90.0, 82.1, 94.7];
 /// Their mean.
 pub const PAPER_MEAN: f64 = 88.7;
+/// The image side the paper trains at.
+pub const PAPER_IMAGE_SIZE: u32 = 224;
 /// Batch of the batch-norm adaptation (`--adapt-bn`).
 pub const ADAPT_BATCH: usize = 64;
 /// Test items evaluated per batch.
 const EVAL_BATCH: usize = 64;
+/// Share of a nested fold's training items kept to validate on.
+const NESTED_VALIDATION: f64 = 0.2;
 
-/// One run of the protocol.
+/// One trained row of the table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    /// Its directory under the output and its key in `results.json`.
+    pub name: String,
+    /// What it is, for the table.
+    pub description: String,
+    /// Its settings (the group is set per group).
+    pub config: TrainConfig,
+}
+
+impl Row {
+    /// A recipe's row, with `config` (the recipe's settings and any
+    /// overrides).
+    #[must_use]
+    pub fn recipe(config: TrainConfig) -> Self {
+        let recipe = config.recipe;
+        let description = match recipe {
+            Recipe::Paper => "paper recipe".to_owned(),
+            Recipe::ReferenceCode => "reference-code recipe".to_owned(),
+            Recipe::SelfsenseNoMask => {
+                "selfsense-no-mask recipe (beyond the paper: crops, balance, scene batches)"
+                    .to_owned()
+            }
+            Recipe::Selfsense => {
+                "selfsense recipe (beyond the paper: the kinematic forward model as a mask plane, paste, jitter)"
+                    .to_owned()
+            }
+        };
+        let name = match config.inputs {
+            Inputs::Both => recipe.name().to_owned(),
+            Inputs::ImageOnly => format!("{}-image-only", recipe.name()),
+            Inputs::ProprioOnly => format!("{}-proprio-only", recipe.name()),
+        };
+        let description = match config.inputs {
+            Inputs::Both => description,
+            Inputs::ImageOnly => format!("image only ({description}, proprioception zeroed)"),
+            Inputs::ProprioOnly => format!("proprioception only ({description}, image zeroed)"),
+        };
+        Self {
+            name,
+            description,
+            config,
+        }
+    }
+}
+
+/// A row whose recipe is chosen, group by group, on the training scenes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Selection {
+    /// The row's name.
+    pub name: String,
+    /// The candidates.
+    pub candidates: Vec<Row>,
+    /// Epochs of each nested run (`None`: each candidate's own).
+    pub epochs: Option<usize>,
+}
+
+/// One run of an experiment.
 pub struct Protocol<'a> {
-    /// A dataset of the four scenes.
+    /// A dataset with leave-one-scene-out groups.
     pub dataset: &'a Path,
-    /// Where `groupN/`, `saliency/`, `mi/` and `report.md` go.
+    /// Where each row's `ROW/groupN/`, `ROW/saliency/`, `ROW/mi/`,
+    /// `selection/`, `report.md` and `results.json` go.
     pub output: &'a Path,
-    /// Saliency figures per group.
-    pub saliency: usize,
+    /// The trained rows, in table order.
+    pub rows: Vec<Row>,
+    /// A row chosen on the training scenes, placed after the fixed rows
+    /// without the mask.
+    pub selection: Option<Selection>,
+    /// Saliency figures per case and group.
+    pub saliency_per_case: usize,
     /// Also evaluate each group with its batch-norm statistics re-estimated
     /// from the unseen scene's other footage (beyond the paper).
     pub adapt_bn: bool,
-    /// The training recipe; each group's run takes it with its own group.
-    pub config: TrainConfig,
     /// Device and checkpoint options of every run.
     pub options: RunOptions,
+    /// The robot and camera mount of the kinematic rule; the built-in
+    /// Baxter and ZED when `None`.
+    pub setup: Option<Arc<selfsense_body::Setup>>,
 }
 
 /// How the protocol trains a group (the caller shows progress) and where
 /// it says what it reached.
 pub trait Observer {
     /// Trains `config` on `dataset` into `run_dir`; `label` names the run.
+    ///
+    /// # Errors
+    /// Training fails.
     fn train(
         &mut self,
         dataset: &Path,
@@ -60,247 +147,850 @@ pub trait Observer {
     fn say(&mut self, line: &str);
 }
 
-/// What one group reached.
-pub struct GroupResult {
-    /// 1–4.
+/// One group's figures for one row.
+#[derive(Debug, Clone, Serialize)]
+pub struct GroupScores {
+    /// Group number.
     pub group: u8,
-    /// Unseen scene.
+    /// Its unseen scene.
     pub scene: String,
-    /// Overall.
-    pub overall: Confusion,
-    /// Per case.
-    pub cases: std::collections::BTreeMap<String, Confusion>,
-    /// Training seconds.
+    /// The test items (the unseen scene's confounding cases).
+    pub test: Confusion,
+    /// The test items per case.
+    pub cases: BTreeMap<String, Confusion>,
+    /// The unseen scene's samples as recorded; `None` for a dataset that
+    /// does not list them.
+    pub unpaired: Option<Confusion>,
+    /// Training seconds (0 for a baseline).
     pub train_secs: f64,
-    /// Best epoch's validation accuracy.
-    pub validation_accuracy: f64,
-    /// With the batch-norm statistics adapted to the unseen scene (`--adapt-bn`).
-    pub adapted: Option<Adapted>,
+    /// Best epoch's validation accuracy (trained rows).
+    pub validation_accuracy: Option<f64>,
+    /// With the batch norm adapted to the unseen scene (`--adapt-bn`).
+    pub adapted: Option<Confusion>,
+    /// Per case, adapted.
+    pub adapted_cases: Option<BTreeMap<String, Confusion>>,
+    /// The recipe chosen for this group (a selected row).
+    pub chosen: Option<String>,
 }
 
-/// A group's figures after test-time batch-norm adaptation.
-pub struct Adapted {
-    /// Overall.
-    pub overall: Confusion,
-    /// Per case.
-    pub cases: std::collections::BTreeMap<String, Confusion>,
+/// One row of the table: a baseline or a trained row.
+#[derive(Debug, Clone, Serialize)]
+pub struct RowResult {
+    /// Its name.
+    pub name: String,
+    /// What it is.
+    pub description: String,
+    /// Its settings (trained rows; the first group's for a selected row).
+    pub config: Option<TrainConfig>,
+    /// Settings that differ from its recipe's.
+    pub overrides: Vec<String>,
+    /// Per group.
+    pub groups: Vec<GroupScores>,
+    /// The MI section's Markdown (trained rows).
+    #[serde(skip)]
+    pub mi_markdown: Option<String>,
+    /// The saliency index's Markdown (trained rows).
+    #[serde(skip)]
+    pub saliency_markdown: Option<String>,
 }
 
-/// Runs the protocol; returns the report's Markdown (also written to
-/// `report.md`) and each group's figures.
+impl RowResult {
+    /// The mean over groups of `f`.
+    fn mean(&self, f: impl Fn(&GroupScores) -> Option<f64>) -> Option<f64> {
+        let values: Vec<f64> = self.groups.iter().filter_map(f).collect();
+        (!values.is_empty() && values.len() == self.groups.len())
+            .then(|| values.iter().sum::<f64>() / values.len() as f64)
+    }
+
+    /// The lowest per-case accuracy over every group and case.
+    fn lowest_case(&self) -> Option<(f64, String)> {
+        self.groups
+            .iter()
+            .flat_map(|g| {
+                g.cases
+                    .iter()
+                    .map(move |(case, c)| (c.accuracy(), format!("{case}, group {}", g.group)))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+}
+
+/// The trivial baselines every table starts with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Baseline {
+    /// Always "environment".
+    AlwaysEnvironment,
+    /// Self iff the item's proprioception puts an arm in view (the
+    /// automatic labeller's rule on the proprioception), no learning.
+    KinematicRule,
+}
+
+/// What one nested fold of a selection reached.
+#[derive(Debug, Clone, Serialize)]
+pub struct NestedFold {
+    /// The outer group.
+    pub group: u8,
+    /// The candidate's name.
+    pub candidate: String,
+    /// The training scene held out.
+    pub held_out_scene: String,
+    /// Items trained on, validated on and scored.
+    pub items: [usize; 3],
+    /// Accuracy on the held-out training scene's items.
+    pub accuracy: f64,
+    /// Balanced accuracy on the same.
+    pub balanced_accuracy: f64,
+}
+
+/// Everything an experiment measured (`results.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Results {
+    /// Every row, baselines first.
+    pub rows: Vec<RowResult>,
+    /// Every nested fold of the selection.
+    pub selection: Vec<NestedFold>,
+    /// Seconds in all.
+    pub seconds: f64,
+}
+
+/// Runs the experiment; returns the report's Markdown (also written to
+/// `report.md`) and what it measured (also `results.json`).
+///
+/// # Errors
+/// The dataset cannot be read, has no leave-one-scene-out groups, or a run
+/// fails.
 pub fn run_protocol(
     protocol: &Protocol<'_>,
     observer: &mut dyn Observer,
-) -> Result<(String, Vec<GroupResult>)> {
+) -> Result<(String, Results)> {
     std::fs::create_dir_all(protocol.output)
         .map_err(|e| Error::io("creating the output directory", protocol.output, e))?;
     let reader = Arc::new(DatasetReader::open(protocol.dataset)?);
-    let options = &protocol.options;
     let started = Instant::now();
-    let mut results = Vec::new();
-    let mut models = Vec::new();
-    for group in 1..=4u8 {
-        let config = TrainConfig {
-            group,
-            ..protocol.config.clone()
-        };
-        let run_dir = protocol.output.join(format!("group{group}"));
-        let t = Instant::now();
-        let report = observer.train(
-            protocol.dataset,
-            &run_dir,
-            &config,
-            options,
-            &format!("group {group}/4"),
-        )?;
-        let train_secs = t.elapsed().as_secs_f64();
-        let model = Model::load(&run_dir, options.device)?;
-        let eval = evaluate(&model, &reader, group, Split::Test, EVAL_BATCH)?;
-        figures::write_report(&eval, &run_dir.join("eval"))?;
-        observer.say(&format!(
-            "group {group} (unseen {}): {:.1} % ({} test items, {:.0} s training)",
-            eval.test_scene,
-            100.0 * eval.overall.accuracy(),
-            eval.overall.total(),
-            train_secs
-        ));
-        let g = crate::train::group(&reader, group)?;
-        let adapted = if protocol.adapt_bn {
-            let mut adapted_model = Model::load(&run_dir, options.device)?;
-            let samples = crate::eval::adaptation_samples(&reader, group, ADAPT_BATCH)?;
-            let _ =
-                crate::eval::adapt_batch_norm(&mut adapted_model, &reader, &samples, ADAPT_BATCH)?;
-            let eval = evaluate(&adapted_model, &reader, group, Split::Test, EVAL_BATCH)?;
-            figures::write_report(&eval, &run_dir.join("eval-adapted"))?;
-            observer.say(&format!(
-                "group {group}, batch norm adapted to the unseen scene: {:.1} %",
-                100.0 * eval.overall.accuracy()
-            ));
-            Some(Adapted {
-                overall: eval.overall,
-                cases: eval.cases,
-            })
-        } else {
-            None
-        };
-        let items = figures::spread(&g.test, protocol.saliency);
-        figures::write_saliency(
-            &model,
-            &reader,
-            &items,
-            &[Method::Vanilla, Method::Guided],
-            0.7,
-            &protocol
-                .output
-                .join("saliency")
-                .join(format!("group{group}")),
-        )?;
-        results.push(GroupResult {
-            group,
-            scene: eval.test_scene.clone(),
-            overall: eval.overall,
-            cases: eval.cases.clone(),
-            train_secs,
-            validation_accuracy: report.best_validation_accuracy,
-            adapted,
-        });
-        models.push(model);
+    let groups: Vec<u8> = reader.manifest().groups.iter().map(|g| g.number).collect();
+    if groups.is_empty() {
+        return Err(Error::InvalidArgument(format!(
+            "{} has no groups; build it with `selfsense dataset`",
+            protocol.dataset.display()
+        )));
     }
-    let names: Vec<String> = (1..=4).map(|g| format!("group {g}")).collect();
-    let (mi, _) = figures::mi_table(&models, &names, &protocol.output.join("mi"))?;
-    let md = report(
-        protocol,
-        &reader,
-        &results,
-        &mi,
-        started.elapsed().as_secs_f64(),
-    );
+    let mut rows = vec![
+        baseline(&reader, Baseline::AlwaysEnvironment, None)?,
+        baseline(&reader, Baseline::KinematicRule, protocol.setup.as_deref())?,
+    ];
+    for row in &protocol.rows {
+        rows.push(trained_row(protocol, &reader, row, &groups, observer)?);
+    }
+    let mut folds = Vec::new();
+    if let Some(selection) = &protocol.selection {
+        let (row, nested) = selected_row(protocol, &reader, selection, &groups, &rows, observer)?;
+        folds = nested;
+        // After the last fixed row without the mask.
+        let at = rows
+            .iter()
+            .rposition(|r| r.config.as_ref().is_some_and(|c| !c.proprio_mask))
+            .map_or(rows.len(), |i| i + 1);
+        rows.insert(at, row);
+    }
+    let results = Results {
+        rows,
+        selection: folds,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    let md = report(protocol, &reader, &results);
     let path = protocol.output.join("report.md");
     std::fs::write(&path, &md).map_err(|e| Error::io("writing the report", &path, e))?;
+    let json = serde_json::to_vec_pretty(&results)
+        .map_err(|e| Error::InvalidArgument(format!("the results do not serialise: {e}")))?;
+    let path = protocol.output.join("results.json");
+    std::fs::write(&path, json).map_err(|e| Error::io("writing the results", &path, e))?;
     Ok((md, results))
 }
 
-fn report(
-    protocol: &Protocol<'_>,
+/// A baseline's predictions (`p_self` 0 or 1) for `items`.
+///
+/// # Errors
+/// An item is outside the dataset, or the kinematic rule cannot project
+/// (a session without its camera in the manifest).
+pub fn baseline_predictions(
     reader: &DatasetReader,
-    results: &[GroupResult],
-    mi: &str,
-    secs: f64,
-) -> String {
-    let c = &protocol.config;
+    items: &[usize],
+    baseline: Baseline,
+    rule: Option<&mut selfsense_labeler::kinematic::KinematicRule>,
+) -> Result<Vec<Prediction>> {
     let m = reader.manifest();
-    let mut s = String::from("# selfsense experiment — the paper's protocol\n\n");
+    let mut rule = rule;
+    let mut out = Vec::with_capacity(items.len());
+    for &i in items {
+        let item = crate::data::item(reader, i)?;
+        let says_self = match baseline {
+            Baseline::AlwaysEnvironment => false,
+            Baseline::KinematicRule => {
+                let rule = rule.as_deref_mut().ok_or_else(|| {
+                    Error::InvalidArgument("the kinematic rule needs its camera model".to_owned())
+                })?;
+                let session = m.samples.get(item.proprio).map_or(0, |s| s.session);
+                rule.self_in_view(session, reader.proprio(item.proprio))?
+            }
+        };
+        out.push(Prediction {
+            item: i,
+            p_self: if says_self { 1.0 } else { 0.0 },
+            label_self: item.tag == selfsense_labeler::Tag::SelfInView,
+        });
+    }
+    Ok(out)
+}
+
+fn baseline(
+    reader: &DatasetReader,
+    which: Baseline,
+    setup: Option<&selfsense_body::Setup>,
+) -> Result<RowResult> {
+    let mut rule = match which {
+        Baseline::AlwaysEnvironment => None,
+        Baseline::KinematicRule => Some(selfsense_labeler::kinematic::KinematicRule::new(
+            reader.manifest(),
+            setup,
+        )?),
+    };
+    let mut groups = Vec::new();
+    for g in &reader.manifest().groups {
+        let predictions = baseline_predictions(reader, &g.test, which, rule.as_mut())?;
+        let (test, cases) = tally(reader, &predictions)?;
+        let unpaired = if g.unpaired.is_empty() {
+            None
+        } else {
+            let predictions = baseline_predictions(reader, &g.unpaired, which, rule.as_mut())?;
+            Some(tally(reader, &predictions)?.0)
+        };
+        groups.push(GroupScores {
+            group: g.number,
+            scene: g.test_scene.clone(),
+            test,
+            cases,
+            unpaired,
+            train_secs: 0.0,
+            validation_accuracy: None,
+            adapted: None,
+            adapted_cases: None,
+            chosen: None,
+        });
+    }
+    let (name, description) = match which {
+        Baseline::AlwaysEnvironment => ("always-environment", "always environment (baseline)"),
+        Baseline::KinematicRule => (
+            "kinematic-rule",
+            "kinematic rule: self iff the proprioception puts an arm in view (baseline, no learning)",
+        ),
+    };
+    Ok(RowResult {
+        name: name.to_owned(),
+        description: description.to_owned(),
+        config: None,
+        overrides: Vec::new(),
+        groups,
+        mi_markdown: None,
+        saliency_markdown: None,
+    })
+}
+
+/// Trains `config` on group `group` into `run_dir` and scores it.
+fn train_and_score(
+    protocol: &Protocol<'_>,
+    reader: &Arc<DatasetReader>,
+    config: &TrainConfig,
+    run_dir: &Path,
+    label: &str,
+    observer: &mut dyn Observer,
+) -> Result<(GroupScores, Model)> {
+    let group = config.group;
+    let options = &protocol.options;
+    let t = Instant::now();
+    let report = observer.train(protocol.dataset, run_dir, config, options, label)?;
+    let train_secs = t.elapsed().as_secs_f64();
+    let model = Model::load(run_dir, options.device)?;
+    let eval = evaluate(&model, reader, group, Split::Test, EVAL_BATCH)?;
+    figures::write_report(&eval, &run_dir.join("eval"))?;
+    let g = crate::train::group(reader, group)?;
+    let unpaired = if g.unpaired.is_empty() {
+        None
+    } else {
+        let eval = evaluate(&model, reader, group, Split::Unpaired, EVAL_BATCH)?;
+        figures::write_report(&eval, &run_dir.join("eval-unpaired"))?;
+        Some(eval.overall)
+    };
+    observer.say(&format!(
+        "{label} (unseen {}): {:.1} % on its {} test items, balanced {:.1} %{} ({train_secs:.0} s training)",
+        eval.test_scene,
+        100.0 * eval.overall.accuracy(),
+        eval.overall.total(),
+        100.0 * eval.overall.balanced_accuracy(),
+        unpaired.map_or(String::new(), |u| format!(
+            ", {:.1} % on its samples as recorded",
+            100.0 * u.accuracy()
+        )),
+    ));
+    let (adapted, adapted_cases) = if protocol.adapt_bn {
+        let mut adapted_model = Model::load(run_dir, options.device)?;
+        let samples = crate::eval::adaptation_samples(reader, group, ADAPT_BATCH)?;
+        crate::eval::adapt_batch_norm(&mut adapted_model, reader, &samples, ADAPT_BATCH)?;
+        let eval = evaluate(&adapted_model, reader, group, Split::Test, EVAL_BATCH)?;
+        figures::write_report(&eval, &run_dir.join("eval-adapted"))?;
+        observer.say(&format!(
+            "{label}, batch norm adapted to the unseen scene: {:.1} %",
+            100.0 * eval.overall.accuracy()
+        ));
+        (Some(eval.overall), Some(eval.cases))
+    } else {
+        (None, None)
+    };
+    Ok((
+        GroupScores {
+            group,
+            scene: eval.test_scene.clone(),
+            test: eval.overall,
+            cases: eval.cases,
+            unpaired,
+            train_secs,
+            validation_accuracy: Some(report.best_validation_accuracy),
+            adapted,
+            adapted_cases,
+            chosen: None,
+        },
+        model,
+    ))
+}
+
+fn trained_row(
+    protocol: &Protocol<'_>,
+    reader: &Arc<DatasetReader>,
+    row: &Row,
+    groups: &[u8],
+    observer: &mut dyn Observer,
+) -> Result<RowResult> {
+    let dir = protocol.output.join(&row.name);
+    let mut scores = Vec::new();
+    let mut models = Vec::new();
+    let mut saliency_md = String::new();
+    for &group in groups {
+        let config = TrainConfig {
+            group,
+            ..row.config.clone()
+        };
+        let label = format!("{}, group {group}/{}", row.name, groups.len());
+        let (s, model) = train_and_score(
+            protocol,
+            reader,
+            &config,
+            &dir.join(format!("group{group}")),
+            &label,
+            observer,
+        )?;
+        let g = crate::train::group(reader, group)?;
+        let items = crate::saliency::saliency_items(
+            &model,
+            reader,
+            &g.test,
+            protocol.saliency_per_case,
+            config.seed,
+        )?;
+        let entries = figures::write_saliency_figures(
+            &model,
+            reader,
+            &items,
+            &figures::SaliencyFigures {
+                methods: &[
+                    crate::saliency::Method::Vanilla,
+                    crate::saliency::Method::Guided,
+                ],
+                target: crate::saliency::Target::Predicted,
+                opacity: 0.5,
+            },
+            &dir.join("saliency").join(format!("group{group}")),
+        )?;
+        let mut by_case: BTreeMap<u8, usize> = BTreeMap::new();
+        for e in &entries {
+            *by_case.entry(e.case).or_default() += 1;
+        }
+        let cases: Vec<String> = by_case
+            .iter()
+            .map(|(case, n)| format!("case {case} ×{n}"))
+            .collect();
+        let _ = writeln!(
+            saliency_md,
+            "- group {group}: [`{0}/saliency/group{group}/saliency.md`]({0}/saliency/group{group}/saliency.md), {1} items ({2}; {3} environment items the network calls self)",
+            row.name,
+            entries.len(),
+            cases.join(", "),
+            entries.iter().filter(|e| e.false_positive()).count()
+        );
+        scores.push(s);
+        models.push(model);
+    }
+    let names: Vec<String> = groups.iter().map(|g| format!("group {g}")).collect();
+    let (mi, _) = figures::mi_table(&models, &names, &dir.join("mi"))?;
+    Ok(RowResult {
+        name: row.name.clone(),
+        description: row.description.clone(),
+        config: Some(row.config.clone()),
+        overrides: overrides(&row.config, reader.manifest().size),
+        groups: scores,
+        mi_markdown: Some(mi),
+        saliency_markdown: Some(saliency_md),
+    })
+}
+
+/// A config's overrides of its recipe, with the image size when it is not
+/// the paper's.
+fn overrides(config: &TrainConfig, size: u32) -> Vec<String> {
+    let mut out = Vec::new();
+    if size != PAPER_IMAGE_SIZE {
+        out.push(format!(
+            "image size {size}² (recipe: {PAPER_IMAGE_SIZE}²; the dataset's)"
+        ));
+    }
+    out.extend(config.overrides());
+    out
+}
+
+/// The scene of sample `s`.
+fn scene_of(reader: &DatasetReader, sample: usize) -> &str {
+    let m = reader.manifest();
+    m.samples
+        .get(sample)
+        .and_then(|s| m.sessions.get(s.session))
+        .map_or("", |s| s.scene.as_str())
+}
+
+/// The nested folds of group `g`: for each of its training scenes, the
+/// group's training and validation items of the other training scenes
+/// (image and proprioception both) to train and validate on, and the items
+/// of that scene alone (image and proprioception both) to score. Items
+/// that mix the held-out scene with another are left out of both.
+///
+/// # Errors
+/// The group has fewer than two training scenes.
+pub fn nested_folds(reader: &DatasetReader, g: &Group, seed: u64) -> Result<Vec<Group>> {
+    let m = reader.manifest();
+    let pool: Vec<usize> = g.train.iter().chain(&g.validation).copied().collect();
+    let scenes_of = |i: usize| {
+        let item = &m.items[i];
+        (scene_of(reader, item.image), scene_of(reader, item.proprio))
+    };
+    let scenes = selfsense_labeler::dataset::group_order(
+        pool.iter()
+            .flat_map(|&i| {
+                let (a, b) = scenes_of(i);
+                [a, b]
+            })
+            .filter(|s| *s != g.test_scene),
+    );
+    if scenes.len() < 2 {
+        return Err(Error::InvalidArgument(format!(
+            "group {} trains on {} scene(s), and choosing a recipe on the training scenes needs at least two; record more scenes or leave out --select-on",
+            g.number,
+            scenes.len()
+        )));
+    }
+    let mut rng = Rng::new(seed, 0x0E57 + u64::from(g.number));
+    let mut folds = Vec::new();
+    for held_out in &scenes {
+        let test: Vec<usize> = pool
+            .iter()
+            .copied()
+            .filter(|&i| scenes_of(i) == (held_out.as_str(), held_out.as_str()))
+            .collect();
+        let mut rest: Vec<usize> = pool
+            .iter()
+            .copied()
+            .filter(|&i| {
+                let (a, b) = scenes_of(i);
+                a != held_out && b != held_out
+            })
+            .collect();
+        rest.sort_unstable();
+        selfsense_labeler::dataset::shuffle(&mut rest, &mut rng);
+        let n_val = (rest.len() as f64 * NESTED_VALIDATION).round() as usize;
+        let validation = rest[..n_val].to_vec();
+        let train = rest[n_val..].to_vec();
+        folds.push(Group {
+            number: g.number,
+            test_scene: held_out.clone(),
+            train,
+            validation,
+            test,
+            ..g.clone()
+        });
+    }
+    Ok(folds)
+}
+
+fn selected_row(
+    protocol: &Protocol<'_>,
+    reader: &Arc<DatasetReader>,
+    selection: &Selection,
+    groups: &[u8],
+    fixed: &[RowResult],
+    observer: &mut dyn Observer,
+) -> Result<(RowResult, Vec<NestedFold>)> {
+    if selection.candidates.is_empty() {
+        return Err(Error::InvalidArgument(
+            "choosing a recipe needs at least one candidate".to_owned(),
+        ));
+    }
+    let dir = protocol.output.join("selection");
+    let mut nested = Vec::new();
+    let mut scores = Vec::new();
+    let mut first_config = None;
+    for &group in groups {
+        let g = crate::train::group(reader, group)?;
+        let folds = nested_folds(reader, g, selection.candidates[0].config.seed)?;
+        let mut best: Option<(f64, &Row)> = None;
+        for candidate in &selection.candidates {
+            let mut sum = 0.0;
+            for fold in &folds {
+                let config = TrainConfig {
+                    group,
+                    epochs: selection.epochs.unwrap_or(candidate.config.epochs),
+                    ..candidate.config.clone()
+                };
+                let run_dir = dir
+                    .join(format!("group{group}"))
+                    .join(&candidate.name)
+                    .join(&fold.test_scene);
+                let options = RunOptions {
+                    items: Some(fold.clone()),
+                    ..protocol.options.clone()
+                };
+                let label = format!(
+                    "choosing, group {group}: {} without {}",
+                    candidate.name, fold.test_scene
+                );
+                observer.train(protocol.dataset, &run_dir, &config, &options, &label)?;
+                let model = Model::load(&run_dir, options.device)?;
+                let (predictions, _) = predict(&model, reader, &fold.test, EVAL_BATCH)?;
+                let (c, _) = tally(reader, &predictions)?;
+                observer.say(&format!(
+                    "{label}: balanced {:.1} % on {} items",
+                    100.0 * c.balanced_accuracy(),
+                    c.total()
+                ));
+                sum += c.balanced_accuracy();
+                nested.push(NestedFold {
+                    group,
+                    candidate: candidate.name.clone(),
+                    held_out_scene: fold.test_scene.clone(),
+                    items: [fold.train.len(), fold.validation.len(), fold.test.len()],
+                    accuracy: c.accuracy(),
+                    balanced_accuracy: c.balanced_accuracy(),
+                });
+            }
+            let mean = sum / folds.len() as f64;
+            if best.is_none_or(|(b, _)| mean > b) {
+                best = Some((mean, candidate));
+            }
+        }
+        let Some((_, chosen)) = best else {
+            continue;
+        };
+        first_config.get_or_insert_with(|| chosen.config.clone());
+        // A fixed row trained the same settings already: its figures.
+        let same = fixed.iter().find_map(|r| {
+            (r.config.as_ref() == Some(&chosen.config))
+                .then(|| r.groups.iter().find(|s| s.group == group))
+                .flatten()
+        });
+        let mut s = if let Some(s) = same {
+            s.clone()
+        } else {
+            let config = TrainConfig {
+                group,
+                ..chosen.config.clone()
+            };
+            let label = format!("{} ({}), group {group}", selection.name, chosen.name);
+            train_and_score(
+                protocol,
+                reader,
+                &config,
+                &protocol
+                    .output
+                    .join(&selection.name)
+                    .join(format!("group{group}")),
+                &label,
+                observer,
+            )?
+            .0
+        };
+        s.chosen = Some(chosen.name.clone());
+        observer.say(&format!(
+            "group {group}: {} chosen on the training scenes",
+            chosen.name
+        ));
+        scores.push(s);
+    }
+    let names: Vec<&str> = selection
+        .candidates
+        .iter()
+        .map(|c| c.name.as_str())
+        .collect();
+    Ok((
+        RowResult {
+            name: selection.name.clone(),
+            description: format!(
+                "best without the mask, chosen per group on its training scenes among {}",
+                names.join(", ")
+            ),
+            overrides: first_config
+                .as_ref()
+                .map(|c| overrides(c, reader.manifest().size))
+                .unwrap_or_default(),
+            config: first_config,
+            groups: scores,
+            mi_markdown: None,
+            saliency_markdown: None,
+        },
+        nested,
+    ))
+}
+
+fn pct(v: f64) -> String {
+    format!("{:.1} %", 100.0 * v)
+}
+
+/// "random, 64² RGB" / "ImageNet, 64² RGB + mask".
+fn init_and_input(config: &TrainConfig, options: &RunOptions, size: u32) -> String {
+    format!(
+        "{}, {size}² {}",
+        if options.pretrained.is_some() {
+            "ImageNet"
+        } else {
+            "random"
+        },
+        match (config.inputs, config.proprio_mask) {
+            (Inputs::ProprioOnly, _) => "proprioception only",
+            (Inputs::ImageOnly, true) => "RGB + mask, no proprioception",
+            (Inputs::ImageOnly, false) => "RGB, no proprioception",
+            (Inputs::Both, true) => "RGB + mask + proprioception",
+            (Inputs::Both, false) => "RGB + proprioception",
+        }
+    )
+}
+
+/// Whether the run is the paper's protocol: one paper-recipe row without
+/// overrides (at the paper's image size), and nothing else trained.
+fn is_papers_protocol(protocol: &Protocol<'_>, size: u32) -> bool {
+    protocol.selection.is_none()
+        && protocol.rows.len() == 1
+        && protocol.rows[0].config.recipe == Recipe::Paper
+        && overrides(&protocol.rows[0].config, size).is_empty()
+        && !protocol.adapt_bn
+}
+
+fn report(protocol: &Protocol<'_>, reader: &DatasetReader, results: &Results) -> String {
+    let m = reader.manifest();
+    let size = m.size;
+    let mut s = String::new();
+    if is_papers_protocol(protocol, size) {
+        s.push_str("# selfsense experiment — the paper's protocol\n\n");
+    } else {
+        let names: Vec<&str> = protocol.rows.iter().map(|r| r.name.as_str()).collect();
+        let _ = writeln!(
+            s,
+            "# selfsense experiment — leave-one-scene-out: {}{}\n",
+            names.join(", "),
+            if protocol.selection.is_some() {
+                ", and a recipe chosen on the training scenes"
+            } else {
+                ""
+            }
+        );
+        s.push_str("Not the paper's protocol as it stands: every row's departures from its recipe are listed below it.\n\n");
+    }
     let _ = writeln!(
         s,
-        "Dataset `{}`: {} samples, {} items, {}×{} images. Network `{:?}`, {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}; flips {}, colour jitter {}, crops {}, balanced classes {}, weight average {}, auxiliary image loss {}, scene-by-scene batches {}, arms pasted onto other backgrounds {}, the arms where the proprioception puts them as a fourth image channel {}; {}; total {:.0} s.\n",
+        "Dataset `{}`: {} samples of {} sessions, {} items, {size}×{size} images, cases built as {}, labels {}. {}; {:.0} s in all.\n",
         protocol.dataset.display(),
         m.samples.len(),
+        m.sessions.len(),
         m.items.len(),
-        m.size,
-        m.size,
-        c.arch,
-        c.epochs,
-        c.batch_size,
-        c.learning_rate,
-        c.optimiser,
-        c.seed,
-        if c.flip { "on" } else { "off" },
-        c.jitter,
-        c.crop,
-        if c.balance { "yes" } else { "no" },
-        if c.ema > 0.0 {
-            format!("decay {}", c.ema)
-        } else {
-            "off".to_owned()
-        },
-        if c.image_loss > 0.0 {
-            format!("weight {}", c.image_loss)
-        } else {
-            "off".to_owned()
-        },
-        if c.scene_batches { "yes" } else { "no" },
-        if c.paste > 0.0 {
-            format!("with probability {}", c.paste)
-        } else {
-            "no".to_owned()
-        },
-        if c.proprio_mask { "yes" } else { "no" },
+        m.cases.description(),
+        m.labels.description(),
         crate::runtime_summary_for(protocol.options.device),
-        secs
+        results.seconds
     );
-    s.push_str("## Unseen-scene accuracy\n\n| group | unseen scene | test items | accuracy (this run) | paper | validation (best epoch) | training s |\n|---|---|---|---|---|---|---|\n");
-    let mut sum = 0.0;
-    for r in results {
-        let acc = 100.0 * r.overall.accuracy();
-        sum += acc;
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | **{acc:.1} %** | {:.1} % | {:.1} % | {:.0} |",
-            r.group,
-            r.scene,
-            r.overall.total(),
-            PAPER_ACCURACY[usize::from(r.group) - 1],
-            100.0 * r.validation_accuracy,
-            r.train_secs
-        );
+    headline(&mut s, protocol, results, size);
+    s.push_str("\n## Which figure compares with the paper's\n\nThe paper reports one accuracy per unseen scene (Table I) without saying over which items. Its authors' code scores a 25 % self / 75 % environment mix of cases 1–4 (its active test set), but the same code's comments give case-4 accuracies of 18 % and 28 % in two groups, which cannot average to the paper's 88.1 % over that mix; and its training and validation sizes fit the real, unpaired samples. So the paper's figure is most likely the accuracy on the unseen scene's samples as recorded (the *as recorded* column): inferred, not proven. On the case mix, read every figure against the baselines: \"always environment\" scores 75 %, and so does the kinematic rule, which is right on cases 1–3 and wrong on case 4. Balanced accuracy puts any constant answer at 50 %.\n\nThe simulator's figures are the simulator's: its images, its automatic labels, the kinematic masks and the ground truth come from one kinematic and camera model, so they are upper bounds that say nothing about a real ZED on a real Baxter, and they do not compare with the paper's real-data numbers.\n");
+    for row in results.rows.iter().filter(|r| r.config.is_some()) {
+        row_section(&mut s, row);
     }
-    let _ = writeln!(
-        s,
-        "| mean | | | **{:.1} %** | {PAPER_MEAN:.1} % | | |\n",
-        sum / results.len().max(1) as f64
-    );
-    s.push_str("## Per confounding case (accuracy on the unseen scene)\n\n");
-    let plain: Vec<_> = results.iter().map(|r| (r.group, &r.cases)).collect();
-    s.push_str(&case_table(&plain));
-    let adapted: Vec<_> = results
-        .iter()
-        .filter_map(|r| r.adapted.as_ref().map(|a| (r, a)))
-        .collect();
-    if !adapted.is_empty() {
-        s.push_str("\n## With the batch-norm statistics adapted to the unseen scene (`--adapt-bn`)\n\nEach group's network unchanged except its batch-norm statistics, re-estimated from the unseen scene's other footage (its samples that no test item shows; labels unread) — test-time adaptation, beyond the paper.\n\n| group | unseen scene | accuracy, adapted | without adaptation |\n|---|---|---|---|\n");
-        let mut sum = 0.0;
-        for (r, a) in &adapted {
-            let acc = 100.0 * a.overall.accuracy();
-            sum += acc;
-            let _ = writeln!(
-                s,
-                "| {} | {} | **{acc:.1} %** | {:.1} % |",
-                r.group,
-                r.scene,
-                100.0 * r.overall.accuracy()
-            );
-        }
-        let _ = writeln!(
-            s,
-            "| mean | | **{:.1} %** | {:.1} % |\n",
-            sum / adapted.len() as f64,
-            adapted
-                .iter()
-                .map(|(r, _)| 100.0 * r.overall.accuracy())
-                .sum::<f64>()
-                / adapted.len() as f64
-        );
-        let per_case: Vec<_> = adapted.iter().map(|(r, a)| (r.group, &a.cases)).collect();
-        s.push_str(&case_table(&per_case));
+    if !results.selection.is_empty() {
+        selection_section(&mut s, results);
     }
-    s.push_str("\n## Confusion matrices\n\n");
-    for r in results {
-        let _ = writeln!(s, "Group {} (`{}`):\n", r.group, r.scene);
-        s.push_str(&crate::eval::confusion_markdown(&r.overall));
-        let _ = writeln!(
-            s,
-            "\n![group {}](group{}/eval/confusion.png)\n",
-            r.group, r.group
-        );
-    }
-    s.push_str("## Final-layer mutual information\n\n");
-    s.push_str(mi);
-    s.push_str("\nJoint histograms: `mi/hist-A-B.png`.\n\n## Saliency\n\nVanilla and guided gradients for a few test items of each group: `saliency/groupN/ITEM-{vanilla,guided}[-overlay].png`.\n\nTraining curves: `groupN/curves.png` (loss left, accuracy right; training blue, validation orange).\n");
     s
 }
 
+fn headline(s: &mut String, protocol: &Protocol<'_>, results: &Results, size: u32) {
+    let groups: Vec<u8> = results
+        .rows
+        .first()
+        .map(|r| r.groups.iter().map(|g| g.group).collect())
+        .unwrap_or_default();
+    s.push_str("## Every row on the same items\n\nEach group's test items are its unseen scene's confounding cases; *as recorded* is the same scene's samples, each with its own proprioception and label. Accuracy on the case mix per group, then its mean, the mean balanced accuracy, the mean accuracy as recorded, and the lowest case.\n\n| row | init, input |");
+    for g in &groups {
+        let _ = write!(s, " G{g} |");
+    }
+    s.push_str(" mean | balanced | as recorded | lowest case |\n|---|---|");
+    s.push_str(&"---|".repeat(groups.len() + 4));
+    s.push('\n');
+    let _ = write!(
+        s,
+        "| the paper (real ZED + Baxter, Table I) | ImageNet, 224² |"
+    );
+    for g in &groups {
+        match PAPER_ACCURACY.get(usize::from(*g).wrapping_sub(1)) {
+            Some(a) => {
+                let _ = write!(s, " {a:.1} % |");
+            }
+            None => s.push_str(" — |"),
+        }
+    }
+    let _ = writeln!(s, " {PAPER_MEAN:.1} % | — | — | — |");
+    for row in &results.rows {
+        let input = row.config.as_ref().map_or_else(
+            || "—".to_owned(),
+            |c| init_and_input(c, &protocol.options, size),
+        );
+        let _ = write!(s, "| {} | {input} |", row.description);
+        for g in &groups {
+            match row.groups.iter().find(|x| x.group == *g) {
+                Some(x) => {
+                    let _ = write!(s, " {} |", pct(x.test.accuracy()));
+                }
+                None => s.push_str(" — |"),
+            }
+        }
+        let mean = row.mean(|g| Some(g.test.accuracy()));
+        let balanced = row.mean(|g| Some(g.test.balanced_accuracy()));
+        let recorded = row.mean(|g| g.unpaired.map(|u| u.accuracy()));
+        let lowest = row
+            .lowest_case()
+            .map_or_else(|| "—".to_owned(), |(a, w)| format!("{} ({w})", pct(a)));
+        let _ = writeln!(
+            s,
+            " **{}** | {} | {} | {lowest} |",
+            mean.map_or_else(|| "—".to_owned(), pct),
+            balanced.map_or_else(|| "—".to_owned(), pct),
+            recorded.map_or_else(|| "—".to_owned(), pct),
+        );
+    }
+    s.push('\n');
+    if results.rows.iter().any(|r| {
+        r.config
+            .as_ref()
+            .is_some_and(|c| c.recipe.beyond_the_paper())
+    }) {
+        s.push_str("Rows named selfsense go beyond the paper. The `selfsense` recipe gives the network the kinematic forward model (the arms where the proprioception puts them, drawn through the camera model, as a fourth image plane): a different method from the paper's, which wants the network to learn that link. On the simulator that mask comes from the same model as the images and labels.\n");
+    }
+    if protocol.selection.is_none()
+        && results.rows.iter().any(|r| {
+            r.config
+                .as_ref()
+                .is_some_and(|c| c.recipe.beyond_the_paper())
+        })
+    {
+        s.push_str("\nThe selfsense recipes were fixed before this run; they were tuned in earlier work by comparing unseen-scene accuracy on simulator data of this kind, so their figures here are not free of that choice. `--select-on training-scenes` chooses among recipes on the training scenes only.\n");
+    }
+}
+
+fn row_section(s: &mut String, row: &RowResult) {
+    let _ = writeln!(s, "\n## {} (`{}/`)\n", row.description, row.name);
+    if let Some(c) = &row.config {
+        let _ = writeln!(
+            s,
+            "Recipe `{}`{}; {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}, flips {}, proprioception {:?}, inputs {:?}.\n",
+            c.recipe.name(),
+            if row.overrides.is_empty() {
+                " as it stands".to_owned()
+            } else {
+                format!(", overridden: {}", row.overrides.join("; "))
+            },
+            c.epochs,
+            c.batch_size,
+            c.learning_rate,
+            c.optimiser,
+            c.seed,
+            if c.flip { "on" } else { "off" },
+            c.proprio_input,
+            c.inputs,
+        );
+    }
+    s.push_str("| group | unseen scene | test items | accuracy | balanced | as recorded | validation (best epoch) | training s | chosen |\n|---|---|---|---|---|---|---|---|---|\n");
+    for g in &row.groups {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {:.0} | {} |",
+            g.group,
+            g.scene,
+            g.test.total(),
+            pct(g.test.accuracy()),
+            pct(g.test.balanced_accuracy()),
+            g.unpaired
+                .map_or_else(|| "—".to_owned(), |u| pct(u.accuracy())),
+            g.validation_accuracy.map_or_else(|| "—".to_owned(), pct),
+            g.train_secs,
+            g.chosen.as_deref().unwrap_or("—"),
+        );
+    }
+    s.push_str("\nPer case (accuracy on the unseen scene, items):\n\n");
+    let plain: Vec<_> = row.groups.iter().map(|g| (g.group, &g.cases)).collect();
+    s.push_str(&case_table(&plain));
+    let adapted: Vec<_> = row
+        .groups
+        .iter()
+        .filter_map(|g| g.adapted_cases.as_ref().map(|c| (g.group, c)))
+        .collect();
+    if !adapted.is_empty() {
+        s.push_str("\nWith the batch-norm statistics re-estimated from the unseen scene's other footage (labels unread; `--adapt-bn`, test-time adaptation beyond the paper):\n\n");
+        s.push_str(&case_table(&adapted));
+    }
+    if row.mi_markdown.is_some() || row.saliency_markdown.is_some() {
+        let _ = writeln!(
+            s,
+            "\nConfusion matrices: `{0}/groupN/eval/confusion.png`; training curves: `{0}/groupN/curves.png`.",
+            row.name
+        );
+    }
+    if let Some(mi) = &row.mi_markdown {
+        s.push_str("\nFinal-layer mutual information between the groups' networks:\n\n");
+        s.push_str(mi);
+    }
+    if let Some(sal) = &row.saliency_markdown {
+        s.push_str("\nSaliency:\n\n");
+        s.push_str(sal);
+    }
+}
+
+fn selection_section(s: &mut String, results: &Results) {
+    s.push_str("\n## How the recipe was chosen\n\nFor each group, every candidate was trained on nested folds of that group's training scenes (each training scene held out in turn, items mixing it with another scene left out) and scored by balanced accuracy on the held-out training scene; the candidate with the best mean was trained on the whole group. The choice saw only these figures; the unseen scene was not read.\n\n| group | candidate | held-out training scene | train / validation / scored items | accuracy | balanced |\n|---|---|---|---|---|---|\n");
+    for f in &results.selection {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} / {} / {} | {} | {} |",
+            f.group,
+            f.candidate,
+            f.held_out_scene,
+            f.items[0],
+            f.items[1],
+            f.items[2],
+            pct(f.accuracy),
+            pct(f.balanced_accuracy)
+        );
+    }
+}
+
 /// Per-case accuracies, a column per group.
-fn case_table(groups: &[(u8, &std::collections::BTreeMap<String, Confusion>)]) -> String {
+fn case_table(groups: &[(u8, &BTreeMap<String, Confusion>)]) -> String {
     let mut s = String::from("| case | what |");
     for (group, _) in groups {
         let _ = write!(s, " group {group} |");
@@ -316,7 +1006,7 @@ fn case_table(groups: &[(u8, &std::collections::BTreeMap<String, Confusion>)]) -
         for (_, by_case) in groups {
             match by_case.get(case) {
                 Some(c) => {
-                    let _ = write!(s, " {:.1} % ({}) |", 100.0 * c.accuracy(), c.total());
+                    let _ = write!(s, " {} ({}) |", pct(c.accuracy()), c.total());
                 }
                 None => s.push_str(" — |"),
             }
@@ -324,4 +1014,39 @@ fn case_table(groups: &[(u8, &std::collections::BTreeMap<String, Confusion>)]) -
         s.push('\n');
     }
     s
+}
+
+/// The results file of an experiment directory.
+#[must_use]
+pub fn results_path(output: &Path) -> PathBuf {
+    output.join("results.json")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_recipe_row_is_named_for_its_inputs() {
+        let row = Row::recipe(TrainConfig {
+            inputs: Inputs::ImageOnly,
+            ..Recipe::Paper.config()
+        });
+        assert_eq!(row.name, "paper-image-only");
+        assert!(row.description.starts_with("image only"));
+        assert_eq!(Row::recipe(Recipe::Selfsense.config()).name, "selfsense");
+    }
+
+    #[test]
+    fn overrides_name_the_image_size_and_every_changed_setting() {
+        let config = TrainConfig {
+            epochs: 4,
+            ..Recipe::Paper.config()
+        };
+        let o = overrides(&config, 64);
+        assert_eq!(o.len(), 2, "{o:?}");
+        assert!(o[0].contains("image size 64²"), "{o:?}");
+        assert!(o[1].contains("epochs 4 (recipe: 24)"), "{o:?}");
+        assert!(overrides(&Recipe::Paper.config(), PAPER_IMAGE_SIZE).is_empty());
+    }
 }

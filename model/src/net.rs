@@ -23,19 +23,19 @@ pub const REFERENCE_HIDDEN: i64 = 50;
 /// Self and environment.
 pub const CLASSES: i64 = 2;
 
-/// How the rectifiers behave, for saliency.
+/// How the backbone's rectifiers behave, for saliency.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Relu {
     /// Ordinary `relu`.
     Plain,
-    /// Cut the graph at every rectifier and record it, so guided
+    /// Cut the graph at every backbone rectifier and record it, so guided
     /// backpropagation can apply its rule there (see [`SelfNet::guided`]).
     Recorded,
 }
 
-/// A rectifier seen during a recorded forward pass: its input (attached to
-/// the graph before it) and its output (a fresh leaf the rest of the graph
-/// starts from).
+/// A backbone rectifier seen during a recorded forward pass: its input
+/// (attached to the graph before it) and its output (a fresh leaf the rest
+/// of the graph starts from).
 struct Cut {
     input: Tensor,
     output: Tensor,
@@ -43,17 +43,24 @@ struct Cut {
     rectifier: bool,
 }
 
+/// The backbone's rectifiers and split points of one forward pass. The
+/// heads' rectifiers are not on it: they stay ordinary `relu`s ([`relu`]).
 struct Tape {
     mode: Relu,
     cuts: Vec<Cut>,
 }
 
+/// An ordinary rectifier, in place as torchvision's `ReLU(inplace=True)`:
+/// every input here is a temporary no one else reads.
+fn relu(x: &Tensor) -> Tensor {
+    x.shallow_clone().relu_()
+}
+
 impl Tape {
+    /// One of the backbone's rectifiers (torchvision's `nn.ReLU` modules).
     fn relu(&mut self, x: &Tensor) -> Tensor {
         match self.mode {
-            // In place, as torchvision's `ReLU(inplace=True)`: every input
-            // here is a temporary no one else reads.
-            Relu::Plain => x.shallow_clone().relu_(),
+            Relu::Plain => relu(x),
             Relu::Recorded => {
                 let output = x.relu().detach().set_requires_grad(true);
                 self.cuts.push(Cut {
@@ -245,17 +252,20 @@ impl SelfNet {
         tape: &mut Tape,
     ) -> Tensor {
         let seen = self.backbone.forward(images, train, tape);
-        self.head(&seen, proprio, tape)
+        self.head(&seen, proprio)
     }
 
     /// The heads on the image features: proprioception joined, `fc1`, `fc2`.
-    fn head(&self, seen: &Tensor, proprio: &Tensor, tape: &mut Tape) -> Tensor {
+    /// Their rectifiers are ordinary ones in every mode (the reference code's
+    /// functional `F.relu`, which FlashTorch's guided backpropagation does
+    /// not hook).
+    fn head(&self, seen: &Tensor, proprio: &Tensor) -> Tensor {
         let felt = match &self.fc0 {
-            Some(fc0) => tape.relu(&proprio.apply(fc0)),
+            Some(fc0) => relu(&proprio.apply(fc0)),
             None => proprio.shallow_clone(),
         };
         let joined = Tensor::cat(&[seen.shallow_clone(), felt], 1);
-        tape.relu(&joined.apply(&self.fc1)).apply(&self.fc2)
+        relu(&joined.apply(&self.fc1)).apply(&self.fc2)
     }
 
     /// Logits `[N, 2]` (index 0 environment, 1 self, as the dataset labels them).
@@ -280,15 +290,22 @@ impl SelfNet {
             cuts: Vec::new(),
         };
         let seen = self.backbone.forward(images, train, &mut tape);
-        let logits = self.head(&seen, proprio, &mut tape);
+        let logits = self.head(&seen, proprio);
         (seen, logits)
     }
 
-    /// Guided backpropagation (Springenberg et al.) of logit `class` of the
-    /// first item to the image: at every rectifier the gradient passes only
-    /// where both the rectifier's input and the gradient arriving are
-    /// positive. Done without autograd hooks: the forward pass cuts the graph
-    /// at each rectifier; the backward pass walks the cuts from last to
+    /// Guided backpropagation of logit `class` of the first item to the
+    /// image, as FlashTorch computes it (its hook on torchvision's `nn.ReLU`
+    /// modules): at each of the ResNet18 backbone's rectifiers the gradient
+    /// passed back is the positive part of the gradient arriving times the
+    /// rectifier's output. (Springenberg et al.'s rule multiplies by where
+    /// the output is positive, 0 or 1, instead of by the output.) The heads'
+    /// rectifiers (`fc0`'s and `fc1`'s) pass the gradient as an ordinary
+    /// rectifier's derivative: the reference code writes them as functional
+    /// `F.relu`, which FlashTorch does not hook.
+    ///
+    /// Done without autograd hooks: the forward pass cuts the graph at each
+    /// backbone rectifier; the backward pass walks the cuts from last to
     /// first, applying the rule and backpropagating each segment.
     pub fn guided(&self, images: &Tensor, proprio: &Tensor, class: i64) -> Tensor {
         let input = images.detach().set_requires_grad(true);
@@ -304,7 +321,7 @@ impl SelfNet {
                 continue;
             }
             let passed = if cut.rectifier {
-                arriving.relu() * cut.input.gt(0.0).to_kind(Kind::Float)
+                arriving.relu() * cut.output.detach()
             } else {
                 arriving
             };

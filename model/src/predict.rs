@@ -92,8 +92,14 @@ pub(crate) fn tensors(model: &Model, input: Input<'_>) -> (Tensor, Tensor) {
         size,
     )
     .to_device(device);
+    let normaliser = model.normaliser();
+    let images = if normaliser.sees_image() {
+        images
+    } else {
+        images.zeros_like()
+    };
     let mut values = proprio.to_vec();
-    model.normaliser().apply(&mut values);
+    normaliser.apply(&mut values);
     let proprio = Tensor::from_slice(&values)
         .view([1, PROPRIO_LEN as i64])
         .to_device(device);

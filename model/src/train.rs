@@ -205,7 +205,15 @@ pub struct RunOptions {
     pub pretrained: Option<PathBuf>,
     /// Refuse a dataset whose images are not this size.
     pub image_size_check: Option<u32>,
+    /// Train and validate on these items instead of the dataset's group
+    /// `TrainConfig::group` (an experiment's nested folds inside a group's
+    /// training scenes); `None` for the dataset's own groups.
+    pub items: Option<Group>,
 }
+
+/// The largest image side at which batch 1 cannot train: ResNet18 halves
+/// the side five times, so its last feature map is 1×1 up to this side.
+pub const BATCH_ONE_MIN_SIZE: u32 = 32;
 
 /// Group `number` (1–4) of the dataset.
 ///
@@ -329,6 +337,7 @@ pub fn train(
         resume,
         pretrained,
         image_size_check,
+        items: own_items,
     } = options.clone();
     let pretrained = pretrained.as_deref();
     if config.epochs == 0 || config.batch_size == 0 || config.learning_rate <= 0.0 {
@@ -363,6 +372,13 @@ pub fn train(
             reader.manifest().size
         )));
     }
+    if config.batch_size == 1 && reader.manifest().size <= BATCH_ONE_MIN_SIZE {
+        return Err(Error::InvalidArgument(format!(
+            "batch 1 needs images larger than {BATCH_ONE_MIN_SIZE}², and {} has {1}×{1}: ResNet18's last feature map is then 1×1, and batch normalisation of one value per channel is undefined; pass --batch-size 2 or more, or rebuild the dataset with a larger --size",
+            dataset.display(),
+            reader.manifest().size
+        )));
+    }
     if config.paste > 0.0 && !reader.has_masks() {
         return Err(Error::InvalidArgument(format!(
             "pasting arms onto other backgrounds needs the arms' masks, which {} lacks; rebuild it with `selfsense dataset --masks`, or leave --paste out",
@@ -375,7 +391,10 @@ pub fn train(
             dataset.display()
         )));
     }
-    let g = group(&reader, config.group)?.clone();
+    let g = match own_items {
+        Some(g) => g,
+        None => group(&reader, config.group)?.clone(),
+    };
     if g.train.is_empty() || g.validation.is_empty() {
         return Err(Error::InvalidArgument(format!(
             "group {} has {} training and {} validation items; build the dataset from more samples",
@@ -408,7 +427,7 @@ pub fn train(
                 run_dir.display()
             )));
         }
-        let normaliser = Normaliser::fit(&reader, &g.train)?;
+        let normaliser = Normaliser::for_config(&reader, &g.train, config)?;
         let info = CheckpointInfo {
             format: crate::config::CHECKPOINT_FORMAT,
             arch: config.arch,

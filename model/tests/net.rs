@@ -3,7 +3,7 @@
 use selfsense_model::checkpoint::Model;
 use selfsense_model::config::{Arch, CheckpointInfo, TrainConfig};
 use selfsense_model::predict::{Input, p_self};
-use selfsense_model::saliency::{Method, saliency};
+use selfsense_model::saliency::{Method, Target, saliency};
 use tch::{Device, Kind, Tensor};
 
 fn info(arch: Arch, size: u32) -> CheckpointInfo {
@@ -93,18 +93,19 @@ fn saliency_maps_cover_the_image_and_differ_by_method() {
         proprio: &proprio,
         mask: None,
     };
-    let vanilla = saliency(&model, input, Method::Vanilla);
-    let guided = saliency(&model, input, Method::Guided);
+    let vanilla = saliency(&model, input, Method::Vanilla, Target::Predicted, None).unwrap();
+    let guided = saliency(&model, input, Method::Guided, Target::Predicted, None).unwrap();
     for s in [&vanilla, &guided] {
-        assert_eq!(s.map.len(), 32 * 32);
-        assert!(s.map.iter().all(|v| (0.0..=1.0).contains(v)));
+        let map = s.display_map();
+        assert_eq!(map.len(), 32 * 32);
+        assert!(map.iter().all(|v| (0.0..=1.0).contains(v)));
         assert!(
-            s.map.iter().filter(|v| **v > 0.0).count() > 100,
+            s.max_map().iter().filter(|v| **v != 0.0).count() > 100,
             "a map that is mostly zero"
         );
     }
     assert!((vanilla.p_self - guided.p_self).abs() < 1e-6);
-    assert_ne!(vanilla.map, guided.map);
+    assert_ne!(vanilla.max_map(), guided.max_map());
 }
 
 /// Test-time adaptation sets the first batch norm's statistics to those of
@@ -223,8 +224,16 @@ fn a_network_that_feels_where_its_arms_are_takes_their_mask() {
         (p_self(&model, input(&none)) - p_self(&model, input(&left))).abs() > 1e-7,
         "the mask changes the prediction"
     );
-    let s = saliency(&model, input(&left), Method::Vanilla);
-    assert_eq!(s.map.len(), 32 * 32);
+    let s = saliency(
+        &model,
+        input(&left),
+        Method::Vanilla,
+        Target::Predicted,
+        None,
+    )
+    .unwrap();
+    assert_eq!(s.gradient.len(), 3 * 32 * 32);
+    assert_eq!(s.max_map().len(), 32 * 32);
     // ImageNet-style RGB filters: copied into the colour planes, mask plane zero.
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("resnet18.safetensors");

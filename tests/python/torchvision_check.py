@@ -5,14 +5,19 @@ Usage: torchvision_check.py CHECKPOINT.safetensors IO.safetensors
 The checkpoint's backbone must load into torchvision.models.resnet18
 (num_classes=19) under torchvision's own parameter names, and the backbone
 features, the paper head's logits, the vanilla gradient and the guided
-backpropagation (FlashTorch's way: backward hooks on every ReLU clamping the
-gradient at zero) must agree with the outputs selfsense wrote.
+backpropagation must agree with the outputs selfsense wrote. Guided
+backpropagation is FlashTorch's: hooks on the backbone's nn.ReLU modules
+only, each passing back the positive part of the gradient arriving times
+the module's output; the head's rectifiers are functional (F.relu, as in
+the authors' code), so no hook sees them. Hooking them too must give a
+different gradient, so the check tells where the rule applies.
 """
 
 import sys
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 import torchvision
 from safetensors.torch import load_file
 
@@ -34,12 +39,18 @@ def main() -> None:
     fc2 = nn.Linear(32, 2)
     for name, layer in (("fc0", fc0), ("fc1", fc1), ("fc2", fc2)):
         layer.load_state_dict({"weight": weights[f"{name}.weight"], "bias": weights[f"{name}.bias"]})
-    relu0, relu1 = nn.ReLU(), nn.ReLU()
+    # The head's rectifiers: functional in the authors' code. As modules
+    # here only so that the check can hook them and see the difference.
+    head_relus = [nn.ReLU(), nn.ReLU()]
+    hooked_head = False
+
+    def head_relu(i, x):
+        return head_relus[i](x) if hooked_head else F.relu(x)
 
     def forward(images, proprio):
         seen = net(images)
-        felt = relu0(fc0(proprio))
-        return fc2(relu1(fc1(torch.cat([seen, felt], 1))))
+        felt = head_relu(0, fc0(proprio))
+        return fc2(head_relu(1, fc1(torch.cat([seen, felt], 1))))
 
     images, proprio = io["images"], io["proprio"]
     with torch.no_grad():
@@ -49,26 +60,41 @@ def main() -> None:
     assert close(features, io["features"], 1e-4), (features - io["features"]).abs().max()
     assert close(logits, io["logits"], 1e-4), (logits - io["logits"]).abs().max()
 
-    def gradient(guided: bool):
+    def gradient(modules):
+        # Each module's outputs of the forward pass, last first: a module
+        # torchvision calls twice per block (BasicBlock.relu) is run backward
+        # in the opposite order.
+        outputs = {}
+
+        def keep(module, inputs, output):
+            outputs.setdefault(module, []).append(output.detach())
+
+        def rule(module, grad_input, grad_output):
+            return (grad_output[0].clamp(min=0.0) * outputs[module].pop(),)
+
         hooks = []
-        if guided:
-            for module in list(net.modules()) + [relu0, relu1]:
-                if isinstance(module, nn.ReLU):
-                    module.inplace = False
-                    hooks.append(module.register_full_backward_hook(
-                        lambda m, grad_in, grad_out: (torch.clamp(grad_in[0], min=0.0),)))
+        for module in modules:
+            module.inplace = False
+            hooks.append(module.register_forward_hook(keep))
+            hooks.append(module.register_full_backward_hook(rule))
         x = images[:1].clone().requires_grad_(True)
         forward(x, proprio[:1])[0, 1].backward()
         for h in hooks:
             h.remove()
         return x.grad
 
-    vanilla = gradient(False)
-    guided = gradient(True)
+    backbone_relus = [m for m in net.modules() if isinstance(m, nn.ReLU)]
+    vanilla = gradient([])
+    guided = gradient(backbone_relus)
+    hooked_head = True
+    everywhere = gradient(backbone_relus + head_relus)
+    hooked_head = False
     scale = lambda t: t.abs().max().item()
     assert close(vanilla / scale(vanilla), io["vanilla"] / scale(vanilla), 1e-4), "vanilla gradients differ"
     assert close(guided / scale(guided), io["guided"] / scale(guided), 1e-4), "guided backpropagation differs"
     assert not close(vanilla, guided, 1e-6), "guided equals vanilla: the hooks did nothing"
+    assert not close(everywhere / scale(everywhere), io["guided"] / scale(everywhere), 1e-3), \
+        "the rule at the head's rectifiers too gives the same gradient: this input cannot tell where it applies"
     print(f"torchvision agrees: {len(backbone)} backbone tensors, features, logits, vanilla and guided gradients")
 
 

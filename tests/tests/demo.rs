@@ -50,9 +50,11 @@ fn the_headless_demo_writes_every_output_and_exits_0() {
     }
     for file in [
         "dataset/manifest.json",
-        "experiment/group1/best.safetensors",
-        "experiment/group4/eval/eval.json",
-        "experiment/mi/mi.md",
+        "experiment/selfsense/group1/best.safetensors",
+        "experiment/selfsense/group4/eval/eval.json",
+        "experiment/selfsense/group4/eval-unpaired/eval.json",
+        "experiment/selfsense/mi/mi.md",
+        "experiment/results.json",
         "predictions.rrd",
         "report.md",
     ] {
@@ -66,20 +68,38 @@ fn the_headless_demo_writes_every_output_and_exits_0() {
         let c = &eval["overall"]["counts"];
         let right = c[0][0].as_f64().unwrap() + c[1][1].as_f64().unwrap();
         let total = right + c[0][1].as_f64().unwrap() + c[1][0].as_f64().unwrap();
-        format!("**{:.1} %**", 100.0 * right / total)
+        format!("| {:.1} % |", 100.0 * right / total)
     };
-    let acc = accuracy("experiment/group3/eval/eval.json");
-    let mut rows = report.lines().filter(|l| l.starts_with("| 3 | in_lab"));
-    let row = rows.next().unwrap_or_default();
+    let acc = accuracy("experiment/selfsense/group3/eval/eval.json");
+    let row = report
+        .lines()
+        .find(|l| l.starts_with("| 3 | in_lab"))
+        .unwrap_or_default();
     assert!(row.contains(&acc), "group 3 row {row:?} lacks {acc}");
-    // The demo also scores each group with its batch norm adapted to the
-    // unseen scene: the second table's row is that evaluation's.
-    let adapted = accuracy("experiment/group3/eval-adapted/eval.json");
-    let row = rows.next().unwrap_or_default();
+    // The baselines lead the table, and the demo says whether its network
+    // is clearly above them.
     assert!(
-        row.contains(&adapted),
-        "adapted group 3 row {row:?} lacks {adapted}"
+        report.contains("| always environment (baseline) |")
+            && report.contains("kinematic rule")
+            && report.contains("clearly above both baselines"),
+        "{report}"
     );
+    // The demo also scores each group with its batch norm adapted to the
+    // unseen scene: the results hold that evaluation's figures.
+    let results: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("experiment/results.json")).unwrap())
+            .unwrap();
+    let trained = results["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["name"] == "selfsense")
+        .unwrap();
+    let adapted: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(out.join("experiment/selfsense/group3/eval-adapted/eval.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(trained["groups"][2]["adapted"], adapted["overall"]);
     assert!(
         report.contains("## Timings") && report.contains("| total |"),
         "{report}"

@@ -9,6 +9,7 @@ mod compressed;
 mod dataset;
 mod demo;
 mod docs;
+mod experiment;
 mod fault_table;
 mod import;
 mod info_foreign;

@@ -291,7 +291,9 @@ fn an_imported_session_goes_through_labels_a_dataset_training_and_inference() {
         .arg(&dataset)
         .run_ok();
     assert!(out.stdout.contains("random split"), "{}", out.stdout);
-    assert!(out.stdout.contains("bench_a: case1"), "{}", out.stdout);
+    assert!(out.stdout.contains(": case1"), "{}", out.stdout);
+    let manifest = std::fs::read_to_string(dataset.join("manifest.json")).unwrap();
+    assert!(manifest.contains("\"scene\": \"bench_a\""), "{manifest}");
     let run = dir.join("run");
     let _ = selfsense()
         .arg("train")
@@ -561,10 +563,11 @@ fn the_authors_layout_imports_as_labelled_sessions_that_build_a_dataset() {
         .args(["--size", "32", "--split", "random", "-o"])
         .arg(&dataset)
         .run_ok();
+    assert!(out.stdout.contains(": case1"), "{}", out.stdout);
+    let manifest = std::fs::read_to_string(dataset.join("manifest.json")).unwrap();
     assert!(
-        out.stdout.contains("front_computers: case1"),
-        "{}",
-        out.stdout
+        manifest.contains("\"scene\": \"front_computers\""),
+        "{manifest}"
     );
     // A second import into the same place replaces nothing.
     let again = selfsense()

@@ -144,16 +144,19 @@ fn a_network_shown_where_it_feels_its_arms_trains_evaluates_and_runs_live() {
     assert!(counted > 0.0, "the test split was predicted: {report}");
     let sal = dir.join("saliency");
     let _ = selfsense()
-        .args(["saliency", "--count", "1", "--model"])
+        .args(["saliency", "--per-case", "1", "--model"])
         .arg(&run)
         .arg(&dataset)
         .arg("-o")
         .arg(&sal)
         .run_ok();
+    let entries = json(&sal.join("saliency.json"));
+    let entries = entries.as_array().unwrap();
+    assert!(!entries.is_empty());
     assert_eq!(
         std::fs::read_dir(&sal).unwrap().count(),
-        4,
-        "1 item × 2 methods × (map, overlay)"
+        5 * entries.len() + 2,
+        "per item a panel and 2 methods × (map, overlay); the index and its JSON"
     );
     // Where the masks are missing, a clear refusal.
     let plain = dataset_of(&dir, &sessions, "plain-dataset", &[]);
@@ -334,17 +337,9 @@ fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
         );
     }
 
-    // Saliency figures for two test items, both methods.
-    let sal = dir.join("sal");
-    let _ = selfsense()
-        .args(["saliency", "--count", "2", "--model"])
-        .arg(&run)
-        .arg(&dataset)
-        .arg("-o")
-        .arg(&sal)
-        .run_ok();
-    let pngs = std::fs::read_dir(&sal).unwrap().count();
-    assert_eq!(pngs, 8, "2 items × 2 methods × (map, overlay)");
+    saliency_as_the_paper_shows_it(&dir, &run, &dataset, &report);
+
+    weights_mi_against_its_nulls(&dir, &run);
 
     // Resume continues the epoch count to a larger budget.
     let _ = selfsense()
@@ -376,6 +371,107 @@ fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
         .run_expecting(1)
         .stderr;
     assert!(err.contains("--resume"), "{err}");
+}
+
+/// `selfsense saliency` on the test split of group 3 (`report`, the
+/// evaluation of `run` there): two items of every case present, case 4
+/// included, then up to two environment items the network calls self, each
+/// with its panel and caption; `--class true` explains the label's logit,
+/// the default the predicted class's.
+fn saliency_as_the_paper_shows_it(
+    dir: &TestDir,
+    run: &std::path::Path,
+    dataset: &std::path::Path,
+    report: &serde_json::Value,
+) {
+    let sal = dir.join("sal");
+    let _ = selfsense()
+        .args(["saliency", "--per-case", "2", "--seed", "3", "--model"])
+        .arg(run)
+        .arg(dataset)
+        .arg("-o")
+        .arg(&sal)
+        .run_ok();
+    let entries = json(&sal.join("saliency.json"));
+    let entries = entries.as_array().unwrap();
+    let manifest = json(&dataset.join("manifest.json"));
+    let items = manifest["items"].as_array().unwrap();
+    let test = manifest["groups"][2]["test"].as_array().unwrap();
+    let case_of = |i: u64| items[i as usize]["case"].as_u64().unwrap();
+    let label_of = |i: u64| items[i as usize]["tag"].as_str().unwrap().to_owned();
+    let mut per_case = std::collections::BTreeMap::<u64, usize>::new();
+    for i in test {
+        *per_case.entry(case_of(i.as_u64().unwrap())).or_default() += 1;
+    }
+    assert!(
+        per_case.contains_key(&4),
+        "the test split holds case 4: {per_case:?}"
+    );
+    let picked = per_case.values().map(|n| (*n).min(2)).sum::<usize>();
+    let (cases, extra) = entries.split_at(picked);
+    for (case, n) in &per_case {
+        let shown = cases
+            .iter()
+            .filter(|e| e["case"] == *case && case_of(e["item"].as_u64().unwrap()) == *case)
+            .count();
+        assert_eq!(shown, (*n).min(2), "case {case}");
+    }
+    // The false positives: environment items the evaluation, too, says are self.
+    let said_self: std::collections::BTreeSet<u64> = report["predictions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["p_self"].as_f64().unwrap() >= 0.5)
+        .map(|p| p["item"].as_u64().unwrap())
+        .collect();
+    let candidates = test
+        .iter()
+        .map(|i| i.as_u64().unwrap())
+        .filter(|i| label_of(*i) == "environment" && said_self.contains(i))
+        .filter(|i| !cases.iter().any(|e| e["item"] == *i))
+        .count();
+    assert_eq!(extra.len(), candidates.min(2), "{extra:?}");
+    for e in extra {
+        let i = e["item"].as_u64().unwrap();
+        assert_eq!(label_of(i), "environment");
+        assert!(said_self.contains(&i) && e["predicted_self"] == true, "{e}");
+    }
+    let index = std::fs::read_to_string(sal.join("saliency.md")).unwrap();
+    for e in entries {
+        assert_eq!(
+            e["explained_self"], e["predicted_self"],
+            "the predicted class by default"
+        );
+        let panel = sal.join(e["panel"].as_str().unwrap());
+        let img = image::open(&panel).unwrap();
+        assert!(
+            img.width() > 3 * img.height() / 2,
+            "tiles side by side: {}",
+            panel.display()
+        );
+        let caption = e["caption"].as_str().unwrap();
+        assert!(caption.contains(&format!("case {}", e["case"])) && caption.contains("p(self)"));
+        assert!(index.contains(caption) && index.contains(e["panel"].as_str().unwrap()));
+    }
+    // The true label's logit, for an item the network gets wrong if there is one.
+    let wrong = entries
+        .iter()
+        .find(|e| e["predicted_self"] != (e["label"] == "self"))
+        .unwrap_or(&entries[0]);
+    let item = wrong["item"].to_string();
+    let truth = dir.join("sal-true");
+    let _ = selfsense()
+        .args([
+            "saliency", "--class", "true", "--method", "vanilla", "--items", &item, "--model",
+        ])
+        .arg(run)
+        .arg(dataset)
+        .arg("-o")
+        .arg(&truth)
+        .run_ok();
+    let explained = json(&truth.join("saliency.json"));
+    assert_eq!(explained[0]["item"], wrong["item"]);
+    assert_eq!(explained[0]["explained_self"], wrong["label"] == "self");
 }
 
 /// The authors' code's network and optimiser, as `--arch reference-code
@@ -618,4 +714,37 @@ fn scene_batches_image_loss_and_batch_norm_adaptation() {
         .run_expecting(1)
         .stderr;
     assert!(err.contains("--image-loss"), "{err}");
+}
+
+/// `selfsense weights-mi` on one network given twice: the pair shares
+/// everything its weights hold, so it sits far above both nulls, which are
+/// drawn as often as asked; every ordered pair's histogram is written.
+fn weights_mi_against_its_nulls(dir: &TestDir, run: &std::path::Path) {
+    let out = dir.join("mi");
+    let shown = selfsense()
+        .args(["weights-mi", "--null-draws", "3"])
+        .arg(run)
+        .arg(run)
+        .arg("-o")
+        .arg(&out)
+        .run_ok()
+        .stdout;
+    assert!(
+        shown.contains("trained pairs: ") && shown.contains("null (permuted): "),
+        "{shown}"
+    );
+    let report = json(&out.join("mi.json"));
+    let table = &report["table"];
+    let pair = report["trained_pairs"]["mean"].as_f64().unwrap();
+    assert!((pair - table[0][1].as_f64().unwrap()).abs() < 1e-12);
+    assert!((pair - table[0][0].as_f64().unwrap()).abs() < 1e-12);
+    for null in ["null_independent_init", "null_permuted"] {
+        assert_eq!(report[null]["count"], 3, "{null}");
+        let mean = report[null]["mean"].as_f64().unwrap();
+        assert!(mean > 0.0 && mean < pair - 0.5, "{null} {mean} vs {pair}");
+    }
+    for file in ["hist-1-2.png", "hist-2-1.png", "mi.md"] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+    assert!(!out.join("hist-1-1.png").exists());
 }

@@ -10,8 +10,9 @@ use selfsense::{eprintln, println};
 use selfsense_labeler::Tag;
 use selfsense_labeler::auto::{AutoConfig, auto_label_and_save};
 use selfsense_labeler::dataset::DatasetConfig;
-use selfsense_model::config::TrainConfig;
-use selfsense_model::experiment::{Protocol, run_protocol};
+use selfsense_model::config::{Recipe, TrainConfig};
+use selfsense_model::eval::Confusion;
+use selfsense_model::experiment::{Protocol, Results, Row, run_protocol};
 use selfsense_model::train::RunOptions;
 use selfsense_recorder::record::{RecordConfig, sim};
 use selfsense_recorder::session::SessionClass;
@@ -27,7 +28,7 @@ use selfsense_recorder::sim::{SceneKind, SimConfig, SimSource};
 /// `--headless -o DIR` runs the same without a viewer and ends with
 /// everything in DIR: `sessions/` (recordings and label sidecars),
 /// `dataset/`, `experiment/` (checkpoints, evaluations, figures),
-/// `predictions.rrd`, and `report.md` (the paper-style table, confusion
+/// `predictions.rrd`, and `report.md` (the table beside the baselines and the paper's figures, confusion
 /// matrices, timings), exit code 0. It needs no display, robot, GPU or network.
 ///
 /// The demo writes only into a new or empty directory, which it marks as its
@@ -135,20 +136,57 @@ fn prepare_out(out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The training recipe: what raised unseen-scene accuracy on the simulator
-/// (docs/experiment.md), beyond the paper.
+/// The training recipe: the `selfsense` recipe (beyond the paper: the
+/// kinematic mask, paste, jitter; docs/experiment.md) at the demo's budget.
 fn recipe(epochs: usize) -> TrainConfig {
     TrainConfig {
         epochs,
         batch_size: 32,
-        balance: true,
-        crop: 0.1,
-        paste: 0.5,
-        jitter: 0.2,
-        flip: false,
-        scene_batches: true,
-        proprio_mask: true,
-        ..TrainConfig::default()
+        ..Recipe::Selfsense.config()
+    }
+}
+
+/// The least per-case accuracy a demo network must reach, and beat both
+/// baselines by, to be called clearly above them.
+const CLEARLY_ABOVE: f64 = 0.85;
+
+/// Whether the trained row of `results` is above both baselines in every
+/// case of every group, at least [`CLEARLY_ABOVE`]: a sentence either way.
+fn verdict(results: &Results) -> String {
+    let Some(trained) = results.rows.iter().find(|r| r.config.is_some()) else {
+        return "No network was trained.".to_owned();
+    };
+    let baselines: Vec<_> = results.rows.iter().filter(|r| r.config.is_none()).collect();
+    let mut short = Vec::new();
+    for g in &trained.groups {
+        for (case, c) in &g.cases {
+            let best_baseline = baselines
+                .iter()
+                .filter_map(|b| b.groups.iter().find(|x| x.group == g.group))
+                .filter_map(|x| x.cases.get(case).map(Confusion::accuracy))
+                .fold(0f64, f64::max);
+            let a = c.accuracy();
+            if a < CLEARLY_ABOVE || a <= best_baseline {
+                short.push(format!(
+                    "{case} of group {} at {:.1} % (best baseline {:.1} %)",
+                    g.group,
+                    100.0 * a,
+                    100.0 * best_baseline
+                ));
+            }
+        }
+    }
+    if short.is_empty() {
+        format!(
+            "At this budget the network is clearly above both baselines: every case of every group at least {:.0} % and above both.",
+            100.0 * CLEARLY_ABOVE
+        )
+    } else {
+        format!(
+            "At this budget the network is **not** clearly above both baselines in every case (at least {:.0} % and above both): {}. A longer run (`--epochs`, `--seconds`) or `scripts/experiment` trains it further.",
+            100.0 * CLEARLY_ABOVE,
+            short.join("; ")
+        )
     }
 }
 
@@ -272,23 +310,30 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 
     stage(
         4,
-        "training and evaluating the four groups (the paper's protocol)",
+        "training and evaluating the four groups (leave-one-scene-out, the selfsense recipe: beyond the paper)",
     );
     let t = Instant::now();
+    let row = Row::recipe(recipe(args.epochs));
+    let row_name = row.name.clone();
     let protocol = Protocol {
         dataset: &dataset,
         output: &experiment,
-        saliency: 2,
+        rows: vec![row],
+        selection: None,
+        saliency_per_case: 1,
         adapt_bn: true,
-        config: recipe(args.epochs),
+        setup: None,
         options: RunOptions {
             device: selfsense_model::default_device(),
             resume: false,
             pretrained: None,
             image_size_check: None,
+            items: None,
         },
     };
-    let (table, _) = run_protocol(&protocol, &mut super::experiment::Terminal)?;
+    let (table, results) = run_protocol(&protocol, &mut super::experiment::Terminal)?;
+    let verdict = verdict(&results);
+    eprintln!("  {verdict}");
     timings.push(("train + evaluate 4 groups", t.elapsed().as_secs_f64()));
     for line in table
         .lines()
@@ -299,7 +344,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
 
     // The model of group 3 (unseen in_lab) watches a fresh in-lab session.
-    let model = experiment.join("group3");
+    let model = experiment.join(&row_name).join("group3");
     let live = args.live_samples.to_string();
     if args.headless {
         stage(
@@ -320,11 +365,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         ]);
         let _ = infer_here(&infer)?;
         timings.push(("inference", t.elapsed().as_secs_f64()));
-        write_report(out, &table, &timings, started.elapsed().as_secs_f64())?;
+        write_report(
+            out,
+            &table,
+            &verdict,
+            &timings,
+            started.elapsed().as_secs_f64(),
+        )?;
         println!("\nheadless demo done: {}", out.join(REPORT).display());
         return Ok(ExitCode::SUCCESS);
     }
-    write_report(out, &table, &timings, started.elapsed().as_secs_f64())?;
+    write_report(
+        out,
+        &table,
+        &verdict,
+        &timings,
+        started.elapsed().as_secs_f64(),
+    )?;
     stage(
         5,
         "live inference on a fresh simulated session in the Rerun web viewer",
@@ -367,11 +424,12 @@ fn live_session<'a>(model: &'a Path, resolution: &'a str) -> Vec<&'a str> {
 fn write_report(
     out: &Path,
     experiment: &str,
+    verdict: &str,
     timings: &[(&str, f64)],
     total: f64,
 ) -> anyhow::Result<()> {
-    let mut md = String::from(
-        "# selfsense demo\n\nEverything below was produced by this run of `selfsense demo` on the simulated Baxter + ZED.\n\n## Timings\n\n| stage | seconds |\n|---|---|\n",
+    let mut md = format!(
+        "# selfsense demo\n\nEverything below was produced by this run of `selfsense demo` on the simulated Baxter + ZED (the built-in rig and look): simulator figures, one run of a noisy process, with the `selfsense` recipe, which goes beyond the paper.\n\n{verdict}\n\n## Timings\n\n| stage | seconds |\n|---|---|\n",
     );
     for (what, secs) in timings {
         let _ = writeln!(md, "| {what} | {secs:.1} |");
@@ -380,7 +438,7 @@ fn write_report(
     // The experiment's report, its headings one level down and its figure
     // links pointing into experiment/.
     for line in experiment.lines() {
-        let line = line.replace("](group", "](experiment/group");
+        let line = line.replace("`selfsense/", "`experiment/selfsense/");
         if let Some(rest) = line.strip_prefix('#') {
             let _ = writeln!(md, "##{rest}");
         } else {

@@ -28,7 +28,8 @@ pub struct Args {
     /// Group to test (default: the one the model was trained on).
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=4))]
     group: Option<u8>,
-    /// Which items: the unseen scene (test) or the validation split.
+    /// Which items: the unseen scene's confounding cases (test), its
+    /// samples as recorded (unpaired), or the validation split.
     #[arg(long, value_enum, default_value_t = SplitArg::Test)]
     split: SplitArg,
     /// Output directory (default: `eval/` beside the checkpoint).
@@ -51,6 +52,9 @@ pub enum SplitArg {
     Test,
     /// The held-out part of the training scenes.
     Validation,
+    /// The unseen scene's samples as recorded, each with its own
+    /// proprioception and label.
+    Unpaired,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -71,10 +75,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let split = match args.split {
         SplitArg::Test => Split::Test,
         SplitArg::Validation => Split::Validation,
+        SplitArg::Unpaired => Split::Unpaired,
     };
     if args.adapt_bn {
         let samples = match split {
-            Split::Test => selfsense_model::eval::adaptation_samples(
+            Split::Test | Split::Unpaired => selfsense_model::eval::adaptation_samples(
                 &reader,
                 group,
                 selfsense_model::experiment::ADAPT_BATCH,

@@ -3,26 +3,64 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use selfsense_model::config::TrainConfig;
-use selfsense_model::experiment::{Observer, Protocol, run_protocol};
+use selfsense::commands::args::SetupArgs;
+use selfsense_model::config::{Inputs, Recipe, TrainConfig};
+use selfsense_model::experiment::{Observer, Protocol, Row, Selection, run_protocol};
 use selfsense_model::train::{RunOptions, TrainReport};
 
-use super::train::{TrainArgs, train_with_progress};
+use super::train::{RecipeArg, TrainArgs, train_with_progress};
 use selfsense::{eprintln, print, println};
 
-/// `selfsense experiment dataset/ -o exp/ --epochs 3`: the paper's whole
-/// protocol — for each of the four leave-one-scene-out groups train, then
-/// evaluate on the unseen scene — with the per-group and per-case table
-/// beside the paper's figures, saliency for a few test samples, and the
-/// final-layer mutual information, as `exp/report.md` with its figures.
+/// `selfsense experiment dataset/ -o exp/ --recipe paper,selfsense --epochs 4`: the
+/// leave-one-scene-out protocol — for each group train, then evaluate on
+/// the unseen scene — for every recipe given, measured on the same items as
+/// the trivial baselines ("always environment" and the kinematic rule),
+/// with saliency for every case and the final-layer mutual information
+/// beside its null, as `exp/report.md` and `exp/results.json`.
+///
+/// Training options given with it (e.g. `--epochs 4`) override every
+/// recipe's settings, and the report names each override. `--ablations`
+/// adds the first recipe with the image only and with the proprioception
+/// only. `--select-on training-scenes` adds a row whose recipe is chosen,
+/// per group, among `--candidates` on nested folds of that group's
+/// training scenes, without reading the unseen scene.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// A dataset built by `selfsense dataset` (four scenes).
+    /// A dataset built by `selfsense dataset` (leave-one-scene-out).
     dataset: PathBuf,
-    /// Output directory: `groupN/` runs, `saliency/`, `mi/`, `report.md`.
+    /// Output directory: `ROW/groupN/` runs, `ROW/saliency/`, `ROW/mi/`,
+    /// `selection/`, `report.md`, `results.json`.
     #[arg(short, long)]
     output: PathBuf,
-    /// Saliency figures per group.
+    /// The recipes to train, in table order (comma-separated or repeated):
+    /// `paper`, `reference-code`, `selfsense-no-mask`, `selfsense`
+    /// (docs/experiment.md lists each one's settings).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "paper")]
+    recipe: Vec<RecipeArg>,
+    /// Measure only the baselines (no training): the floor of a dataset's
+    /// test items before any recipe runs.
+    #[arg(long, conflicts_with_all = ["recipe", "ablations", "select_on"])]
+    baselines_only: bool,
+    /// Also train the first recipe with the image only and with the
+    /// proprioception only (each zeroed at training and at test).
+    #[arg(long)]
+    ablations: bool,
+    /// Add a row whose recipe is chosen on the training scenes only.
+    #[arg(long, value_enum)]
+    select_on: Option<SelectOn>,
+    /// The recipes `--select-on` chooses among.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "paper,reference-code,selfsense-no-mask",
+        requires = "select_on"
+    )]
+    candidates: Vec<RecipeArg>,
+    /// Epochs of each nested run of `--select-on` (default: the candidate's).
+    #[arg(long, requires = "select_on")]
+    select_epochs: Option<usize>,
+    /// Saliency figures per case and group.
     #[arg(long, default_value_t = 2)]
     saliency: usize,
     /// Also evaluate each group after re-estimating its batch-norm
@@ -31,8 +69,18 @@ pub struct Args {
     /// report gives both figures.
     #[arg(long)]
     adapt_bn: bool,
+    /// The robot and camera mount the kinematic rule projects with.
+    #[command(flatten)]
+    setup: SetupArgs,
     #[command(flatten)]
     train: TrainArgs,
+}
+
+/// `--select-on`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SelectOn {
+    /// Nested leave-one-scene-out folds inside each group's training scenes.
+    TrainingScenes,
 }
 
 /// Trains with a progress bar on stderr and says each result there.
@@ -55,15 +103,80 @@ impl Observer for Terminal {
     }
 }
 
+/// The rows `args` asks for.
+fn rows(args: &Args) -> anyhow::Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    if args.baselines_only {
+        return Ok(rows);
+    }
+    let mut seen = std::collections::HashSet::new();
+    for &recipe in &args.recipe {
+        anyhow::ensure!(
+            seen.insert(recipe),
+            "--recipe names {:?} twice; give each recipe once",
+            Recipe::from(recipe).name()
+        );
+        let config = args.train.config_for(recipe.into(), 1)?;
+        anyhow::ensure!(
+            config.inputs == Inputs::Both,
+            "--inputs is for `selfsense train`; an experiment's ablations come from --ablations"
+        );
+        rows.push(Row::recipe(config));
+    }
+    if args.ablations {
+        let first = rows
+            .first()
+            .map(|r| r.config.clone())
+            .ok_or_else(|| anyhow::anyhow!("--ablations needs a recipe"))?;
+        // Ablations first: image only, then proprioception only.
+        let ablations = [Inputs::ImageOnly, Inputs::ProprioOnly].map(|inputs| {
+            Row::recipe(TrainConfig {
+                inputs,
+                ..first.clone()
+            })
+        });
+        rows.splice(0..0, ablations);
+    }
+    Ok(rows)
+}
+
 /// Runs `selfsense experiment`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let selection = match args.select_on {
+        None => None,
+        Some(SelectOn::TrainingScenes) => {
+            let candidates = args
+                .candidates
+                .iter()
+                .map(|&r| args.train.config_for(r.into(), 1).map(Row::recipe))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            anyhow::ensure!(
+                !candidates.is_empty(),
+                "--candidates needs at least one recipe"
+            );
+            if let Some(e) = args.select_epochs {
+                anyhow::ensure!(e > 0, "--select-epochs must be at least 1");
+            }
+            Some(Selection {
+                name: "chosen-on-training-scenes".to_owned(),
+                candidates,
+                epochs: args.select_epochs,
+            })
+        }
+    };
+    let setup = match (&args.setup.robot, &args.setup.camera) {
+        (None, None) => None,
+        _ => Some(args.setup.load()?),
+    };
     let protocol = Protocol {
         dataset: &args.dataset,
         output: &args.output,
-        saliency: args.saliency,
+        rows: rows(args)?,
+        selection,
+        saliency_per_case: args.saliency,
         adapt_bn: args.adapt_bn,
-        config: args.train.config(1)?,
         options: args.train.options(false),
+        setup,
     };
     let (md, _) = run_protocol(&protocol, &mut Terminal)?;
     print!("{md}");

@@ -2,17 +2,28 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 
 use selfsense::println;
 use selfsense_labeler::dataset::DatasetReader;
 use selfsense_model::checkpoint::Model;
-use selfsense_model::saliency::Method;
+use selfsense_model::figures::SaliencyFigures;
+use selfsense_model::saliency::{Method, Target};
 
 /// `selfsense saliency --model runs/group1 dataset/ -o saliency/`: gradient
-/// saliency of the image for the predicted class, for test items of the
-/// model's group: `ITEM-vanilla.png` / `ITEM-guided.png` (the map, dark blue
-/// 0 to dark red 1) and `ITEM-*-overlay.png` (the map over the frame, alpha
-/// growing with saliency — what live inference draws).
+/// saliency (vanilla and guided) of the image for the predicted class, as
+/// maps and overlays.
+///
+/// The maps are the paper's (FlashTorch's): the gradient of one logit to
+/// the image, per pixel its largest signed value over the colour planes,
+/// standardised and clipped (dark blue 0 to dark red 1, the map's mean at
+/// 0.5). Without `--items`, `--per-case` test items of every confounding
+/// case of the model's group, then as many environment items the network
+/// calls self. Per item `ITEM-panel.png` (the frame, each method's map and
+/// the map over the frame, captioned with the item's case, label,
+/// prediction and p(self)), `ITEM-vanilla.png` / `ITEM-guided.png` (the
+/// maps) and `ITEM-*-overlay.png`; `saliency.md` lists every panel with its
+/// caption, `saliency.json` the same as data.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// A checkpoint or run directory.
@@ -23,17 +34,26 @@ pub struct Args {
     /// Output directory.
     #[arg(short, long)]
     output: PathBuf,
-    /// Items to explain (default: `--count` test items spread over the group's test split).
+    /// Items to explain (default: `--per-case` test items of every case of
+    /// the model's group, and as many environment items it calls self).
     #[arg(long, value_delimiter = ',')]
     items: Vec<usize>,
-    /// How many test items when `--items` is not given.
-    #[arg(long, default_value_t = 4)]
-    count: usize,
+    /// Test items per case, and false positives, when `--items` is not given.
+    #[arg(long, default_value_t = 2)]
+    per_case: usize,
+    /// Seed of the items' draw.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Which class's logit to explain: the predicted one (what FlashTorch
+    /// computes, whatever class it is given), the item's label, or a fixed
+    /// class.
+    #[arg(long, value_enum, default_value_t = ClassArg::Predicted)]
+    class: ClassArg,
     /// Which gradients.
     #[arg(long, value_enum, default_value_t = MethodArg::Both)]
     method: MethodArg,
-    /// Overlay opacity at full saliency.
-    #[arg(long, default_value_t = 0.7)]
+    /// Opacity of the map over the frame (FlashTorch's is 0.5).
+    #[arg(long, default_value_t = 0.5)]
     opacity: f32,
 }
 
@@ -47,9 +67,39 @@ pub enum MethodArg {
     Both,
 }
 
+/// `--class`: which logit the maps explain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ClassArg {
+    /// The class the network predicts.
+    Predicted,
+    /// The item's label.
+    True,
+    /// Self.
+    #[value(name = "self")]
+    SelfClass,
+    /// Environment.
+    Environment,
+}
+
+impl From<ClassArg> for Target {
+    fn from(c: ClassArg) -> Self {
+        match c {
+            ClassArg::Predicted => Self::Predicted,
+            ClassArg::True => Self::True,
+            ClassArg::SelfClass => Self::SelfClass,
+            ClassArg::Environment => Self::Environment,
+        }
+    }
+}
+
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        args.opacity.is_finite() && (0.0..=1.0).contains(&args.opacity),
+        "--opacity is {}; give a value from 0 to 1",
+        args.opacity
+    );
     let model = Model::load(&args.model, selfsense_model::default_device())?;
-    let reader = DatasetReader::open(&args.dataset)?;
+    let reader = Arc::new(DatasetReader::open(&args.dataset)?);
     anyhow::ensure!(
         reader.manifest().size == model.info.image_size,
         "the model takes {0}×{0} images and the dataset has {1}×{1}",
@@ -58,7 +108,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     let items = if args.items.is_empty() {
         let g = selfsense_model::train::group(&reader, model.info.train.group)?;
-        selfsense_model::figures::spread(&g.test, args.count)
+        selfsense_model::saliency::saliency_items(
+            &model,
+            &reader,
+            &g.test,
+            args.per_case,
+            args.seed,
+        )?
     } else {
         args.items.clone()
     };
@@ -67,18 +123,24 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         MethodArg::Guided => &[Method::Guided],
         MethodArg::Both => &[Method::Vanilla, Method::Guided],
     };
-    let written = selfsense_model::figures::write_saliency(
+    let figures = SaliencyFigures {
+        methods,
+        target: args.class.into(),
+        opacity: args.opacity,
+    };
+    let entries = selfsense_model::figures::write_saliency_figures(
         &model,
         &reader,
         &items,
-        methods,
-        args.opacity,
+        &figures,
         &args.output,
     )?;
+    let false_positives = entries.iter().filter(|e| e.false_positive()).count();
     println!(
-        "{} figures for items {items:?} in {}",
-        written.len(),
-        args.output.display()
+        "{} items ({false_positives} environment items called self) in {}; index {}",
+        entries.len(),
+        args.output.display(),
+        args.output.join("saliency.md").display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use selfsense::{eprintln, println};
-use selfsense_model::config::{Arch, OptimiserKind, TrainConfig};
+use selfsense_model::config::{Arch, Inputs, OptimiserKind, ProprioInput, Recipe, TrainConfig};
 use selfsense_model::train::{self, RunOptions, Step, TrainReport};
 
 /// `selfsense train dataset/ --group 1 -o runs/group1`: train the paper's
@@ -34,76 +34,94 @@ pub struct Args {
     /// warning, and its epoch trained again).
     #[arg(long)]
     resume: bool,
+    /// The recipe: `paper` (the paper's network and hyper-parameters),
+    /// `reference-code` (the authors' code's), `selfsense-no-mask` (with
+    /// this project's augmentations; beyond the paper) or `selfsense`
+    /// (also the kinematic mask; beyond the paper); the options below
+    /// override its settings. docs/experiment.md lists each one's settings.
+    #[arg(long, value_enum, default_value_t = RecipeArg::Paper)]
+    recipe: RecipeArg,
     #[command(flatten)]
     train: TrainArgs,
 }
 
-/// Training settings shared by `train` and `experiment`.
+/// Training settings shared by `train` and `experiment`: each overrides the
+/// recipe's (the run's description and the experiment's report name every
+/// override).
 #[derive(Debug, Clone, clap::Args)]
-#[expect(
-    clippy::struct_excessive_bools,
-    reason = "independent command-line switches"
-)]
 pub struct TrainArgs {
-    /// Network layout.
-    #[arg(long, value_enum, default_value_t = ArchArg::Paper)]
-    pub arch: ArchArg,
+    /// Network layout (overrides the recipe's).
+    #[arg(long, value_enum)]
+    pub arch: Option<ArchArg>,
     /// Passes over the training split (the paper: 24).
-    #[arg(long, default_value_t = 24)]
-    pub epochs: usize,
+    #[arg(long)]
+    pub epochs: Option<usize>,
     /// Items per step (the paper: 64).
-    #[arg(long, default_value_t = 64)]
-    pub batch_size: usize,
+    #[arg(long)]
+    pub batch_size: Option<usize>,
     /// Learning rate (the paper: 0.001).
-    #[arg(long, default_value_t = 1e-3)]
-    pub lr: f64,
+    #[arg(long)]
+    pub lr: Option<f64>,
     /// Optimiser.
-    #[arg(long, value_enum, default_value_t = OptimiserArg::Adam)]
-    pub optimiser: OptimiserArg,
+    #[arg(long, value_enum)]
+    pub optimiser: Option<OptimiserArg>,
     /// Seed of initialisation, shuffling and flips.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Do not mirror training images at random.
+    /// Mirror training images at random (`--flip false` turns it off).
+    #[arg(long, num_args = 0..=1, default_missing_value = "true", conflicts_with = "no_flip")]
+    pub flip: Option<bool>,
+    /// Do not mirror training images at random (`--flip false`).
     #[arg(long)]
     pub no_flip: bool,
     /// Colour jitter of training images, e.g. 0.3 (beyond the paper; 0: none).
-    #[arg(long, default_value_t = 0.0)]
-    pub jitter: f32,
+    #[arg(long)]
+    pub jitter: Option<f32>,
     /// Random crops of training images: keep a square window of side
     /// 1 - CROP … 1 of the image, e.g. 0.3 (beyond the paper; 0: none).
-    #[arg(long, default_value_t = 0.0)]
-    pub crop: f32,
-    /// Weigh both classes alike in the loss (self items are a fifth of a
-    /// dataset built with case 5; beyond the paper).
     #[arg(long)]
-    pub balance: bool,
+    pub crop: Option<f32>,
+    /// Weigh both classes alike in the loss (beyond the paper; `--balance
+    /// false` turns it off).
+    #[arg(long, num_args = 0..=1, default_missing_value = "true")]
+    pub balance: Option<bool>,
     /// Judge, keep and evaluate an exponential moving average of the weights
     /// with this decay a step, e.g. 0.99 (beyond the paper; 0: off).
-    #[arg(long, default_value_t = 0.0)]
-    pub ema: f64,
+    #[arg(long)]
+    pub ema: Option<f64>,
     /// Weight of an auxiliary loss that teaches the image pathway whether
     /// each item's image shows the arms, e.g. 0.5 (beyond the paper; 0: off).
-    #[arg(long, default_value_t = 0.0, value_name = "WEIGHT")]
-    pub image_loss: f32,
+    #[arg(long, value_name = "WEIGHT")]
+    pub image_loss: Option<f32>,
     /// Draw each training batch from one scene, so batch normalisation
-    /// learns scene by scene (pairs with `eval --adapt-bn`; beyond the paper).
-    #[arg(long)]
-    pub scene_batches: bool,
+    /// learns scene by scene (pairs with `eval --adapt-bn`; beyond the
+    /// paper; `--scene-batches false` turns it off).
+    #[arg(long, num_args = 0..=1, default_missing_value = "true")]
+    pub scene_batches: Option<bool>,
     /// Chance that a training image showing the arms has them pasted onto
     /// another training image of no arm, cut out by the kinematic masks of
     /// a dataset built with `selfsense dataset --masks`, e.g. 0.5 (beyond
     /// the paper; 0: off).
-    #[arg(long, default_value_t = 0.0, value_name = "P")]
-    pub paste: f32,
+    #[arg(long, value_name = "P")]
+    pub paste: Option<f32>,
     /// Give the network, beside the image, the arms where the
     /// proprioception puts them (its kinematic mask from a dataset built
-    /// with `selfsense dataset --masks`, as a fourth image channel), so it
-    /// compares what it feels with what it sees pixel by pixel (beyond the
-    /// paper). Such a model needs the camera model wherever it runs: `eval`
-    /// reads the dataset's masks, and `infer` draws them from each frame's
-    /// joint states and camera info.
-    #[arg(long)]
-    pub proprio_mask: bool,
+    /// with `selfsense dataset --masks`, as a fourth image channel): a
+    /// kinematic forward model of the body, beyond the paper. Such a model
+    /// needs the camera model wherever it runs: `eval` reads the dataset's
+    /// masks, and `infer` draws them from each frame's joint states and
+    /// camera info. `--proprio-mask false` turns it off.
+    #[arg(long, num_args = 0..=1, default_missing_value = "true")]
+    pub proprio_mask: Option<bool>,
+    /// How the proprioception reaches the network: `z-scored` by the
+    /// training split, or `raw-blocks` (raw, velocities then efforts then
+    /// positions, as the reference code).
+    #[arg(long, value_enum)]
+    pub proprio_input: Option<ProprioInputArg>,
+    /// Which inputs the network gets (an ablation zeroes the other, at
+    /// training and evaluation alike).
+    #[arg(long, value_enum)]
+    pub inputs: Option<InputsArg>,
     /// Refuse a dataset whose images are not SIZE×SIZE (the size is the dataset's, `selfsense dataset --size`).
     #[arg(long, value_name = "SIZE")]
     pub image_size: Option<u32>,
@@ -111,8 +129,8 @@ pub struct TrainArgs {
     #[arg(long, value_name = "FILE")]
     pub pretrained: Option<PathBuf>,
     /// At most this many steps an epoch (0: all), for quick runs.
-    #[arg(long, default_value_t = 0)]
-    pub max_steps: usize,
+    #[arg(long)]
+    pub max_steps: Option<usize>,
     /// libtorch CPU threads (0: libtorch's default).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -129,6 +147,53 @@ pub enum ArchArg {
     ReferenceCode,
 }
 
+/// `--recipe`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
+pub enum RecipeArg {
+    /// The paper's network and hyper-parameters, flips, nothing else.
+    Paper,
+    /// The authors' code: its network, raw proprioception in three blocks,
+    /// SGD 0.9 with the rate ×0.1 every 7 epochs, 25 epochs, batch 1.
+    ReferenceCode,
+    /// The paper's network with crops, balanced classes and scene batches
+    /// (beyond the paper).
+    SelfsenseNoMask,
+    /// As `selfsense-no-mask`, plus the kinematic mask, pasted arms and
+    /// colour jitter (beyond the paper; needs `dataset --masks`).
+    Selfsense,
+}
+
+impl From<RecipeArg> for Recipe {
+    fn from(arg: RecipeArg) -> Self {
+        match arg {
+            RecipeArg::Paper => Self::Paper,
+            RecipeArg::ReferenceCode => Self::ReferenceCode,
+            RecipeArg::SelfsenseNoMask => Self::SelfsenseNoMask,
+            RecipeArg::Selfsense => Self::Selfsense,
+        }
+    }
+}
+
+/// `--proprio-input`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ProprioInputArg {
+    /// Z-scored by the training split, for each joint velocity, effort, position.
+    ZScored,
+    /// Raw, in three blocks of 17 (velocities, efforts, positions).
+    RawBlocks,
+}
+
+/// `--inputs`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum InputsArg {
+    /// Image and proprioception.
+    Both,
+    /// The image only (proprioception zeroed).
+    ImageOnly,
+    /// The proprioception only (image zeroed).
+    ProprioOnly,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum OptimiserArg {
     /// Adam, constant rate.
@@ -138,34 +203,102 @@ pub enum OptimiserArg {
 }
 
 impl TrainArgs {
-    /// The validated configuration for `group`.
-    pub fn config(&self, group: u8) -> anyhow::Result<TrainConfig> {
-        anyhow::ensure!(self.epochs > 0, "--epochs must be at least 1");
-        anyhow::ensure!(self.batch_size > 0, "--batch-size must be at least 1");
-        anyhow::ensure!(
-            self.lr > 0.0 && self.lr.is_finite(),
-            "--lr must be positive"
-        );
-        anyhow::ensure!(
-            (0.0..1.0).contains(&self.jitter),
-            "--jitter must be at least 0 and below 1, e.g. 0.3"
-        );
-        anyhow::ensure!(
-            (0.0..=0.9).contains(&self.crop),
-            "--crop must be between 0 and 0.9, e.g. 0.3"
-        );
-        anyhow::ensure!(
-            (0.0..1.0).contains(&self.ema),
-            "--ema must be at least 0 and below 1, e.g. 0.99"
-        );
-        anyhow::ensure!(
-            self.image_loss >= 0.0 && self.image_loss.is_finite(),
-            "--image-loss must be 0 (off) or positive, e.g. 0.5"
-        );
-        anyhow::ensure!(
-            (0.0..=1.0).contains(&self.paste),
-            "--paste must be between 0 (off) and 1, e.g. 0.5"
-        );
+    /// The validated configuration of `recipe` for `group`: the recipe's
+    /// settings with every explicit option over them.
+    pub fn config_for(&self, recipe: Recipe, group: u8) -> anyhow::Result<TrainConfig> {
+        let mut c = recipe.config();
+        c.group = group;
+        c.seed = self.seed;
+        if let Some(arch) = self.arch {
+            c.arch = match arch {
+                ArchArg::Paper => Arch::Paper,
+                ArchArg::ReferenceCode => Arch::ReferenceCode,
+            };
+        }
+        if let Some(v) = self.epochs {
+            anyhow::ensure!(v > 0, "--epochs must be at least 1");
+            c.epochs = v;
+        }
+        if let Some(v) = self.batch_size {
+            anyhow::ensure!(v > 0, "--batch-size must be at least 1");
+            c.batch_size = v;
+        }
+        if let Some(v) = self.lr {
+            anyhow::ensure!(v > 0.0 && v.is_finite(), "--lr must be positive");
+            c.learning_rate = v;
+        }
+        if let Some(v) = self.optimiser {
+            c.optimiser = match v {
+                OptimiserArg::Adam => OptimiserKind::Adam,
+                OptimiserArg::SgdStep => OptimiserKind::SgdStep,
+            };
+        }
+        if self.no_flip {
+            c.flip = false;
+        }
+        if let Some(v) = self.flip {
+            c.flip = v;
+        }
+        if let Some(v) = self.jitter {
+            anyhow::ensure!(
+                (0.0..1.0).contains(&v),
+                "--jitter must be at least 0 and below 1, e.g. 0.3"
+            );
+            c.jitter = v;
+        }
+        if let Some(v) = self.crop {
+            anyhow::ensure!(
+                (0.0..=0.9).contains(&v),
+                "--crop must be between 0 and 0.9, e.g. 0.3"
+            );
+            c.crop = v;
+        }
+        if let Some(v) = self.balance {
+            c.balance = v;
+        }
+        if let Some(v) = self.ema {
+            anyhow::ensure!(
+                (0.0..1.0).contains(&v),
+                "--ema must be at least 0 and below 1, e.g. 0.99"
+            );
+            c.ema = v;
+        }
+        if let Some(v) = self.image_loss {
+            anyhow::ensure!(
+                v >= 0.0 && v.is_finite(),
+                "--image-loss must be 0 (off) or positive, e.g. 0.5"
+            );
+            c.image_loss = v;
+        }
+        if let Some(v) = self.scene_batches {
+            c.scene_batches = v;
+        }
+        if let Some(v) = self.paste {
+            anyhow::ensure!(
+                (0.0..=1.0).contains(&v),
+                "--paste must be between 0 (off) and 1, e.g. 0.5"
+            );
+            c.paste = v;
+        }
+        if let Some(v) = self.proprio_mask {
+            c.proprio_mask = v;
+        }
+        if let Some(v) = self.proprio_input {
+            c.proprio_input = match v {
+                ProprioInputArg::ZScored => ProprioInput::ZScored,
+                ProprioInputArg::RawBlocks => ProprioInput::RawBlocks,
+            };
+        }
+        if let Some(v) = self.inputs {
+            c.inputs = match v {
+                InputsArg::Both => Inputs::Both,
+                InputsArg::ImageOnly => Inputs::ImageOnly,
+                InputsArg::ProprioOnly => Inputs::ProprioOnly,
+            };
+        }
+        if let Some(v) = self.max_steps {
+            c.max_steps_per_epoch = v;
+        }
         if let Some(file) = &self.pretrained {
             anyhow::ensure!(
                 file.is_file(),
@@ -173,31 +306,9 @@ impl TrainArgs {
                 file.display()
             );
         }
-        Ok(TrainConfig {
-            arch: match self.arch {
-                ArchArg::Paper => Arch::Paper,
-                ArchArg::ReferenceCode => Arch::ReferenceCode,
-            },
-            group,
-            epochs: self.epochs,
-            batch_size: self.batch_size,
-            learning_rate: self.lr,
-            optimiser: match self.optimiser {
-                OptimiserArg::Adam => OptimiserKind::Adam,
-                OptimiserArg::SgdStep => OptimiserKind::SgdStep,
-            },
-            seed: self.seed,
-            flip: !self.no_flip,
-            jitter: self.jitter,
-            crop: self.crop,
-            balance: self.balance,
-            ema: self.ema,
-            image_loss: self.image_loss,
-            scene_batches: self.scene_batches,
-            paste: self.paste,
-            proprio_mask: self.proprio_mask,
-            max_steps_per_epoch: self.max_steps,
-        })
+        c.validate()
+            .map_err(|problem| anyhow::anyhow!("{problem}"))?;
+        Ok(c)
     }
 
     /// How to run.
@@ -212,6 +323,7 @@ impl TrainArgs {
             resume,
             pretrained: self.pretrained.clone(),
             image_size_check: self.image_size,
+            items: None,
         }
     }
 }
@@ -261,7 +373,7 @@ pub fn train_with_progress(
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let config = args.train.config(args.group)?;
+    let config = args.train.config_for(args.recipe.into(), args.group)?;
     let options = args.train.options(args.resume);
     eprintln!(
         "training on {}",

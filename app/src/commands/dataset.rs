@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use selfsense_labeler::Label;
-use selfsense_labeler::dataset::{self, DatasetConfig, Split};
+use selfsense_labeler::dataset::{self, Cases, DatasetConfig, LabelSource, Split};
 
 use super::args::SetupArgs;
 
@@ -12,7 +12,8 @@ use super::args::SetupArgs;
 /// leave-one-scene-out groups and confounding cases from labelled sessions,
 /// with images pre-processed for training.
 ///
-/// Every session must be labelled (`selfsense label SESSION --auto`). The
+/// Every session must be labelled (`selfsense label SESSION --auto`),
+/// unless `--labels session` labels each sample by its session's class. The
 /// directory gets `images.u8` (RGB, SIZE×SIZE each), `proprio.f32` (51
 /// values a sample: velocity, effort, position of Baxter's 17 joints) and
 /// `manifest.json` (provenance of every item, the groups' splits,
@@ -22,7 +23,10 @@ use super::args::SetupArgs;
 /// sessions' own: the paper's four first, in its order, then others by
 /// name), each testing on its scene unseen; that needs sessions of at least
 /// two scenes. `--split random` makes one group instead, testing on a
-/// seeded 20 % of the items, with no unseen scene. `--masks` draws the arms
+/// seeded 20 %, with no unseen scene. The cases are drawn as the authors'
+/// reference code draws them (`--cases reference`) or by one shuffle of
+/// each class per scene (`--cases shuffled`); each group also lists its
+/// unseen scene's samples as recorded (case 0). `--masks` draws the arms
 /// with the built-in Baxter and ZED mount, or `--robot FILE` and `--camera
 /// FILE`.
 #[derive(Debug, clap::Args)]
@@ -46,6 +50,18 @@ pub struct Args {
     /// the items, no unseen scene).
     #[arg(long, value_enum, default_value_t = SplitArg::LeaveOneSceneOut)]
     split: SplitArg,
+    /// How the confounding cases are drawn: `reference` (the authors'
+    /// code: per group, pools of the unseen scene's samples and of the
+    /// others' split 80/20, one permutation shared by both classes in each)
+    /// or `shuffled` (per scene, one shuffle of each class; the items then
+    /// split into the groups).
+    #[arg(long, value_enum, default_value_t = CasesArg::Reference)]
+    cases: CasesArg,
+    /// Where each sample's label comes from: `frame` (its own, from the
+    /// label sidecar) or `session` (the class the session was recorded as,
+    /// `record --class`; no sidecar needed).
+    #[arg(long, value_enum, default_value_t = LabelsArg::Frame)]
+    labels: LabelsArg,
     /// Keep only samples whose arm joints move slower than this (rad/s), like
     /// the paper's samples taken at motion goals.
     #[arg(long)]
@@ -56,7 +72,8 @@ pub struct Args {
     /// about 0.06 % and 1.5 % of the image.
     #[arg(long)]
     min_confidence: Option<f32>,
-    /// Let confounding pairs take their partner from another scene.
+    /// Let confounding pairs take their partner from another scene (with
+    /// `--cases shuffled`).
     #[arg(long)]
     cross_scene_pairs: bool,
     /// Also build case 5: a self image with self proprioception of another pose (environment).
@@ -89,6 +106,42 @@ impl From<SplitArg> for Split {
     }
 }
 
+/// How `dataset` draws the cases, as `--cases` takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum CasesArg {
+    /// The authors' reference code's mechanics.
+    Reference,
+    /// One shuffle of each class per scene.
+    Shuffled,
+}
+
+impl From<CasesArg> for Cases {
+    fn from(c: CasesArg) -> Self {
+        match c {
+            CasesArg::Reference => Self::Reference,
+            CasesArg::Shuffled => Self::Shuffled,
+        }
+    }
+}
+
+/// Where `dataset` takes the labels from, as `--labels` takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LabelsArg {
+    /// Each sample's own label, from the label sidecar.
+    Frame,
+    /// The session's recorded class.
+    Session,
+}
+
+impl From<LabelsArg> for LabelSource {
+    fn from(l: LabelsArg) -> Self {
+        match l {
+            LabelsArg::Frame => Self::Frame,
+            LabelsArg::Session => Self::Session,
+        }
+    }
+}
+
 /// Runs `selfsense dataset`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(c) = args.min_confidence {
@@ -106,6 +159,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let config = DatasetConfig {
         split: args.split.into(),
+        cases: args.cases.into(),
+        labels: args.labels.into(),
         setup,
         size: args.size,
         seed: args.seed,
@@ -137,11 +192,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             format!("unseen {}", g.test_scene)
         };
         println!(
-            "  group {} ({tested}): {} train, {} validation, {} test",
+            "  group {} ({tested}): {} train, {} validation, {} test, {} unpaired",
             g.number,
             g.train.len(),
             g.validation.len(),
-            g.test.len()
+            g.test.len(),
+            g.unpaired.len()
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -1,0 +1,297 @@
+//! `selfsense experiment` on small simulator data: the baselines computed
+//! from the items themselves, every row and override named, the recipe
+//! chosen without reading the unseen scene, and recipes recorded in the
+//! checkpoints they train.
+
+#![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
+
+use std::path::{Path, PathBuf};
+
+use selfsense_tests::{TestDir, labelled_scene_sessions, selfsense};
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// A 32² dataset of the four scenes, reference cases (the default).
+fn dataset(dir: &TestDir) -> PathBuf {
+    let sessions = labelled_scene_sessions(dir, "160x90", "8");
+    let out = dir.join("dataset");
+    let _ = selfsense()
+        .arg("dataset")
+        .args(&sessions)
+        .args(["--size", "32", "-o"])
+        .arg(&out)
+        .run_ok();
+    out
+}
+
+/// A copy of `dataset` whose samples' proprioception is permuted (seeded),
+/// everything else as it was.
+fn with_shuffled_proprioception(dataset: &Path, out: &Path) {
+    std::fs::create_dir_all(out).unwrap();
+    for file in ["images.u8", "manifest.json"] {
+        std::fs::copy(dataset.join(file), out.join(file)).unwrap();
+    }
+    let bytes = std::fs::read(dataset.join("proprio.f32")).unwrap();
+    let row = 51 * 4;
+    let n = bytes.len() / row;
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut state = 0x2481_u64;
+    for i in (1..n).rev() {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        let j = usize::try_from(state >> 33).unwrap() % (i + 1);
+        order.swap(i, j);
+    }
+    let shuffled: Vec<u8> = order
+        .iter()
+        .flat_map(|&k| bytes[k * row..(k + 1) * row].iter().copied())
+        .collect();
+    std::fs::write(out.join("proprio.f32"), shuffled).unwrap();
+}
+
+/// The baselines of `dataset` as `experiment --baselines-only` measures
+/// them: for each, (correct, total, balanced accuracy) over every group's
+/// test items together.
+fn baselines(dataset: &Path, out: &Path) -> Vec<(String, u64, u64, f64)> {
+    let _ = selfsense()
+        .arg("experiment")
+        .arg(dataset)
+        .arg("--baselines-only")
+        .arg("-o")
+        .arg(out)
+        .run_ok();
+    let results = json(&out.join("results.json"));
+    results["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|row| {
+            let mut counts = [[0u64; 2]; 2];
+            for g in row["groups"].as_array().unwrap() {
+                for (a, line) in counts.iter_mut().enumerate() {
+                    for (p, cell) in line.iter_mut().enumerate() {
+                        *cell += g["test"]["counts"][a][p].as_u64().unwrap();
+                    }
+                }
+            }
+            let right = counts[0][0] + counts[1][1];
+            let total = right + counts[0][1] + counts[1][0];
+            let recall = |a: usize| counts[a][a] as f64 / (counts[a][0] + counts[a][1]) as f64;
+            (
+                row["name"].as_str().unwrap().to_owned(),
+                right,
+                total,
+                f64::midpoint(recall(0), recall(1)),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn the_baselines_are_computed_from_the_items_and_fall_to_chance_without_their_proprioception() {
+    let dir = TestDir::new();
+    let dataset = dataset(&dir);
+    let manifest = json(&dataset.join("manifest.json"));
+    let plain = baselines(&dataset, &dir.join("plain"));
+    let names: Vec<&str> = plain.iter().map(|b| b.0.as_str()).collect();
+    assert_eq!(names, ["always-environment", "kinematic-rule"]);
+    // "Always environment" is right on every environment item: the share
+    // the manifest's test items say.
+    let items = manifest["items"].as_array().unwrap();
+    let mut env = 0u64;
+    let mut tested = 0u64;
+    for g in manifest["groups"].as_array().unwrap() {
+        for i in g["test"].as_array().unwrap() {
+            tested += 1;
+            let item = &items[usize::try_from(i.as_u64().unwrap()).unwrap()];
+            env += u64::from(item["tag"] != "self");
+        }
+    }
+    let (_, right, total, balanced) = &plain[0];
+    assert_eq!((*right, *total), (env, tested));
+    assert!((balanced - 0.5).abs() < 1e-9, "{balanced}");
+    // The kinematic rule is the labeller's decision on each item's
+    // proprioception: right on cases 1-3, wrong on case 4.
+    let (_, right, total, balanced) = &plain[1];
+    let accuracy = *right as f64 / *total as f64;
+    assert!((accuracy - 0.75).abs() < 0.03, "{accuracy}");
+    assert!((balanced - 5.0 / 6.0).abs() < 0.03, "{balanced}");
+    // The same items with the proprioception of other samples: the rule
+    // no longer knows which items show the arms.
+    let shuffled = dir.join("shuffled");
+    with_shuffled_proprioception(&dataset, &shuffled);
+    let chance = baselines(&shuffled, &dir.join("shuffled-run"));
+    let (_, _, _, balanced) = &chance[1];
+    assert!((balanced - 0.5).abs() < 0.1, "{balanced}");
+    assert_eq!(
+        chance[0].1, plain[0].1,
+        "always environment reads no proprioception"
+    );
+}
+
+#[test]
+fn an_experiment_names_its_rows_overrides_and_a_choice_made_on_the_training_scenes() {
+    let dir = TestDir::new();
+    let dataset = dataset(&dir);
+    let out = dir.join("exp");
+    let _ = selfsense()
+        .arg("experiment")
+        .arg(&dataset)
+        .args([
+            "--recipe",
+            "paper",
+            "--ablations",
+            "--select-on",
+            "training-scenes",
+            "--candidates",
+            "paper,selfsense-no-mask",
+            "--select-epochs",
+            "1",
+            "--epochs",
+            "1",
+            "--max-steps",
+            "2",
+            "--batch-size",
+            "8",
+            "--saliency",
+            "1",
+            "--cpu",
+            "-o",
+        ])
+        .arg(&out)
+        .run_ok();
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(!report.contains("the paper's protocol\n"), "{report}");
+    assert!(
+        report.contains("Not the paper's protocol as it stands"),
+        "{report}"
+    );
+    for said in [
+        "epochs 1 (recipe: 24)",
+        "image size 32² (recipe: 224²",
+        "| always environment (baseline) |",
+        "image only (paper recipe, proprioception zeroed)",
+        "## Which figure compares with the paper's",
+        "## How the recipe was chosen",
+    ] {
+        assert!(report.contains(said), "{said:?} missing:\n{report}");
+    }
+    let results = json(&out.join("results.json"));
+    let rows: Vec<&str> = results["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        rows,
+        [
+            "always-environment",
+            "kinematic-rule",
+            "paper-image-only",
+            "paper-proprio-only",
+            "paper",
+            "chosen-on-training-scenes",
+        ]
+    );
+    // The choice read only the training scenes: three folds per group and
+    // candidate, none of them the group's unseen scene.
+    let manifest = json(&dataset.join("manifest.json"));
+    let folds = results["selection"].as_array().unwrap();
+    assert_eq!(folds.len(), 4 * 2 * 3);
+    for fold in folds {
+        let group = fold["group"].as_u64().unwrap();
+        let unseen = manifest["groups"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|g| g["number"].as_u64() == Some(group))
+            .unwrap()["test_scene"]
+            .clone();
+        assert_ne!(fold["held_out_scene"], unseen, "{fold}");
+        assert!(fold["items"][2].as_u64().unwrap() > 0, "{fold}");
+    }
+    let chosen = &results["rows"][5]["groups"];
+    for g in chosen.as_array().unwrap() {
+        let name = g["chosen"].as_str().unwrap();
+        assert!(["paper", "selfsense-no-mask"].contains(&name), "{name}");
+    }
+    // Each ablation's checkpoint says what it was given.
+    let info = json(&out.join("paper-proprio-only/group2/best.json"));
+    assert_eq!(info["train"]["inputs"], "proprio-only");
+    assert_eq!(info["train"]["recipe"], "paper");
+    assert!(out.join("paper/group4/eval-unpaired/eval.json").is_file());
+}
+
+#[test]
+fn the_reference_code_recipe_trains_on_raw_values_in_blocks_with_its_optimiser() {
+    let dir = TestDir::new();
+    let dataset = dataset(&dir);
+    let run = dir.join("ref");
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args([
+            "--recipe",
+            "reference-code",
+            "--epochs",
+            "1",
+            "--batch-size",
+            "8",
+            "--max-steps",
+            "2",
+            "--cpu",
+            "-o",
+        ])
+        .arg(&run)
+        .run_ok();
+    // Its own batch of 1 cannot train on 32² images; said before any work.
+    let refused = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args(["--recipe", "reference-code", "--cpu", "-o"])
+        .arg(dir.join("batch-one"))
+        .run();
+    assert_eq!(refused.code, Some(1), "{}", refused.stderr);
+    assert!(
+        refused
+            .stderr
+            .contains("batch 1 needs images larger than 32²")
+            && refused.stderr.contains("--batch-size 2"),
+        "{}",
+        refused.stderr
+    );
+    assert!(!dir.join("batch-one").exists());
+    let info = json(&run.join("best.json"));
+    let train = &info["train"];
+    assert_eq!(train["recipe"], "reference-code");
+    assert_eq!(info["arch"], "reference-code");
+    assert_eq!(train["proprio_input"], "raw-blocks");
+    assert_eq!(train["optimiser"], "sgd-step");
+    assert_eq!(train["flip"], true);
+    assert_eq!(train["epochs"], 1, "the override, not the recipe's 25");
+    assert!(
+        info["proprio_mean"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|v| v.as_f64() == Some(0.0))
+            && info["proprio_std"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|v| v.as_f64() == Some(1.0)),
+        "raw values are not normalised"
+    );
+    // The checkpoint evaluates as it trained.
+    let _ = selfsense()
+        .arg("eval")
+        .arg("--model")
+        .arg(&run)
+        .arg(&dataset)
+        .args(["--split", "unpaired", "--cpu"])
+        .run_ok();
+}
