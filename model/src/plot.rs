@@ -796,7 +796,7 @@ fn wrap(face: &FontRef<'_>, text: &str, size: f32, width: u32) -> Vec<String> {
 
 /// Tiles side by side, each with its title above, and a caption under all
 /// of them, written as one PNG. The tiles keep their size and sit
-/// [`PANEL_MARGIN`] pixels apart and from the edges, top-aligned; titles
+/// `PANEL_MARGIN` pixels apart and from the edges, top-aligned; titles
 /// and caption wrap to the width they have. The panel is the tiles' width
 /// plus margins (at least 360 pixels) wide.
 ///
