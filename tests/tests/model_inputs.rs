@@ -475,7 +475,7 @@ fn manifest_indices_past_the_end_are_refused_at_open_with_exit_1() {
     assert_rebuild(
         "an item's case",
         &out,
-        "item 7's case is 200, and cases are 1 to 5",
+        "item 7's case is 200, and cases are 0 to 5",
     );
 }
 

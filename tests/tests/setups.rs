@@ -328,9 +328,14 @@ fn too_few_scenes_offer_a_seeded_random_split() {
     let g = &groups[0];
     assert_eq!(g["test_scene"], "");
     let n = |key: &str| g[key].as_array().unwrap().len();
-    let items = one["items"].as_array().unwrap().len();
-    assert_eq!(n("train") + n("validation") + n("test"), items);
-    assert_eq!(n("test"), (items as f64 * 0.2).round() as usize);
+    // The confounding cases split into train, validation and test; the
+    // test pool's samples, a fifth of them, also as recorded (case 0).
+    let items = one["items"].as_array().unwrap();
+    let paired = items.iter().filter(|i| i["case"] != 0).count();
+    assert_eq!(n("train") + n("validation") + n("test"), paired);
+    assert_eq!(n("unpaired"), items.len() - paired);
+    let samples = one["samples"].as_array().unwrap().len();
+    assert_eq!(n("unpaired"), (samples as f64 * 0.2).round() as usize);
     assert_eq!(one["groups"], again["groups"], "same seed, same split");
     assert_ne!(
         one["groups"], other["groups"],
