@@ -275,6 +275,16 @@ impl Default for TrainConfig {
     }
 }
 
+/// A setting's name as the command line and the checkpoint spell it
+/// (`sgd-step`, `raw-blocks`, `image-only`).
+#[must_use]
+pub fn kebab(value: &impl Serialize) -> String {
+    serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default()
+}
+
 impl TrainConfig {
     /// Every setting that differs from its recipe's, as `name value`
     /// (the group and the seed are not recipe settings).
@@ -303,11 +313,7 @@ impl TrainConfig {
             self.learning_rate.to_string(),
             base.learning_rate.to_string(),
         );
-        differs(
-            "optimiser",
-            format!("{:?}", self.optimiser),
-            format!("{:?}", base.optimiser),
-        );
+        differs("optimiser", kebab(&self.optimiser), kebab(&base.optimiser));
         differs("flips", self.flip.to_string(), base.flip.to_string());
         differs("jitter", self.jitter.to_string(), base.jitter.to_string());
         differs("crop", self.crop.to_string(), base.crop.to_string());
@@ -335,14 +341,10 @@ impl TrainConfig {
         );
         differs(
             "proprio input",
-            format!("{:?}", self.proprio_input),
-            format!("{:?}", base.proprio_input),
+            kebab(&self.proprio_input),
+            kebab(&base.proprio_input),
         );
-        differs(
-            "inputs",
-            format!("{:?}", self.inputs),
-            format!("{:?}", base.inputs),
-        );
+        differs("inputs", kebab(&self.inputs), kebab(&base.inputs));
         differs(
             "steps per epoch",
             self.max_steps_per_epoch.to_string(),

@@ -809,7 +809,7 @@ fn report(protocol: &Protocol<'_>, reader: &DatasetReader, results: &Results) ->
     }
     let _ = writeln!(
         s,
-        "Dataset `{}`: {} samples of {} sessions, {} items, {size}×{size} images, cases built as {}, labels {}. {}; {:.0} s in all.\n",
+        "Dataset `{}`: {} samples of {} sessions, {} items, {size}×{size} images, cases built as {}, labels {}. Run on {}, {:.0} s in all.\n",
         protocol.dataset.display(),
         m.samples.len(),
         m.sessions.len(),
@@ -908,7 +908,7 @@ fn row_section(s: &mut String, row: &RowResult) {
     if let Some(c) = &row.config {
         let _ = writeln!(
             s,
-            "Recipe `{}`{}; {} epochs, batch {}, learning rate {}, optimiser {:?}, seed {}, flips {}, proprioception {:?}, inputs {:?}.\n",
+            "Recipe `{}`{}; {} epochs, batch {}, learning rate {}, optimiser {}, seed {}, flips {}, proprioception {}, inputs {}.\n",
             c.recipe.name(),
             if row.overrides.is_empty() {
                 " as it stands".to_owned()
@@ -918,11 +918,11 @@ fn row_section(s: &mut String, row: &RowResult) {
             c.epochs,
             c.batch_size,
             c.learning_rate,
-            c.optimiser,
+            crate::config::kebab(&c.optimiser),
             c.seed,
             if c.flip { "on" } else { "off" },
-            c.proprio_input,
-            c.inputs,
+            crate::config::kebab(&c.proprio_input),
+            crate::config::kebab(&c.inputs),
         );
     }
     s.push_str("| group | unseen scene | test items | accuracy | balanced | as recorded | validation (best epoch) | training s | chosen |\n|---|---|---|---|---|---|---|---|---|\n");
