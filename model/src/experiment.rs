@@ -263,9 +263,9 @@ pub fn run_protocol(
     protocol: &Protocol<'_>,
     observer: &mut dyn Observer,
 ) -> Result<(String, Results)> {
+    let reader = Arc::new(DatasetReader::open(protocol.dataset)?);
     std::fs::create_dir_all(protocol.output)
         .map_err(|e| Error::io("creating the output directory", protocol.output, e))?;
-    let reader = Arc::new(DatasetReader::open(protocol.dataset)?);
     let started = Instant::now();
     let groups: Vec<u8> = reader.manifest().groups.iter().map(|g| g.number).collect();
     if groups.is_empty() {
