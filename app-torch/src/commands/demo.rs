@@ -150,40 +150,69 @@ fn recipe(epochs: usize) -> TrainConfig {
 /// baselines by, to be called clearly above them.
 const CLEARLY_ABOVE: f64 = 0.85;
 
-/// Whether the trained row of `results` is above both baselines in every
-/// case of every group, at least [`CLEARLY_ABOVE`]: a sentence either way.
+/// Whether the trained row of `results` is clearly above both baselines:
+/// its mean accuracy and balanced accuracy on the test items above both
+/// baselines', and every case of every group at least [`CLEARLY_ABOVE`]
+/// (a case compares with no baseline alone, as each constant answer is
+/// perfect on the cases of its class): a sentence either way.
 fn verdict(results: &Results) -> String {
     let Some(trained) = results.rows.iter().find(|r| r.config.is_some()) else {
         return "No network was trained.".to_owned();
     };
+    let mean = |row: &selfsense_model::experiment::RowResult, f: fn(&Confusion) -> f64| {
+        row.groups.iter().map(|g| f(&g.test)).sum::<f64>() / row.groups.len().max(1) as f64
+    };
     let baselines: Vec<_> = results.rows.iter().filter(|r| r.config.is_none()).collect();
+    let best = |f: fn(&Confusion) -> f64| baselines.iter().map(|b| mean(b, f)).fold(0f64, f64::max);
+    let (accuracy, balanced) = (
+        mean(trained, Confusion::accuracy),
+        mean(trained, Confusion::balanced_accuracy),
+    );
+    let (best_accuracy, best_balanced) = (
+        best(Confusion::accuracy),
+        best(Confusion::balanced_accuracy),
+    );
     let mut short = Vec::new();
+    if accuracy <= best_accuracy {
+        short.push(format!(
+            "its mean accuracy {:.1} % against the best baseline's {:.1} %",
+            100.0 * accuracy,
+            100.0 * best_accuracy
+        ));
+    }
+    if balanced <= best_balanced {
+        short.push(format!(
+            "its mean balanced accuracy {:.1} % against the best baseline's {:.1} %",
+            100.0 * balanced,
+            100.0 * best_balanced
+        ));
+    }
     for g in &trained.groups {
         for (case, c) in &g.cases {
-            let best_baseline = baselines
-                .iter()
-                .filter_map(|b| b.groups.iter().find(|x| x.group == g.group))
-                .filter_map(|x| x.cases.get(case).map(Confusion::accuracy))
-                .fold(0f64, f64::max);
-            let a = c.accuracy();
-            if a < CLEARLY_ABOVE || a <= best_baseline {
+            if c.accuracy() < CLEARLY_ABOVE {
                 short.push(format!(
-                    "{case} of group {} at {:.1} % (best baseline {:.1} %)",
+                    "{case} of group {} at {:.1} %",
                     g.group,
-                    100.0 * a,
-                    100.0 * best_baseline
+                    100.0 * c.accuracy()
                 ));
             }
         }
     }
+    let figures = format!(
+        "mean accuracy {:.1} % and balanced accuracy {:.1} % on the test items, against the baselines' best {:.1} % and {:.1} %",
+        100.0 * accuracy,
+        100.0 * balanced,
+        100.0 * best_accuracy,
+        100.0 * best_balanced
+    );
     if short.is_empty() {
         format!(
-            "At this budget the network is clearly above both baselines: every case of every group at least {:.0} % and above both.",
+            "At this budget the network is clearly above both baselines: {figures}, and every case of every group at least {:.0} %.",
             100.0 * CLEARLY_ABOVE
         )
     } else {
         format!(
-            "At this budget the network is **not** clearly above both baselines in every case (at least {:.0} % and above both): {}. A longer run (`--epochs`, `--seconds`) or `scripts/experiment` trains it further.",
+            "At this budget the network is **not** clearly above both baselines ({figures}; every case of every group should be at least {:.0} %): {}. A longer run (`--epochs`, `--seconds`) or `scripts/experiment` trains it further.",
             100.0 * CLEARLY_ABOVE,
             short.join("; ")
         )
