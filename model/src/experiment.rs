@@ -302,7 +302,7 @@ pub fn run_protocol(
     std::fs::write(&path, &md).map_err(|e| Error::io("writing the report", &path, e))?;
     let json = serde_json::to_vec_pretty(&results)
         .map_err(|e| Error::InvalidArgument(format!("the results do not serialise: {e}")))?;
-    let path = protocol.output.join("results.json");
+    let path = results_path(protocol.output);
     std::fs::write(&path, json).map_err(|e| Error::io("writing the results", &path, e))?;
     Ok((md, results))
 }
