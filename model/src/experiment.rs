@@ -670,7 +670,9 @@ fn selected_row(
                 observer.train(protocol.dataset, &run_dir, &config, &options, &label)?;
                 let model = Model::load(&run_dir, options.device)?;
                 let (predictions, _) = predict(&model, reader, &fold.test, EVAL_BATCH)?;
+                drop(model);
                 let (c, _) = tally(reader, &predictions)?;
+                remove_fold_weights(&run_dir)?;
                 observer.say(&format!(
                     "{label}: balanced {:.1} % on {} items",
                     100.0 * c.balanced_accuracy(),
@@ -752,6 +754,21 @@ fn selected_row(
         },
         nested,
     ))
+}
+
+/// Removes the weights a nested fold's run wrote (each checkpoint is the
+/// size of the network, and a selection trains many folds): the fold is
+/// scored once and never loaded again. Its log, curves and checkpoint
+/// descriptions stay.
+fn remove_fold_weights(run_dir: &Path) -> Result<()> {
+    let entries = std::fs::read_dir(run_dir).map_err(|e| Error::io("list", run_dir, e))?;
+    for entry in entries {
+        let path = entry.map_err(|e| Error::io("list", run_dir, e))?.path();
+        if path.extension().is_some_and(|x| x == "safetensors") {
+            std::fs::remove_file(&path).map_err(|e| Error::io("remove", &path, e))?;
+        }
+    }
+    Ok(())
 }
 
 fn pct(v: f64) -> String {

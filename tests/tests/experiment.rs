@@ -213,6 +213,19 @@ fn an_experiment_names_its_rows_overrides_and_a_choice_made_on_the_training_scen
             .clone();
         assert_ne!(fold["held_out_scene"], unseen, "{fold}");
         assert!(fold["items"][2].as_u64().unwrap() > 0, "{fold}");
+        // A scored fold keeps its log but not its weights.
+        let run = out
+            .join("selection")
+            .join(format!("group{group}"))
+            .join(fold["candidate"].as_str().unwrap())
+            .join(fold["held_out_scene"].as_str().unwrap());
+        assert!(run.join("train.jsonl").is_file(), "{}", run.display());
+        let weights: Vec<_> = std::fs::read_dir(&run)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+            .collect();
+        assert!(weights.is_empty(), "{weights:?}");
     }
     let chosen = &results["rows"][5]["groups"];
     for g in chosen.as_array().unwrap() {
