@@ -12,6 +12,8 @@
 //! * [`setup`]: a robot and camera loaded together (built in or from
 //!   files), with each file's name and SHA-256 ([`setup::SetupOrigin`]);
 //! * [`math`]: vectors, rotations and poses;
+//! * [`meshes`]: Baxter's visual meshes (`assets/robot/baxter-meshes.bin`),
+//!   the simulator's mesh look ([`meshes::RobotLook`]);
 //! * [`raster`]: a CPU triangle rasteriser with depth and part ids;
 //! * [`probe`]: the robot alone at low resolution, each part's visible
 //!   pixels (what the automatic labels and the simulator's goals use);
@@ -35,6 +37,7 @@
 pub mod camera;
 pub mod error;
 pub mod math;
+pub mod meshes;
 pub mod probe;
 pub mod raster;
 pub mod rng;

@@ -6,7 +6,7 @@
 use crate::camera::CameraModel;
 use crate::math::{Pose, Vec3};
 use crate::raster::{CamVertex, Fill, Intrinsics, Mesh, Target, draw_triangles};
-use crate::robot::{Geometry, Part, RobotModel, Shape};
+use crate::robot::{Geometry, Part, RobotModel};
 
 /// A frame shows the robot (*self*) when at least this fraction of its
 /// pixels is the robot's: 0.3 %, about 2,800 pixels at 720p, a gripper at
@@ -14,11 +14,89 @@ use crate::robot::{Geometry, Part, RobotModel, Shape};
 /// both use it.
 pub const DEFAULT_SELF_VISIBLE_FRACTION: f64 = 0.003;
 
+/// Pixel id of the robot's surfaces that belong to no [`Part`] (the torso
+/// and head in the mesh look): drawn, and counted as no part.
+pub const UNCOUNTED_ID: u8 = 5;
+
 /// One of the robot's shapes with its mesh, on its link.
 pub struct RobotShape {
-    link: usize,
-    shape: Shape,
-    mesh: Mesh,
+    pub(crate) link: usize,
+    /// `link_from_shape`.
+    pub(crate) origin: Pose,
+    /// sRGB colour.
+    pub(crate) color: [u8; 3],
+    /// Pixel id: its part's, or [`UNCOUNTED_ID`].
+    pub(crate) id: u8,
+    pub(crate) mesh: Mesh,
+    /// A sphere holding every vertex, shape frame: centre and radius.
+    bound: (Vec3, f64),
+}
+
+impl RobotShape {
+    pub(crate) fn new(link: usize, origin: Pose, color: [u8; 3], id: u8, mesh: Mesh) -> Self {
+        let n = mesh.positions.len().max(1) as f64;
+        let centre = mesh
+            .positions
+            .iter()
+            .fold(Vec3::new(0.0, 0.0, 0.0), |s, p| s + *p)
+            * (1.0 / n);
+        let radius = mesh
+            .positions
+            .iter()
+            .map(|p| (*p - centre).length())
+            .fold(0.0, f64::max);
+        Self {
+            link,
+            origin,
+            color,
+            id,
+            mesh,
+            bound: (centre, radius),
+        }
+    }
+
+    /// Whether no part of the shape can be in `target`'s view, for the
+    /// shape's pose in the camera frame: its bounding sphere lies wholly
+    /// behind the near plane or outside one of the frustum's sides.
+    fn out_of_view(&self, camera_from_shape: &Pose, k: &Intrinsics, target: &Target) -> bool {
+        let c = camera_from_shape.transform_point(self.bound.0);
+        let r = self.bound.1;
+        if c.z + r < crate::raster::NEAR_M {
+            return true;
+        }
+        // Each side plane through the optical centre, as (a, b) with
+        // a·x + b·z >= 0 inside for x (or y) along the image's axis.
+        let (w, h) = (target.width as f64, target.height as f64);
+        let sides = [
+            (c.x, -(-k.cx / k.fx)),
+            (-c.x, (w - k.cx) / k.fx),
+            (c.y, -(-k.cy / k.fy)),
+            (-c.y, (h - k.cy) / k.fy),
+        ];
+        sides.iter().any(|&(along, slope)| {
+            // along + slope·z >= 0 inside; distance scaled by the normal's length.
+            (along + slope * c.z) / (1.0 + slope * slope).sqrt() < -r
+        })
+    }
+
+    /// The index of the link it is on.
+    #[must_use]
+    pub fn link(&self) -> usize {
+        self.link
+    }
+
+    /// The pixel id it is drawn with: its part's ([`Part::id`]), or
+    /// [`UNCOUNTED_ID`].
+    #[must_use]
+    pub fn id(&self) -> u8 {
+        self.id
+    }
+
+    /// Its triangles.
+    #[must_use]
+    pub fn triangle_count(&self) -> usize {
+        self.mesh.triangles.len()
+    }
 }
 
 /// How [`draw_robot`] shades: an ambient term and one key light.
@@ -39,16 +117,15 @@ pub fn robot_shapes(robot: &RobotModel, segments: usize) -> Vec<RobotShape> {
         .iter()
         .enumerate()
         .flat_map(|(link, l)| {
-            l.shapes.iter().map(move |shape| RobotShape {
-                link,
-                shape: shape.clone(),
-                mesh: match shape.geometry {
+            l.shapes.iter().map(move |shape| {
+                let mesh = match shape.geometry {
                     Geometry::Cylinder { radius, length } => {
                         Mesh::cylinder(radius, length, segments)
                     }
                     Geometry::Cuboid { size } => Mesh::cuboid(size),
                     Geometry::Sphere { radius } => Mesh::sphere(radius, segments, segments / 2),
-                },
+                };
+                RobotShape::new(link, shape.origin, shape.color, shape.part.id(), mesh)
             })
         })
         .collect()
@@ -67,8 +144,11 @@ pub fn draw_robot(
     let mut triangles: Vec<[CamVertex; 3]> = Vec::new();
     let mut shaded: Vec<CamVertex> = Vec::new();
     for rs in shapes {
-        let camera_from_shape = *camera_from_base * link_poses[rs.link] * rs.shape.origin;
-        let base = rs.shape.color.map(f64::from);
+        let camera_from_shape = *camera_from_base * link_poses[rs.link] * rs.origin;
+        if rs.out_of_view(&camera_from_shape, intrinsics, target) {
+            continue;
+        }
+        let base = rs.color.map(f64::from);
         shaded.clear();
         shaded.extend(
             rs.mesh
@@ -101,14 +181,7 @@ pub fn draw_robot(
                 .iter()
                 .map(|t| t.map(|i| shaded[i as usize])),
         );
-        draw_triangles(
-            target,
-            intrinsics,
-            &triangles,
-            &Fill::Shaded {
-                id: rs.shape.part.id(),
-            },
-        );
+        draw_triangles(target, intrinsics, &triangles, &Fill::Shaded { id: rs.id });
     }
 }
 

@@ -96,6 +96,8 @@ fn dependencies_point_one_way() {
         "the body crate depends on {:?}",
         ours("body")
     );
+    // The mesh converter reads the reference files for the body alone.
+    assert_eq!(ours("meshconv"), ["body"], "meshconv's crates of ours");
     // The model needs the body (its seeded generator), not the recorder.
     assert!(
         !ours("model").contains(&"recorder"),

@@ -22,6 +22,8 @@ mod model;
 mod model_inputs;
 mod record;
 mod record_foreign;
+mod rig;
 mod setup;
 mod setups;
+mod sim_look;
 mod viewer;

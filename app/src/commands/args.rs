@@ -13,8 +13,10 @@ use std::sync::Arc;
 
 use anyhow::Context as _;
 use clap::parser::ValueSource;
+use selfsense_body::meshes::RobotLook;
 use selfsense_body::{Setup, SetupOrigin};
 use selfsense_recorder::session::SessionClass;
+use selfsense_recorder::sim::rig::Rig;
 use selfsense_recorder::sim::scene::{SceneDescription, check_scene_name};
 use selfsense_recorder::sim::{SceneKind, SimConfig};
 
@@ -43,6 +45,25 @@ impl From<ClassArg> for SessionClass {
             ClassArg::SelfInView => Self::SelfInView,
             ClassArg::Environment => Self::Environment,
             ClassArg::Mixed => Self::Mixed,
+        }
+    }
+}
+
+/// How the simulator draws the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LookArg {
+    /// Rethink's visual meshes of Baxter (the built-in robot only).
+    Meshes,
+    /// The robot model's collision cylinders and boxes, the shapes the
+    /// labeller projects.
+    Primitives,
+}
+
+impl From<LookArg> for RobotLook {
+    fn from(l: LookArg) -> Self {
+        match l {
+            LookArg::Meshes => Self::Meshes,
+            LookArg::Primitives => Self::Primitives,
         }
     }
 }
@@ -131,6 +152,22 @@ pub struct SimArgs {
     /// Simulated image size; the ZED's HD720 intrinsics are scaled to it.
     #[arg(long, default_value_t = Resolution::HD720)]
     pub resolution: Resolution,
+    /// The simulated rig: how its camera and clocks differ from what the
+    /// labeller assumes (the camera's true mount, stamp latencies and the
+    /// recorder's pairing slop, encoder noise, exposure and white-balance
+    /// drift, motion blur, JPEG, the arms' shadows). A preset, `ideal` (as
+    /// the labeller assumes) or `realistic`, or a rig file (the format of
+    /// assets/rigs/*.toml). Sessions record the rig's name and SHA-256.
+    #[arg(long, value_name = "NAME|FILE", default_value = "ideal")]
+    pub rig: String,
+    /// How the simulator draws the robot: `meshes`, Rethink's visual meshes
+    /// of Baxter (assets/robot/baxter-meshes.bin; a robot given with
+    /// --robot must have Baxter's links), or `primitives`, the robot
+    /// model's collision cylinders and boxes. The ground truth counts the
+    /// pixels of what is drawn; the automatic labels project the
+    /// primitives either way.
+    #[arg(long, value_enum, default_value_t = LookArg::Primitives)]
+    pub robot_look: LookArg,
 }
 
 impl SimArgs {
@@ -139,8 +176,8 @@ impl SimArgs {
     /// built-in robot and camera (set [`SimConfig::setup`] for others).
     ///
     /// # Errors
-    /// The scene file cannot be read or is invalid, or `--scene` names no
-    /// built-in scene and no `--scene-file` is given.
+    /// The scene file or the rig file cannot be read or is invalid, or
+    /// `--scene` names no built-in scene and no `--scene-file` is given.
     pub fn config(
         &self,
         duration_secs: f64,
@@ -174,8 +211,18 @@ impl SimArgs {
             height: self.resolution.height,
             stereo,
             start_nanos,
+            rig: self.rig()?,
+            look: self.robot_look.into(),
             ..SimConfig::default()
         })
+    }
+
+    /// The rig `--rig` names: a preset or a rig file, read and checked.
+    ///
+    /// # Errors
+    /// The rig file cannot be read or is invalid; the message names it.
+    pub fn rig(&self) -> anyhow::Result<Arc<Rig>> {
+        Ok(Arc::new(Rig::named_or_file(&self.rig)?))
     }
 
     /// The settings that make a simulated session what it is, as a
@@ -828,6 +875,12 @@ mod tests {
             (zed.fps, zed.width, zed.height, zed.seed, zed.scene)
         );
         assert_eq!(sim.class, ClassArg::Mixed);
+        assert_eq!(*config.rig, Rig::ideal());
+        let realistic = WithSim::parse_from(["test", "--rig", "realistic"]).sim;
+        assert_eq!(
+            *realistic.config(1.0, true, 0).unwrap().rig,
+            Rig::realistic()
+        );
         assert!(WithSim::try_parse_from(["test", "--fps", "25"]).is_err());
         // Any scene name parses; the simulator renders the built-in ones by
         // name, others only from their file.

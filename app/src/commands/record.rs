@@ -101,9 +101,10 @@ pub struct Args {
     /// Refuse to start, or stop cleanly, when the disk has less free space than this.
     #[arg(long, value_parser = parse_bytes, default_value = "256MB")]
     min_free_space: u64,
-    /// Largest stamp difference between an image and its joint state, ms.
-    #[arg(long, default_value_t = 20.0)]
-    max_interval_ms: f64,
+    /// Largest stamp difference between an image and its joint state, ms
+    /// [default: 20; with `--source sim`, the rig's pairing slop].
+    #[arg(long)]
+    max_interval_ms: Option<f64>,
     /// Messages buffered between the source and the writer; beyond, messages are dropped and counted.
     #[arg(long, default_value_t = 4096)]
     queue_depth: usize,
@@ -165,6 +166,8 @@ impl Modes for Args {
                 "mono",
                 "as_fast_as_possible",
                 "scene_file",
+                "rig",
+                "robot_look",
                 "SetupArgs",
             ],
             mode: "source",
@@ -217,14 +220,20 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let stop = super::args::stop_flag()?;
     let toggle = pause_toggle()?;
     let output = config.output.clone();
+    // The simulator is built before the session file exists, so settings
+    // it refuses (a robot without the mesh look's links) leave no file.
+    let sim = match args.source {
+        SourceArg::Sim => Some(SimSource::new(
+            sim_config.context("the simulator's settings were made with --source sim")?,
+        )?),
+        SourceArg::Ros2 => None,
+    };
     let recording = Recording::start(config)
         .with_context(|| format!("starting to record {}", output.display()))?;
     let feeder = recording.feeder();
     let source = match args.source {
         SourceArg::Sim => {
-            let sim = SimSource::new(
-                sim_config.context("the simulator's settings were made with --source sim")?,
-            )?;
+            let sim = sim.context("the simulator was built for --source sim")?;
             let pace = if args.as_fast_as_possible {
                 Pace::AsFastAsPossible
             } else {
@@ -350,6 +359,9 @@ fn config(args: &Args) -> anyhow::Result<(RecordConfig, Option<SimConfig>)> {
         description.camera_model.clone_from(&setup.camera.name);
         description.meta.extend(SetupArgs::meta(&setup.origin));
     }
+    if let Some(sim) = &sim {
+        description.meta.extend(sim.rig.meta());
+    }
     description.note.clone_from(&args.note);
     description.meta.extend(args.meta.iter().cloned());
     description.meta.insert(
@@ -359,10 +371,17 @@ fn config(args: &Args) -> anyhow::Result<(RecordConfig, Option<SimConfig>)> {
             SourceArg::Sim => args.sim.summary(),
         },
     );
-    anyhow::ensure!(
-        args.max_interval_ms.is_finite() && args.max_interval_ms > 0.0,
-        "--max-interval-ms must be positive"
-    );
+    let max_interval_nanos = match (args.max_interval_ms, &sim) {
+        (Some(ms), _) => {
+            anyhow::ensure!(
+                ms.is_finite() && ms > 0.0,
+                "--max-interval-ms must be positive"
+            );
+            Some((ms * 1e6) as u64)
+        }
+        (None, Some(sim)) => Some(sim.rig.pairing_slop_nanos()),
+        (None, None) => None,
+    };
     if let Some(split) = args.split_size {
         anyhow::ensure!(split >= 1_000_000, "--split-size must be at least 1MB");
     }
@@ -385,7 +404,9 @@ fn config(args: &Args) -> anyhow::Result<(RecordConfig, Option<SimConfig>)> {
     config.split_size_bytes = args.split_size;
     config.max_samples = args.max_samples;
     config.min_free_bytes = args.min_free_space;
-    config.max_interval_nanos = (args.max_interval_ms * 1e6) as u64;
+    if let Some(nanos) = max_interval_nanos {
+        config.max_interval_nanos = nanos;
+    }
     config.queue_depth = args.queue_depth;
     anyhow::ensure!(args.queue_mb > 0, "--queue-mb must be at least 1");
     config.queue_bytes = args.queue_mb * 1_000_000;

@@ -16,7 +16,10 @@ use super::args::{DdsArgs, SetupArgs, SimArgs, parse_seconds};
 ///
 /// `--scene-file FILE` renders a scene of your own (the format of
 /// `assets/scenes/*.toml`); `--robot FILE` and `--camera FILE` simulate
-/// another robot description or camera mount.
+/// another robot description or camera mount. `--rig realistic` (or a rig
+/// file) simulates an imperfect rig: the camera off its nominal mount,
+/// clocks off, blur, shadows; `--write-true-camera FILE` writes its true
+/// camera for the labeller.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     #[command(flatten)]
@@ -49,6 +52,20 @@ pub struct Args {
         ]
     )]
     snapshot: Option<PathBuf>,
+    /// Write the camera the simulator renders through — the camera file
+    /// (--camera, else the built-in ZED) on the rig's true mount (--rig) —
+    /// to FILE as a camera file (the format of assets/camera/zed.toml) and
+    /// exit, publishing nothing: `selfsense label --auto --camera FILE`
+    /// then labels with the true mount.
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with_all = [
+            "snapshot", "scene", "scene_file", "class", "duration", "wait_for_subscribers",
+            "domain_id", "discovery_range", "best_effort", "qos_depth", "mono",
+        ]
+    )]
+    write_true_camera: Option<PathBuf>,
 }
 
 /// How long the publisher stays up after its last message, for reliable
@@ -63,7 +80,29 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         snapshot(args, dir)?;
         return Ok(ExitCode::SUCCESS);
     }
+    if let Some(path) = &args.write_true_camera {
+        write_true_camera(args, path)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     publish(args)
+}
+
+/// The camera file of the rig's true mount.
+fn write_true_camera(args: &Args, path: &Path) -> anyhow::Result<()> {
+    let setup = args.setup.load()?;
+    let rig = args.sim.rig()?;
+    let camera = rig.true_camera(&setup.camera);
+    let text = format!(
+        "# The camera the simulator renders through: {} on the true mount of rig {} (sha256 {}).\n\
+         # Give it to `selfsense label --auto --camera FILE` to label with the true mount.\n\n{}",
+        setup.origin.camera.file,
+        rig.name(),
+        rig.sha256(),
+        camera.to_toml()?
+    );
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+    println!("true camera written to {}", path.display());
+    Ok(())
 }
 
 fn publish(args: &Args) -> anyhow::Result<ExitCode> {

@@ -25,10 +25,12 @@ fn topic(name: &str) -> Arc<str> {
 }
 
 /// The description a simulated session is recorded with: its scene and
-/// class, and a `source` entry naming the seeds, rate and size.
+/// class, a `source` entry naming the seeds, rate and size, and its rig by
+/// name and SHA-256 (`rig`, `rig_sha256`: [`crate::sim::rig::Rig::meta`]).
 #[must_use]
 pub fn description(config: &SimConfig) -> SessionDescription {
     let mut description = SessionDescription::new(config.scene_name(), config.class);
+    description.meta.extend(config.rig.meta());
     description.meta.insert(
         "source".to_owned(),
         format!(

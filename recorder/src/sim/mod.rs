@@ -11,15 +11,22 @@
 //!   (the ground truth);
 //! * [`motion`]: goals in or out of view, minimum-jerk moves, pauses;
 //! * [`source`]: [`SimSource`], the whole robot as a stream of timed ROS
-//!   messages, usable in-process or published over DDS.
+//!   messages, usable in-process or published over DDS;
+//! * [`rig`]: how the simulated robot and camera differ from what the
+//!   labeller assumes ([`rig::Rig`]: the camera's true mount, clocks,
+//!   encoder noise, exposure, and the images' motion blur ([`render`]),
+//!   JPEG ([`jpeg`]) and shadows ([`shadow`])).
 //!
 //! Everything follows from the seed: one seed, the same bytes.
 
 pub mod camera;
+pub mod jpeg;
 pub mod motion;
 pub mod publish;
 pub mod render;
+pub mod rig;
 pub mod scene;
+pub mod shadow;
 pub mod source;
 
 pub use camera::{CameraModel, Eye};

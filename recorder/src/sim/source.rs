@@ -7,11 +7,14 @@ use crate::ros2msg::{CameraInfo, GroundTruth, Header, Image, JointState};
 use crate::session::SessionClass;
 use crate::sim::camera;
 use crate::sim::motion::{ArmState, Goal, GoalSampler, Segment, Side};
-use crate::sim::render::Renderer;
+use crate::sim::render::{CYLINDER_SEGMENTS, FrameLook, Renderer};
+use crate::sim::rig::Rig;
 use crate::sim::scene::{Scene, SceneDescription, SceneKind};
+use crate::sim::shadow::ShadowCaster;
 use crate::topics;
 use selfsense_body::camera::{CameraModel, Eye};
-use selfsense_body::math::Pose;
+use selfsense_body::math::{Pose, Vec3};
+use selfsense_body::meshes::{RobotLook, look_shapes};
 use selfsense_body::probe::visible_fractions;
 use selfsense_body::rng::Rng;
 use selfsense_body::robot::{ARM_JOINT_SUFFIXES, Part, RobotModel};
@@ -49,6 +52,14 @@ pub struct SimConfig {
     pub start_nanos: u64,
     /// Visible robot fraction from which a frame counts as *self*.
     pub self_visible_fraction: f64,
+    /// How the simulated robot and camera differ from what the labeller
+    /// assumes: the camera's true mount, clocks, encoder noise, exposure,
+    /// motion blur, JPEG and shadows ([`Rig`]); the ideal rig by default.
+    pub rig: std::sync::Arc<Rig>,
+    /// How the robot is drawn: Baxter's visual meshes or the robot model's
+    /// primitives. The ground truth counts the pixels of what is drawn; the
+    /// labeller projects the primitives whichever look is drawn.
+    pub look: RobotLook,
 }
 
 impl Default for SimConfig {
@@ -67,6 +78,8 @@ impl Default for SimConfig {
             stereo: true,
             start_nanos: 1_700_000_000_000_000_000,
             self_visible_fraction: DEFAULT_SELF_VISIBLE_FRACTION,
+            rig: std::sync::Arc::new(Rig::ideal()),
+            look: RobotLook::Primitives,
         }
     }
 }
@@ -106,8 +119,12 @@ pub struct Timed<T> {
 pub struct SimFrame {
     /// Frame number in the session.
     pub index: u64,
-    /// When the frame was captured (its header stamp).
+    /// When the camera says it captured the frame: its header stamp (the
+    /// rig's camera clock may put it off the true instant).
     pub capture_nanos: u64,
+    /// When the frame was truly captured: the instant its ground truth,
+    /// and the middle of its exposure, are at.
+    pub true_capture_nanos: u64,
     /// When it reaches the subscriber.
     pub receive_nanos: u64,
     /// Left eye image (`bgra8`).
@@ -158,9 +175,16 @@ pub struct SimSource {
     next_joint: u64,
     next_gripper: u64,
     next_frame: u64,
-    frame_times: Option<(u64, u64)>,
+    /// The next frame's true capture instant, stamp and receive time.
+    frame_times: Option<(u64, u64, u64)>,
     exposure_drift: f32,
     session_gain: f32,
+    /// The white balance's drift of the red and blue gains.
+    white_balance_drift: [f32; 2],
+    /// The arms' shadows, when the rig casts them.
+    shadows: Option<ShadowCaster>,
+    /// This frame's shadowed pixels, per eye.
+    shadowed: [Vec<(u32, f32)>; 2],
     end_nanos: u64,
 }
 
@@ -188,13 +212,22 @@ impl SimSource {
             Some(setup) => (setup.robot.clone(), setup.camera.clone()),
             None => (RobotModel::baxter()?, CameraModel::zed()?),
         };
-        let camera = camera.scaled(config.width, config.height);
+        // Only the renderer sees through the rig's true mount, as a real
+        // camera does; what is recorded about the camera (its info) and
+        // the motion plan go by the nominal one.
+        let nominal = camera.scaled(config.width, config.height);
+        let camera = config.rig.true_camera(&nominal);
         let scene = match &config.scene_file {
             Some(description) => Scene::place(description, config.layout_seed)?,
             None => Scene::build(config.scene, config.layout_seed)?,
         };
-        let renderer = Renderer::new(&robot, &camera, &scene, config.seed)?;
-        let camera_from_base = renderer.camera_from_base(Eye::Left);
+        let shapes = look_shapes(&robot, config.look, CYLINDER_SEGMENTS)?;
+        let renderer = Renderer::with_shapes(&robot, &camera, &scene, shapes, config.seed)?;
+        let camera = nominal;
+        let rest = robot.forward(&robot.zero_positions());
+        let camera_from_base = camera.base_from_eye(&robot, &rest, Eye::Left)?.inverse();
+        let shadows = (config.rig.shadows.strength > 0.0)
+            .then(|| renderer.shadow_caster(config.rig.shadows.strength));
         let segments = plan(&robot, &camera, camera_from_base, &config);
         let joint = |name: &str| {
             robot.joint(name).ok_or_else(|| Error::Asset {
@@ -236,7 +269,10 @@ impl SimSource {
         let mut rng = Rng::new(config.seed, 0xE8_9051);
         let end_nanos = config.start_nanos + (config.duration_secs * 1e9) as u64;
         Ok(Self {
-            session_gain: rng.range(0.88, 1.12) as f32,
+            session_gain: rng.range(
+                config.rig.exposure.session_gain[0],
+                config.rig.exposure.session_gain[1],
+            ) as f32,
             robot,
             camera,
             renderer,
@@ -249,6 +285,9 @@ impl SimSource {
             next_frame: 0,
             frame_times: None,
             exposure_drift: 0.0,
+            white_balance_drift: [0.0; 2],
+            shadows,
+            shadowed: [Vec::new(), Vec::new()],
             end_nanos,
             config,
         })
@@ -317,13 +356,38 @@ impl SimSource {
         stamp.saturating_sub(self.config.start_nanos) as f64 / 1e9
     }
 
+    /// How much older a joint message's values are than its stamp, by the
+    /// rig's clock, seconds; `stream` picks the jitter's draws.
+    fn joint_age_secs(&self, stream: u64, index: u64) -> f64 {
+        let clock = &self.config.rig.clock;
+        if clock.joint_latency_ms == 0.0 && clock.joint_jitter_ms == 0.0 {
+            return 0.0;
+        }
+        let mut rng = Rng::new(self.config.seed, stream.wrapping_add(index));
+        (clock.joint_latency_ms + clock.joint_jitter_ms * rng.normal().clamp(-3.0, 3.0)) / 1e3
+    }
+
+    /// The stamp the camera gives a frame truly captured at `capture`, by
+    /// the rig's clock.
+    fn camera_stamp(&self, capture: u64, index: u64) -> u64 {
+        let clock = &self.config.rig.clock;
+        if clock.camera_offset_ms == 0.0 && clock.camera_jitter_ms == 0.0 {
+            return capture;
+        }
+        let mut rng = Rng::new(self.config.seed, 0x60_0000_0000_u64.wrapping_add(index));
+        let offset_ms =
+            clock.camera_offset_ms + clock.camera_jitter_ms * rng.normal().clamp(-3.0, 3.0);
+        capture.saturating_add_signed((offset_ms * 1e6).round() as i64)
+    }
+
     fn joint_message(&self, stamp: u64, index: u64) -> JointState {
-        let t = self.secs(stamp);
+        let t = self.secs(stamp) - self.joint_age_secs(0x50_0000_0000, index);
         let state = self.arm_state(t);
         let poses = self.robot.forward(&self.positions_of(&state));
         let gravity = self.robot.gravity_torques(&poses);
         let mut rng = Rng::new(self.config.seed, 0x10_0000_0000_u64.wrapping_add(index));
         let n = self.published.len();
+        let noise = &self.config.rig.encoders;
         let (mut position, mut velocity, mut effort) = (
             Vec::with_capacity(n),
             Vec::with_capacity(n),
@@ -332,12 +396,15 @@ impl SimSource {
         for (_, source) in &self.published {
             if let Some((arm, k)) = *source {
                 let j = self.arm_joints[arm][k];
-                position.push(state.q[arm][k] + 2e-4 * rng.normal());
-                velocity.push(state.qd[arm][k] + 3e-3 * rng.normal());
-                effort
-                    .push(gravity[j] + JOINT_INERTIA[k] * state.qdd[arm][k] + 0.08 * rng.normal());
+                position.push(state.q[arm][k] + noise.position_noise_rad * rng.normal());
+                velocity.push(state.qd[arm][k] + noise.velocity_noise_rad_per_s * rng.normal());
+                effort.push(
+                    gravity[j]
+                        + JOINT_INERTIA[k] * state.qdd[arm][k]
+                        + noise.effort_noise_nm * rng.normal(),
+                );
             } else {
-                position.push(1e-4 * rng.normal());
+                position.push(0.5 * noise.position_noise_rad * rng.normal());
                 velocity.push(0.0);
                 effort.push(0.0);
             }
@@ -351,8 +418,8 @@ impl SimSource {
         }
     }
 
-    fn gripper_message(&self, stamp: u64, side: usize) -> JointState {
-        let state = self.arm_state(self.secs(stamp));
+    fn gripper_message(&self, stamp: u64, side: usize, index: u64) -> JointState {
+        let state = self.arm_state(self.secs(stamp) - self.joint_age_secs(0x58_0000_0000, index));
         let travel = 0.020_833 * state.open[side];
         let names = if side == 0 {
             topics::LEFT_GRIPPER_JOINT_NAMES
@@ -368,7 +435,8 @@ impl SimSource {
         }
     }
 
-    fn frame_times(&mut self) -> (u64, u64) {
+    /// The next frame's true capture instant, its stamp and its receive time.
+    fn frame_times(&mut self) -> (u64, u64, u64) {
         if let Some(times) = self.frame_times {
             return times;
         }
@@ -381,7 +449,11 @@ impl SimSource {
         let latency = (self.camera.latency_ms
             + self.camera.latency_jitter_ms * rng.normal().clamp(-3.0, 3.0))
         .max(1.0);
-        let times = (capture as u64, (capture + latency * 1e6) as u64);
+        let times = (
+            capture as u64,
+            self.camera_stamp(capture as u64, f),
+            (capture + latency * 1e6) as u64,
+        );
         self.frame_times = Some(times);
         times
     }
@@ -391,25 +463,95 @@ impl SimSource {
     pub fn frame_at(&mut self, t_secs: f64) -> SimFrame {
         let capture = self.config.start_nanos + (t_secs.max(0.0) * 1e9) as u64;
         let latency = (self.camera.latency_ms * 1e6) as u64;
-        self.frame(u64::MAX - 1, capture, capture + latency)
+        let index = u64::MAX - 1;
+        let stamp = self.camera_stamp(capture, index);
+        self.frame(index, capture, stamp, capture + latency)
     }
 
-    fn frame(&mut self, index: u64, capture: u64, receive: u64) -> SimFrame {
+    /// The robot at the further instants motion blur averages for a frame
+    /// truly captured `t_secs` after the start: the centres of the
+    /// exposure's first and last thirds (the capture instant is the middle
+    /// one's); none without blur, or when no link of the robot in view
+    /// moves half a pixel in the image during the exposure.
+    fn blur_poses(&self, t_secs: f64) -> Vec<Vec<Pose>> {
+        let exposure_secs = self.config.rig.blur.exposure_ms / 1e3;
+        if exposure_secs <= 0.0 {
+            return Vec::new();
+        }
+        let early = self
+            .robot
+            .forward(&self.model_positions(t_secs - exposure_secs / 3.0));
+        let late = self
+            .robot
+            .forward(&self.model_positions(t_secs + exposure_secs / 3.0));
+        let camera = self.renderer.camera();
+        let camera_from_base = self.renderer.camera_from_base(Eye::Left);
+        let pixel = |pose: &Pose| {
+            let p = camera_from_base.transform_point(pose.transform_point(Vec3::default()));
+            (p.z > 0.05).then(|| camera.project(p)).flatten()
+        };
+        // The thirds' centres are two thirds of the exposure apart.
+        let moved = early
+            .iter()
+            .zip(&late)
+            .filter_map(|(a, b)| {
+                let (a, b) = (pixel(a)?, pixel(b)?);
+                (camera.contains(a) || camera.contains(b))
+                    .then(|| 1.5 * ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt())
+            })
+            .fold(0.0, f64::max);
+        if moved < 0.5 {
+            Vec::new()
+        } else {
+            vec![early, late]
+        }
+    }
+
+    fn frame(&mut self, index: u64, capture: u64, stamp: u64, receive: u64) -> SimFrame {
         let t = self.secs(capture);
         let poses = self.robot.forward(&self.model_positions(t));
         let mut rng = Rng::new(self.config.seed, 0x30_0000_0000_u64.wrapping_add(index));
-        self.exposure_drift = 0.96 * self.exposure_drift + 0.006 * rng.normal() as f32;
-        let exposure = self.session_gain * (1.0 + self.exposure_drift);
+        let exposure = &self.config.rig.exposure;
+        let (memory, step) = (exposure.drift_memory as f32, exposure.drift_step as f32);
+        self.exposure_drift = memory * self.exposure_drift + step * rng.normal() as f32;
+        let gain = self.session_gain * (1.0 + self.exposure_drift);
         let noise_seed = rng.next_u64();
+        if exposure.white_balance_step > 0.0 {
+            let mut rng = Rng::new(self.config.seed, 0x70_0000_0000_u64.wrapping_add(index));
+            let step = exposure.white_balance_step as f32;
+            for drift in &mut self.white_balance_drift {
+                *drift = memory * *drift + step * rng.normal() as f32;
+            }
+        }
+        let [red, blue] = self.white_balance_drift;
+        let blur_poses = self.blur_poses(t);
+        if let Some(caster) = &mut self.shadows {
+            let renderer = &self.renderer;
+            caster.cast(|target, k, light_from_base| {
+                renderer.draw_ids(target, k, light_from_base, &poses);
+            });
+            caster.darkened(0, &mut self.shadowed[0]);
+            if self.config.stereo {
+                caster.darkened(1, &mut self.shadowed[1]);
+            }
+        }
+        let look = |eye: Eye| FrameLook {
+            exposure: gain,
+            white_balance: [1.0 + red, 1.0, 1.0 + blue],
+            blur_poses: &blur_poses,
+            shadowed: &self.shadowed[eye as usize],
+            jpeg_quality: self.config.rig.compression.jpeg_quality,
+        };
+        let (left_look, right_look) = (look(Eye::Left), look(Eye::Right));
         let left = self
             .renderer
-            .render(Eye::Left, &poses, exposure, noise_seed);
+            .render_with(Eye::Left, &poses, &left_look, noise_seed);
         let right = self.config.stereo.then(|| {
             self.renderer
-                .render(Eye::Right, &poses, exposure, noise_seed ^ 0xA5A5)
+                .render_with(Eye::Right, &poses, &right_look, noise_seed ^ 0xA5A5)
         });
         let image = |eye: Eye, bgra: Vec<u8>| Image {
-            header: Header::new(capture, camera::frame_id(eye)),
+            header: Header::new(stamp, camera::frame_id(eye)),
             height: self.camera.height,
             width: self.camera.width,
             encoding: "bgra8".to_owned(),
@@ -419,8 +561,10 @@ impl SimSource {
         };
         let fractions =
             visible_fractions(left.visible_pixels, self.camera.width, self.camera.height);
+        // What the frame shows at its true capture instant, named by the
+        // stamp its image carries.
         let ground_truth = GroundTruth {
-            header: Header::new(capture, camera::frame_id(Eye::Left)),
+            header: Header::new(stamp, camera::frame_id(Eye::Left)),
             image_topic: topics::LEFT_IMAGE.to_owned(),
             image_sequence: index as u32,
             part: Part::ALL.iter().map(|p| p.name().to_owned()).collect(),
@@ -430,12 +574,13 @@ impl SimSource {
         };
         SimFrame {
             index,
-            capture_nanos: capture,
+            capture_nanos: stamp,
+            true_capture_nanos: capture,
             receive_nanos: receive,
             left: image(Eye::Left, left.bgra),
             right: right.map(|r| image(Eye::Right, r.bgra)),
-            left_info: camera::camera_info(&self.camera, Eye::Left, capture),
-            right_info: camera::camera_info(&self.camera, Eye::Right, capture),
+            left_info: camera::camera_info(&self.camera, Eye::Left, stamp),
+            right_info: camera::camera_info(&self.camera, Eye::Right, stamp),
             ground_truth,
         }
     }
@@ -493,7 +638,7 @@ impl Iterator for SimSource {
         let gripper_stamp =
             start + 3_000_000 + self.next_gripper * 1_000_000_000 / (2 * GRIPPER_RATE_HZ);
         let gripper_receive = gripper_stamp + 400_000;
-        let (capture, receive) = self.frame_times();
+        let (capture, stamp, receive) = self.frame_times();
         let live = |stamp: u64| stamp < self.end_nanos;
         let candidates = [
             (live(joint_stamp), joint_receive, 0),
@@ -511,7 +656,11 @@ impl Iterator for SimSource {
                 })
             }
             1 => {
-                let message = self.gripper_message(gripper_stamp, (self.next_gripper % 2) as usize);
+                let message = self.gripper_message(
+                    gripper_stamp,
+                    (self.next_gripper % 2) as usize,
+                    self.next_gripper,
+                );
                 self.next_gripper += 1;
                 SimEvent::Gripper(Timed {
                     receive_nanos: gripper_receive,
@@ -519,7 +668,7 @@ impl Iterator for SimSource {
                 })
             }
             _ => {
-                let frame = self.frame(self.next_frame, capture, receive);
+                let frame = self.frame(self.next_frame, capture, stamp, receive);
                 self.next_frame += 1;
                 self.frame_times = None;
                 SimEvent::Frame(Box::new(frame))

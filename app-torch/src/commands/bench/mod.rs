@@ -10,6 +10,7 @@ mod import;
 mod infer;
 mod label;
 mod model;
+mod realism;
 mod record;
 mod sim;
 mod startup;
@@ -81,6 +82,12 @@ enum Target {
     /// Importing a ROS 1 bag and rosbag2 bags (MCAP, sqlite3) of
     /// `--seconds` of 720p against reading the same files sequentially.
     Import,
+    /// The automatic labels against the simulator's ground truth as the
+    /// simulated robot stops sharing the labeller's model (the mesh look,
+    /// the camera's true mount off its nominal one, late frame stamps, the
+    /// realistic rig), against the ideal rig with the primitives look:
+    /// `--seconds` of a mixed session per scene at `--resolution`.
+    Realism,
 }
 
 /// Runs `selfsense bench`.
@@ -98,6 +105,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Target::Label => label::label(args),
         Target::Startup => startup::startup(args),
         Target::Import => import::import_bench(args),
+        Target::Realism => realism::realism(args),
     }
 }
 

@@ -2,10 +2,13 @@
 
 use std::hint::black_box;
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::Duration;
 
 use selfsense::println;
+use selfsense_body::meshes::RobotLook;
 use selfsense_recorder::session::SessionClass;
+use selfsense_recorder::sim::rig::Rig;
 use selfsense_recorder::sim::{SceneKind, SimConfig, SimSource};
 
 use super::rate;
@@ -23,7 +26,30 @@ pub(super) fn sim(budget: Duration) -> anyhow::Result<ExitCode> {
         black_box(copy);
     });
     let mut rows = Vec::new();
-    for (label, stereo) in [("left eye", false), ("stereo pair", true)] {
+    let (ideal, realistic) = (Arc::new(Rig::ideal()), Arc::new(Rig::realistic()));
+    let cases = [
+        (
+            "left eye, primitives look",
+            false,
+            RobotLook::Primitives,
+            &ideal,
+        ),
+        (
+            "stereo pair, primitives look",
+            true,
+            RobotLook::Primitives,
+            &ideal,
+        ),
+        ("left eye, mesh look", false, RobotLook::Meshes, &ideal),
+        ("stereo pair, mesh look", true, RobotLook::Meshes, &ideal),
+        (
+            "stereo pair, mesh look, realistic rig",
+            true,
+            RobotLook::Meshes,
+            &realistic,
+        ),
+    ];
+    for (label, stereo, look, rig) in cases {
         let mut source = SimSource::new(SimConfig {
             scene: SceneKind::FrontComputers,
             class: SessionClass::SelfInView,
@@ -33,6 +59,8 @@ pub(super) fn sim(budget: Duration) -> anyhow::Result<ExitCode> {
             width,
             height,
             stereo,
+            look,
+            rig: Arc::clone(rig),
             ..SimConfig::default()
         })?;
         // Frames across moves and goals, so arm coverage varies as in a session.
