@@ -292,9 +292,19 @@ pub fn selfsense() -> Cmd {
 
 /// Records the in-process simulator into `out` at 15 fps, as fast as the
 /// writer goes, quietly; `args` add the scene, class, resolution, duration…
-/// Returns what it printed.
+/// Unless `args` name them, the rig is `ideal` and the look `primitives`:
+/// the simulator exactly as the labeller assumes it, which the tests of the
+/// labeller's own consistency need (the command line's defaults are tested
+/// by calling `selfsense` directly). Returns what it printed.
 #[must_use]
 pub fn record_sim(out: &Path, args: &[&str]) -> Output {
+    let mut pinned = Vec::new();
+    if !args.iter().any(|a| a.starts_with("--rig")) {
+        pinned.extend(["--rig", "ideal"]);
+    }
+    if !args.iter().any(|a| a.starts_with("--robot-look")) {
+        pinned.extend(["--robot-look", "primitives"]);
+    }
     selfsense()
         .args([
             "record",
@@ -305,6 +315,7 @@ pub fn record_sim(out: &Path, args: &[&str]) -> Output {
             "--as-fast-as-possible",
             "--quiet",
         ])
+        .args(pinned)
         .args(args)
         .arg("-o")
         .arg(out)

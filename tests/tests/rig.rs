@@ -43,15 +43,15 @@ fn snapshot(dir: &TestDir, name: &str, rig: Option<&str>) -> Vec<(String, Vec<u8
 }
 
 #[test]
-fn the_ideal_rig_is_the_default_and_the_realistic_one_is_seeded() {
+fn the_realistic_rig_is_the_default_and_seeded_and_every_frame_differs_from_the_ideal() {
     let dir = TestDir::new();
     let default = snapshot(&dir, "default", None);
-    assert_eq!(default, snapshot(&dir, "ideal", Some("ideal")));
-    let realistic = snapshot(&dir, "realistic", Some("realistic"));
-    assert_eq!(realistic, snapshot(&dir, "again", Some("realistic")));
+    assert_eq!(default, snapshot(&dir, "realistic", Some("realistic")));
+    assert_eq!(default, snapshot(&dir, "again", Some("realistic")));
+    let ideal = snapshot(&dir, "ideal", Some("ideal"));
     let differ = default
         .iter()
-        .zip(&realistic)
+        .zip(&ideal)
         .filter(|(a, b)| a.1 != b.1)
         .count();
     assert_eq!(differ, default.len(), "every realistic frame differs");

@@ -153,14 +153,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let source = match args.source {
         SourceArg::Sim => live::sim(
             // The network sees the left eye only.
-            selfsense_recorder::sim::SimConfig {
-                setup: Some(Arc::clone(&setup)),
-                ..args.sim.config(
-                    args.duration.as_secs_f64(),
-                    false,
-                    selfsense_recorder::sim::SimConfig::default().start_nanos,
-                )?
-            },
+            args.sim.config(
+                args.duration.as_secs_f64(),
+                false,
+                selfsense_recorder::sim::SimConfig::default().start_nanos,
+                Arc::clone(&setup),
+            )?,
             pace,
             Arc::clone(&stop),
             args.max_samples,

@@ -155,25 +155,37 @@ pub struct SimArgs {
     /// The simulated rig: how its camera and clocks differ from what the
     /// labeller assumes (the camera's true mount, stamp latencies and the
     /// recorder's pairing slop, encoder noise, exposure and white-balance
-    /// drift, motion blur, JPEG, the arms' shadows). A preset, `ideal` (as
-    /// the labeller assumes) or `realistic`, or a rig file (the format of
-    /// assets/rigs/*.toml). Sessions record the rig's name and SHA-256.
-    #[arg(long, value_name = "NAME|FILE", default_value = "ideal")]
+    /// drift, motion blur, JPEG, the arms' shadows). A preset, `realistic`
+    /// or `ideal` (exactly as the labeller assumes), or a rig file (the
+    /// format of assets/rigs/*.toml). Sessions record the rig's name and
+    /// SHA-256.
+    #[arg(long, value_name = "NAME|FILE", default_value = "realistic")]
     pub rig: String,
     /// How the simulator draws the robot: `meshes`, Rethink's visual meshes
     /// of Baxter (assets/robot/baxter-meshes.bin; a robot given with
     /// --robot must have Baxter's links), or `primitives`, the robot
     /// model's collision cylinders and boxes. The ground truth counts the
     /// pixels of what is drawn; the automatic labels project the
-    /// primitives either way.
-    #[arg(long, value_enum, default_value_t = LookArg::Primitives)]
-    pub robot_look: LookArg,
+    /// primitives either way. [default: `meshes` for a robot with Baxter's
+    /// links (the built-in one), `primitives` for any other]
+    #[arg(long, value_enum)]
+    pub robot_look: Option<LookArg>,
+}
+
+/// Whether `robot` has every link Baxter's visual meshes go on.
+fn fits_the_meshes(robot: &selfsense_body::RobotModel) -> anyhow::Result<bool> {
+    let asset = selfsense_body::meshes::MeshAsset::baxter()?;
+    Ok(asset
+        .pieces()
+        .iter()
+        .all(|piece| robot.link(piece.link()).is_some()))
 }
 
 impl SimArgs {
     /// The simulator's configuration: `duration_secs` of motion from
-    /// `start_nanos`, the right eye rendered too when `stereo`, on the
-    /// built-in robot and camera (set [`SimConfig::setup`] for others).
+    /// `start_nanos`, the right eye rendered too when `stereo`, of `setup`'s
+    /// robot and camera; without `--robot-look`, Baxter's meshes where the
+    /// robot has Baxter's links, else its primitives.
     ///
     /// # Errors
     /// The scene file or the rig file cannot be read or is invalid, or
@@ -183,7 +195,13 @@ impl SimArgs {
         duration_secs: f64,
         stereo: bool,
         start_nanos: u64,
+        setup: Arc<Setup>,
     ) -> anyhow::Result<SimConfig> {
+        let look = match self.robot_look {
+            Some(look) => look.into(),
+            None if fits_the_meshes(&setup.robot)? => RobotLook::Meshes,
+            None => RobotLook::Primitives,
+        };
         let (scene, scene_file) = match &self.scene_file {
             Some(path) => (
                 SceneKind::FrontComputers,
@@ -212,7 +230,8 @@ impl SimArgs {
             stereo,
             start_nanos,
             rig: self.rig()?,
-            look: self.robot_look.into(),
+            look,
+            setup: Some(setup),
             ..SimConfig::default()
         })
     }
@@ -863,7 +882,8 @@ mod tests {
         }
         let sim = WithSim::parse_from(["test"]).sim;
         let zed = SimConfig::default();
-        let config = sim.config(1.0, true, 0).unwrap();
+        let baxter = Arc::new(Setup::built_in().unwrap());
+        let config = sim.config(1.0, true, 0, Arc::clone(&baxter)).unwrap();
         assert_eq!(
             (
                 config.fps,
@@ -875,17 +895,33 @@ mod tests {
             (zed.fps, zed.width, zed.height, zed.seed, zed.scene)
         );
         assert_eq!(sim.class, ClassArg::Mixed);
-        assert_eq!(*config.rig, Rig::ideal());
-        let realistic = WithSim::parse_from(["test", "--rig", "realistic"]).sim;
+        // The command line's simulator is the realistic rig drawing
+        // Baxter's meshes; the ideal rig and the primitives when asked.
+        assert_eq!(*config.rig, Rig::realistic());
+        assert_eq!(config.look, RobotLook::Meshes);
+        let ideal =
+            WithSim::parse_from(["test", "--rig", "ideal", "--robot-look", "primitives"]).sim;
+        let ideal = ideal.config(1.0, true, 0, Arc::clone(&baxter)).unwrap();
         assert_eq!(
-            *realistic.config(1.0, true, 0).unwrap().rig,
-            Rig::realistic()
+            (&*ideal.rig, ideal.look),
+            (&Rig::ideal(), RobotLook::Primitives)
         );
+        // A robot without Baxter's links is drawn with its primitives.
+        let mut other = (*baxter).clone();
+        other.robot = selfsense_body::RobotModel::from_toml(
+            &selfsense_body::RobotModel::baxter_toml().replace("right_wrist", "right_carpus"),
+        )
+        .unwrap();
+        let config = sim.config(1.0, true, 0, Arc::new(other)).unwrap();
+        assert_eq!(config.look, RobotLook::Primitives);
         assert!(WithSim::try_parse_from(["test", "--fps", "25"]).is_err());
         // Any scene name parses; the simulator renders the built-in ones by
         // name, others only from their file.
         let kitchen = WithSim::parse_from(["test", "--scene", "Ada's kitchen"]).sim;
-        let err = kitchen.config(1.0, true, 0).unwrap_err().to_string();
+        let err = kitchen
+            .config(1.0, true, 0, baxter)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("--scene-file"), "{err}");
         assert!(WithSim::try_parse_from(["test", "--scene", ""]).is_err());
         assert!(

@@ -339,14 +339,12 @@ fn config(args: &Args) -> anyhow::Result<(RecordConfig, Option<SimConfig>)> {
     let sim = match args.source {
         SourceArg::Sim => {
             let setup = args.setup.load()?;
-            Some(SimConfig {
-                setup: Some(setup),
-                ..args.sim.config(
-                    args.duration.map_or(60.0, |d| d.as_secs_f64()),
-                    !args.mono,
-                    unix_nanos_now(),
-                )?
-            })
+            Some(args.sim.config(
+                args.duration.map_or(60.0, |d| d.as_secs_f64()),
+                !args.mono,
+                unix_nanos_now(),
+                setup,
+            )?)
         }
         SourceArg::Ros2 => None,
     };

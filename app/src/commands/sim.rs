@@ -110,7 +110,8 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
     let options = args.dds.options()?;
     // Files are checked before anything is published.
     let setup = args.setup.load()?;
-    args.sim.config(1.0, !args.mono, 0)?;
+    args.sim
+        .config(1.0, !args.mono, 0, std::sync::Arc::clone(&setup))?;
     let mut publisher = SimPublisher::new(&options)?;
     if let Some(timeout) = args.wait_for_subscribers {
         let waited = publisher.wait_for_subscribers(!args.mono, timeout)?;
@@ -120,14 +121,12 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     // The clock starts now, after any wait.
-    let config = SimConfig {
-        setup: Some(setup),
-        ..args.sim.config(
-            args.duration.as_secs_f64(),
-            !args.mono,
-            selfsense_recorder::session::unix_nanos_now(),
-        )?
-    };
+    let config = args.sim.config(
+        args.duration.as_secs_f64(),
+        !args.mono,
+        selfsense_recorder::session::unix_nanos_now(),
+        setup,
+    )?;
     let scene = config.scene_name().to_owned();
     let source = SimSource::new(config)?;
     let stop = super::args::stop_flag()?;
@@ -172,12 +171,9 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
 /// the first: the four built-in scenes, or the scene file's.
 fn snapshot(args: &Args, dir: &Path) -> anyhow::Result<()> {
     let setup = args.setup.load()?;
-    let base = SimConfig {
-        setup: Some(setup),
-        ..args
-            .sim
-            .config(20.0, !args.mono, SimConfig::default().start_nanos)?
-    };
+    let base = args
+        .sim
+        .config(20.0, !args.mono, SimConfig::default().start_nanos, setup)?;
     let scenes: Vec<SimConfig> = if base.scene_file.is_some() {
         vec![base]
     } else {
