@@ -141,6 +141,13 @@ impl Renderer {
         noise_seed: u64,
     ) -> RenderedImage {
         let e = eye as usize;
+        let _ = self.draw_shaded(e, link_poses);
+        self.compose(e, exposure, noise_seed)
+    }
+
+    /// Draws the robot at `link_poses`, shaded, into the work target over
+    /// eye `e`'s background depth; returns the lighting it was shaded with.
+    fn draw_shaded(&mut self, e: usize, link_poses: &[Pose]) -> Lighting {
         let camera_from_base = self.camera_from_base[e];
         self.work
             .inv_depth
@@ -159,7 +166,7 @@ impl Renderer {
             link_poses,
             Some(&lighting),
         );
-        self.compose(e, exposure, noise_seed)
+        lighting
     }
 
     fn compose(&self, eye: usize, exposure: f32, noise_seed: u64) -> RenderedImage {
@@ -230,24 +237,7 @@ impl Renderer {
         noise_seed: u64,
     ) -> RenderedImage {
         let e = eye as usize;
-        let camera_from_base = self.camera_from_base[e];
-        self.work
-            .inv_depth
-            .copy_from_slice(&self.backgrounds[e].inv_depth);
-        self.work.ids.fill(0);
-        let lighting = Lighting {
-            ambient: f64::from(self.ambient),
-            key_intensity: f64::from(self.key_intensity),
-            key: camera_from_base.transform_vector(self.key_light_base),
-        };
-        draw_robot(
-            &mut self.work,
-            &self.intrinsics,
-            &self.shapes,
-            &camera_from_base,
-            link_poses,
-            Some(&lighting),
-        );
+        let lighting = self.draw_shaded(e, link_poses);
         let gain: [f32; 3] =
             std::array::from_fn(|c| self.channel_gain[c] * look.exposure * look.white_balance[c]);
         let mut image = self.compose_with_gain(e, gain, noise_seed);
