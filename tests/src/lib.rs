@@ -322,6 +322,28 @@ pub fn record_sim(out: &Path, args: &[&str]) -> Output {
         .run_ok()
 }
 
+/// Runs `selfsense label SESSION --auto EXTRA…`; returns its agreement with
+/// the simulator's ground truth, %, and what it printed.
+#[must_use]
+pub fn label_auto(session: &Path, extra: &[&str]) -> (f64, String) {
+    let out = selfsense()
+        .arg("label")
+        .arg(session)
+        .arg("--auto")
+        .args(extra)
+        .run_ok()
+        .stdout;
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("agreement"))
+        .unwrap_or_else(|| panic!("`label --auto` printed no agreement:\n{out}"));
+    let percent = line
+        .split_whitespace()
+        .find_map(|w| w.parse::<f64>().ok())
+        .unwrap_or_else(|| panic!("no figure in {line:?}"));
+    (percent, out)
+}
+
 /// The paper's four scenes in its Table I order.
 pub const SCENES: [&str; 4] = ["front_computers", "front_towel", "in_lab", "front_glass"];
 

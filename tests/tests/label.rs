@@ -3,7 +3,7 @@
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 
-use selfsense_tests::{TestDir, record_sim, selfsense};
+use selfsense_tests::{TestDir, label_auto, record_sim, selfsense};
 
 fn record(
     dir: &TestDir,
@@ -36,21 +36,8 @@ fn automatic_labels_agree_with_ground_truth() {
     let dir = TestDir::new();
     for scene in ["front_computers", "front_glass"] {
         let session = record(&dir, &format!("{scene}.mcap"), scene, "mixed", &[]);
-        let out = selfsense()
-            .arg("label")
-            .arg(&session)
-            .arg("--auto")
-            .run_ok()
-            .stdout;
-        let line = out
-            .lines()
-            .find(|l| l.starts_with("agreement"))
-            .unwrap_or_else(|| panic!("{out}"));
-        let percent: f64 = line
-            .split_whitespace()
-            .find_map(|w| w.parse().ok())
-            .unwrap();
-        assert!(percent >= 99.0, "{scene}: {line}");
+        let (percent, out) = label_auto(&session, &[]);
+        assert!(percent >= 99.0, "{scene}: {out}");
         let counts = out.lines().next().unwrap();
         assert!(counts.contains("labelled 300 samples"), "{counts}");
         assert!(

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use selfsense_labeler::store::LabelStore;
 use selfsense_recorder::session::{SampleJoin, SessionReader};
-use selfsense_tests::{TestDir, record_sim, selfsense, workspace_root};
+use selfsense_tests::{TestDir, label_auto, record_sim, selfsense, workspace_root};
 
 /// Every file of a snapshot directory, by name, with its bytes.
 fn snapshot(dir: &TestDir, name: &str, rig: Option<&str>) -> Vec<(String, Vec<u8>)> {
@@ -155,24 +155,6 @@ fn a_session_records_its_rig_and_pairs_within_its_slop() {
     );
 }
 
-/// `label --auto` with `extra`, and its agreement with the ground truth, %.
-fn label_auto(session: &Path, extra: &[&str]) -> f64 {
-    let out = selfsense()
-        .arg("label")
-        .arg(session)
-        .arg("--auto")
-        .args(extra)
-        .run_ok()
-        .stdout;
-    let line = out
-        .lines()
-        .find(|l| l.starts_with("agreement"))
-        .unwrap_or_else(|| panic!("{out}"));
-    line.split_whitespace()
-        .find_map(|w| w.parse::<f64>().ok())
-        .unwrap()
-}
-
 /// How far the labeller's coverage of each sample lies from the ground
 /// truth's visible share, on average, for the labels now in effect.
 fn coverage_error(session: &Path) -> f64 {
@@ -215,10 +197,10 @@ fn an_offset_mount_costs_agreement_and_the_true_camera_gives_it_back() {
         out
     };
     let ideal_session = session("ideal.mcap", &[]);
-    let ideal = label_auto(&ideal_session, &[]);
+    let ideal = label_auto(&ideal_session, &[]).0;
     let ideal_error = coverage_error(&ideal_session);
     let offset_session = session("offset.mcap", &["--rig", rig_arg]);
-    let nominal = label_auto(&offset_session, &[]);
+    let nominal = label_auto(&offset_session, &[]).0;
     let nominal_error = coverage_error(&offset_session);
     let true_camera = dir.join("true.toml");
     let _ = selfsense()
@@ -230,7 +212,8 @@ fn an_offset_mount_costs_agreement_and_the_true_camera_gives_it_back() {
     let corrected = label_auto(
         &offset_session,
         &["--camera", true_camera.to_str().unwrap()],
-    );
+    )
+    .0;
     let corrected_error = coverage_error(&offset_session);
     eprintln!(
         "agreement: ideal {ideal:.2} %, offset mount labelled nominally {nominal:.2} %, with the true mount {corrected:.2} %; \

@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 
 use selfsense_labeler::store::LabelStore;
-use selfsense_tests::{TestDir, record_sim, selfsense, workspace_root};
+use selfsense_tests::{TestDir, label_auto, record_sim, selfsense, workspace_root};
 
 /// The built-in camera file, with the mount turned 0.15 rad further down
 /// and 0.4 rad to the left.
@@ -44,26 +44,6 @@ fn record(dir: &TestDir, name: &str, secs: &str, extra: &[&str]) -> PathBuf {
     args.extend_from_slice(extra);
     let _ = record_sim(&out, &args);
     out
-}
-
-/// `label --auto` with `extra`, and its agreement with the ground truth, %.
-fn label_auto(session: &Path, extra: &[&str]) -> (f64, String) {
-    let out = selfsense()
-        .arg("label")
-        .arg(session)
-        .arg("--auto")
-        .args(extra)
-        .run_ok()
-        .stdout;
-    let line = out
-        .lines()
-        .find(|l| l.starts_with("agreement"))
-        .unwrap_or_else(|| panic!("{out}"));
-    let percent = line
-        .split_whitespace()
-        .find_map(|w| w.parse::<f64>().ok())
-        .unwrap();
-    (percent, out)
 }
 
 fn sha256_of(path: &Path) -> String {
