@@ -1,6 +1,6 @@
-//! The simulator's rig: the ideal one is the simulator as it was, byte for
-//! byte; every other setting does what it says, measured in the frames and
-//! in recorded sessions, and one seed still gives one set of bytes.
+//! The simulator's rig: the ideal one gives known bytes; every other
+//! setting does what it says, measured in the frames and in recorded
+//! sessions; one seed still gives one set of bytes, whenever it starts.
 
 #![allow(
     clippy::unwrap_used,
@@ -21,14 +21,39 @@ use selfsense_recorder::topics;
 
 /// SHA-256 of every event's receive time and CDR payloads, in order.
 fn digest(config: SimConfig) -> String {
+    relative_digest(config, 0)
+}
+
+/// `digest` with every time (receive times and header stamps) taken
+/// relative to `start_nanos`, so sessions started at different instants
+/// can be compared.
+fn relative_digest(config: SimConfig, start_nanos: u64) -> String {
+    use selfsense_recorder::ros2msg::Header;
+    let relative = |header: &mut Header| {
+        *header = Header::new(
+            header.stamp.as_nanos() - start_nanos,
+            &std::mem::take(&mut header.frame_id),
+        );
+    };
     let mut bytes = Vec::new();
     for event in SimSource::new(config).unwrap() {
-        bytes.extend_from_slice(&event.receive_nanos().to_le_bytes());
+        bytes.extend_from_slice(&(event.receive_nanos() - start_nanos).to_le_bytes());
         match event {
-            SimEvent::Joints(t) | SimEvent::Gripper(t) => bytes.extend(t.message.to_cdr()),
+            SimEvent::Joints(mut t) | SimEvent::Gripper(mut t) => {
+                relative(&mut t.message.header);
+                bytes.extend(t.message.to_cdr());
+            }
             SimEvent::Frame(f) => {
+                let mut f = *f;
+                relative(&mut f.left.header);
+                relative(&mut f.left_info.header);
+                relative(&mut f.right_info.header);
+                relative(&mut f.ground_truth.header);
                 bytes.extend(f.left.to_cdr());
-                bytes.extend(f.right.map(|r| r.to_cdr()).unwrap_or_default());
+                if let Some(mut right) = f.right {
+                    relative(&mut right.header);
+                    bytes.extend(right.to_cdr());
+                }
                 bytes.extend(f.left_info.to_cdr());
                 bytes.extend(f.right_info.to_cdr());
                 bytes.extend(f.ground_truth.to_cdr());
@@ -56,43 +81,76 @@ fn rig(toml: &str) -> Arc<Rig> {
     Arc::new(Rig::from_toml("test rig", toml).unwrap())
 }
 
-/// What the simulator gave for these two configurations before rigs
-/// existed (`digest`, computed on the code before the rig was added).
-const BEFORE_RIGS: [(SceneKind, SessionClass, u64, &str); 2] = [
+/// What the simulator gives for these two configurations on the ideal rig
+/// (`digest`): the simulator before rigs existed, with frame times computed
+/// from the start as integers.
+const IDEAL_RIG: [(SceneKind, SessionClass, u64, &str); 2] = [
     (
         SceneKind::FrontComputers,
         SessionClass::Mixed,
         5,
-        "4c7d63965bb5f8928f799d2706e5ca895386c74ce63a85038633a6ce1c734c92",
+        "f8c1f15353719db68206e66a42a219a8e6df382ae79518dc626d24965c965988",
     ),
     (
         SceneKind::InLab,
         SessionClass::SelfInView,
         9,
-        "276d5ae9ee94239f95d0193e1fc3da09a3d026b1910d08c9bcc9353db2a6fe2f",
+        "eba161651a1ffdb3bd8646bb8638acaac961b4fca1f1d9da47b345fbd072c576",
     ),
 ];
 
 #[test]
-fn the_ideal_rig_gives_the_bytes_of_the_simulator_before_rigs() {
-    for (scene, class, seed, before) in BEFORE_RIGS {
+fn the_ideal_rig_gives_the_simulator_s_known_bytes() {
+    for (scene, class, seed, known) in IDEAL_RIG {
         let config = small(scene, class, seed);
-        assert_eq!(
-            digest(config.clone()),
-            before,
-            "{scene}: the default config"
-        );
+        assert_eq!(digest(config.clone()), known, "{scene}: the default config");
         let ideal = SimConfig {
             rig: Arc::new(Rig::ideal()),
             ..config.clone()
         };
-        assert_eq!(digest(ideal), before, "{scene}: rig ideal");
+        assert_eq!(digest(ideal), known, "{scene}: rig ideal");
         // A rig file of the ideal values under another name renders alike.
         let same = SimConfig {
             rig: rig(""),
             ..config
         };
-        assert_eq!(digest(same), before, "{scene}: an empty rig file");
+        assert_eq!(digest(same), known, "{scene}: an empty rig file");
+    }
+}
+
+/// A session started at another instant gives the same bytes, times
+/// aside: nothing the simulator draws or measures depends on the wall
+/// clock. The starts differ by amounts a 64-bit float cannot hold at
+/// today's Unix times.
+#[test]
+fn the_bytes_do_not_depend_on_the_start_instant() {
+    for rig in [Rig::ideal(), Rig::realistic()] {
+        let config = SimConfig {
+            rig: Arc::new(rig),
+            ..small(SceneKind::FrontGlass, SessionClass::Mixed, 11)
+        };
+        let base = config.start_nanos;
+        let starts = [base, base + 1, base + 12_345_677, 1_765_432_109_876_543_211];
+        let digests: Vec<String> = starts
+            .iter()
+            .map(|&start| {
+                relative_digest(
+                    SimConfig {
+                        start_nanos: start,
+                        ..config.clone()
+                    },
+                    start,
+                )
+            })
+            .collect();
+        for (start, d) in starts.iter().zip(&digests) {
+            assert_eq!(
+                d,
+                &digests[0],
+                "started at {start} ns, rig {}",
+                config.rig.name()
+            );
+        }
     }
 }
 

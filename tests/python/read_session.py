@@ -1,10 +1,13 @@
 """Read a selfsense session with an independent reader and print a JSON summary.
 
-usage: read_session.py mcap-ros2|rosbags|crcs SESSION.mcap
+usage: read_session.py mcap-ros2|rosbags|crcs|messages SESSION.mcap
 
 `crcs` reads every record with the MCAP library's stream reader checking the
 chunk and data-section CRCs (a mismatch is an error) and prints what the
 file carries.
+
+`messages` lists every message as the MCAP library reads it: its topic, log
+and publish times and the SHA-256 of its payload, in file order.
 
 The Rust suite compares the summary with what it wrote. Nothing here knows
 selfsense's code: these are the stock readers a ROS user would reach for.
@@ -98,11 +101,24 @@ def with_crc_check(path):
     return {"chunks": chunks, "checksummed_chunks": checksummed, "data_section_crc": data_section_crc, "records": records}
 
 
+def with_messages(path):
+    import hashlib
+
+    from mcap.reader import make_reader
+
+    out = []
+    with open(path, "rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            digest = hashlib.sha256(message.data).hexdigest()
+            out.append([channel.topic, message.log_time, message.publish_time, digest])
+    return {"messages": out}
+
+
 def main():
     if len(sys.argv) != 3:
         raise SystemExit(__doc__)
     reader, path = sys.argv[1], sys.argv[2]
-    readers = {"mcap-ros2": with_mcap_ros2, "rosbags": with_rosbags, "crcs": with_crc_check}
+    readers = {"mcap-ros2": with_mcap_ros2, "rosbags": with_rosbags, "crcs": with_crc_check, "messages": with_messages}
     if reader not in readers:
         raise SystemExit(f"unknown reader {reader!r}; use one of {sorted(readers)}")
     json.dump(readers[reader](path), sys.stdout)

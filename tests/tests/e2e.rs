@@ -22,6 +22,7 @@ mod model;
 mod model_inputs;
 mod record;
 mod record_foreign;
+mod reproducible;
 mod rig;
 mod setup;
 mod setups;

@@ -68,6 +68,29 @@ impl From<LookArg> for RobotLook {
     }
 }
 
+/// Where a simulated session's stamps start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ClockArg {
+    /// Now, as a live robot's stamps.
+    Wall,
+    /// A fixed instant (2023-11-14T22:13:20Z), so that two recordings of
+    /// the same seeds have the same stamps too: their messages are
+    /// identical byte for byte.
+    Sim,
+}
+
+impl ClockArg {
+    /// The instant the simulated session starts at, in nanoseconds since
+    /// the Unix epoch.
+    #[must_use]
+    pub fn start_nanos(self) -> u64 {
+        match self {
+            Self::Wall => selfsense_recorder::session::unix_nanos_now(),
+            Self::Sim => selfsense_recorder::sim::SimConfig::default().start_nanos,
+        }
+    }
+}
+
 /// An image size `WIDTHxHEIGHT`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Resolution {

@@ -12,13 +12,13 @@ use selfsense_recorder::record::sim::Pace;
 use selfsense_recorder::record::{
     RecordConfig, RecordSummary, Recording, StatusSnapshot, StopReason,
 };
-use selfsense_recorder::session::{Checksums, SessionDescription, WriterOptions, unix_nanos_now};
+use selfsense_recorder::session::{Checksums, SessionDescription, WriterOptions};
 use selfsense_recorder::sim::{SimConfig, SimSource};
 use selfsense_recorder::topics;
 
 use super::args::{
-    Checked, ChecksumsArg, CompressionArg, DdsArgs, Modes, OnlyWith, SetupArgs, SimArgs, ViewerArg,
-    ViewerArgs, parse_bytes, parse_key_value, parse_seconds,
+    Checked, ChecksumsArg, ClockArg, CompressionArg, DdsArgs, Modes, OnlyWith, SetupArgs, SimArgs,
+    ViewerArg, ViewerArgs, parse_bytes, parse_key_value, parse_seconds,
 };
 
 /// `selfsense record -o session.mcap --scene in_lab --class self`: record the
@@ -148,6 +148,11 @@ pub struct Args {
     /// Run the simulator as fast as the writer goes instead of in real time (`--source sim`).
     #[arg(long)]
     as_fast_as_possible: bool,
+    /// Where the simulator's stamps start (`--source sim`): `wall`, now,
+    /// or `sim`, a fixed instant, so that two recordings of the same seeds
+    /// have identical messages, stamps included.
+    #[arg(long, value_enum, default_value_t = ClockArg::Wall)]
+    clock: ClockArg,
     /// No live status line.
     #[arg(long)]
     quiet: bool,
@@ -168,6 +173,7 @@ impl Modes for Args {
                 "scene_file",
                 "rig",
                 "robot_look",
+                "clock",
                 "SetupArgs",
             ],
             mode: "source",
@@ -342,7 +348,7 @@ fn config(args: &Args) -> anyhow::Result<(RecordConfig, Option<SimConfig>)> {
             Some(args.sim.config(
                 args.duration.map_or(60.0, |d| d.as_secs_f64()),
                 !args.mono,
-                unix_nanos_now(),
+                args.clock.start_nanos(),
                 setup,
             )?)
         }

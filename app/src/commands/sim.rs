@@ -8,7 +8,7 @@ use anyhow::Context as _;
 use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::{SceneKind, SimConfig, SimFrame, SimSource};
 
-use super::args::{DdsArgs, SetupArgs, SimArgs, parse_seconds};
+use super::args::{ClockArg, DdsArgs, SetupArgs, SimArgs, parse_seconds};
 
 /// `selfsense sim --scene front_towel --class self --fps 30 --duration 60`:
 /// publish the simulated Baxter + ZED over ROS 2 (loopback) on the standard
@@ -38,6 +38,10 @@ pub struct Args {
     /// discovered later misses what went before).
     #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
     wait_for_subscribers: Option<Duration>,
+    /// Where the stamps start: `wall`, now, or `sim`, a fixed instant, so
+    /// that two runs of the same seeds publish identical messages.
+    #[arg(long, value_enum, default_value_t = ClockArg::Wall)]
+    clock: ClockArg,
     #[command(flatten)]
     dds: DdsArgs,
     /// Write PNG snapshots of all four built-in scenes, or of the
@@ -47,7 +51,7 @@ pub struct Args {
         long,
         value_name = "DIR",
         conflicts_with_all = [
-            "scene", "class", "duration", "wait_for_subscribers",
+            "scene", "class", "duration", "wait_for_subscribers", "clock",
             "domain_id", "discovery_range", "best_effort", "qos_depth",
         ]
     )]
@@ -61,7 +65,7 @@ pub struct Args {
         long,
         value_name = "FILE",
         conflicts_with_all = [
-            "snapshot", "scene", "scene_file", "class", "duration", "wait_for_subscribers",
+            "snapshot", "scene", "scene_file", "class", "duration", "wait_for_subscribers", "clock",
             "domain_id", "discovery_range", "best_effort", "qos_depth", "mono",
         ]
     )]
@@ -124,7 +128,7 @@ fn publish(args: &Args) -> anyhow::Result<ExitCode> {
     let config = args.sim.config(
         args.duration.as_secs_f64(),
         !args.mono,
-        selfsense_recorder::session::unix_nanos_now(),
+        args.clock.start_nanos(),
         setup,
     )?;
     let scene = config.scene_name().to_owned();

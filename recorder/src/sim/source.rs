@@ -443,16 +443,23 @@ impl SimSource {
         let f = self.next_frame;
         let mut rng = Rng::new(self.config.seed, 0x20_0000_0000_u64.wrapping_add(f));
         let period = 1e9 / f64::from(self.config.fps);
-        let capture = self.config.start_nanos as f64
-            + period * (f as f64 + 0.5)
-            + self.camera.capture_jitter_ms * 1e6 * rng.normal().clamp(-3.0, 3.0);
-        let latency = (self.camera.latency_ms
+        // Offsets from the start in floating point, the start added as an
+        // integer: an absolute stamp (~1.7e18 ns) as f64 is rounded to
+        // 256 ns, which would make the frames depend on the start instant.
+        let offset_nanos = (period * (f as f64 + 0.5)
+            + self.camera.capture_jitter_ms * 1e6 * rng.normal().clamp(-3.0, 3.0))
+        .max(0.0)
+        .round() as u64;
+        let capture = self.config.start_nanos.saturating_add(offset_nanos);
+        let latency_nanos = ((self.camera.latency_ms
             + self.camera.latency_jitter_ms * rng.normal().clamp(-3.0, 3.0))
-        .max(1.0);
+        .max(1.0)
+            * 1e6)
+            .round() as u64;
         let times = (
-            capture as u64,
-            self.camera_stamp(capture as u64, f),
-            (capture + latency * 1e6) as u64,
+            capture,
+            self.camera_stamp(capture, f),
+            capture.saturating_add(latency_nanos),
         );
         self.frame_times = Some(times);
         times
