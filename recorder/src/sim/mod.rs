@@ -6,6 +6,8 @@
 //! * [`scene`]: scenes with seeded clutter and colour distractors: the
 //!   paper's four built in (`assets/scenes/*.toml`), or any scene file in
 //!   that format (`--scene-file`);
+//! * [`life`]: what moves in a scene file's scene and is not the robot:
+//!   people walking past, objects being placed;
 //! * [`render`]: the arms drawn as shaded solids over the scene, with
 //!   exposure variation and sensor noise, and each part's visible pixels
 //!   (the ground truth);
@@ -21,6 +23,7 @@
 
 pub mod camera;
 pub mod jpeg;
+pub mod life;
 pub mod motion;
 pub mod publish;
 pub mod render;

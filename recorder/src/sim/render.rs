@@ -1,6 +1,8 @@
 //! Draws the robot over a scene's pre-rendered background and produces the
 //! camera's `bgra8` image with exposure, colour temperature and sensor noise,
-//! plus the visible pixel count of each robot part (the ground truth).
+//! plus the visible pixel count of each robot part (the ground truth). A
+//! scene's moving things ([`crate::sim::life`]) are drawn with the robot,
+//! each frame as they are at its instant, hiding it where they are nearer.
 
 use selfsense_body::camera::{CameraModel, Eye};
 use selfsense_body::math::{Pose, Vec3};
@@ -11,6 +13,7 @@ use selfsense_body::robot::RobotModel;
 
 use crate::error::Result;
 use crate::sim::jpeg::JpegLoss;
+use crate::sim::life::{Life, MOVER_ID, MoverLight};
 use crate::sim::scene::Scene;
 use crate::sim::shadow::{self, ShadowCaster};
 
@@ -31,7 +34,8 @@ pub struct RenderedImage {
     pub bgra: Vec<u8>,
     /// Visible pixels of each part, indexed like [`selfsense_body::Part::ALL`].
     pub visible_pixels: [u32; 4],
-    /// Part id of every pixel (0 = scene), for tests and overlays.
+    /// Part id of every pixel (0 = the still scene, [`MOVER_ID`] = a moving
+    /// thing of it), for tests and overlays.
     pub ids: Vec<u8>,
 }
 
@@ -49,6 +53,8 @@ pub struct Renderer {
     key_light_base: Vec3,
     channel_gain: [f32; 3],
     effects: Effects,
+    /// The scene's moving things, when it has any.
+    life: Option<Life>,
 }
 
 impl Renderer {
@@ -100,6 +106,14 @@ impl Renderer {
             .map(|_| (rng.normal() * NOISE_SIGMA).round().clamp(-127.0, 127.0) as i8)
             .collect();
         let warmth = scene.warmth as f32;
+        let life = (!scene.life.is_empty()).then(|| {
+            let light = MoverLight {
+                ambient: scene.ambient,
+                key_intensity: scene.key_intensity,
+                key_light: scene.key_light,
+            };
+            Life::schedule(&scene.life, light, seed)
+        });
         let right = backgrounds.pop().expect("right eye rendered");
         let left = backgrounds.pop().expect("left eye rendered");
         Ok(Self {
@@ -115,7 +129,15 @@ impl Renderer {
             key_light_base: scene.key_light,
             channel_gain: [1.0 + warmth, 1.0, 1.0 - warmth],
             effects: Effects::default(),
+            life,
         })
+    }
+
+    /// The scene's moving things as scheduled for this session (`None`
+    /// when nothing in it moves).
+    #[must_use]
+    pub fn life(&self) -> Option<&Life> {
+        self.life.as_ref()
     }
 
     /// The camera images are rendered for.
@@ -132,7 +154,8 @@ impl Renderer {
 
     /// Renders `eye` with the robot at `link_poses` (from
     /// [`RobotModel::forward`]); `exposure` scales brightness, `noise_seed`
-    /// picks this frame's noise.
+    /// picks this frame's noise. The scene's moving things are drawn as at
+    /// the session's start.
     pub fn render(
         &mut self,
         eye: Eye,
@@ -141,18 +164,27 @@ impl Renderer {
         noise_seed: u64,
     ) -> RenderedImage {
         let e = eye as usize;
-        let _ = self.draw_shaded(e, link_poses);
+        let _ = self.draw_shaded(e, link_poses, 0.0);
         self.compose(e, exposure, noise_seed)
     }
 
-    /// Draws the robot at `link_poses`, shaded, into the work target over
-    /// eye `e`'s background depth; returns the lighting it was shaded with.
-    fn draw_shaded(&mut self, e: usize, link_poses: &[Pose]) -> Lighting {
+    /// Draws the scene's moving things as at `scene_secs` and the robot at
+    /// `link_poses`, shaded, into the work target over eye `e`'s background
+    /// depth; returns the lighting the robot was shaded with.
+    fn draw_shaded(&mut self, e: usize, link_poses: &[Pose], scene_secs: f64) -> Lighting {
         let camera_from_base = self.camera_from_base[e];
         self.work
             .inv_depth
             .copy_from_slice(&self.backgrounds[e].inv_depth);
         self.work.ids.fill(0);
+        if let Some(life) = &self.life {
+            life.draw(
+                &mut self.work,
+                &self.intrinsics,
+                &camera_from_base,
+                scene_secs,
+            );
+        }
         let lighting = Lighting {
             ambient: f64::from(self.ambient),
             key_intensity: f64::from(self.key_intensity),
@@ -237,7 +269,7 @@ impl Renderer {
         noise_seed: u64,
     ) -> RenderedImage {
         let e = eye as usize;
-        let lighting = self.draw_shaded(e, link_poses);
+        let lighting = self.draw_shaded(e, link_poses, look.scene_secs);
         let gain: [f32; 3] =
             std::array::from_fn(|c| self.channel_gain[c] * look.exposure * look.white_balance[c]);
         let mut image = self.compose_with_gain(e, gain, noise_seed);
@@ -369,12 +401,18 @@ impl Renderer {
                         let j = (y / 2) * hw + x / 2;
                         let mut sum = [0.0f32; 3];
                         let mut hits = 0.0f32;
-                        if self.work.ids[i] != 0 {
+                        // A moving thing of the scene stands still during
+                        // the exposure: the robot blurs over it only where
+                        // it passes in front.
+                        let mover = self.work.ids[i] == MOVER_ID;
+                        if self.work.ids[i] != 0 && !mover {
                             sum = self.work.color[i];
                             hits = 1.0;
                         }
                         for target in targets {
-                            if target.ids[j] != 0 {
+                            if target.ids[j] != 0
+                                && (!mover || target.inv_depth[j] > self.work.inv_depth[i])
+                            {
                                 let c = target.color[j];
                                 sum = [sum[0] + c[0], sum[1] + c[1], sum[2] + c[2]];
                                 hits += 1.0;
@@ -386,7 +424,11 @@ impl Renderer {
                         let bg = background[i];
                         let rest = (instants - hits) * effects.shade[i];
                         for (k, c) in [2, 1, 0].into_iter().enumerate() {
-                            let linear = (sum[c] + rest * f32::from(bg[c])) / instants;
+                            let linear = if mover {
+                                (sum[c] + (instants - hits) * self.work.color[i][c]) / instants
+                            } else {
+                                (sum[c] + rest * f32::from(bg[c])) / instants
+                            };
                             bgra[4 * i + k] = (linear * gain[c] + f32::from(noise[4 * i + k]))
                                 .clamp(0.0, 255.0)
                                 as u8;
@@ -457,6 +499,9 @@ pub struct FrameLook<'a> {
     pub shadowed: &'a [(u32, f32)],
     /// Quality of the JPEG the image passes through, 0 for none.
     pub jpeg_quality: u8,
+    /// The frame's true capture instant, seconds after the session's
+    /// start: where the scene's moving things are drawn.
+    pub scene_secs: f64,
 }
 
 /// Rows `y0..y1` and columns `x0..x1` of an image.
@@ -469,14 +514,16 @@ struct Rect {
 }
 
 impl Rect {
-    /// The smallest rectangle holding every robot pixel of `ids`.
+    /// The smallest rectangle holding every robot pixel of `ids` (not the
+    /// scene's, still or moving).
     fn of_robot(ids: &[u8], width: usize) -> Option<Self> {
+        let robot = |id: &u8| *id != 0 && *id != MOVER_ID;
         let mut rect: Option<Self> = None;
         for (y, row) in ids.chunks_exact(width).enumerate() {
-            let Some(first) = row.iter().position(|&id| id != 0) else {
+            let Some(first) = row.iter().position(robot) else {
                 continue;
             };
-            let last = row.iter().rposition(|&id| id != 0).unwrap_or(first);
+            let last = row.iter().rposition(robot).unwrap_or(first);
             let r = rect.get_or_insert(Self {
                 x0: first,
                 x1: last + 1,

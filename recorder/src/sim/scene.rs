@@ -12,7 +12,9 @@
 //! `cylinder` with `radius` and `height`; `center`, optional `jitter`,
 //! `yaw`, `roll`, `probability`, `material`, `color`, `color2`) and a
 //! `[clutter]` table (`count` range, `region_min`/`region_max`,
-//! `surface_z`, `size` range, `palette`). Unknown keys are refused.
+//! `surface_z`, `size` range, `palette`). Optional `[[walker]]` and
+//! `[[placed]]` tables add things that move ([`crate::sim::life`]).
+//! Unknown keys are refused.
 
 use std::fmt;
 use std::path::Path;
@@ -21,6 +23,7 @@ use std::str::FromStr;
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
+use crate::sim::life::{LifeSpec, PlacedSpec, WalkerSpec};
 use selfsense_body::math::{Mat3, Pose, Vec3};
 use selfsense_body::raster::{CamVertex, Fill, Intrinsics, Mesh, Target, draw_triangles};
 use selfsense_body::rng::Rng;
@@ -99,6 +102,10 @@ struct SceneFile {
     warmth: f64,
     object: Vec<ObjectSpec>,
     clutter: ClutterSpec,
+    #[serde(default)]
+    walker: Vec<WalkerSpec>,
+    #[serde(default)]
+    placed: Vec<PlacedSpec>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -159,6 +166,14 @@ pub enum MaterialKind {
     Shelf,
     /// Glass: blended over what lies behind it.
     Glass,
+    /// Square tiles, 0.3 m, each its own shade, in `color2` grout.
+    Tiles,
+    /// Bricks in running bond, each its own shade, in `color2` mortar.
+    Brick,
+    /// Floorboards: wood grain on staggered boards 0.14 m wide.
+    Planks,
+    /// Painted plaster: the paint's uneven coverage and the roller's marks.
+    Plaster,
 }
 
 impl MaterialKind {
@@ -176,6 +191,10 @@ impl MaterialKind {
             "whiteboard" => Self::Whiteboard,
             "shelf" => Self::Shelf,
             "glass" => Self::Glass,
+            "tiles" => Self::Tiles,
+            "brick" => Self::Brick,
+            "planks" => Self::Planks,
+            "plaster" => Self::Plaster,
             _ => return None,
         })
     }
@@ -213,6 +232,9 @@ pub struct Scene {
     pub key_intensity: f64,
     /// Colour temperature: >0 warmer (more red, less blue).
     pub warmth: f64,
+    /// The things that move in it, as its file describes them (none in
+    /// the paper's four); the renderer schedules them for its session.
+    pub life: LifeSpec,
 }
 
 fn rgb(c: [u8; 3]) -> [f32; 3] {
@@ -348,7 +370,7 @@ fn check_scene(file: &SceneFile) -> Result<()> {
         }
         if MaterialKind::parse(&spec.material).is_none() {
             return Err(bad(format!(
-                "object {i}: unknown material {:?} (use solid, wood, carpet, wall, fabric, metal, screen, poster, towel, whiteboard, shelf or glass)",
+                "object {i}: unknown material {:?} (use solid, wood, carpet, wall, fabric, metal, screen, poster, towel, whiteboard, shelf, glass, tiles, brick, planks or plaster)",
                 spec.material
             )));
         }
@@ -389,6 +411,7 @@ fn check_scene(file: &SceneFile) -> Result<()> {
             "clutter region_min must be below region_max, all finite".to_owned(),
         ));
     }
+    LifeSpec::check(&file.walker, &file.placed).map_err(bad)?;
     Ok(())
 }
 
@@ -482,6 +505,7 @@ impl Scene {
             key_light: key.normalized(),
             key_intensity: file.key_intensity * rng.range(0.85, 1.15),
             warmth: file.warmth + rng.range(-0.04, 0.04),
+            life: LifeSpec::new(file.walker.clone(), file.placed.clone()),
         })
     }
 
@@ -604,6 +628,10 @@ fn material_color(o: &SceneObject, u: f32, v: f32) -> [f32; 3] {
         MaterialKind::Fabric => scale(o.color, 0.8 + 0.3 * value_noise(u * 160.0, v * 160.0, seed)),
         MaterialKind::Metal => scale(o.color, 0.88 + 0.12 * value_noise(u * 3.0, v * 250.0, seed)),
         MaterialKind::Screen => screen_color(o, u, v),
+        MaterialKind::Tiles
+        | MaterialKind::Brick
+        | MaterialKind::Planks
+        | MaterialKind::Plaster => room_color(o, u, v),
         MaterialKind::Poster => {
             let border = 0.03;
             let (w, h) = (u.fract(), v.fract());
@@ -644,6 +672,76 @@ fn material_color(o: &SceneObject, u: f32, v: f32) -> [f32; 3] {
                 return [30.0, 30.0, 32.0];
             }
             SHELF_BOXES[(h * 97.0) as usize % SHELF_BOXES.len()]
+        }
+    }
+}
+
+/// The rooms' surfaces: tiles, brick, floorboards and painted plaster, in
+/// face coordinates (metres), each tile, brick and board its own shade.
+fn room_color(o: &SceneObject, u: f32, v: f32) -> [f32; 3] {
+    let seed = o.seed;
+    match o.material {
+        MaterialKind::Tiles => {
+            const TILE_M: f32 = 0.3;
+            const GROUT: f32 = 0.005 / TILE_M;
+            let (tu, tv) = (u / TILE_M, v / TILE_M);
+            let (cu, cv) = (tu.floor(), tv.floor());
+            if tu - cu < GROUT || tv - cv < GROUT {
+                return o.color2;
+            }
+            let tint = 0.93 + 0.1 * hash(cu as i32, cv as i32, seed);
+            scale(
+                o.color,
+                tint * (0.97 + 0.05 * value_noise(u * 70.0, v * 70.0, seed + 1)),
+            )
+        }
+        MaterialKind::Brick => {
+            const COURSE_M: f32 = 0.075;
+            const PITCH_M: f32 = 0.225;
+            const MORTAR_M: f32 = 0.01;
+            let row = (v / COURSE_M).floor();
+            let shifted = u + if (row as i32) % 2 == 0 {
+                0.0
+            } else {
+                PITCH_M / 2.0
+            };
+            let col = (shifted / PITCH_M).floor();
+            if v - row * COURSE_M < MORTAR_M || shifted - col * PITCH_M < MORTAR_M {
+                return scale(o.color2, 0.9 + 0.2 * value_noise(u * 90.0, v * 90.0, seed));
+            }
+            let (ix, iy) = (col as i32, row as i32);
+            let tint = 0.8 + 0.3 * hash(ix, iy, seed);
+            let rough = 0.9 + 0.12 * value_noise(u * 60.0, v * 60.0, seed + 2);
+            let red = 0.94 + 0.12 * hash(ix, iy, seed + 3);
+            let c = scale(o.color, tint * rough);
+            [c[0] * red, c[1], c[2]]
+        }
+        MaterialKind::Planks => {
+            const BOARD_M: f32 = 0.14;
+            const LENGTH_M: f32 = 1.2;
+            let row = (v / BOARD_M).floor();
+            let along = u + hash(row as i32, 0, seed) * LENGTH_M;
+            let col = (along / LENGTH_M).floor();
+            let (across, lengthwise) = (v - row * BOARD_M, along - col * LENGTH_M);
+            if across < 0.003 || lengthwise < 0.003 {
+                return scale(o.color, 0.5);
+            }
+            let board = hash(row as i32, col as i32, seed + 1);
+            let wobble = value_noise(u * 0.9, v * 7.0, seed + 2) * 4.0;
+            let grain = (across * 180.0 + wobble + board * 20.0).sin() * 0.5 + 0.5;
+            scale(
+                o.color,
+                (0.8 + 0.25 * board)
+                    * (0.9 + 0.08 * grain + 0.05 * value_noise(u * 30.0, v * 3.0, seed + 3)),
+            )
+        }
+        _ => {
+            // Plaster: broad unevenness of the paint, finer mottling, and the
+            // roller's vertical bands.
+            let broad = value_noise(u * 1.5, v * 1.5, seed);
+            let fine = value_noise(u * 11.0, v * 11.0, seed + 1);
+            let roller = value_noise(u * 4.3, v * 0.35, seed + 2);
+            scale(o.color, 0.93 + 0.04 * broad + 0.02 * fine + 0.025 * roller)
         }
     }
 }

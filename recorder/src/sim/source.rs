@@ -548,6 +548,7 @@ impl SimSource {
             blur_poses: &blur_poses,
             shadowed: &self.shadowed[eye as usize],
             jpeg_quality: self.config.rig.compression.jpeg_quality,
+            scene_secs: t,
         };
         let (left_look, right_look) = (look(Eye::Left), look(Eye::Right));
         let left = self
