@@ -112,18 +112,35 @@ pub struct Lighting {
 /// Every shape of `robot` as a mesh, cylinders with `segments` sides.
 #[must_use]
 pub fn robot_shapes(robot: &RobotModel, segments: usize) -> Vec<RobotShape> {
+    robot_shapes_grown(robot, segments, [0.0; 4])
+}
+
+/// Every shape of `robot` as a mesh, cylinders with `segments` sides, each
+/// grown on every side by its part's margin in `margins_m` (metres,
+/// indexed like [`Part::ALL`]; negative or non-finite margins count as 0):
+/// a cylinder's radius by the margin and its length by twice it, a box's
+/// edges by twice it, a sphere's radius by it. With margins of 0 these are
+/// [`robot_shapes`].
+#[must_use]
+pub fn robot_shapes_grown(
+    robot: &RobotModel,
+    segments: usize,
+    margins_m: [f64; 4],
+) -> Vec<RobotShape> {
+    let margins_m = margins_m.map(|m| if m.is_finite() { m.max(0.0) } else { 0.0 });
     robot
         .links()
         .iter()
         .enumerate()
         .flat_map(|(link, l)| {
             l.shapes.iter().map(move |shape| {
+                let m = margins_m[usize::from(shape.part.id()) - 1];
                 let mesh = match shape.geometry {
                     Geometry::Cylinder { radius, length } => {
-                        Mesh::cylinder(radius, length, segments)
+                        Mesh::cylinder(radius + m, length + 2.0 * m, segments)
                     }
-                    Geometry::Cuboid { size } => Mesh::cuboid(size),
-                    Geometry::Sphere { radius } => Mesh::sphere(radius, segments, segments / 2),
+                    Geometry::Cuboid { size } => Mesh::cuboid(size.map(|e| e + 2.0 * m)),
+                    Geometry::Sphere { radius } => Mesh::sphere(radius + m, segments, segments / 2),
                 };
                 RobotShape::new(link, shape.origin, shape.color, shape.part.id(), mesh)
             })
@@ -206,6 +223,20 @@ impl RobotProbe {
     /// A probe `width` pixels wide for `camera`'s field of view.
     #[must_use]
     pub fn with_width(robot: &RobotModel, camera: &CameraModel, width: u32) -> Self {
+        Self::with_margins(robot, camera, width, [0.0; 4])
+    }
+
+    /// A probe `width` pixels wide for `camera`'s field of view that draws
+    /// every shape grown on every side by its part's margin in `margins_m`
+    /// (metres, indexed like [`Part::ALL`]; see [`robot_shapes_grown`]);
+    /// with margins of 0 it is [`RobotProbe::with_width`]'s.
+    #[must_use]
+    pub fn with_margins(
+        robot: &RobotModel,
+        camera: &CameraModel,
+        width: u32,
+        margins_m: [f64; 4],
+    ) -> Self {
         let width = width.max(8);
         let height =
             (f64::from(width) * f64::from(camera.height) / f64::from(camera.width)).round() as u32;
@@ -217,7 +248,7 @@ impl RobotProbe {
                 cx: small.cx,
                 cy: small.cy,
             },
-            shapes: robot_shapes(robot, 10),
+            shapes: robot_shapes_grown(robot, 10, margins_m),
             target: Target::new(width as usize, height.max(1) as usize),
         }
     }
@@ -268,4 +299,67 @@ pub fn visible_fractions(visible_pixels: [u32; 4], width: u32, height: u32) -> [
 #[must_use]
 pub fn part_of_id(id: u8) -> Option<Part> {
     Part::ALL.into_iter().find(|p| p.id() == id)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Setup;
+    use crate::camera::Eye;
+
+    /// The robot's pixels per part, seen from its own camera in the first
+    /// seeded random pose that shows every part, through `probe` made for it.
+    fn counts(probe: impl Fn(&RobotModel, &CameraModel) -> RobotProbe) -> [u32; 4] {
+        let setup = Setup::built_in().unwrap();
+        let robot = &setup.robot;
+        let head = robot.joint("head_pan").unwrap();
+        let mut bare = RobotProbe::new(robot, &setup.camera);
+        let mut rng = crate::rng::Rng::new(5, 0x3a4);
+        for _ in 0..5000 {
+            let mut q = robot.zero_positions();
+            for (j, joint) in robot.joints().iter().enumerate() {
+                if j != head && joint.lower < joint.upper {
+                    q[j] = rng.range(joint.lower, joint.upper);
+                }
+            }
+            let poses = robot.forward(&q);
+            let camera_from_base = setup
+                .camera
+                .base_from_eye(robot, &poses, Eye::Left)
+                .unwrap()
+                .inverse();
+            if bare
+                .visible(&camera_from_base, &poses)
+                .0
+                .iter()
+                .all(|&n| n > 40)
+            {
+                return probe(robot, &setup.camera)
+                    .visible(&camera_from_base, &poses)
+                    .0;
+            }
+        }
+        panic!("no pose in 5000 shows every part");
+    }
+
+    fn grown(margins_m: [f64; 4]) -> [u32; 4] {
+        counts(|robot, camera| RobotProbe::with_margins(robot, camera, 160, margins_m))
+    }
+
+    #[test]
+    fn a_margin_grows_only_its_parts_and_zero_or_nonsense_is_none() {
+        let bare = counts(RobotProbe::new);
+        assert!(bare.iter().all(|&n| n > 0), "{bare:?}");
+        assert_eq!(grown([0.0; 4]), bare);
+        assert_eq!(grown([-0.05, f64::NAN, -1.0, f64::INFINITY]), bare);
+        let arms = grown([0.03, 0.0, 0.03, 0.0]);
+        assert!(arms[0] > bare[0] && arms[2] > bare[2], "{arms:?} {bare:?}");
+        // Grown arms can only hide more of the grippers, never show more.
+        assert!(
+            arms[1] <= bare[1] && arms[3] <= bare[3],
+            "{arms:?} {bare:?}"
+        );
+        let all = grown([0.03; 4]);
+        assert!(all[1] > arms[1] && all[3] > arms[3], "{all:?} {arms:?}");
+    }
 }

@@ -4,7 +4,10 @@
 //! *image-self*: the arms and grippers, rendered at low resolution through
 //! the recorded intrinsics (`CameraInfo`) from the camera's mount (the ZED
 //! on Baxter's head unless [`AutoConfig::setup`] says otherwise), cover at
-//! least `coverage_threshold` of the image (occlusion counted).
+//! least `coverage_threshold` of the image (occlusion counted). The arms'
+//! collision shapes can be grown by a margin first
+//! ([`AutoConfig::arm_margin_m`]), for a robot whose covers are wider than
+//! its collision model.
 //! *proprio-self*: some point of an arm projects inside the image. The sample
 //! is *self* when it is image-self: the robot's arms are in view.
 //!
@@ -41,7 +44,21 @@ pub struct AutoConfig {
     /// built-in Baxter and ZED when `None`. The recorded intrinsics are
     /// used either way.
     pub setup: Option<Arc<Setup>>,
+    /// How far, metres, every collision shape of the arms (not the
+    /// grippers) is grown on every side before it is projected
+    /// (`--arm-margin`): room for covers, housings and cables wider than
+    /// the collision model. 0 projects the collision model as it is.
+    pub arm_margin_m: f64,
 }
+
+/// The widest [`AutoConfig::arm_margin_m`] accepted, metres: wider than
+/// any of Baxter's covers stands off its collision model.
+pub const MAX_ARM_MARGIN_M: f64 = 0.2;
+
+/// The highest confidence of an automatic label that the arm margin
+/// decided (the collision model as it is would have said the other tag):
+/// below the review window's default stop, so `N` visits it.
+pub const MARGIN_DECIDED_CONFIDENCE: f32 = 0.6;
 
 impl Default for AutoConfig {
     fn default() -> Self {
@@ -49,7 +66,40 @@ impl Default for AutoConfig {
             coverage_threshold: selfsense_body::probe::DEFAULT_SELF_VISIBLE_FRACTION,
             probe_width: 320,
             setup: None,
+            arm_margin_m: 0.0,
         }
+    }
+}
+
+impl AutoConfig {
+    /// Checks the threshold and the margin.
+    ///
+    /// # Errors
+    /// The threshold is not between 0 and 1, or the margin is not from 0
+    /// to [`MAX_ARM_MARGIN_M`].
+    pub fn validate(&self) -> Result<()> {
+        if !(self.coverage_threshold > 0.0 && self.coverage_threshold < 1.0) {
+            return Err(Error::InvalidArgument(format!(
+                "the coverage threshold must be between 0 and 1, got {}",
+                self.coverage_threshold
+            )));
+        }
+        if !(0.0..=MAX_ARM_MARGIN_M).contains(&self.arm_margin_m) {
+            return Err(Error::InvalidArgument(format!(
+                "the arm margin must be from 0 to {MAX_ARM_MARGIN_M} m, got {} m",
+                self.arm_margin_m
+            )));
+        }
+        Ok(())
+    }
+
+    /// The margins, metres, of each part (indexed like
+    /// [`selfsense_body::Part::ALL`]) that the probe grows the shapes by.
+    fn part_margins_m(&self) -> [f64; 4] {
+        selfsense_body::Part::ALL.map(|part| match part {
+            selfsense_body::Part::LeftArm | selfsense_body::Part::RightArm => self.arm_margin_m,
+            selfsense_body::Part::LeftGripper | selfsense_body::Part::RightGripper => 0.0,
+        })
     }
 }
 
@@ -139,12 +189,7 @@ pub fn auto_label_and_save(session: &Path, config: &AutoConfig) -> Result<AutoRe
 /// joint positions at full precision and the ground truth's visible
 /// fractions, which the table does not keep.
 pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
-    if !(config.coverage_threshold > 0.0 && config.coverage_threshold < 1.0) {
-        return Err(Error::InvalidArgument(format!(
-            "the coverage threshold must be between 0 and 1, got {}",
-            config.coverage_threshold
-        )));
-    }
+    config.validate()?;
     let mut join = SampleJoin::stream(session)?;
     join.require_description()?;
     let samples = join.by_ref().collect::<std::result::Result<Vec<_>, _>>()?;
@@ -168,7 +213,7 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
     }
 
     let setup = setup_or_built_in(config.setup.as_ref())?;
-    let mut arms = ArmCoverage::new(&setup, &info, config)?;
+    let mut arms = ArmCoverage::new(&setup, &info, config)?.checking_the_margin();
     let robot = &setup.robot;
     let arm_links: Vec<usize> = robot
         .links()
@@ -193,6 +238,7 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
         let Measured {
             coverage,
             image_self,
+            margin_decided,
             poses,
             camera_from_base,
         } = arms.measure(named)?;
@@ -210,7 +256,11 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
         labels.push(Label {
             stamp_nanos: stamp,
             tag,
-            confidence: confidence(coverage, config.coverage_threshold),
+            confidence: if margin_decided {
+                confidence(coverage, config.coverage_threshold).min(MARGIN_DECIDED_CONFIDENCE)
+            } else {
+                confidence(coverage, config.coverage_threshold)
+            },
             provenance: Provenance::AutoKinematics,
             image_self: Some(image_self),
             proprio_self: Some(proprio_self),
@@ -241,12 +291,18 @@ pub fn auto_label(session: &Path, config: &AutoConfig) -> Result<AutoReport> {
 /// The labeller's *image-self* decision, made once for [`auto_label`] and
 /// for [`crate::kinematic::KinematicRule`]: the robot posed by named joint
 /// positions, rendered by a [`RobotProbe`] of the configured width through
-/// the recorded camera model, its arms' and grippers' coverage of the image
-/// against the configured threshold.
+/// the recorded camera model (the arms' shapes grown by the configured
+/// margin), its arms' and grippers' coverage of the image against the
+/// configured threshold.
 pub(crate) struct ArmCoverage {
     robot: RobotModel,
     camera: CameraModel,
     probe: RobotProbe,
+    /// The collision model as it is, when the arms are grown and
+    /// [`ArmCoverage::checking_the_margin`] asked for it.
+    bare: Option<RobotProbe>,
+    /// Whether the arms are grown.
+    grown: bool,
     threshold: f64,
 }
 
@@ -256,6 +312,9 @@ pub(crate) struct Measured {
     pub coverage: f64,
     /// Whether that is at least the threshold: the arms are in view.
     pub image_self: bool,
+    /// Whether the collision model as it is, without the arm margin, says
+    /// otherwise (only when [`ArmCoverage::checking_the_margin`]).
+    pub margin_decided: bool,
     /// The links' poses.
     pub poses: Vec<Pose>,
     /// The transform from the robot's base into the camera's frame.
@@ -267,13 +326,31 @@ impl ArmCoverage {
     /// the probe width and threshold of `config`.
     pub(crate) fn new(setup: &Setup, info: &CameraInfo, config: &AutoConfig) -> Result<Self> {
         let camera = camera_from_info(&setup.camera, info)?;
-        let probe = RobotProbe::with_width(&setup.robot, &camera, config.probe_width);
+        let probe = RobotProbe::with_margins(
+            &setup.robot,
+            &camera,
+            config.probe_width,
+            config.part_margins_m(),
+        );
         Ok(Self {
             robot: setup.robot.clone(),
             camera,
             probe,
+            bare: None,
+            grown: config.part_margins_m().iter().any(|&m| m > 0.0),
             threshold: config.coverage_threshold,
         })
+    }
+
+    /// Also renders the collision model without the margin, where there
+    /// is one, so that [`Measured::margin_decided`] says whether the
+    /// margin changed the decision.
+    pub(crate) fn checking_the_margin(mut self) -> Self {
+        if self.grown {
+            let width = self.probe.size().0 as u32;
+            self.bare = Some(RobotProbe::with_width(&self.robot, &self.camera, width));
+        }
+        self
     }
 
     /// Measures the pose of the named joint positions (joints the robot
@@ -289,11 +366,20 @@ impl ArmCoverage {
             }
         }
         let (poses, camera_from_base) = posed(&self.robot, &self.camera, &q)?;
-        let (counts, total) = self.probe.visible(&camera_from_base, &poses);
-        let coverage = f64::from(counts.iter().sum::<u32>()) / f64::from(total);
+        let share = |probe: &mut RobotProbe| {
+            let (counts, total) = probe.visible(&camera_from_base, &poses);
+            f64::from(counts.iter().sum::<u32>()) / f64::from(total)
+        };
+        let coverage = share(&mut self.probe);
+        let image_self = coverage >= self.threshold;
+        let margin_decided = self
+            .bare
+            .as_mut()
+            .is_some_and(|bare| (share(bare) >= self.threshold) != image_self);
         Ok(Measured {
             coverage,
-            image_self: coverage >= self.threshold,
+            image_self,
+            margin_decided,
             poses,
             camera_from_base,
         })
@@ -457,6 +543,24 @@ impl ArmMasks {
             size: size as usize,
             joints,
         })
+    }
+
+    /// The same masks with every collision shape of the arms (not the
+    /// grippers) grown by `arm_margin_m` metres on every side, as
+    /// [`AutoConfig::arm_margin_m`] grows them for the labels.
+    ///
+    /// # Errors
+    /// The margin is not from 0 to [`MAX_ARM_MARGIN_M`].
+    pub fn with_arm_margin(mut self, arm_margin_m: f64) -> Result<Self> {
+        let config = AutoConfig {
+            arm_margin_m,
+            ..AutoConfig::default()
+        };
+        config.validate()?;
+        let width = self.probe.size().0 as u32;
+        self.probe =
+            RobotProbe::with_margins(&self.robot, &self.camera, width, config.part_margins_m());
+        Ok(self)
     }
 
     /// The mask (`size²` bytes, row-major) for joint `positions` given in

@@ -65,6 +65,23 @@ impl KinematicRule {
         })
     }
 
+    /// The rule with the arms' collision shapes grown by `arm_margin_m`
+    /// metres, as `selfsense label --auto --arm-margin` grows them
+    /// ([`AutoConfig::arm_margin_m`]).
+    ///
+    /// # Errors
+    /// The margin is not from 0 to [`crate::auto::MAX_ARM_MARGIN_M`].
+    pub fn with_arm_margin(mut self, arm_margin_m: f64) -> Result<Self> {
+        let config = AutoConfig {
+            arm_margin_m,
+            ..self.config
+        };
+        config.validate()?;
+        self.config = config;
+        self.coverage.clear();
+        Ok(self)
+    }
+
     /// Whether `proprio` (the 51 values of [`crate::proprio::Proprio`]; its
     /// 17 joint positions are used) puts the arms in view in the camera of
     /// session `session` (an index into the manifest's sessions): what

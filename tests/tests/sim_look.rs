@@ -4,7 +4,7 @@
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 
-use selfsense_tests::{TestDir, selfsense, workspace_root};
+use selfsense_tests::{TestDir, label_auto, record_sim, selfsense, workspace_root};
 
 #[test]
 fn the_mesh_look_snapshots_differ_and_a_foreign_robot_is_told_to_use_the_primitives() {
@@ -87,7 +87,13 @@ fn bench_realism_measures_what_each_imperfection_costs_the_labels() {
         .filter(|l| l.starts_with("| ") && !l.starts_with("| set-up"))
         .map(|l| l.trim_matches('|').split(" | ").map(str::trim).collect())
         .collect();
-    assert_eq!(rows.len(), 12, "{out}");
+    assert_eq!(rows.len(), 16, "{out}");
+    // The margin is chosen on two scenes and held out on the other two.
+    assert!(
+        out.contains("best agreement on front_computers, front_glass")
+            && out.contains("front_towel, in_lab are held out"),
+        "{out}"
+    );
     let percent = |cell: &str| cell.trim_end_matches(" %").parse::<f64>().unwrap();
     let (baseline, meshes) = (&rows[0], &rows[1]);
     assert!(
@@ -98,11 +104,83 @@ fn bench_realism_measures_what_each_imperfection_costs_the_labels() {
     assert_eq!(baseline[6], "1.000", "{out}");
     assert!(meshes[0].starts_with("mesh look"), "{out}");
     assert!(percent(meshes[2]) < percent(baseline[2]), "{out}");
-    for row in &rows {
+    // The realistic rig with the mesh look, labelled with the chosen arm
+    // margin, agrees better than without it.
+    let (realistic, grown) = (&rows[11], &rows[12]);
+    assert!(
+        realistic[0].starts_with("realistic rig, mesh look (rig"),
+        "{out}"
+    );
+    assert!(
+        grown[0].starts_with("realistic rig, mesh look, arms grown by "),
+        "{out}"
+    );
+    assert!(percent(grown[2]) > percent(realistic[2]) + 5.0, "{out}");
+    assert!(
+        rows[13][0].starts_with("held out (front_towel, in_lab)"),
+        "{out}"
+    );
+    assert!(
+        rows[14][0].starts_with("held out (front_towel, in_lab)"),
+        "{out}"
+    );
+    assert!(rows[15][0].starts_with("baseline, arms grown by "), "{out}");
+    for (i, row) in rows.iter().enumerate() {
         let frames: usize = row[1].parse().unwrap();
-        assert!(frames > 900, "{row:?}");
+        // The held-out rows count two scenes of four.
+        let least = if i == 13 || i == 14 { 450 } else { 900 };
+        assert!(frames > least, "{row:?}");
         let ratio: f64 = row[6].parse().unwrap();
         let expected = percent(row[2]) / percent(baseline[2]);
         assert!((ratio - expected).abs() < 0.002, "{row:?}");
     }
+}
+
+/// `label --auto --arm-margin`: on a mesh-look session of `front_glass`,
+/// whose environment frames show the left elbow's housing where the
+/// collision model does not reach, growing the arms raises the agreement
+/// with the ground truth; on the robot drawn as its collision model the
+/// default (no margin) keeps it, and a margin out of range is refused.
+#[test]
+fn an_arm_margin_recovers_the_mesh_look_and_the_default_keeps_the_primitives() {
+    let dir = TestDir::new();
+    let session = |look: &str| {
+        let out = dir.join(&format!("{look}.mcap"));
+        let _ = record_sim(
+            &out,
+            &[
+                "--scene",
+                "front_glass",
+                "--class",
+                "mixed",
+                "--seed",
+                "14",
+                "--mono",
+                "--resolution",
+                "160x90",
+                "--duration",
+                "10",
+                "--robot-look",
+                look,
+            ],
+        );
+        out
+    };
+    let meshes = session("meshes");
+    let (bare, out) = label_auto(&meshes, &[]);
+    let (grown, grown_out) = label_auto(&meshes, &["--arm-margin", "0.03"]);
+    assert!(bare < 90.0, "{out}");
+    assert!(grown > bare + 10.0, "{out}\n{grown_out}");
+
+    let primitives = session("primitives");
+    let (default, out) = label_auto(&primitives, &[]);
+    assert!(default >= 99.0, "{out}");
+
+    let err = selfsense()
+        .arg("label")
+        .arg(&primitives)
+        .args(["--auto", "--arm-margin=-0.01"])
+        .run_expecting(2)
+        .stderr;
+    assert!(err.contains("margin from 0 to"), "{err}");
 }

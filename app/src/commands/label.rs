@@ -61,6 +61,12 @@ pub struct Args {
     /// Fraction of the image the robot must cover to count as self (with `--auto`).
     #[arg(long, default_value_t = AutoConfig::default().coverage_threshold, requires = "auto")]
     threshold: f64,
+    /// Grow every collision shape of the arms (not the grippers) by this
+    /// many metres on every side before projecting it (with `--auto`):
+    /// room for covers, housings and cables wider than the collision
+    /// model. 0 projects the collision model as it is.
+    #[arg(long, value_name = "METRES", default_value_t = AutoConfig::default().arm_margin_m, requires = "auto", value_parser = parse_arm_margin)]
+    arm_margin: f64,
     // The robot and camera `--auto` computes with.
     #[command(flatten, next_help_heading = "With --auto: the robot and camera")]
     setup: SetupArgs,
@@ -128,6 +134,16 @@ const WINDOW_FLAGS: [&str; 12] = [
     ViewerArgs::IDS[6],
 ];
 
+fn parse_arm_margin(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(m) if (0.0..=auto::MAX_ARM_MARGIN_M).contains(&m) => Ok(m),
+        _ => Err(format!(
+            "{s:?} is not a margin from 0 to {} metres",
+            auto::MAX_ARM_MARGIN_M
+        )),
+    }
+}
+
 fn parse_low_confidence(s: &str) -> Result<f32, String> {
     match s.parse::<f32>() {
         Ok(c) if c > 0.0 && c <= 1.0 => Ok(c),
@@ -173,6 +189,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if args.auto {
         let config = AutoConfig {
             coverage_threshold: args.threshold,
+            arm_margin_m: args.arm_margin,
             setup,
             ..AutoConfig::default()
         };
