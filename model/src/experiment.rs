@@ -14,6 +14,12 @@
 //! * A [`Selection`] picks, for each group, the candidate recipe with the
 //!   best mean balanced accuracy over nested leave-one-scene-out folds of
 //!   that group's training scenes: the unseen scene is never read.
+//! * Every trained row runs once per seed ([`Protocol::seeds`]: the row's
+//!   seed, then the next ones), and the report gives each figure's mean,
+//!   sample standard deviation and minimum over the seeds ([`spread`]).
+//!   The first seed's runs are the row's own (`ROW/groupN/`, with their
+//!   weights, saliency and mutual information); every other seed's are in
+//!   `ROW/seedS/groupN/`, their weights removed once scored.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -32,6 +38,10 @@ use crate::error::{Error, Result};
 use crate::eval::{Confusion, Prediction, Split, case_description, evaluate, predict, tally};
 use crate::figures;
 use crate::train::{RunOptions, TrainReport};
+
+pub mod spread;
+
+pub use spread::{GroupSpread, RowSpread, SeedScores, Spread};
 
 /// The paper's unseen-scene accuracies (Table I), groups 1–4.
 pub const PAPER_ACCURACY: [f64; 4] = [88.1, 90.0, 82.1, 94.7];
@@ -108,15 +118,20 @@ pub struct Selection {
 pub struct Protocol<'a> {
     /// A dataset with leave-one-scene-out groups.
     pub dataset: &'a Path,
-    /// Where each row's `ROW/groupN/`, `ROW/saliency/`, `ROW/mi/`,
-    /// `selection/`, `report.md` and `results.json` go.
+    /// Where each row's `ROW/groupN/`, `ROW/seedS/groupN/`,
+    /// `ROW/saliency/`, `ROW/mi/`, `selection/`, `report.md` and
+    /// `results.json` go.
     pub output: &'a Path,
     /// The trained rows, in table order.
     pub rows: Vec<Row>,
     /// A row chosen on the training scenes, placed after the fixed rows
     /// without the mask.
     pub selection: Option<Selection>,
-    /// Saliency figures per case and group.
+    /// Seeds each trained row runs with (at least 1): the row's own seed
+    /// `s`, then `s + 1`, …, `s + seeds − 1`. The selection's choice is
+    /// made once, with the first seed.
+    pub seeds: usize,
+    /// Saliency figures per case and group (the first seed's runs).
     pub saliency_per_case: usize,
     /// Also evaluate each group with its batch-norm statistics re-estimated
     /// from the unseen scene's other footage (beyond the paper).
@@ -180,12 +195,18 @@ pub struct RowResult {
     pub name: String,
     /// What it is.
     pub description: String,
-    /// Its settings (trained rows; the first group's for a selected row).
+    /// Its settings (trained rows; the first group's for a selected row),
+    /// with the first seed.
     pub config: Option<TrainConfig>,
     /// Settings that differ from its recipe's.
     pub overrides: Vec<String>,
-    /// Per group.
+    /// Per group (a trained row's: its first seed's runs).
     pub groups: Vec<GroupScores>,
+    /// Every seed's runs, the first included (trained rows; empty for a
+    /// baseline, which is deterministic).
+    pub seeds: Vec<SeedScores>,
+    /// The figures over the seeds (trained rows).
+    pub spread: Option<RowSpread>,
     /// The MI section's Markdown (trained rows).
     #[serde(skip)]
     pub mi_markdown: Option<String>,
@@ -197,21 +218,32 @@ pub struct RowResult {
 impl RowResult {
     /// The mean over groups of `f`.
     fn mean(&self, f: impl Fn(&GroupScores) -> Option<f64>) -> Option<f64> {
-        let values: Vec<f64> = self.groups.iter().filter_map(f).collect();
-        (!values.is_empty() && values.len() == self.groups.len())
-            .then(|| values.iter().sum::<f64>() / values.len() as f64)
+        spread::mean_over_groups(&self.groups, f)
     }
 
-    /// The lowest per-case accuracy over every group and case.
+    /// The lowest per-case accuracy over every group and case (and, with
+    /// several seeds, every seed).
     fn lowest_case(&self) -> Option<(f64, String)> {
-        self.groups
-            .iter()
-            .flat_map(|g| {
-                g.cases
-                    .iter()
-                    .map(move |(case, c)| (c.accuracy(), format!("{case}, group {}", g.group)))
-            })
-            .min_by(|a, b| a.0.total_cmp(&b.0))
+        let of = |groups: &[GroupScores], seed: Option<u64>| {
+            groups
+                .iter()
+                .flat_map(|g| {
+                    g.cases.iter().map(move |(case, c)| {
+                        let seed = seed.map_or(String::new(), |s| format!(", seed {s}"));
+                        (c.accuracy(), format!("{case}, group {}{seed}", g.group))
+                    })
+                })
+                .collect::<Vec<_>>()
+        };
+        let all = if self.seeds.len() > 1 {
+            self.seeds
+                .iter()
+                .flat_map(|s| of(&s.groups, Some(s.seed)))
+                .collect()
+        } else {
+            of(&self.groups, None)
+        };
+        all.into_iter().min_by(|a, b| a.0.total_cmp(&b.0))
     }
 }
 
@@ -263,6 +295,11 @@ pub fn run_protocol(
     protocol: &Protocol<'_>,
     observer: &mut dyn Observer,
 ) -> Result<(String, Results)> {
+    if protocol.seeds == 0 {
+        return Err(Error::InvalidArgument(
+            "an experiment needs at least one seed; give --seeds 1 or more".to_owned(),
+        ));
+    }
     let reader = Arc::new(DatasetReader::open(protocol.dataset)?);
     std::fs::create_dir_all(protocol.output)
         .map_err(|e| Error::io("creating the output directory", protocol.output, e))?;
@@ -390,9 +427,46 @@ fn baseline(
         config: None,
         overrides: Vec::new(),
         groups,
+        seeds: Vec::new(),
+        spread: None,
         mi_markdown: None,
         saliency_markdown: None,
     })
+}
+
+/// The seeds of a row whose own seed is `first`: `first`, `first + 1`, …
+///
+/// # Errors
+/// The seeds run past `u64::MAX`.
+fn seeds_from(first: u64, count: usize) -> Result<Vec<u64>> {
+    (0..count as u64)
+        .map(|k| {
+            first.checked_add(k).ok_or_else(|| {
+                Error::InvalidArgument(format!(
+                    "seed {first} and {count} seeds run past the largest seed; give a smaller --seed"
+                ))
+            })
+        })
+        .collect()
+}
+
+/// The directory of a row's runs with its `index`-th seed `seed`: the
+/// row's own for the first, `ROW/seedS/` for the others.
+fn seed_dir(row_dir: &Path, index: usize, seed: u64) -> PathBuf {
+    if index == 0 {
+        row_dir.to_path_buf()
+    } else {
+        row_dir.join(format!("seed{seed}"))
+    }
+}
+
+/// The progress label of a row's run: with the seed when there are several.
+fn run_label(name: &str, seed: u64, seeds: usize, group: u8, groups: usize) -> String {
+    if seeds > 1 {
+        format!("{name}, seed {seed}, group {group}/{groups}")
+    } else {
+        format!("{name}, group {group}/{groups}")
+    }
 }
 
 /// Trains `config` on group `group` into `run_dir` and scores it.
@@ -470,63 +544,76 @@ fn trained_row(
     observer: &mut dyn Observer,
 ) -> Result<RowResult> {
     let dir = protocol.output.join(&row.name);
-    let mut scores = Vec::new();
+    let mut seeds = Vec::new();
     let mut models = Vec::new();
     let mut saliency_md = String::new();
-    for &group in groups {
-        let config = TrainConfig {
-            group,
-            ..row.config.clone()
-        };
-        let label = format!("{}, group {group}/{}", row.name, groups.len());
-        let (s, model) = train_and_score(
-            protocol,
-            reader,
-            &config,
-            &dir.join(format!("group{group}")),
-            &label,
-            observer,
-        )?;
-        let g = crate::train::group(reader, group)?;
-        let items = crate::saliency::saliency_items(
-            &model,
-            reader,
-            &g.test,
-            protocol.saliency_per_case,
-            config.seed,
-        )?;
-        let entries = figures::write_saliency_figures(
-            &model,
-            reader,
-            &items,
-            &figures::SaliencyFigures {
-                methods: &[
-                    crate::saliency::Method::Vanilla,
-                    crate::saliency::Method::Guided,
-                ],
-                target: crate::saliency::Target::Predicted,
-                opacity: 0.5,
-            },
-            &dir.join("saliency").join(format!("group{group}")),
-        )?;
-        let mut by_case: BTreeMap<u8, usize> = BTreeMap::new();
-        for e in &entries {
-            *by_case.entry(e.case).or_default() += 1;
+    for (index, seed) in seeds_from(row.config.seed, protocol.seeds)?
+        .into_iter()
+        .enumerate()
+    {
+        let runs = seed_dir(&dir, index, seed);
+        let mut scores = Vec::new();
+        for &group in groups {
+            let config = TrainConfig {
+                group,
+                seed,
+                ..row.config.clone()
+            };
+            let label = run_label(&row.name, seed, protocol.seeds, group, groups.len());
+            let run_dir = runs.join(format!("group{group}"));
+            let (s, model) =
+                train_and_score(protocol, reader, &config, &run_dir, &label, observer)?;
+            scores.push(s);
+            if index > 0 {
+                // Only the first seed's networks are looked into again.
+                drop(model);
+                remove_run_weights(&run_dir)?;
+                continue;
+            }
+            let g = crate::train::group(reader, group)?;
+            let items = crate::saliency::saliency_items(
+                &model,
+                reader,
+                &g.test,
+                protocol.saliency_per_case,
+                config.seed,
+            )?;
+            let entries = figures::write_saliency_figures(
+                &model,
+                reader,
+                &items,
+                &figures::SaliencyFigures {
+                    methods: &[
+                        crate::saliency::Method::Vanilla,
+                        crate::saliency::Method::Guided,
+                    ],
+                    target: crate::saliency::Target::Predicted,
+                    opacity: 0.5,
+                },
+                &dir.join("saliency").join(format!("group{group}")),
+            )?;
+            let mut by_case: BTreeMap<u8, usize> = BTreeMap::new();
+            for e in &entries {
+                *by_case.entry(e.case).or_default() += 1;
+            }
+            let cases: Vec<String> = by_case
+                .iter()
+                .map(|(case, n)| format!("case {case} ×{n}"))
+                .collect();
+            let _ = writeln!(
+                saliency_md,
+                "- group {group}: [`{0}/saliency/group{group}/saliency.md`]({0}/saliency/group{group}/saliency.md), {1} items ({2}; {3} environment items the network calls self)",
+                row.name,
+                entries.len(),
+                cases.join(", "),
+                entries.iter().filter(|e| e.false_positive()).count()
+            );
+            models.push(model);
         }
-        let cases: Vec<String> = by_case
-            .iter()
-            .map(|(case, n)| format!("case {case} ×{n}"))
-            .collect();
-        let _ = writeln!(
-            saliency_md,
-            "- group {group}: [`{0}/saliency/group{group}/saliency.md`]({0}/saliency/group{group}/saliency.md), {1} items ({2}; {3} environment items the network calls self)",
-            row.name,
-            entries.len(),
-            cases.join(", "),
-            entries.iter().filter(|e| e.false_positive()).count()
-        );
-        scores.push(s);
-        models.push(model);
+        seeds.push(SeedScores {
+            seed,
+            groups: scores,
+        });
     }
     let names: Vec<String> = groups.iter().map(|g| format!("group {g}")).collect();
     let (mi, _) = figures::mi_table(&models, &names, &dir.join("mi"))?;
@@ -535,7 +622,9 @@ fn trained_row(
         description: row.description.clone(),
         config: Some(row.config.clone()),
         overrides: overrides(&row.config, reader.manifest().size),
-        groups: scores,
+        groups: seeds.first().map(|s| s.groups.clone()).unwrap_or_default(),
+        spread: RowSpread::of(&seeds),
+        seeds,
         mi_markdown: Some(mi),
         saliency_markdown: Some(saliency_md),
     })
@@ -641,8 +730,9 @@ fn selected_row(
     }
     let dir = protocol.output.join("selection");
     let mut nested = Vec::new();
-    let mut scores = Vec::new();
     let mut first_config = None;
+    let seeds = seeds_from(selection.candidates[0].config.seed, protocol.seeds)?;
+    let mut per_seed: Vec<Vec<GroupScores>> = vec![Vec::new(); seeds.len()];
     for &group in groups {
         let g = crate::train::group(reader, group)?;
         let folds = nested_folds(reader, g, selection.candidates[0].config.seed)?;
@@ -672,7 +762,7 @@ fn selected_row(
                 let (predictions, _) = predict(&model, reader, &fold.test, EVAL_BATCH)?;
                 drop(model);
                 let (c, _) = tally(reader, &predictions)?;
-                remove_fold_weights(&run_dir)?;
+                remove_run_weights(&run_dir)?;
                 observer.say(&format!(
                     "{label}: balanced {:.1} % on {} items",
                     100.0 * c.balanced_accuracy(),
@@ -697,44 +787,59 @@ fn selected_row(
             continue;
         };
         first_config.get_or_insert_with(|| chosen.config.clone());
-        // A fixed row trained the same settings already: its figures.
-        let same = fixed.iter().find_map(|r| {
-            (r.config.as_ref() == Some(&chosen.config))
-                .then(|| r.groups.iter().find(|s| s.group == group))
-                .flatten()
-        });
-        let mut s = if let Some(s) = same {
-            s.clone()
-        } else {
-            let config = TrainConfig {
-                group,
-                ..chosen.config.clone()
+        for (index, &seed) in seeds.iter().enumerate() {
+            // A fixed row trained the same settings already: its figures
+            // with this seed.
+            let same = fixed.iter().find_map(|r| {
+                (r.config.as_ref() == Some(&chosen.config))
+                    .then(|| r.seeds.get(index))
+                    .flatten()
+                    .and_then(|s| s.groups.iter().find(|s| s.group == group))
+            });
+            let mut s = if let Some(s) = same {
+                s.clone()
+            } else {
+                let config = TrainConfig {
+                    group,
+                    seed,
+                    ..chosen.config.clone()
+                };
+                let label = run_label(
+                    &format!("{} ({})", selection.name, chosen.name),
+                    seed,
+                    protocol.seeds,
+                    group,
+                    groups.len(),
+                );
+                let run_dir = seed_dir(&protocol.output.join(&selection.name), index, seed)
+                    .join(format!("group{group}"));
+                let (s, model) =
+                    train_and_score(protocol, reader, &config, &run_dir, &label, observer)?;
+                if index > 0 {
+                    drop(model);
+                    remove_run_weights(&run_dir)?;
+                }
+                s
             };
-            let label = format!("{} ({}), group {group}", selection.name, chosen.name);
-            train_and_score(
-                protocol,
-                reader,
-                &config,
-                &protocol
-                    .output
-                    .join(&selection.name)
-                    .join(format!("group{group}")),
-                &label,
-                observer,
-            )?
-            .0
-        };
-        s.chosen = Some(chosen.name.clone());
+            s.chosen = Some(chosen.name.clone());
+            if let Some(scores) = per_seed.get_mut(index) {
+                scores.push(s);
+            }
+        }
         observer.say(&format!(
             "group {group}: {} chosen on the training scenes",
             chosen.name
         ));
-        scores.push(s);
     }
     let names: Vec<&str> = selection
         .candidates
         .iter()
         .map(|c| c.name.as_str())
+        .collect();
+    let seeds: Vec<SeedScores> = seeds
+        .into_iter()
+        .zip(per_seed)
+        .map(|(seed, groups)| SeedScores { seed, groups })
         .collect();
     Ok((
         RowResult {
@@ -748,7 +853,9 @@ fn selected_row(
                 .map(|c| overrides(c, reader.manifest().size))
                 .unwrap_or_default(),
             config: first_config,
-            groups: scores,
+            groups: seeds.first().map(|s| s.groups.clone()).unwrap_or_default(),
+            spread: RowSpread::of(&seeds),
+            seeds,
             mi_markdown: None,
             saliency_markdown: None,
         },
@@ -756,11 +863,12 @@ fn selected_row(
     ))
 }
 
-/// Removes the weights a nested fold's run wrote (each checkpoint is the
-/// size of the network, and a selection trains many folds): the fold is
-/// scored once and never loaded again. Its log, curves and checkpoint
-/// descriptions stay.
-fn remove_fold_weights(run_dir: &Path) -> Result<()> {
+/// Removes the weights a run wrote (each checkpoint is the size of the
+/// network, and a selection trains many nested folds, an experiment of
+/// several seeds many runs): a nested fold, or a run of a seed after the
+/// first, is scored once and never loaded again. Its log, curves,
+/// evaluations and checkpoint descriptions stay.
+fn remove_run_weights(run_dir: &Path) -> Result<()> {
     let entries = std::fs::read_dir(run_dir).map_err(|e| Error::io("list", run_dir, e))?;
     for entry in entries {
         let path = entry.map_err(|e| Error::io("list", run_dir, e))?.path();
@@ -841,6 +949,7 @@ fn report(protocol: &Protocol<'_>, reader: &DatasetReader, results: &Results) ->
     for row in results.rows.iter().filter(|r| r.config.is_some()) {
         row_section(&mut s, row);
     }
+    seed_table(&mut s, results);
     if !results.selection.is_empty() {
         selection_section(&mut s, results);
     }
@@ -853,7 +962,15 @@ fn headline(s: &mut String, protocol: &Protocol<'_>, results: &Results, size: u3
         .first()
         .map(|r| r.groups.iter().map(|g| g.group).collect())
         .unwrap_or_default();
-    s.push_str("## Every row on the same items\n\nEach group's test items are its unseen scene's confounding cases; *as recorded* is the same scene's samples, each with its own proprioception and label. Accuracy on the case mix per group, then its mean, the mean balanced accuracy, the mean accuracy as recorded, and the lowest case.\n\n| row | init, input |");
+    let _ = write!(
+        s,
+        "## Every row on the same items\n\nEach group's test items are its unseen scene's confounding cases; *as recorded* is the same scene's samples, each with its own proprioception and label. Accuracy on the case mix per group, then its mean, the mean balanced accuracy, the mean accuracy as recorded, and the lowest case.{}\n\n| row | init, input |",
+        if protocol.seeds > 1 {
+            " A trained row's figures are over its seeds: the mean ± the sample standard deviation, the mean's lowest seed in brackets, and the lowest case of every seed's runs."
+        } else {
+            ""
+        }
+    );
     for g in &groups {
         let _ = write!(s, " G{g} |");
     }
@@ -879,6 +996,30 @@ fn headline(s: &mut String, protocol: &Protocol<'_>, results: &Results, size: u3
             |c| init_and_input(c, &protocol.options, size),
         );
         let _ = write!(s, "| {} | {input} |", row.description);
+        let lowest = row
+            .lowest_case()
+            .map_or_else(|| "—".to_owned(), |(a, w)| format!("{} ({w})", pct(a)));
+        // Over seeds: a trained row of several.
+        if let Some(spread) = row.spread.as_ref().filter(|_| row.seeds.len() > 1) {
+            for g in &groups {
+                match spread.groups.iter().find(|x| x.group == *g) {
+                    Some(x) => {
+                        let _ = write!(s, " {} |", x.accuracy.percent());
+                    }
+                    None => s.push_str(" — |"),
+                }
+            }
+            let _ = writeln!(
+                s,
+                " **{}** | {} | {} | {lowest} |",
+                spread.accuracy.percent_with_min(),
+                spread.balanced.percent(),
+                spread
+                    .recorded
+                    .map_or_else(|| "—".to_owned(), |r| r.percent()),
+            );
+            continue;
+        }
         for g in &groups {
             match row.groups.iter().find(|x| x.group == *g) {
                 Some(x) => {
@@ -890,9 +1031,6 @@ fn headline(s: &mut String, protocol: &Protocol<'_>, results: &Results, size: u3
         let mean = row.mean(|g| Some(g.test.accuracy()));
         let balanced = row.mean(|g| Some(g.test.balanced_accuracy()));
         let recorded = row.mean(|g| g.unpaired.map(|u| u.accuracy()));
-        let lowest = row
-            .lowest_case()
-            .map_or_else(|| "—".to_owned(), |(a, w)| format!("{} ({w})", pct(a)));
         let _ = writeln!(
             s,
             " **{}** | {} | {} | {lowest} |",
@@ -902,6 +1040,7 @@ fn headline(s: &mut String, protocol: &Protocol<'_>, results: &Results, size: u3
         );
     }
     s.push('\n');
+    seeds_paragraph(s, protocol, results);
     if results.rows.iter().any(|r| {
         r.config
             .as_ref()
@@ -920,12 +1059,207 @@ fn headline(s: &mut String, protocol: &Protocol<'_>, results: &Results, size: u3
     }
 }
 
+/// What the trained figures are: one run each, or a spread over seeds with
+/// each row's headline.
+fn seeds_paragraph(s: &mut String, protocol: &Protocol<'_>, results: &Results) {
+    let trained: Vec<&RowResult> = results.rows.iter().filter(|r| r.config.is_some()).collect();
+    let Some(first) = trained.first() else {
+        return;
+    };
+    let seeds: Vec<u64> = first.seeds.iter().map(|x| x.seed).collect();
+    if protocol.seeds <= 1 {
+        let _ = writeln!(
+            s,
+            "Each trained figure is one run of a noisy process: one seed ({}) per row and group, and a run with another seed can land several points away (a single group or case further). `selfsense experiment --seeds N` trains every row with N seeds and gives each figure's mean ± standard deviation and its minimum.",
+            seeds.first().map_or_else(|| "—".to_owned(), u64::to_string)
+        );
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "Every trained row ran with {} seeds ({}): each figure is the mean over the seeds ± their sample standard deviation (n − 1), with the lowest seed's figure as *min*; the baselines are deterministic and ran once. Over the seeds, on the case mix:\n",
+        seeds.len(),
+        seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    for row in trained {
+        let Some(spread) = &row.spread else {
+            continue;
+        };
+        let _ = writeln!(
+            s,
+            "- {} (`{}`): {} over {} seeds; balanced {}{}",
+            row.description,
+            row.name,
+            spread.accuracy.percent_with_min(),
+            spread.accuracy.n,
+            spread.balanced.percent_with_min(),
+            spread.recorded.map_or(String::new(), |r| format!(
+                "; as recorded {}",
+                r.percent_with_min()
+            )),
+        );
+    }
+    s.push_str("\nThe seed table (below) gives every seed's figures.\n");
+}
+
+/// Every trained row's figures seed by seed, then their mean ± standard
+/// deviation and minimum.
+fn seed_table(s: &mut String, results: &Results) {
+    let trained: Vec<&RowResult> = results
+        .rows
+        .iter()
+        .filter(|r| r.config.is_some() && r.seeds.len() > 1)
+        .collect();
+    let Some(first) = trained.first() else {
+        return;
+    };
+    let groups: Vec<u8> = first.groups.iter().map(|g| g.group).collect();
+    s.push_str("\n## Seed by seed\n\nEach trained row's figures with every seed: accuracy on the case mix per group, its mean over the groups, the mean balanced accuracy and the mean accuracy as recorded; then, over the seeds, their mean ± sample standard deviation (n − 1) and their minimum.\n\n| row | seed |");
+    for g in &groups {
+        let _ = write!(s, " G{g} |");
+    }
+    s.push_str(" mean | balanced | as recorded |\n|---|---|");
+    s.push_str(&"---|".repeat(groups.len() + 3));
+    s.push('\n');
+    let or_dash = |v: Option<f64>| v.map_or_else(|| "—".to_owned(), pct);
+    for row in trained {
+        for seed in &row.seeds {
+            let _ = write!(s, "| {} | {} |", row.name, seed.seed);
+            for g in &groups {
+                let a = seed.groups.iter().find(|x| x.group == *g);
+                let _ = write!(s, " {} |", or_dash(a.map(|x| x.test.accuracy())));
+            }
+            let mean = |f: fn(&GroupScores) -> Option<f64>| {
+                or_dash(spread::mean_over_groups(&seed.groups, f))
+            };
+            let _ = writeln!(
+                s,
+                " {} | {} | {} |",
+                mean(|g| Some(g.test.accuracy())),
+                mean(|g| Some(g.test.balanced_accuracy())),
+                mean(|g| g.unpaired.map(|u| u.accuracy())),
+            );
+        }
+        let Some(spread) = &row.spread else {
+            continue;
+        };
+        for (what, cell) in [
+            ("mean ± std", Spread::percent as fn(&Spread) -> String),
+            ("min", |x: &Spread| pct(x.min)),
+        ] {
+            let _ = write!(s, "| {} | {what} |", row.name);
+            for g in &groups {
+                let x = spread.groups.iter().find(|x| x.group == *g);
+                let _ = write!(
+                    s,
+                    " {} |",
+                    x.map_or_else(|| "—".to_owned(), |x| cell(&x.accuracy))
+                );
+            }
+            let _ = writeln!(
+                s,
+                " {} | {} | {} |",
+                cell(&spread.accuracy),
+                cell(&spread.balanced),
+                spread
+                    .recorded
+                    .as_ref()
+                    .map_or_else(|| "—".to_owned(), cell),
+            );
+        }
+    }
+}
+
+/// A row's figures over its seeds, per group and per case.
+fn row_spread_section(s: &mut String, row: &RowResult, spread: &RowSpread) {
+    let seeds: Vec<String> = spread.seeds.iter().map(u64::to_string).collect();
+    let _ = writeln!(
+        s,
+        "Over {} seeds ({}), mean ± sample standard deviation (min):\n",
+        spread.seeds.len(),
+        seeds.join(", ")
+    );
+    s.push_str(
+        "| group | unseen scene | accuracy | balanced | as recorded |\n|---|---|---|---|---|\n",
+    );
+    for g in &spread.groups {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} |",
+            g.group,
+            g.scene,
+            g.accuracy.percent_with_min(),
+            g.balanced.percent_with_min(),
+            g.recorded
+                .map_or_else(|| "—".to_owned(), |r| r.percent_with_min()),
+        );
+    }
+    let _ = writeln!(
+        s,
+        "| mean | | **{}** | {} | {} |",
+        spread.accuracy.percent_with_min(),
+        spread.balanced.percent_with_min(),
+        spread
+            .recorded
+            .map_or_else(|| "—".to_owned(), |r| r.percent_with_min()),
+    );
+    if let Some(adapted) = &spread.adapted {
+        let _ = writeln!(
+            s,
+            "\nWith the batch norm adapted to the unseen scene (`--adapt-bn`): {} over the seeds.",
+            adapted.percent_with_min()
+        );
+    }
+    s.push_str("\nPer case over the seeds (accuracy on the unseen scene; *all groups*: each seed's mean over the groups that have the case):\n\n| case | what |");
+    for g in &spread.groups {
+        let _ = write!(s, " group {} |", g.group);
+    }
+    s.push_str(" all groups |\n|---|---|");
+    s.push_str(&"---|".repeat(spread.groups.len() + 1));
+    s.push('\n');
+    for (case, all) in &spread.cases {
+        let _ = write!(s, "| {case} | {} |", case_description(case));
+        for g in &spread.groups {
+            let _ = write!(
+                s,
+                " {} |",
+                g.cases
+                    .get(case)
+                    .map_or_else(|| "—".to_owned(), Spread::percent_with_min)
+            );
+        }
+        let _ = writeln!(s, " {} |", all.percent_with_min());
+    }
+    let others: Vec<String> = spread
+        .seeds
+        .iter()
+        .skip(1)
+        .map(|seed| format!("`{}/seed{seed}/groupN/`", row.name))
+        .collect();
+    let first = spread.seeds.first().map_or(0, |x| *x);
+    if row.mi_markdown.is_some() {
+        let _ = writeln!(
+            s,
+            "\nSeed {first}'s runs follow (`{}/groupN/`): the confusion matrices, saliency and mutual information are theirs. The other seeds' runs ({}) keep their logs, curves and evaluations; their weights were removed once scored.\n",
+            row.name,
+            others.join(", ")
+        );
+    } else {
+        // A selected row: its runs are its own or a fixed row's.
+        let _ = writeln!(s, "\nSeed {first}'s runs follow.\n");
+    }
+}
+
 fn row_section(s: &mut String, row: &RowResult) {
     let _ = writeln!(s, "\n## {} (`{}/`)\n", row.description, row.name);
     if let Some(c) = &row.config {
         let _ = writeln!(
             s,
-            "Recipe `{}`{}; {} epochs, batch {}, learning rate {}, optimiser {}, seed {}, flips {}, proprioception {}, inputs {}.\n",
+            "Recipe `{}`{}; {} epochs, batch {}, learning rate {}, optimiser {}, {}, flips {}, proprioception {}, inputs {}.\n",
             c.recipe.name(),
             if row.overrides.is_empty() {
                 " as it stands".to_owned()
@@ -936,11 +1270,17 @@ fn row_section(s: &mut String, row: &RowResult) {
             c.batch_size,
             c.learning_rate,
             crate::config::kebab(&c.optimiser),
-            c.seed,
+            match row.seeds.len() {
+                0 | 1 => format!("seed {}", c.seed),
+                n => format!("seeds {}–{}", c.seed, c.seed + n as u64 - 1),
+            },
             if c.flip { "on" } else { "off" },
             crate::config::kebab(&c.proprio_input),
             crate::config::kebab(&c.inputs),
         );
+    }
+    if let Some(spread) = row.spread.as_ref().filter(|_| row.seeds.len() > 1) {
+        row_spread_section(s, row, spread);
     }
     s.push_str("| group | unseen scene | test items | accuracy | balanced | as recorded | validation (best epoch) | training s | chosen |\n|---|---|---|---|---|---|---|---|---|\n");
     for g in &row.groups {
@@ -1052,6 +1392,90 @@ mod tests {
         assert_eq!(row.name, "paper-image-only");
         assert!(row.description.starts_with("image only"));
         assert_eq!(Row::recipe(Recipe::Selfsense.config()).name, "selfsense");
+    }
+
+    #[test]
+    fn seeds_follow_the_row_s_own_and_all_but_the_first_run_apart() {
+        assert_eq!(seeds_from(5, 3).unwrap(), [5, 6, 7]);
+        assert_eq!(seeds_from(u64::MAX, 1).unwrap(), [u64::MAX]);
+        let e = seeds_from(u64::MAX, 2).unwrap_err().to_string();
+        assert!(e.contains("smaller --seed"), "{e}");
+        let row = Path::new("exp/paper");
+        assert_eq!(seed_dir(row, 0, 5), row);
+        assert_eq!(seed_dir(row, 1, 6), Path::new("exp/paper/seed6"));
+    }
+
+    /// A trained row of two groups whose test items are `right[seed][group]`
+    /// of 4 right, seed by seed.
+    fn trained(name: &str, right: &[[u64; 2]]) -> RowResult {
+        let seeds: Vec<SeedScores> = right
+            .iter()
+            .enumerate()
+            .map(|(k, groups)| SeedScores {
+                seed: 3 + k as u64,
+                groups: groups
+                    .iter()
+                    .enumerate()
+                    .map(|(g, &r)| GroupScores {
+                        group: g as u8 + 1,
+                        scene: format!("scene{g}"),
+                        test: Confusion {
+                            counts: [[r, 4 - r], [0, 0]],
+                        },
+                        cases: BTreeMap::new(),
+                        unpaired: None,
+                        train_secs: 0.0,
+                        validation_accuracy: None,
+                        adapted: None,
+                        adapted_cases: None,
+                        chosen: None,
+                    })
+                    .collect(),
+            })
+            .collect();
+        RowResult {
+            name: name.to_owned(),
+            description: name.to_owned(),
+            config: Some(Recipe::Paper.config()),
+            overrides: Vec::new(),
+            groups: seeds[0].groups.clone(),
+            spread: RowSpread::of(&seeds),
+            seeds,
+            mi_markdown: None,
+            saliency_markdown: None,
+        }
+    }
+
+    #[test]
+    fn the_seed_table_gives_every_seed_then_the_mean_deviation_and_minimum() {
+        let results = Results {
+            // Seed 3: 100 % and 50 %, mean 75 %; seed 4: 50 % and 50 %,
+            // mean 50 %.
+            rows: vec![trained("paper", &[[4, 2], [2, 2]])],
+            selection: Vec::new(),
+            seconds: 0.0,
+        };
+        let mut s = String::new();
+        seed_table(&mut s, &results);
+        for line in [
+            "| paper | 3 | 100.0 % | 50.0 % | 75.0 % |",
+            "| paper | 4 | 50.0 % | 50.0 % | 50.0 % |",
+            // Group 1: 75 ± 35.4 (0.5/√2); the mean: 62.5 ± 17.7.
+            "| paper | mean ± std | 75.0 ± 35.4 % | 50.0 ± 0.0 % | 62.5 ± 17.7 % |",
+            "| paper | min | 50.0 % | 50.0 % | 50.0 % |",
+        ] {
+            assert!(s.contains(line), "{line:?} missing:\n{s}");
+        }
+        // One seed: no seed table.
+        let one = Results {
+            rows: vec![trained("paper", &[[4, 2]])],
+            selection: Vec::new(),
+            seconds: 0.0,
+        };
+        let mut s = String::new();
+        seed_table(&mut s, &one);
+        assert!(s.is_empty(), "{s}");
+        assert_eq!(one.rows[0].spread.as_ref().unwrap().accuracy.std, None);
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! `selfsense experiment` on small simulator data: the baselines computed
 //! from the items themselves, every row and override named, the recipe
-//! chosen without reading the unseen scene, and recipes recorded in the
-//! checkpoints they train.
+//! chosen without reading the unseen scene, recipes recorded in the
+//! checkpoints they train, and every figure over several seeds with its
+//! spread.
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 
@@ -176,6 +177,8 @@ fn an_experiment_names_its_rows_overrides_and_a_choice_made_on_the_training_scen
         "image only (paper recipe, proprioception zeroed)",
         "## Which figure compares with the paper's",
         "## How the recipe was chosen",
+        "one run of a noisy process: one seed (0)",
+        "--seeds N",
     ] {
         assert!(report.contains(said), "{said:?} missing:\n{report}");
     }
@@ -237,6 +240,206 @@ fn an_experiment_names_its_rows_overrides_and_a_choice_made_on_the_training_scen
     assert_eq!(info["train"]["inputs"], "proprio-only");
     assert_eq!(info["train"]["recipe"], "paper");
     assert!(out.join("paper/group4/eval-unpaired/eval.json").is_file());
+}
+
+/// The mean over the groups of `row`'s accuracy on the case mix, per seed
+/// of `row["seeds"]`, from the counts.
+fn per_seed_means(
+    row: &serde_json::Value,
+    of: impl Fn(&serde_json::Value) -> Option<f64>,
+) -> Vec<f64> {
+    row["seeds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|seed| {
+            let values: Vec<f64> = seed["groups"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter_map(&of)
+                .collect();
+            values.iter().sum::<f64>() / values.len() as f64
+        })
+        .collect()
+}
+
+/// Accuracy from a confusion matrix's counts.
+fn accuracy(confusion: &serde_json::Value) -> f64 {
+    let c = |a: usize, p: usize| confusion["counts"][a][p].as_f64().unwrap();
+    (c(0, 0) + c(1, 1)) / (c(0, 0) + c(0, 1) + c(1, 0) + c(1, 1))
+}
+
+/// "m ± s %" and "min %" of `values`, the sample standard deviation.
+fn mean_std_min(values: &[f64]) -> (String, String) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+    (
+        format!("{:.1} ± {:.1} %", 100.0 * mean, 100.0 * var.sqrt()),
+        format!("{:.1} %", 100.0 * min),
+    )
+}
+
+#[test]
+fn two_seeds_give_every_figure_with_its_mean_deviation_and_minimum() {
+    let dir = TestDir::new();
+    let dataset = dataset(&dir);
+    // No seeds is a usage error, said before any work.
+    let refused = selfsense()
+        .arg("experiment")
+        .arg(&dataset)
+        .args(["--seeds", "0", "-o"])
+        .arg(dir.join("none"))
+        .run();
+    assert_eq!(refused.code, Some(2), "{refused:?}");
+    assert!(refused.stderr.contains("--seeds"), "{}", refused.stderr);
+    assert!(!dir.join("none").exists());
+    let out = dir.join("exp");
+    let _ = selfsense()
+        .arg("experiment")
+        .arg(&dataset)
+        .args([
+            "--recipe",
+            "paper",
+            "--seeds",
+            "2",
+            "--seed",
+            "5",
+            "--select-on",
+            "training-scenes",
+            "--candidates",
+            "paper",
+            "--select-epochs",
+            "1",
+            "--epochs",
+            "1",
+            "--max-steps",
+            "2",
+            "--batch-size",
+            "8",
+            "--saliency",
+            "1",
+            "--cpu",
+            "-o",
+        ])
+        .arg(&out)
+        .run_ok();
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let results = json(&out.join("results.json"));
+    let rows = results["rows"].as_array().unwrap();
+    let paper = rows.iter().find(|r| r["name"] == "paper").unwrap();
+    let seeds: Vec<u64> = paper["seeds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["seed"].as_u64().unwrap())
+        .collect();
+    assert_eq!(seeds, [5, 6]);
+    // The row's own groups are its first seed's.
+    assert_eq!(paper["groups"], paper["seeds"][0]["groups"]);
+    // Baselines are deterministic: no seeds.
+    let always = rows
+        .iter()
+        .find(|r| r["name"] == "always-environment")
+        .unwrap();
+    assert!(always["seeds"].as_array().unwrap().is_empty());
+    // The seed table: each seed's mean over the groups, then the spread,
+    // as computed here from the per-seed counts.
+    let means = per_seed_means(paper, |g| Some(accuracy(&g["test"])));
+    let line = |start: &str| {
+        report
+            .lines()
+            .find(|l| l.starts_with(start))
+            .unwrap_or_else(|| panic!("no line {start:?}:\n{report}"))
+            .to_owned()
+    };
+    for (seed, mean) in seeds.iter().zip(&means) {
+        let row = line(&format!("| paper | {seed} |"));
+        assert!(
+            row.contains(&format!(" {:.1} % |", 100.0 * mean)),
+            "{row} lacks seed {seed}'s {mean}"
+        );
+    }
+    let (mean_std, min) = mean_std_min(&means);
+    assert!(
+        line("| paper | mean ± std |").contains(&mean_std),
+        "{mean_std}\n{report}"
+    );
+    assert!(line("| paper | min |").contains(&min), "{min}\n{report}");
+    // The headline gives the spread with its minimum.
+    let headline = format!("**{mean_std} (min {min})**");
+    assert!(
+        line("| paper recipe |").contains(&headline),
+        "{headline}\n{report}"
+    );
+    assert!(
+        report.contains(&format!("(`paper`): {mean_std} (min {min}) over 2 seeds")),
+        "{report}"
+    );
+    let spread = &paper["spread"]["accuracy"];
+    let n = means.len() as f64;
+    let mean = means.iter().sum::<f64>() / n;
+    assert!((spread["mean"].as_f64().unwrap() - mean).abs() < 1e-12);
+    assert_eq!(spread["n"], 2);
+    // Per case, over the groups: the row's case table.
+    let case1 = per_seed_means(paper, |g| g["cases"].get("case1").map(accuracy));
+    let (mean_std, min) = mean_std_min(&case1);
+    let cell = format!("{mean_std} (min {min}) |");
+    assert!(
+        report
+            .lines()
+            .any(|l| l.starts_with("| case1 |") && l.ends_with(&cell)),
+        "{cell}\n{report}"
+    );
+    // The first seed's runs keep their weights; the other seed's keep
+    // their logs and evaluations, not their weights.
+    for group in 1..=4 {
+        assert!(
+            out.join(format!("paper/group{group}/best.safetensors"))
+                .is_file()
+        );
+        let other = out.join(format!("paper/seed6/group{group}"));
+        assert!(other.join("train.jsonl").is_file(), "{}", other.display());
+        assert!(
+            other.join("eval/eval.json").is_file(),
+            "{}",
+            other.display()
+        );
+        let weights: Vec<_> = std::fs::read_dir(&other)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+            .collect();
+        assert!(weights.is_empty(), "{weights:?}");
+    }
+    assert!(out.join("paper/mi/mi.md").is_file());
+    // The choice is made once; its only candidate is the paper row, whose
+    // figures it takes seed by seed.
+    let chosen = rows
+        .iter()
+        .find(|r| r["name"] == "chosen-on-training-scenes")
+        .unwrap();
+    assert_eq!(results["selection"].as_array().unwrap().len(), 4 * 3);
+    for (a, b) in chosen["seeds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(paper["seeds"].as_array().unwrap())
+    {
+        assert_eq!(a["seed"], b["seed"]);
+        for (x, y) in a["groups"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(b["groups"].as_array().unwrap())
+        {
+            assert_eq!(x["test"], y["test"]);
+            assert_eq!(x["chosen"], "paper");
+        }
+    }
+    assert_eq!(chosen["seeds"].as_array().unwrap().len(), 2);
 }
 
 #[test]

@@ -349,6 +349,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         output: &experiment,
         rows: vec![row],
         selection: None,
+        seeds: 1,
         saliency_per_case: 1,
         adapt_bn: true,
         setup: None,
@@ -362,6 +363,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let (table, results) = run_protocol(&protocol, &mut super::experiment::Terminal)?;
     let verdict = verdict(&results);
+    // The same row with several seeds, for its figures' spread.
+    let spread_command = format!(
+        "selfsense experiment {} -o {}-seeds --recipe selfsense --epochs {} --batch-size 32 --adapt-bn --seeds 3",
+        dataset.display(),
+        out.display(),
+        args.epochs
+    );
     eprintln!("  {verdict}");
     timings.push(("train + evaluate 4 groups", t.elapsed().as_secs_f64()));
     for line in table
@@ -398,6 +406,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             out,
             &table,
             &verdict,
+            &spread_command,
             &timings,
             started.elapsed().as_secs_f64(),
         )?;
@@ -408,6 +417,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         out,
         &table,
         &verdict,
+        &spread_command,
         &timings,
         started.elapsed().as_secs_f64(),
     )?;
@@ -454,11 +464,12 @@ fn write_report(
     out: &Path,
     experiment: &str,
     verdict: &str,
+    spread_command: &str,
     timings: &[(&str, f64)],
     total: f64,
 ) -> anyhow::Result<()> {
     let mut md = format!(
-        "# selfsense demo\n\nEverything below was produced by this run of `selfsense demo` on the simulated Baxter + ZED (the built-in rig and look): simulator figures, one run of a noisy process, with the `selfsense` recipe, which goes beyond the paper.\n\n{verdict}\n\n## Timings\n\n| stage | seconds |\n|---|---|\n",
+        "# selfsense demo\n\nEverything below was produced by this run of `selfsense demo` on the simulated Baxter + ZED (the built-in rig and look): simulator figures with the `selfsense` recipe, which goes beyond the paper.\n\nEach figure is one run of a noisy process: every group trained once, with one seed, and a run with another seed can land several points away (a single group or case further). For a spread, `{spread_command}` trains each group with 3 seeds on this run's dataset and reports the mean ± standard deviation and the minimum.\n\n{verdict}\n\n## Timings\n\n| stage | seconds |\n|---|---|\n",
     );
     for (what, secs) in timings {
         let _ = writeln!(md, "| {what} | {secs:.1} |");

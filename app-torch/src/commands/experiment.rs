@@ -23,15 +23,25 @@ use selfsense::{eprintln, print, println};
 /// adds the first recipe with the image only and with the proprioception
 /// only. `--select-on training-scenes` adds a row whose recipe is chosen,
 /// per group, among `--candidates` on nested folds of that group's
-/// training scenes, without reading the unseen scene.
+/// training scenes, without reading the unseen scene. `--seeds 3` trains
+/// every row with 3 seeds (`--seed` and the next two) and reports each
+/// figure's mean ± standard deviation and minimum over them.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// A dataset built by `selfsense dataset` (leave-one-scene-out).
     dataset: PathBuf,
-    /// Output directory: `ROW/groupN/` runs, `ROW/saliency/`, `ROW/mi/`,
-    /// `selection/`, `report.md`, `results.json`.
+    /// Output directory: `ROW/groupN/` runs (the first seed's),
+    /// `ROW/seedS/groupN/` (every other seed's), `ROW/saliency/`,
+    /// `ROW/mi/`, `selection/`, `report.md`, `results.json`.
     #[arg(short, long)]
     output: PathBuf,
+    /// Train every row with this many seeds: `--seed`, then the next ones.
+    /// The report gives each figure's mean ± sample standard deviation and
+    /// minimum over them; saliency and mutual information come from the
+    /// first seed's runs, and the other seeds' weights are removed once
+    /// scored. `--select-on` chooses once, with the first seed.
+    #[arg(long, default_value_t = 1, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    seeds: usize,
     /// The recipes to train, in table order (comma-separated or repeated):
     /// `paper`, `reference-code`, `selfsense-no-mask`, `selfsense`
     /// (docs/experiment.md lists each one's settings).
@@ -173,6 +183,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         output: &args.output,
         rows: rows(args)?,
         selection,
+        seeds: args.seeds,
         saliency_per_case: args.saliency,
         adapt_bn: args.adapt_bn,
         options: args.train.options(false),
