@@ -214,6 +214,9 @@ impl RobotProbe {
     /// Probe width in pixels (height follows the camera's aspect).
     pub const WIDTH: u32 = 160;
 
+    /// Sides of the polygons the probe draws cylinders with.
+    pub const SEGMENTS: usize = 10;
+
     /// A probe for `camera`'s field of view.
     #[must_use]
     pub fn new(robot: &RobotModel, camera: &CameraModel) -> Self {
@@ -237,6 +240,18 @@ impl RobotProbe {
         width: u32,
         margins_m: [f64; 4],
     ) -> Self {
+        Self::with_shapes(
+            camera,
+            width,
+            robot_shapes_grown(robot, Self::SEGMENTS, margins_m),
+        )
+    }
+
+    /// A probe `width` pixels wide for `camera`'s field of view that draws
+    /// `shapes` (e.g. [`crate::meshes::look_shapes`]'s: the robot as the
+    /// simulator draws it) instead of the collision model.
+    #[must_use]
+    pub fn with_shapes(camera: &CameraModel, width: u32, shapes: Vec<RobotShape>) -> Self {
         let width = width.max(8);
         let height =
             (f64::from(width) * f64::from(camera.height) / f64::from(camera.width)).round() as u32;
@@ -248,7 +263,7 @@ impl RobotProbe {
                 cx: small.cx,
                 cy: small.cy,
             },
-            shapes: robot_shapes_grown(robot, 10, margins_m),
+            shapes,
             target: Target::new(width as usize, height.max(1) as usize),
         }
     }

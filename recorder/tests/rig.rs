@@ -551,3 +551,43 @@ fn encoder_noise_is_the_rigs() {
     let loud = deviation(loud);
     assert!(loud > 0.01 && loud < 0.02, "{loud}");
 }
+
+/// Frames of an environment session of `front_glass` (mesh look, 160×90)
+/// whose ground truth shows the robot, with the rig's operator judging the
+/// view by `judged_by`.
+fn environment_frames_showing_the_robot(judged_by: &str) -> (usize, usize) {
+    let config = SimConfig {
+        look: selfsense_body::meshes::RobotLook::Meshes,
+        fps: 15,
+        duration_secs: 10.0,
+        width: 160,
+        height: 90,
+        stereo: false,
+        ..small(SceneKind::FrontGlass, SessionClass::Environment, 14)
+    };
+    let frames = frames(
+        &config,
+        &format!("[operator]\njudges_view_by = \"{judged_by}\"\n"),
+    );
+    let shown = frames.iter().filter(|f| f.ground_truth.is_self).count();
+    (shown, frames.len())
+}
+
+/// Judged by the labeller's model, the mesh look's elbow housing shows at
+/// the image's edge in environment sessions; judged by what the camera
+/// shows, the arms stay out of view.
+#[test]
+fn an_operator_judging_by_the_camera_keeps_the_arms_out_of_environment_sessions() {
+    let (by_model, n) = environment_frames_showing_the_robot("model");
+    let (by_camera, m) = environment_frames_showing_the_robot("camera");
+    assert_eq!(n, m);
+    assert!(n > 100, "{n} frames");
+    assert!(
+        by_model > 10,
+        "{by_model} of {n} frames show the robot judged by the model"
+    );
+    assert_eq!(
+        by_camera, 0,
+        "{by_camera} of {m} frames show the robot judged by the camera"
+    );
+}

@@ -68,10 +68,12 @@ fn the_mesh_look_snapshots_differ_and_a_foreign_robot_is_told_to_use_the_primiti
 /// set-up: on the simulator as the labeller assumes it they agree; the
 /// mesh look, whose shoulders and elbows are wider than the collision
 /// model the labeller projects, costs agreement; each row is a ratio of
-/// the baseline's.
+/// the baseline's. With `--experiment`, each recipe is trained and scored
+/// on a dataset of the ideal rig and one of the realistic rig, beside the
+/// baselines.
 #[test]
-fn bench_realism_measures_what_each_imperfection_costs_the_labels() {
-    let out = selfsense()
+fn bench_realism_measures_what_each_imperfection_costs_the_labels_and_the_network() {
+    let all = selfsense()
         .args([
             "bench",
             "realism",
@@ -79,15 +81,59 @@ fn bench_realism_measures_what_each_imperfection_costs_the_labels() {
             "8",
             "--resolution",
             "160x90",
+            "--experiment",
+            "--epochs",
+            "1",
         ])
         .run_ok()
         .stdout;
+    let (out, experiment) = all
+        .split_once("\nbench realism --experiment:")
+        .unwrap_or_else(|| panic!("no experiment table:\n{all}"));
+    let table = |text: &str, header: &str| -> Vec<Vec<String>> {
+        text.lines()
+            .filter(|l| l.starts_with("| ") && !l.starts_with(header))
+            .map(|l| {
+                l.trim_matches('|')
+                    .split(" | ")
+                    .map(|c| c.trim().to_owned())
+                    .collect()
+            })
+            .collect()
+    };
+    let trained = table(experiment, "| row |");
+    assert!(
+        experiment.contains(
+            "| row | ideal rig, primitives look | realistic rig, mesh look | realistic ÷ ideal |"
+        ),
+        "{experiment}"
+    );
+    assert_eq!(trained.len(), 5, "{experiment}");
+    assert!(
+        trained[0][0].starts_with("always environment"),
+        "{experiment}"
+    );
+    for row in &trained {
+        let figure = |cell: &str| -> f64 { cell.split(" %").next().unwrap().parse().unwrap() };
+        let (ideal, realistic) = (figure(&row[1]), figure(&row[2]));
+        assert!(
+            (0.0..=100.0).contains(&ideal) && (0.0..=100.0).contains(&realistic),
+            "{row:?}"
+        );
+        let ratio: f64 = row[3].parse().unwrap();
+        assert!((ratio - realistic / ideal).abs() < 0.002, "{row:?}");
+    }
+    // Cases 1–4 are a quarter self on either rig.
+    assert!(
+        trained[0][1].starts_with("75.0 %") && trained[0][2].starts_with("75.0 %"),
+        "{experiment}"
+    );
     let rows: Vec<Vec<&str>> = out
         .lines()
         .filter(|l| l.starts_with("| ") && !l.starts_with("| set-up"))
         .map(|l| l.trim_matches('|').split(" | ").map(str::trim).collect())
         .collect();
-    assert_eq!(rows.len(), 16, "{out}");
+    assert_eq!(rows.len(), 17, "{out}");
     // The margin is chosen on two scenes and held out on the other two.
     assert!(
         out.contains("best agreement on front_computers, front_glass")
@@ -104,31 +150,38 @@ fn bench_realism_measures_what_each_imperfection_costs_the_labels() {
     assert_eq!(baseline[6], "1.000", "{out}");
     assert!(meshes[0].starts_with("mesh look"), "{out}");
     assert!(percent(meshes[2]) < percent(baseline[2]), "{out}");
-    // The realistic rig with the mesh look, labelled with the chosen arm
-    // margin, agrees better than without it.
-    let (realistic, grown) = (&rows[11], &rows[12]);
+    // The realistic rig keeps the arms out of view by what the camera
+    // shows; judged by the labeller's model instead, covers wider than the
+    // model show at the image's edge and the labels miss them.
+    let (realistic, by_model, grown) = (&rows[11], &rows[12], &rows[13]);
     assert!(
         realistic[0].starts_with("realistic rig, mesh look (rig"),
         "{out}"
     );
     assert!(
-        grown[0].starts_with("realistic rig, mesh look, arms grown by "),
+        by_model[0].starts_with("realistic rig, mesh look, view judged by the model (rig"),
         "{out}"
     );
-    assert!(percent(grown[2]) > percent(realistic[2]) + 5.0, "{out}");
+    assert!(percent(realistic[2]) > percent(by_model[2]) + 5.0, "{out}");
+    // Labelled with the chosen arm margin, that one agrees better.
     assert!(
-        rows[13][0].starts_with("held out (front_towel, in_lab)"),
+        grown[0].starts_with("realistic rig, mesh look, view judged by the model, arms grown by "),
         "{out}"
     );
+    assert!(percent(grown[2]) > percent(by_model[2]) + 5.0, "{out}");
     assert!(
         rows[14][0].starts_with("held out (front_towel, in_lab)"),
         "{out}"
     );
-    assert!(rows[15][0].starts_with("baseline, arms grown by "), "{out}");
+    assert!(
+        rows[15][0].starts_with("held out (front_towel, in_lab)"),
+        "{out}"
+    );
+    assert!(rows[16][0].starts_with("baseline, arms grown by "), "{out}");
     for (i, row) in rows.iter().enumerate() {
         let frames: usize = row[1].parse().unwrap();
         // The held-out rows count two scenes of four.
-        let least = if i == 13 || i == 14 { 450 } else { 900 };
+        let least = if i == 14 || i == 15 { 450 } else { 900 };
         assert!(frames > least, "{row:?}");
         let ratio: f64 = row[6].parse().unwrap();
         let expected = percent(row[2]) / percent(baseline[2]);
@@ -136,7 +189,8 @@ fn bench_realism_measures_what_each_imperfection_costs_the_labels() {
     }
 }
 
-/// `label --auto --arm-margin`: on a mesh-look session of `front_glass`,
+/// `label --auto --arm-margin`: on a mesh-look session of `front_glass` on
+/// the ideal rig (whose operator judges the view by the labeller's model),
 /// whose environment frames show the left elbow's housing where the
 /// collision model does not reach, growing the arms raises the agreement
 /// with the ground truth; on the robot drawn as its collision model the

@@ -87,12 +87,32 @@ pub struct GoalSampler<'a> {
 }
 
 impl<'a> GoalSampler<'a> {
-    /// A sampler for the camera at `camera_from_base`.
+    /// A sampler for the camera at `camera_from_base`, judging what shows
+    /// by the robot's collision model.
     #[must_use]
     pub fn new(
         robot: &'a RobotModel,
         camera: &'a CameraModel,
         camera_from_base: Pose,
+        seed: u64,
+    ) -> Self {
+        Self::with_probe(
+            robot,
+            camera,
+            camera_from_base,
+            RobotProbe::new(robot, camera),
+            seed,
+        )
+    }
+
+    /// A sampler for the camera at `camera_from_base`, judging what shows
+    /// by what `probe` draws (the robot as the simulator renders it).
+    #[must_use]
+    pub fn with_probe(
+        robot: &'a RobotModel,
+        camera: &'a CameraModel,
+        camera_from_base: Pose,
+        probe: RobotProbe,
         seed: u64,
     ) -> Self {
         let index = |side: Side| {
@@ -107,7 +127,7 @@ impl<'a> GoalSampler<'a> {
             camera,
             camera_from_base,
             arm_joints: [index(Side::Left), index(Side::Right)],
-            probe: RobotProbe::new(robot, camera),
+            probe,
             rng: Rng::new(seed, 0x6_0A15),
         }
     }

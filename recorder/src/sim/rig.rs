@@ -165,6 +165,30 @@ pub struct Shadows {
     pub strength: f64,
 }
 
+/// What the operator who recorded a session judged the arms in or out of
+/// view by, when putting them there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JudgedBy {
+    /// The robot's nominal model: its collision shapes through the nominal
+    /// camera mount, as the automatic labeller projects them. Parts wider
+    /// than the model (covers, housings) may then show at the image's edge
+    /// in environment sessions.
+    #[default]
+    Model,
+    /// What the camera shows: the robot as it is drawn (its look), through
+    /// the true mount.
+    Camera,
+}
+
+/// The person who moved the arms for the recording.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Operator {
+    /// What the arms' goals are judged in or out of view by.
+    pub judges_view_by: JudgedBy,
+}
+
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 struct RigFile {
@@ -175,6 +199,7 @@ struct RigFile {
     blur: Blur,
     compression: Compression,
     shadows: Shadows,
+    operator: Operator,
 }
 
 /// A rig: every way the simulated robot and camera differ from the ideal,
@@ -195,6 +220,8 @@ pub struct Rig {
     pub compression: Compression,
     /// Shadows.
     pub shadows: Shadows,
+    /// How the arms were put in or out of view.
+    pub operator: Operator,
     name: String,
     sha256: String,
 }
@@ -284,6 +311,7 @@ impl Rig {
             blur,
             compression,
             shadows,
+            operator,
         } = file;
         Ok(Self {
             mount,
@@ -293,6 +321,7 @@ impl Rig {
             blur,
             compression,
             shadows,
+            operator,
             name: name.to_owned(),
             sha256: sha256_hex(text.as_bytes()),
         })
@@ -517,6 +546,8 @@ mod tests {
         assert_eq!(ideal.blur, Blur::default());
         assert_eq!(ideal.compression, Compression::default());
         assert_eq!(ideal.shadows, Shadows::default());
+        assert_eq!(ideal.operator.judges_view_by, JudgedBy::Model);
+        assert_eq!(Rig::realistic().operator.judges_view_by, JudgedBy::Camera);
         // An empty file is the ideal rig under another name.
         let empty = Rig::from_toml("empty", "").unwrap();
         assert_eq!(
@@ -598,6 +629,10 @@ mod tests {
                 &["joint_latncy_ms", "joint_latency_ms"],
             ),
             ("[lens]\nfocus = 1.0\n", &["lens"]),
+            (
+                "[operator]\njudges_view_by = \"eyes\"\n",
+                &["judges_view_by", "model", "camera"],
+            ),
         ] {
             let err = Rig::from_toml("test.toml", text).unwrap_err().to_string();
             assert!(err.contains("test.toml"), "{err}");

@@ -8,14 +8,14 @@ use crate::session::SessionClass;
 use crate::sim::camera;
 use crate::sim::motion::{ArmState, Goal, GoalSampler, Segment, Side};
 use crate::sim::render::{CYLINDER_SEGMENTS, FrameLook, Renderer};
-use crate::sim::rig::Rig;
+use crate::sim::rig::{JudgedBy, Rig};
 use crate::sim::scene::{Scene, SceneDescription, SceneKind};
 use crate::sim::shadow::ShadowCaster;
 use crate::topics;
 use selfsense_body::camera::{CameraModel, Eye};
 use selfsense_body::math::{Pose, Vec3};
 use selfsense_body::meshes::{RobotLook, look_shapes};
-use selfsense_body::probe::visible_fractions;
+use selfsense_body::probe::{RobotProbe, visible_fractions};
 use selfsense_body::rng::Rng;
 use selfsense_body::robot::{ARM_JOINT_SUFFIXES, Part, RobotModel};
 
@@ -212,9 +212,11 @@ impl SimSource {
             Some(setup) => (setup.robot.clone(), setup.camera.clone()),
             None => (RobotModel::baxter()?, CameraModel::zed()?),
         };
-        // Only the renderer sees through the rig's true mount, as a real
-        // camera does; what is recorded about the camera (its info) and
-        // the motion plan go by the nominal one.
+        // The renderer sees through the rig's true mount, as a real camera
+        // does, and what is recorded about the camera (its info) goes by
+        // the nominal one. The motion is planned by what the rig's
+        // operator judges the view by: the nominal model, or what the
+        // camera shows.
         let nominal = camera.scaled(config.width, config.height);
         let camera = config.rig.true_camera(&nominal);
         let scene = match &config.scene_file {
@@ -223,12 +225,23 @@ impl SimSource {
         };
         let shapes = look_shapes(&robot, config.look, CYLINDER_SEGMENTS)?;
         let renderer = Renderer::with_shapes(&robot, &camera, &scene, shapes, config.seed)?;
-        let camera = nominal;
         let rest = robot.forward(&robot.zero_positions());
-        let camera_from_base = camera.base_from_eye(&robot, &rest, Eye::Left)?.inverse();
+        let (judged, probe) = match config.rig.operator.judges_view_by {
+            JudgedBy::Model => (&nominal, RobotProbe::new(&robot, &nominal)),
+            JudgedBy::Camera => (
+                &camera,
+                RobotProbe::with_shapes(
+                    &camera,
+                    RobotProbe::WIDTH,
+                    look_shapes(&robot, config.look, RobotProbe::SEGMENTS)?,
+                ),
+            ),
+        };
+        let judged_from_base = judged.base_from_eye(&robot, &rest, Eye::Left)?.inverse();
+        let segments = plan(&robot, judged, judged_from_base, probe, &config);
+        let camera = nominal;
         let shadows = (config.rig.shadows.strength > 0.0)
             .then(|| renderer.shadow_caster(config.rig.shadows.strength));
-        let segments = plan(&robot, &camera, camera_from_base, &config);
         let joint = |name: &str| {
             robot.joint(name).ok_or_else(|| Error::Asset {
                 name: "robot description".to_owned(),
@@ -598,6 +611,7 @@ fn plan(
     robot: &RobotModel,
     camera: &CameraModel,
     camera_from_base: Pose,
+    probe: RobotProbe,
     config: &SimConfig,
 ) -> Vec<Segment> {
     // Each scene gets its own motion for one seed.
@@ -606,7 +620,13 @@ fn plan(
         .name()
         .bytes()
         .fold(0u64, |h, b| h.wrapping_mul(131).wrapping_add(u64::from(b)));
-    let mut sampler = GoalSampler::new(robot, camera, camera_from_base, config.seed ^ scene_salt);
+    let mut sampler = GoalSampler::with_probe(
+        robot,
+        camera,
+        camera_from_base,
+        probe,
+        config.seed ^ scene_salt,
+    );
     let mut segments = Vec::new();
     let mut from: Goal = sampler.rest();
     let mut t = 0.0;

@@ -59,6 +59,17 @@ pub struct Args {
     /// rounds narrow it on a machine whose disk or CPU drifts.
     #[arg(long)]
     rounds: Option<usize>,
+    /// `bench realism`: also train and evaluate the paper's, the
+    /// selfsense-no-mask and the selfsense recipes on a dataset recorded on
+    /// the ideal rig with the primitives look and on one recorded on the
+    /// realistic rig with the mesh look (`--seconds` a session, four scenes
+    /// × self/environment, `--epochs` epochs a group), and give each
+    /// recipe's accuracy on both.
+    #[arg(long)]
+    experiment: bool,
+    /// Epochs of each group's training for `bench realism --experiment`.
+    #[arg(long, default_value_t = 2, requires = "experiment")]
+    epochs: usize,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -7,9 +7,12 @@
 //! its own model. Every other row changes one thing — the robot's look, the
 //! camera's true mount, the frames' stamps — or all of them (the realistic
 //! rig with the mesh look), and gives its agreement beside the baseline's.
+//! The realistic rig's operator judges the view by what the camera shows;
+//! one more row has it judge by the labeller's model instead, so that
+//! covers wider than the model can show at the image's edge.
 //!
-//! The last rows label the realistic rig with the mesh look again with the
-//! arms' collision shapes grown by a margin (`label --auto --arm-margin`):
+//! The last rows label that one again with the arms' collision shapes
+//! grown by a margin (`label --auto --arm-margin`):
 //! the margin is chosen among [`CANDIDATE_ARM_MARGINS_M`] on the
 //! [`CHOOSING_SCENES`] alone, and the other two scenes give its agreement
 //! held out; the baseline labelled with the same margin shows what it
@@ -24,6 +27,7 @@ use selfsense::println;
 use selfsense_body::meshes::RobotLook;
 use selfsense_labeler::auto::{Agreement, AutoConfig, auto_label};
 use selfsense_labeler::label::Tag;
+use selfsense_model::config::{Recipe, TrainConfig};
 use selfsense_recorder::record::{RecordConfig, sim};
 use selfsense_recorder::session::SessionClass;
 use selfsense_recorder::sim::rig::Rig;
@@ -151,6 +155,22 @@ fn conditions() -> anyhow::Result<Vec<Condition>> {
         name: "realistic rig, mesh look".to_owned(),
         look: RobotLook::Meshes,
         rig: Rig::realistic(),
+    });
+    // The realistic rig whose operator put the arms out of view by the
+    // labeller's model instead of by what the camera shows: covers wider
+    // than the model may show at the image's edge. The arm margin is
+    // chosen on this one.
+    let realistic = Rig::preset_toml("realistic").context("the realistic preset")?;
+    let judged_by_model =
+        realistic.replace("judges_view_by = \"camera\"", "judges_view_by = \"model\"");
+    anyhow::ensure!(
+        judged_by_model != realistic,
+        "the realistic preset no longer names its operator's judges_view_by"
+    );
+    out.push(Condition {
+        name: "realistic rig, mesh look, view judged by the model".to_owned(),
+        look: RobotLook::Meshes,
+        rig: rig("realistic-judged-by-model", &judged_by_model)?,
     });
     Ok(out)
 }
@@ -312,7 +332,7 @@ pub(super) fn realism(args: &Args) -> anyhow::Result<ExitCode> {
         args.resolution.height
     );
     println!(
-        "the last rows grow the arms' collision shapes by the margin (`label --auto --arm-margin`) with the best agreement on {} of the realistic rig with the mesh look, among {}; {} are held out",
+        "the last rows grow the arms' collision shapes by the margin (`label --auto --arm-margin`) with the best agreement on {} of the realistic rig with the mesh look and the view judged by the model, among {}; {} are held out",
         scene_names(choosing),
         CANDIDATE_ARM_MARGINS_M
             .iter()
@@ -326,8 +346,8 @@ pub(super) fn realism(args: &Args) -> anyhow::Result<ExitCode> {
         "| set-up | frames | agreement | balanced | self missed | environment called self | agreement ÷ baseline |"
     );
     println!("|---|---|---|---|---|---|---|");
-    // The baseline (first) and the realistic rig with the mesh look (last)
-    // are labelled with every candidate margin too.
+    // The baseline (first) and the realistic rig judged by the model
+    // (last) are labelled with every candidate margin too.
     let mut baseline: Option<Scores> = None;
     let mut realistic: Option<Scores> = None;
     for (i, condition) in conditions.iter().enumerate() {
@@ -358,18 +378,19 @@ pub(super) fn realism(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let base = baseline.tally(0.0, every).rate();
     let margin_m = realistic.chosen_margin_m();
-    let rig = conditions[conditions.len() - 1].rig.name();
+    let last = &conditions[conditions.len() - 1];
     let grown = format!("arms grown by {}", cm(margin_m));
     print_row(
-        &format!("realistic rig, mesh look, {grown} (rig {rig})"),
+        &format!("{}, {grown} (rig {})", last.name, last.rig.name()),
         &realistic.tally(margin_m, every),
         base,
     );
     for (what, m) in [("no margin", 0.0), (grown.as_str(), margin_m)] {
         print_row(
             &format!(
-                "held out ({}): realistic rig, mesh look, {what}",
-                scene_names(held_out)
+                "held out ({}): {}, {what}",
+                scene_names(held_out),
+                last.name
             ),
             &realistic.tally(m, held_out),
             base,
@@ -380,5 +401,188 @@ pub(super) fn realism(args: &Args) -> anyhow::Result<ExitCode> {
         &baseline.tally(margin_m, every),
         base,
     );
+    if args.experiment {
+        experiment(args, &dir)?;
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The recipes `bench realism --experiment` trains: the paper's, the best
+/// without the mask and the kinematic mask (beyond the paper).
+const EXPERIMENT_RECIPES: [Recipe; 3] = [Recipe::Paper, Recipe::SelfsenseNoMask, Recipe::Selfsense];
+
+/// One simulated set-up's experiment: each row's mean accuracy and mean
+/// balanced accuracy on the case mix over the four groups, by row name.
+struct Measured {
+    rows: Vec<(String, String, f64, f64)>,
+    samples: usize,
+}
+
+/// Records, labels and builds a dataset of `look` on `rig` and runs the
+/// leave-one-scene-out protocol on it with [`EXPERIMENT_RECIPES`].
+fn run_experiment(
+    args: &Args,
+    dir: &std::path::Path,
+    name: &str,
+    rig: &Rig,
+    look: RobotLook,
+) -> anyhow::Result<Measured> {
+    use selfsense_labeler::auto::auto_label_and_save;
+    use selfsense_labeler::dataset::DatasetConfig;
+    use selfsense_model::experiment::{Protocol, Row, run_protocol};
+    use selfsense_model::train::RunOptions;
+
+    let root = dir.join(slug(name));
+    std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
+    let rig = Arc::new(rig.clone());
+    let mut files = Vec::new();
+    for (i, scene) in SceneKind::ALL.into_iter().enumerate() {
+        for (k, class) in [SessionClass::SelfInView, SessionClass::Environment]
+            .into_iter()
+            .enumerate()
+        {
+            let config = SimConfig {
+                scene,
+                class,
+                seed: (100 + 2 * i + k) as u64,
+                fps: 15,
+                duration_secs: args.seconds.as_secs_f64(),
+                width: args.resolution.width,
+                height: args.resolution.height,
+                stereo: false,
+                rig: Arc::clone(&rig),
+                look,
+                ..SimConfig::default()
+            };
+            let path = root.join(format!("{}_{}.mcap", scene.name(), class.as_str()));
+            let mut record = RecordConfig::new(path.clone(), sim::description(&config));
+            record.max_interval_nanos = rig.pairing_slop_nanos();
+            let _ = sim::record(SimSource::new(config)?, record, sim::Pace::AsFastAsPossible)
+                .with_context(|| format!("recording {}", path.display()))?;
+            let _ = auto_label_and_save(&path, &AutoConfig::default())
+                .with_context(|| format!("labelling {}", path.display()))?;
+            files.push(path);
+        }
+    }
+    let dataset = root.join("dataset");
+    let built = selfsense_labeler::dataset::build(
+        &files,
+        &dataset,
+        &DatasetConfig {
+            size: 64,
+            masks: true,
+            ..DatasetConfig::default()
+        },
+    )?;
+    let rows = EXPERIMENT_RECIPES
+        .iter()
+        .map(|&recipe| {
+            Row::recipe(TrainConfig {
+                epochs: args.epochs,
+                batch_size: 32,
+                ..recipe.config()
+            })
+        })
+        .collect();
+    let output = root.join("experiment");
+    let protocol = Protocol {
+        dataset: &dataset,
+        output: &output,
+        rows,
+        selection: None,
+        seeds: 1,
+        saliency_per_case: 0,
+        adapt_bn: false,
+        setup: None,
+        options: RunOptions {
+            device: selfsense_model::default_device(),
+            resume: false,
+            pretrained: None,
+            image_size_check: None,
+            items: None,
+        },
+    };
+    let (_, results) = run_protocol(&protocol, &mut crate::commands::experiment::Terminal)?;
+    let mean = |groups: &[selfsense_model::experiment::GroupScores],
+                f: &dyn Fn(&selfsense_model::eval::Confusion) -> f64| {
+        groups.iter().map(|g| f(&g.test)).sum::<f64>() / groups.len().max(1) as f64
+    };
+    let measured = Measured {
+        rows: results
+            .rows
+            .iter()
+            .map(|r| {
+                (
+                    r.name.clone(),
+                    r.description.clone(),
+                    mean(&r.groups, &|c| c.accuracy()),
+                    mean(&r.groups, &|c| c.balanced_accuracy()),
+                )
+            })
+            .collect(),
+        samples: built.samples.len(),
+    };
+    std::fs::remove_dir_all(&root)
+        .with_context(|| format!("removing the benchmark's {}", root.display()))?;
+    Ok(measured)
+}
+
+/// `--experiment`: each recipe's accuracy on the ideal rig with the
+/// primitives look and on the realistic rig with the mesh look, beside the
+/// baselines measured on the same items.
+fn experiment(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.seconds.as_secs_f64() >= 8.0,
+        "bench realism --experiment needs --seconds 8 or more (the arms need a few seconds to reach the view)"
+    );
+    anyhow::ensure!(args.epochs > 0, "--epochs must be at least 1");
+    let setups = [
+        (
+            "ideal rig, primitives look",
+            Rig::ideal(),
+            RobotLook::Primitives,
+        ),
+        (
+            "realistic rig, mesh look",
+            Rig::realistic(),
+            RobotLook::Meshes,
+        ),
+    ];
+    let mut measured = Vec::new();
+    for (name, rig, look) in &setups {
+        measured.push(run_experiment(args, dir, name, rig, *look)?);
+    }
+    let (ideal, realistic) = (&measured[0], &measured[1]);
+    println!(
+        "
+bench realism --experiment: the leave-one-scene-out protocol on a dataset of each set-up ({} s a session, four scenes × self/environment at {}x{}, 64² images, reference cases, labels from the automatic labeller; {} and {} samples), each recipe trained {} epochs a group from random initialisation with batch 32 (overrides of each recipe), one seed; accuracy on the case mix, mean of the four groups (balanced accuracy in brackets); every row on the same items as its set-up's baselines",
+        args.seconds.as_secs_f64(),
+        args.resolution.width,
+        args.resolution.height,
+        ideal.samples,
+        realistic.samples,
+        args.epochs
+    );
+    println!();
+    println!(
+        "| row | {} | {} | realistic ÷ ideal |",
+        setups[0].0, setups[1].0
+    );
+    println!("|---|---|---|---|");
+    for (name, description, accuracy, balanced) in &ideal.rows {
+        let other = realistic
+            .rows
+            .iter()
+            .find(|r| &r.0 == name)
+            .with_context(|| format!("the realistic set-up has no row {name}"))?;
+        println!(
+            "| {description} | {} ({}) | {} ({}) | {:.3} |",
+            pct(*accuracy),
+            pct(*balanced),
+            pct(other.2),
+            pct(other.3),
+            other.2 / accuracy
+        );
+    }
+    Ok(())
 }
