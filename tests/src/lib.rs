@@ -385,18 +385,36 @@ pub fn labelled_scene_sessions(
     out
 }
 
+/// `selfsense dataset SESSIONS… --size 32 EXTRA… -o DIR/NAME`; returns
+/// the dataset's directory.
+#[must_use]
+pub fn dataset_of(dir: &TestDir, sessions: &[PathBuf], name: &str, extra: &[&str]) -> PathBuf {
+    let out = dir.join(name);
+    let _ = selfsense()
+        .arg("dataset")
+        .args(sessions)
+        .args(["--size", "32"])
+        .args(extra)
+        .arg("-o")
+        .arg(&out)
+        .run_ok();
+    out
+}
+
+/// A small dataset (32×32 images) named `name` of the four scenes' self
+/// and environment sessions ([`labelled_scene_sessions`] at 160×90, 8 s),
+/// `extra` added to `selfsense dataset`.
+#[must_use]
+pub fn small_dataset(dir: &TestDir, name: &str, extra: &[&str]) -> PathBuf {
+    let sessions = labelled_scene_sessions(dir, "160x90", "8");
+    dataset_of(dir, &sessions, name, extra)
+}
+
 /// A trained checkpoint from a tiny dataset (four scenes, 32×32 images, one
 /// short epoch): real weights for the viewer tests, in seconds.
 #[must_use]
 pub fn tiny_checkpoint(dir: &TestDir) -> PathBuf {
-    let sessions = labelled_scene_sessions(dir, "160x90", "8");
-    let dataset = dir.join("tiny-dataset");
-    let _ = selfsense()
-        .arg("dataset")
-        .args(&sessions)
-        .args(["--size", "32", "-o"])
-        .arg(&dataset)
-        .run_ok();
+    let dataset = small_dataset(dir, "tiny-dataset", &[]);
     let run = dir.join("tiny-run");
     let _ = selfsense()
         .arg("train")

@@ -8,7 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
-use selfsense_tests::{TestDir, labelled_scene_sessions, selfsense};
+use selfsense_tests::{TestDir, selfsense};
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
@@ -16,15 +16,7 @@ fn json(path: &Path) -> serde_json::Value {
 
 /// A 32² dataset of the four scenes, reference cases (the default).
 fn dataset(dir: &TestDir) -> PathBuf {
-    let sessions = labelled_scene_sessions(dir, "160x90", "8");
-    let out = dir.join("dataset");
-    let _ = selfsense()
-        .arg("dataset")
-        .args(&sessions)
-        .args(["--size", "32", "-o"])
-        .arg(&out)
-        .run_ok();
-    out
+    selfsense_tests::small_dataset(dir, "dataset", &[])
 }
 
 /// A copy of `dataset` whose samples' proprioception is permuted (seeded),

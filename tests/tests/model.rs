@@ -23,28 +23,20 @@ fn log_column(run: &std::path::Path, key: &str) -> Vec<f64> {
         .collect()
 }
 
-/// A small dataset (32×32 images) from eight short simulator sessions.
+/// A small dataset (32×32 images, with case 5) from eight short simulator
+/// sessions.
 fn small_dataset(dir: &TestDir) -> std::path::PathBuf {
-    let sessions = labelled_scene_sessions(dir, "160x90", "8");
-    dataset_of(dir, &sessions, "dataset", &[])
+    selfsense_tests::small_dataset(dir, "dataset", &["--case5"])
 }
 
+/// A 32² dataset of `sessions` with case 5, `extra` added.
 fn dataset_of(
     dir: &TestDir,
     sessions: &[std::path::PathBuf],
     name: &str,
     extra: &[&str],
 ) -> std::path::PathBuf {
-    let out = dir.join(name);
-    let _ = selfsense()
-        .arg("dataset")
-        .args(sessions)
-        .args(["--size", "32", "--case5"])
-        .args(extra)
-        .arg("-o")
-        .arg(&out)
-        .run_ok();
-    out
+    selfsense_tests::dataset_of(dir, sessions, name, &[&["--case5"], extra].concat())
 }
 
 /// Four steps of one epoch on group 1, on the CPU: enough to write a

@@ -6,7 +6,7 @@
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 
 use selfsense_tests::{Cmd, TestDir, python, python_script, selfsense, selfsense_path};
@@ -152,20 +152,6 @@ fn a_simulated_recording_is_the_same_bytes_idle_or_busy_on_one_core_or_two() {
     );
 }
 
-/// A small labelled dataset (32×32) of the four scenes, self and
-/// environment, recorded with the ideal rig for speed.
-fn small_dataset(dir: &TestDir) -> PathBuf {
-    let sessions = selfsense_tests::labelled_scene_sessions(dir, "160x90", "8");
-    let out = dir.join("dataset");
-    let _ = selfsense()
-        .arg("dataset")
-        .args(&sessions)
-        .args(["--size", "32", "-o"])
-        .arg(&out)
-        .run_ok();
-    out
-}
-
 fn train(dataset: &Path, run: &Path) {
     let _ = selfsense()
         .arg("train")
@@ -191,7 +177,7 @@ fn train(dataset: &Path, run: &Path) {
 #[test]
 fn training_twice_with_one_seed_and_thread_count_writes_the_same_checkpoint() {
     let dir = TestDir::new();
-    let dataset = small_dataset(&dir);
+    let dataset = selfsense_tests::small_dataset(&dir, "dataset", &[]);
     let (first, second) = (dir.join("first"), dir.join("second"));
     train(&dataset, &first);
     {
