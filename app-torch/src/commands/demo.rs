@@ -469,7 +469,7 @@ fn write_report(
     total: f64,
 ) -> anyhow::Result<()> {
     let mut md = format!(
-        "# selfsense demo\n\nEverything below was produced by this run of `selfsense demo` on the simulated Baxter + ZED (the built-in rig and look): simulator figures with the `selfsense` recipe, which goes beyond the paper.\n\nEach figure is one run of a noisy process: every group trained once, with one seed, and a run with another seed can land several points away (a single group or case further). For a spread, `{spread_command}` trains each group with 3 seeds on this run's dataset and reports the mean ± standard deviation and the minimum.\n\n{verdict}\n\n## Timings\n\n| stage | seconds |\n|---|---|\n",
+        "# selfsense demo\n\nEverything below was produced by this run of `selfsense demo` on the simulated Baxter + ZED as the labeller assumes it (the ideal rig, the robot drawn as its collision primitives; not the command line's default realistic rig and mesh look): simulator figures with the `selfsense` recipe, which goes beyond the paper.\n\nEach figure is one run of a noisy process: every group trained once, with one seed, and a run with another seed can land several points away (a single group or case further). For a spread, `{spread_command}` trains each group with 3 seeds on this run's dataset and reports the mean ± standard deviation and the minimum.\n\n{verdict}\n\n## Timings\n\n| stage | seconds |\n|---|---|\n",
     );
     for (what, secs) in timings {
         let _ = writeln!(md, "| {what} | {secs:.1} |");
