@@ -211,6 +211,21 @@ pub struct RunOptions {
     pub items: Option<Group>,
 }
 
+impl RunOptions {
+    /// A fresh run on `device`: no resume, random initialisation, any image
+    /// size, the dataset's own groups.
+    #[must_use]
+    pub fn fresh(device: Device) -> Self {
+        Self {
+            device,
+            resume: false,
+            pretrained: None,
+            image_size_check: None,
+            items: None,
+        }
+    }
+}
+
 /// The largest image side at which batch 1 cannot train: ResNet18 halves
 /// the side five times, so its last feature map is 1×1 up to this side.
 pub const BATCH_ONE_MIN_SIZE: u32 = 32;

@@ -353,13 +353,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         saliency_per_case: 1,
         adapt_bn: true,
         setup: None,
-        options: RunOptions {
-            device: selfsense_model::default_device(),
-            resume: false,
-            pretrained: None,
-            image_size_check: None,
-            items: None,
-        },
+        options: RunOptions::fresh(selfsense_model::default_device()),
     };
     let (table, results) = run_protocol(&protocol, &mut super::experiment::Terminal)?;
     let verdict = verdict(&results);

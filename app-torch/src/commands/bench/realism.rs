@@ -322,6 +322,14 @@ fn print_row(name: &str, tally: &Tally, base: f64) {
 }
 
 pub(super) fn realism(args: &Args) -> anyhow::Result<ExitCode> {
+    // Checked before the labels' half runs, not after it.
+    if args.experiment {
+        anyhow::ensure!(
+            args.seconds.as_secs_f64() >= 8.0,
+            "bench realism --experiment needs --seconds 8 or more (the arms need a few seconds to reach the view)"
+        );
+        anyhow::ensure!(args.epochs > 0, "--epochs must be at least 1");
+    }
     let dir = super::tempfile_dir()?;
     let conditions = conditions()?;
     let held_out = |scene: SceneKind| !choosing(scene);
@@ -494,13 +502,7 @@ fn run_experiment(
         saliency_per_case: 0,
         adapt_bn: false,
         setup: None,
-        options: RunOptions {
-            device: selfsense_model::default_device(),
-            resume: false,
-            pretrained: None,
-            image_size_check: None,
-            items: None,
-        },
+        options: RunOptions::fresh(selfsense_model::default_device()),
     };
     let (_, results) = run_protocol(&protocol, &mut crate::commands::experiment::Terminal)?;
     let mean = |groups: &[selfsense_model::experiment::GroupScores],
@@ -531,11 +533,6 @@ fn run_experiment(
 /// primitives look and on the realistic rig with the mesh look, beside the
 /// baselines measured on the same items.
 fn experiment(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.seconds.as_secs_f64() >= 8.0,
-        "bench realism --experiment needs --seconds 8 or more (the arms need a few seconds to reach the view)"
-    );
-    anyhow::ensure!(args.epochs > 0, "--epochs must be at least 1");
     let setups = [
         (
             "ideal rig, primitives look",
