@@ -29,7 +29,20 @@
 //!   train/validation/test/unpaired item lists, statistics, the mechanics
 //!   and label source used, and `split`: which [`Split`] made the groups.
 //!
-//! Same inputs and seed, same bytes.
+//! With [`DatasetConfig::shard_bytes`] the three data files are cut into
+//! shards instead ([`Shard`], the manifest's `shards`): shard k holds the
+//! consecutive samples after those of the shards before it, in its own
+//! `images-*.u8`, `proprio-*.f32` and `masks-*.u8` (k in five digits:
+//! `images-00000.u8`, …), each with the single file's layout for those
+//! samples, and all of a shard's files together at most that many bytes;
+//! no single files are written then. Manifests of format 2
+//! ([`MANIFEST_FORMAT`]) give the sessions' paths relative to the dataset
+//! directory ([`DatasetReader::session_path`] resolves them), so a dataset
+//! can be moved with its sessions; format 1 gave them as the builder was
+//! given them, and had no shards.
+//!
+//! Same inputs and seed, same bytes, sharded or not: the shards'
+//! files put one after another are the single files.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::{BufWriter, Write};
@@ -54,8 +67,22 @@ use crate::store::{LabelStore, sidecar_path};
 
 pub use crate::proprio::PROPRIO_LEN;
 
-/// The manifest format this builder writes and [`DatasetReader`] reads.
-pub const MANIFEST_FORMAT: u32 = 1;
+/// The manifest format this builder writes: sessions' paths relative to
+/// the dataset directory, data files single or in shards.
+pub const MANIFEST_FORMAT: u32 = 2;
+
+/// The oldest manifest format [`DatasetReader`] reads: single data files,
+/// sessions' paths as the builder was given them.
+pub const OLDEST_MANIFEST_FORMAT: u32 = 1;
+
+/// The single image file of a dataset built without shards.
+pub const IMAGES_FILE: &str = "images.u8";
+
+/// The single proprioception file of a dataset built without shards.
+pub const PROPRIO_FILE: &str = "proprio.f32";
+
+/// The single mask file of a dataset built without shards, with masks.
+pub const MASKS_FILE: &str = "masks.u8";
 
 /// Smallest image side the builder makes (`selfsense dataset --size`).
 pub const MIN_IMAGE_SIZE: u32 = 16;
@@ -98,14 +125,19 @@ pub struct DatasetConfig {
     pub labels: LabelSource,
     /// Fraction of each training group kept for validation.
     pub validation_fraction: f64,
-    /// Also write each sample's arm silhouette (`masks.u8`), for training
-    /// with pasted backgrounds (`train --paste`).
+    /// Also write each sample's arm silhouette (`masks.u8`, or each
+    /// shard's mask file), for training with pasted backgrounds (`train
+    /// --paste`).
     pub masks: bool,
     /// How the items are split into groups.
     pub split: Split,
     /// The robot and camera mount the masks are drawn with; the built-in
     /// Baxter and ZED when `None`.
     pub setup: Option<std::sync::Arc<selfsense_body::Setup>>,
+    /// Cut the data files into shards of at most this many bytes each (a
+    /// shard's images, proprioception and masks together); `None` writes
+    /// the single files. At least [`sample_bytes`] ([`samples_per_shard`]).
+    pub shard_bytes: Option<u64>,
 }
 
 /// How a dataset's items are split into train, validation and test.
@@ -169,6 +201,7 @@ impl Default for DatasetConfig {
             masks: false,
             split: Split::LeaveOneSceneOut,
             setup: None,
+            shard_bytes: None,
         }
     }
 }
@@ -297,7 +330,8 @@ pub struct Manifest {
     pub groups: Vec<Group>,
     /// Items per scene and case.
     pub statistics: BTreeMap<String, BTreeMap<String, usize>>,
-    /// Whether `masks.u8` holds every sample's arm silhouette.
+    /// Whether the dataset holds every sample's arm silhouette (in
+    /// `masks.u8`, or in its shards' mask files).
     #[serde(default)]
     pub masks: bool,
     /// How the confounding cases were drawn (shuffled in manifests older
@@ -310,6 +344,90 @@ pub struct Manifest {
     /// The pools the cases were drawn from (items' [`Item::pool`]).
     #[serde(default)]
     pub pools: Vec<Pool>,
+    /// The data files' shards, in sample order; none when the data are in
+    /// the single files (`images.u8`, `proprio.f32`, `masks.u8`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub shards: Vec<Shard>,
+}
+
+/// One shard of a sharded dataset: consecutive samples (after those of
+/// the shards before it) in files of the single files' layout.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// How many samples it holds (at least one).
+    pub samples: usize,
+    /// Its images' file name, in the dataset directory.
+    pub images: String,
+    /// Its proprioception's file name, in the dataset directory.
+    pub proprio: String,
+    /// Its masks' file name, in the dataset directory; none when the
+    /// dataset has no masks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub masks: Option<String>,
+}
+
+impl Shard {
+    /// Shard `index`'s files (`images-00000.u8`, …) for `samples` samples,
+    /// with a mask file when `masks`.
+    #[must_use]
+    pub fn numbered(index: usize, samples: usize, masks: bool) -> Self {
+        Self {
+            samples,
+            images: format!("images-{index:05}.u8"),
+            proprio: format!("proprio-{index:05}.f32"),
+            masks: masks.then(|| format!("masks-{index:05}.u8")),
+        }
+    }
+
+    /// Its file names: images, proprioception, then masks if any.
+    pub fn files(&self) -> impl Iterator<Item = &str> {
+        [Some(&self.images), Some(&self.proprio), self.masks.as_ref()]
+            .into_iter()
+            .flatten()
+            .map(String::as_str)
+    }
+}
+
+/// Bytes one sample takes in a dataset's files: its `size × size` RGB
+/// image, its 51 proprioception values and, with `masks`, its mask.
+#[must_use]
+pub fn sample_bytes(size: u32, masks: bool) -> u64 {
+    let pixels = u64::from(size) * u64::from(size);
+    pixels * 3 + (PROPRIO_LEN * 4) as u64 + if masks { pixels } else { 0 }
+}
+
+/// How many samples each shard of at most `shard_bytes` bytes holds, for
+/// images of side `size` (and masks, with `masks`).
+///
+/// # Errors
+/// Not even one sample fits; the message names the smallest shard size that
+/// works, in gigabytes as `selfsense dataset --shard-size` takes it.
+pub fn samples_per_shard(size: u32, masks: bool, shard_bytes: u64) -> Result<usize> {
+    let one = sample_bytes(size, masks);
+    let n = shard_bytes / one;
+    if n == 0 {
+        return Err(Error::InvalidArgument(format!(
+            "a shard of {shard_bytes} bytes holds no sample: one sample of {size}×{size} takes {one} bytes ({}), so the smallest shard size that works is {} GB (`--shard-size {}`)",
+            if masks {
+                "image, proprioception and mask"
+            } else {
+                "image and proprioception"
+            },
+            decimal_gigabytes(one),
+            decimal_gigabytes(one)
+        )));
+    }
+    Ok(usize::try_from(n).unwrap_or(usize::MAX))
+}
+
+/// `bytes` in decimal gigabytes, written exactly (150732 → `0.000150732`).
+fn decimal_gigabytes(bytes: u64) -> String {
+    let (whole, fraction) = (bytes / 1_000_000_000, bytes % 1_000_000_000);
+    if fraction == 0 {
+        return whole.to_string();
+    }
+    let digits = format!("{fraction:09}");
+    format!("{whole}.{}", digits.trim_end_matches('0'))
 }
 
 impl Manifest {
@@ -322,11 +440,8 @@ impl Manifest {
     /// # Errors
     /// The first index or value out of range, as a sentence.
     pub fn validate(&self) -> std::result::Result<(), String> {
-        if self.format != MANIFEST_FORMAT {
-            return Err(format!(
-                "the manifest's format is {}, and this selfsense reads format {MANIFEST_FORMAT}",
-                self.format
-            ));
+        if !(OLDEST_MANIFEST_FORMAT..=MANIFEST_FORMAT).contains(&self.format) {
+            return Err(format_refusal(self.format));
         }
         if !(MIN_IMAGE_SIZE..=MAX_IMAGE_SIZE).contains(&self.size) {
             return Err(format!(
@@ -382,6 +497,7 @@ impl Manifest {
                 ));
             }
         }
+        self.validate_shards()?;
         let items = self.items.len();
         let groups = self.groups.len();
         for group in &self.groups {
@@ -409,6 +525,84 @@ impl Manifest {
     }
 }
 
+impl Manifest {
+    /// Checks the shards: only in format 2, each of at least one sample,
+    /// together exactly the samples; each file a bare name in the dataset
+    /// directory, named once; masks exactly when the dataset has them.
+    fn validate_shards(&self) -> std::result::Result<(), String> {
+        if self.shards.is_empty() {
+            return Ok(());
+        }
+        if self.format < 2 {
+            return Err(format!(
+                "the manifest is of format {} and lists shards, which only format 2 has",
+                self.format
+            ));
+        }
+        let mut total = 0usize;
+        let mut names = HashSet::new();
+        for (k, shard) in self.shards.iter().enumerate() {
+            if shard.samples == 0 {
+                return Err(format!("shard {k} holds no samples"));
+            }
+            total = total.saturating_add(shard.samples);
+            if shard.masks.is_some() != self.masks {
+                return Err(format!(
+                    "shard {k} {} mask file, and the manifest says the dataset {} masks",
+                    if shard.masks.is_some() {
+                        "has a"
+                    } else {
+                        "has no"
+                    },
+                    if self.masks { "has" } else { "has no" }
+                ));
+            }
+            for name in shard.files() {
+                if !is_bare_file_name(name) {
+                    return Err(format!(
+                        "shard {k}'s file {name:?} is not a file name in the dataset directory"
+                    ));
+                }
+                if !names.insert(name) {
+                    return Err(format!("shard {k}'s file {name:?} is named twice"));
+                }
+            }
+        }
+        if total != self.samples.len() {
+            return Err(format!(
+                "the shards hold {total} samples, and the manifest lists {}",
+                self.samples.len()
+            ));
+        }
+        Ok(())
+    }
+
+    /// Where session entry `entry` of this manifest is, for a dataset in
+    /// directory `dir`: format 2 gives paths relative to the dataset
+    /// directory (absolute ones stay as they are); format 1 gave them as
+    /// the builder was given them, so they stay as they are.
+    #[must_use]
+    pub fn session_path(&self, dir: &Path, entry: &SessionEntry) -> PathBuf {
+        if self.format >= 2 {
+            dir.join(&entry.path)
+        } else {
+            entry.path.clone()
+        }
+    }
+}
+
+/// Whether `name` is one plain file name: no directory, not `.` or `..`.
+fn is_bare_file_name(name: &str) -> bool {
+    !name.is_empty() && Path::new(name).file_name() == Some(std::ffi::OsStr::new(name))
+}
+
+/// The refusal of a manifest of another format.
+fn format_refusal(format: u32) -> String {
+    format!(
+        "the manifest's format is {format}, and this selfsense reads format {OLDEST_MANIFEST_FORMAT} or {MANIFEST_FORMAT}"
+    )
+}
+
 /// "but the dataset has only 3 samples (0 to 2)", for an index ≥ `len`.
 fn past_the_end(len: usize, what: &str) -> String {
     match len {
@@ -421,7 +615,10 @@ fn past_the_end(len: usize, what: &str) -> String {
 /// A session in the manifest.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SessionEntry {
-    /// File path as given.
+    /// The session file: in format 2, relative to the dataset directory
+    /// where a relative path exists (absolute otherwise); in format 1 as
+    /// the builder was given it. [`DatasetReader::session_path`] resolves
+    /// either.
     pub path: PathBuf,
     /// Session id.
     pub session_id: String,
@@ -522,7 +719,6 @@ pub const MAX_GROUPS: usize = 255;
 
 struct Loaded {
     records: Vec<SampleRecord>,
-    proprio: Vec<Proprio>,
     positions: Vec<Vec<f64>>,
 }
 
@@ -560,16 +756,209 @@ impl PartialFile {
             .map_err(|e| Error::io("writing the dataset", &self.tmp, e))
     }
 
-    fn commit(self) -> Result<()> {
+    /// Flushes, syncs and closes the file, still under its temporary name.
+    fn finish(self) -> Result<Finished> {
         let file = self
             .w
             .into_inner()
             .map_err(|e| Error::io("writing the dataset", &self.tmp, e.into_error()))?;
         file.sync_all()
             .map_err(|e| Error::io("writing the dataset", &self.tmp, e))?;
+        Ok(Finished {
+            tmp: self.tmp,
+            path: self.path,
+        })
+    }
+
+    fn commit(self) -> Result<()> {
+        self.finish()?.rename()
+    }
+}
+
+/// A dataset file written and synced under its temporary name, closed.
+struct Finished {
+    tmp: PathBuf,
+    path: PathBuf,
+}
+
+impl Finished {
+    fn rename(self) -> Result<()> {
         std::fs::rename(&self.tmp, &self.path)
             .map_err(|e| Error::io("moving the dataset file into place", &self.path, e))
     }
+}
+
+/// The builder's data files: the single files, or shards of at most
+/// `per_shard` samples opened one after another. Every file is written
+/// under its temporary name and renamed into place by [`Self::commit`]
+/// only when the whole build is done; a finished shard's files are
+/// closed, so open files stay three whatever the number of shards.
+struct DataFiles {
+    out: PathBuf,
+    /// Samples a shard holds; `None` for the single files.
+    per_shard: Option<usize>,
+    masks: bool,
+    /// The files being written, their shard (names and samples so far).
+    open: Option<(Shard, OpenFiles)>,
+    /// The shards written, and their files awaiting renaming.
+    done: Vec<(Shard, Vec<Finished>)>,
+}
+
+/// One shard's (or the single files') files being written.
+struct OpenFiles {
+    images: PartialFile,
+    proprio: PartialFile,
+    masks: Option<PartialFile>,
+}
+
+impl DataFiles {
+    /// The data files of a dataset in `out`: the single files (created
+    /// now, so a dataset of no samples has them, empty), or shards of
+    /// `per_shard` samples (created as samples come).
+    fn new(out: &Path, per_shard: Option<usize>, masks: bool) -> Result<Self> {
+        let mut files = Self {
+            out: out.to_owned(),
+            per_shard,
+            masks,
+            open: None,
+            done: Vec::new(),
+        };
+        if per_shard.is_none() {
+            let single = Shard {
+                samples: 0,
+                images: IMAGES_FILE.to_owned(),
+                proprio: PROPRIO_FILE.to_owned(),
+                masks: masks.then(|| MASKS_FILE.to_owned()),
+            };
+            files.open = Some(files.create(single)?);
+        }
+        Ok(files)
+    }
+
+    fn create(&self, shard: Shard) -> Result<(Shard, OpenFiles)> {
+        let files = OpenFiles {
+            images: PartialFile::create(self.out.join(&shard.images))?,
+            proprio: PartialFile::create(self.out.join(&shard.proprio))?,
+            masks: match &shard.masks {
+                Some(name) => Some(PartialFile::create(self.out.join(name))?),
+                None => None,
+            },
+        };
+        Ok((shard, files))
+    }
+
+    /// Whether the files take masks.
+    fn masks(&self) -> bool {
+        self.masks
+    }
+
+    /// Appends one sample: its resized image, proprioception and (when the
+    /// dataset has masks) mask.
+    fn write(&mut self, image: &[u8], proprio: &Proprio, mask: Option<&[u8]>) -> Result<()> {
+        let full = match (&self.open, self.per_shard) {
+            (None, _) => true,
+            (Some((shard, _)), Some(per_shard)) => shard.samples >= per_shard,
+            (Some(_), None) => false,
+        };
+        if full {
+            self.close_shard()?;
+            let next = Shard::numbered(self.done.len(), 0, self.masks);
+            self.open = Some(self.create(next)?);
+        }
+        let Some((shard, files)) = self.open.as_mut() else {
+            return Err(Error::InvalidArgument(
+                "the dataset's files were closed before every sample was written".to_owned(),
+            ));
+        };
+        files.images.write(image)?;
+        let values: Vec<u8> = proprio
+            .values()
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        files.proprio.write(&values)?;
+        match (files.masks.as_mut(), mask) {
+            (Some(file), Some(mask)) => file.write(mask)?,
+            (None, None) => {}
+            _ => {
+                return Err(Error::InvalidArgument(
+                    "a sample's mask does not match whether the dataset keeps masks".to_owned(),
+                ));
+            }
+        }
+        shard.samples += 1;
+        Ok(())
+    }
+
+    /// Finishes the files being written, if any.
+    fn close_shard(&mut self) -> Result<()> {
+        if let Some((shard, files)) = self.open.take() {
+            let mut finished = vec![files.images.finish()?, files.proprio.finish()?];
+            if let Some(masks) = files.masks {
+                finished.push(masks.finish()?);
+            }
+            self.done.push((shard, finished));
+        }
+        Ok(())
+    }
+
+    /// Renames every file into place, removes the data files of an earlier
+    /// build that this one did not write (so none passes for this one's),
+    /// and returns the shards for the manifest (none for the single files).
+    fn commit(mut self) -> Result<Vec<Shard>> {
+        self.close_shard()?;
+        if self.per_shard.is_some() && self.done.is_empty() {
+            // Every shard holds a sample, and a manifest without shards
+            // would read as single files, which a sharded build never writes.
+            return Err(Error::InvalidArgument(
+                "no sample was kept, so there is nothing to cut into shards; keep more samples (check `--stationary` and `--min-confidence`)".to_owned(),
+            ));
+        }
+        let mut shards = Vec::with_capacity(self.done.len());
+        let mut written = HashSet::new();
+        for (shard, finished) in self.done {
+            for file in finished {
+                file.rename()?;
+            }
+            written.extend(shard.files().map(str::to_owned));
+            shards.push(shard);
+        }
+        let entries = std::fs::read_dir(&self.out)
+            .map_err(|e| Error::io("listing the dataset directory", &self.out, e))?;
+        for entry in entries {
+            let entry =
+                entry.map_err(|e| Error::io("listing the dataset directory", &self.out, e))?;
+            let name = entry.file_name();
+            let Some(name) = name.to_str() else { continue };
+            if is_data_file_name(name) && !written.contains(name) {
+                let stale = entry.path();
+                std::fs::remove_file(&stale)
+                    .map_err(|e| Error::io("removing an earlier build's data file", &stale, e))?;
+            }
+        }
+        Ok(if self.per_shard.is_some() {
+            shards
+        } else {
+            Vec::new()
+        })
+    }
+}
+
+/// Whether `name` is one the builder gives a data file: a single file, or
+/// a shard's (`images-00000.u8`, `proprio-00000.f32`, `masks-00000.u8`).
+fn is_data_file_name(name: &str) -> bool {
+    if [IMAGES_FILE, PROPRIO_FILE, MASKS_FILE].contains(&name) {
+        return true;
+    }
+    [("images-", ".u8"), ("proprio-", ".f32"), ("masks-", ".u8")]
+        .iter()
+        .any(|(prefix, suffix)| {
+            name.strip_prefix(prefix)
+                .and_then(|rest| rest.strip_suffix(suffix))
+                .is_some_and(|digits| {
+                    digits.len() >= 5 && digits.bytes().all(|b| b.is_ascii_digit())
+                })
+        })
 }
 
 /// The samples of one session in reading order, written out (image to
@@ -590,12 +979,7 @@ struct InOrder<'a> {
 }
 
 impl InOrder<'_> {
-    fn emit(
-        &mut self,
-        images: &mut PartialFile,
-        mut masks: Option<&mut PartialFile>,
-        loaded: &mut Loaded,
-    ) -> Result<()> {
+    fn emit(&mut self, files: &mut DataFiles, loaded: &mut Loaded) -> Result<()> {
         while let Some(out) = self.ready.remove(&self.next) {
             self.next += 1;
             let pixels = out.map_err(|problem| Error::Unlabellable {
@@ -624,21 +1008,22 @@ impl InOrder<'_> {
                 }
                 Tags::Session(tag) => tag,
             };
-            images.write(&pixels)?;
-            if let Some(file) = masks.as_deref_mut() {
+            let mask = if files.masks() {
                 let renderer = self.masks.as_mut().ok_or_else(|| Error::Unlabellable {
                     problem: "the arms' masks were asked for without a camera model".to_owned(),
                     path: self.path.to_owned(),
                 })?;
-                file.write(&renderer.mask(&f.positions)?)?;
-            }
+                Some(renderer.mask(&f.positions)?)
+            } else {
+                None
+            };
+            files.write(&pixels, &f.proprio, mask.as_deref())?;
             loaded.records.push(SampleRecord {
                 session: self.session,
                 image_stamp_nanos: f.stamp,
                 joint_stamp_nanos: f.joint_stamp,
                 tag,
             });
-            loaded.proprio.push(f.proprio);
             loaded.positions.push(f.positions);
         }
         Ok(())
@@ -670,13 +1055,12 @@ fn session_tag(class: SessionClass, path: &Path) -> Result<Tag> {
 /// Reads one labelled session in a single pass: each synchronised sample
 /// with the image and joint state it names (the session's sample join),
 /// images resized on worker threads while reading goes on, and the used
-/// samples' resized images appended to `images` in order.
+/// samples appended to `files` in order.
 fn load_session(
     index: usize,
     path: &Path,
     config: &DatasetConfig,
-    images: &mut PartialFile,
-    mut masks: Option<&mut PartialFile>,
+    files: &mut DataFiles,
     loaded: &mut Loaded,
 ) -> Result<(SessionEntry, Vec<String>)> {
     let mut join = SampleJoin::with_images(path)?;
@@ -761,7 +1145,7 @@ fn load_session(
             }
             let Some(sample) = sample else { break };
             let stamp = sample.stamp_nanos;
-            if masks.is_some() && order.masks.is_none() {
+            if files.masks() && order.masks.is_none() {
                 // The camera beside the samples' image topic, as the labeller projects with.
                 let info = sample.camera.as_deref().ok_or_else(|| Error::Unlabellable {
                     problem: format!("no camera info on {} comes before its first sample, and the arms' masks need it; record that topic too, or build without --masks", topics::camera_info_topic(join.image_topic().unwrap_or_default())),
@@ -804,13 +1188,13 @@ fn load_session(
             job_tx.send((order.queued, image)).map_err(|_| stopped())?;
             order.queued += 1;
             order.ready.extend(done_rx.try_iter());
-            order.emit(images, masks.as_deref_mut(), loaded)?;
+            order.emit(files, loaded)?;
         }
         drop(job_tx);
         // The workers finish what is queued, then their senders drop.
         for (i, out) in &done_rx {
             order.ready.insert(i, out);
-            order.emit(images, masks.as_deref_mut(), loaded)?;
+            order.emit(files, loaded)?;
         }
         Ok(())
     })?;
@@ -867,7 +1251,14 @@ fn proprioception(stamp: u64, joints: &JointState, path: &Path) -> Result<Found>
     })
 }
 
-/// Builds the dataset from labelled `sessions` into `out` (created; must be empty or new).
+/// Builds the dataset from labelled `sessions` into `out` (created; must be
+/// empty or new, or an earlier build's, whose data files this one replaces).
+///
+/// # Errors
+/// A setting is out of range (an image side outside
+/// [`MIN_IMAGE_SIZE`]…[`MAX_IMAGE_SIZE`], a shard size below one sample's
+/// bytes, contradicting choices), a session cannot be read or lacks what
+/// the dataset needs, or a file cannot be written.
 pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result<Manifest> {
     if sessions.is_empty() {
         return Err(Error::InvalidArgument(
@@ -890,27 +1281,24 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
             "`--min-confidence` filters by the label sidecar's confidences, and `--labels session` reads no sidecar; drop one of them".to_owned(),
         ));
     }
+    let per_shard = config
+        .shard_bytes
+        .map(|bytes| samples_per_shard(config.size, config.masks, bytes))
+        .transpose()?;
     if config.split == Split::LeaveOneSceneOut {
         check_scenes(sessions)?;
     }
     std::fs::create_dir_all(out)
         .map_err(|e| Error::io("creating the dataset directory", out, e))?;
-    let mut images = PartialFile::create(out.join("images.u8"))?;
-    let mut masks = if config.masks {
-        Some(PartialFile::create(out.join("masks.u8"))?)
-    } else {
-        None
-    };
+    let mut files = DataFiles::new(out, per_shard, config.masks)?;
     let mut loaded = Loaded {
         records: Vec::new(),
-        proprio: Vec::new(),
         positions: Vec::new(),
     };
     let mut entries: Vec<SessionEntry> = Vec::new();
     let mut first_names: Option<(Vec<String>, PathBuf)> = None;
     for (i, path) in sessions.iter().enumerate() {
-        let (entry, names) =
-            load_session(i, path, config, &mut images, masks.as_mut(), &mut loaded)?;
+        let (entry, names) = load_session(i, path, config, &mut files, &mut loaded)?;
         match &first_names {
             None => first_names = Some((sorted(names), path.clone())),
             Some((first, first_path)) => {
@@ -960,6 +1348,10 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
         Cases::Shuffled => shuffled_groups(config, &entries, &loaded.records, &poses_differ),
     };
     add_unpaired(&mut items, &mut groups, held_out, &loaded.records);
+    let shards = files.commit()?;
+    for entry in &mut entries {
+        entry.path = relative_to_dataset(out, &entry.path);
+    }
     let manifest = Manifest {
         format: MANIFEST_FORMAT,
         size: config.size,
@@ -973,24 +1365,8 @@ pub fn build(sessions: &[PathBuf], out: &Path, config: &DatasetConfig) -> Result
         cases: config.cases,
         labels: config.labels,
         pools,
+        shards,
     };
-    images.commit()?;
-    if let Some(masks) = masks {
-        masks.commit()?;
-    } else {
-        // A stale file from an earlier build must not pass for this one's.
-        let stale = out.join("masks.u8");
-        if stale.exists() {
-            std::fs::remove_file(&stale)
-                .map_err(|e| Error::io("removing an earlier build's masks", &stale, e))?;
-        }
-    }
-    let proprio_bytes: Vec<u8> = loaded
-        .proprio
-        .iter()
-        .flat_map(|p| p.values().iter().flat_map(|v| v.to_le_bytes()))
-        .collect();
-    write_file(&out.join("proprio.f32"), &proprio_bytes)?;
     // The split beside the manifest's fields (read back by
     // `DatasetReader::split`).
     let json = serde_json::to_value(&manifest)
@@ -1294,6 +1670,53 @@ fn check_scenes(sessions: &[PathBuf]) -> Result<()> {
     }
 }
 
+/// `session`'s path relative to the dataset directory `out`, from the
+/// real (canonical) paths of both, so that it still leads to the session
+/// when the dataset and its sessions move together; the session's absolute
+/// path where no relative one can be found.
+fn relative_to_dataset(out: &Path, session: &Path) -> PathBuf {
+    let (Ok(base), Ok(target)) = (std::fs::canonicalize(out), std::fs::canonicalize(session))
+    else {
+        return std::path::absolute(session).unwrap_or_else(|_| session.to_owned());
+    };
+    let (base, target): (Vec<_>, Vec<_>) =
+        (base.components().collect(), target.components().collect());
+    let common = base.iter().zip(&target).take_while(|(a, b)| a == b).count();
+    if common == 0 {
+        // Nothing shared, not even the root.
+        return target.iter().collect();
+    }
+    let mut relative = PathBuf::new();
+    for _ in common..base.len() {
+        relative.push("..");
+    }
+    for part in &target[common..] {
+        relative.push(part);
+    }
+    relative
+}
+
+/// Opens the dataset's file `name` in `dir` (its `what`) and checks that it
+/// holds exactly `expected` bytes, as the manifest says.
+fn open_sized(dir: &Path, name: &str, what: &str, expected: u64) -> Result<std::fs::File> {
+    let path = dir.join(name);
+    let file =
+        std::fs::File::open(&path).map_err(|e| Error::io("opening a dataset file", &path, e))?;
+    let bytes = file
+        .metadata()
+        .map_err(|e| Error::io("reading a dataset file", &path, e))?
+        .len();
+    if bytes != expected {
+        return Err(Error::Unlabellable {
+            problem: format!(
+                "the dataset's {what} file {name} holds {bytes} bytes, and its manifest says {expected}: it is damaged or from another build; rebuild the dataset with `selfsense dataset`"
+            ),
+            path,
+        });
+    }
+    Ok(file)
+}
+
 /// Writes atomically: a temporary file renamed into place.
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut file = PartialFile::create(path.to_owned())?;
@@ -1302,28 +1725,40 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// Reads a built dataset for training: the manifest in memory, the
-/// proprioception in memory (51 floats a sample), images read on demand
-/// with positioned reads, so memory stays small whatever the dataset's size.
+/// proprioception in memory (51 floats a sample), images and masks read on
+/// demand with positioned reads from the file (the single file or its
+/// shard's) that holds the sample, so memory stays small whatever the
+/// dataset's size. Every data file is opened once, at [`Self::open`].
 pub struct DatasetReader {
     manifest: Manifest,
     split: Split,
-    images: std::fs::File,
-    masks: Option<std::fs::File>,
+    /// The data files in sample order: one for single files.
+    parts: Vec<Part>,
     proprio: Vec<f32>,
     dir: PathBuf,
+}
+
+/// The image and mask files of consecutive samples (a shard, or the
+/// single files).
+struct Part {
+    /// Its first sample.
+    first: usize,
+    images: std::fs::File,
+    images_name: String,
+    masks: Option<(std::fs::File, String)>,
 }
 
 impl DatasetReader {
     /// Opens `dir` (as written by [`build`]) and checks it once, so that no
     /// later read can go out of range: the manifest's format and image
     /// side, every sample's session, every item's image and proprioception
-    /// sample and case, every group's items ([`Manifest::validate`]); the
-    /// files' sizes against the manifest; and that every proprioception
-    /// value is a finite number.
+    /// sample and case, every group's items, the shards
+    /// ([`Manifest::validate`]); every data file's size against the
+    /// manifest; and that every proprioception value is a finite number.
     ///
     /// # Errors
     /// A file is missing or unreadable, or the dataset fails a check; the
-    /// message names the item, field and bound, and says to rebuild it.
+    /// message names the item, field, bound or file, and says to rebuild it.
     pub fn open(dir: &Path) -> Result<Self> {
         /// Just the version of a manifest.
         #[derive(Deserialize)]
@@ -1346,80 +1781,79 @@ impl DatasetReader {
         // The format first: another version's manifest may not parse as
         // this one, and then its version is what to report.
         if let Ok(Format { format }) = serde_json::from_slice::<Format>(&bytes)
-            && format != MANIFEST_FORMAT
+            && !(OLDEST_MANIFEST_FORMAT..=MANIFEST_FORMAT).contains(&format)
         {
-            return Err(rebuild(format!(
-                "the manifest's format is {format}, and this selfsense reads format {MANIFEST_FORMAT}"
-            )));
+            return Err(rebuild(format_refusal(format)));
         }
         let manifest: Manifest = serde_json::from_slice(&bytes)
             .map_err(|e| rebuild(format!("the manifest does not parse ({e})")))?;
         let SplitKey { split } = serde_json::from_slice(&bytes)
             .map_err(|e| rebuild(format!("the manifest's split does not parse ({e})")))?;
         manifest.validate().map_err(rebuild)?;
-        let n = manifest.samples.len();
-        let images_path = dir.join("images.u8");
-        let images = std::fs::File::open(&images_path)
-            .map_err(|e| Error::io("opening the dataset images", &images_path, e))?;
-        let image_bytes = images
-            .metadata()
-            .map_err(|e| Error::io("reading the dataset images", &images_path, e))?
-            .len();
-        let expected = (n * manifest.size as usize * manifest.size as usize * 3) as u64;
-        let proprio_path = dir.join("proprio.f32");
-        let raw = std::fs::read(&proprio_path)
-            .map_err(|e| Error::io("reading the dataset proprioception", &proprio_path, e))?;
-        if image_bytes != expected || raw.len() != n * PROPRIO_LEN * 4 {
-            return Err(Error::Unlabellable {
-                problem: format!(
-                    "the dataset files do not match its manifest ({image_bytes} image bytes for {expected}, {} proprioception bytes for {}); rebuild it",
-                    raw.len(),
-                    n * PROPRIO_LEN * 4
-                ),
-                path: dir.to_owned(),
-            });
-        }
-        let proprio: Vec<f32> = raw
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        if let Some(k) = proprio.iter().position(|v| !v.is_finite()) {
-            return Err(Error::Unlabellable {
-                problem: format!(
-                    "sample {}'s proprioception value {} is {}, not a finite number; rebuild the dataset with `selfsense dataset`",
-                    k / PROPRIO_LEN,
-                    k % PROPRIO_LEN,
-                    proprio[k]
-                ),
-                path: proprio_path,
-            });
-        }
-        let masks = if manifest.masks {
-            let masks_path = dir.join("masks.u8");
-            let masks = std::fs::File::open(&masks_path)
-                .map_err(|e| Error::io("opening the dataset's masks", &masks_path, e))?;
-            let bytes = masks
-                .metadata()
-                .map_err(|e| Error::io("reading the dataset's masks", &masks_path, e))?
-                .len();
-            let expected = (n * manifest.size as usize * manifest.size as usize) as u64;
-            if bytes != expected {
-                return Err(Error::Unlabellable {
-                    problem: format!(
-                        "the masks do not match the manifest ({bytes} bytes for {expected}); rebuild the dataset with `selfsense dataset --masks`"
-                    ),
-                    path: masks_path,
-                });
-            }
-            Some(masks)
+        let layout = if manifest.shards.is_empty() {
+            vec![Shard {
+                samples: manifest.samples.len(),
+                images: IMAGES_FILE.to_owned(),
+                proprio: PROPRIO_FILE.to_owned(),
+                masks: manifest.masks.then(|| MASKS_FILE.to_owned()),
+            }]
         } else {
-            None
+            manifest.shards.clone()
         };
+        let pixels = u64::from(manifest.size) * u64::from(manifest.size);
+        let mut parts = Vec::with_capacity(layout.len());
+        let mut proprio = Vec::with_capacity(manifest.samples.len() * PROPRIO_LEN);
+        let mut first = 0;
+        for shard in &layout {
+            let samples = shard.samples as u64;
+            let images = open_sized(dir, &shard.images, "images", samples * pixels * 3)?;
+            let masks = match &shard.masks {
+                Some(name) => Some((
+                    open_sized(dir, name, "masks", samples * pixels)?,
+                    name.clone(),
+                )),
+                None => None,
+            };
+            let proprio_path = dir.join(&shard.proprio);
+            let mut file = open_sized(
+                dir,
+                &shard.proprio,
+                "proprioception",
+                samples * (PROPRIO_LEN * 4) as u64,
+            )?;
+            // Its size is the manifest's samples' (checked above); read
+            // exactly that, whatever happens to the file meanwhile.
+            let mut raw = vec![0u8; shard.samples * PROPRIO_LEN * 4];
+            std::io::Read::read_exact(&mut file, &mut raw)
+                .map_err(|e| Error::io("reading the dataset proprioception", &proprio_path, e))?;
+            let values = raw
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+            for (k, value) in values.enumerate() {
+                if !value.is_finite() {
+                    return Err(Error::Unlabellable {
+                        problem: format!(
+                            "sample {}'s proprioception value {} is {value}, not a finite number; rebuild the dataset with `selfsense dataset`",
+                            first + k / PROPRIO_LEN,
+                            k % PROPRIO_LEN,
+                        ),
+                        path: proprio_path,
+                    });
+                }
+                proprio.push(value);
+            }
+            parts.push(Part {
+                first,
+                images,
+                images_name: shard.images.clone(),
+                masks,
+            });
+            first += shard.samples;
+        }
         Ok(Self {
             manifest,
             split,
-            images,
-            masks,
+            parts,
             proprio,
             dir: dir.to_owned(),
         })
@@ -1435,6 +1869,29 @@ impl DatasetReader {
     #[must_use]
     pub fn manifest(&self) -> &Manifest {
         &self.manifest
+    }
+
+    /// The dataset's directory, as it was opened.
+    #[must_use]
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Where session `entry` of the manifest is, resolved against the
+    /// dataset's directory ([`Manifest::session_path`]).
+    #[must_use]
+    pub fn session_path(&self, entry: &SessionEntry) -> PathBuf {
+        self.manifest.session_path(&self.dir, entry)
+    }
+
+    /// The image files in sample order (one, or one a shard): read one
+    /// after another, they are every sample's image in order.
+    #[must_use]
+    pub fn image_files(&self) -> Vec<PathBuf> {
+        self.parts
+            .iter()
+            .map(|part| self.dir.join(&part.images_name))
+            .collect()
     }
 
     /// Bytes of one image.
@@ -1454,43 +1911,54 @@ impl DatasetReader {
     }
 
     /// Reads the image of sample `i` into `out` (`image_bytes()` long).
+    ///
+    /// # Errors
+    /// `sample` is out of range, `out` is not one image long, or the file
+    /// cannot be read.
     pub fn read_image(&self, sample: usize, out: &mut [u8]) -> Result<()> {
-        self.read_record(&self.images, "images.u8", self.image_bytes(), sample, out)
+        let (part, index) = self.part_of(sample, "images")?;
+        let file = (&part.images, part.images_name.as_str());
+        self.read_record(file, self.image_bytes(), index, out)
     }
 
-    /// Reads record `sample` of `len` bytes from `file` (the dataset's
-    /// `name`) into `out`.
+    /// The part holding `sample`, and the sample's index in it.
+    fn part_of(&self, sample: usize, what: &str) -> Result<(&Part, usize)> {
+        let samples = self.manifest.samples.len();
+        let at = self.parts.partition_point(|part| part.first <= sample);
+        match at.checked_sub(1).and_then(|k| self.parts.get(k)) {
+            Some(part) if sample < samples => Ok((part, sample - part.first)),
+            _ => Err(Error::InvalidArgument(format!(
+                "sample {sample} of the dataset's {what} is out of range, {}: {}",
+                past_the_end(samples, "sample"),
+                self.dir.display()
+            ))),
+        }
+    }
+
+    /// Reads record `index` of `len` bytes from `file` (the dataset's file
+    /// of that name) into `out`.
     fn read_record(
         &self,
-        file: &std::fs::File,
-        name: &str,
+        (file, name): (&std::fs::File, &str),
         len: usize,
-        sample: usize,
+        index: usize,
         out: &mut [u8],
     ) -> Result<()> {
         use std::os::unix::fs::FileExt as _;
-        let samples = self.manifest.samples.len();
-        if sample >= samples {
-            return Err(Error::InvalidArgument(format!(
-                "sample {sample} of {name} is out of range, {}: {}",
-                past_the_end(samples, "sample"),
-                self.dir.display()
-            )));
-        }
         if out.len() != len {
             return Err(Error::InvalidArgument(format!(
                 "a record of {name} is {len} bytes, not {}",
                 out.len()
             )));
         }
-        file.read_exact_at(out, (sample * len) as u64)
+        file.read_exact_at(out, (index * len) as u64)
             .map_err(|e| Error::io("reading the dataset", self.dir.join(name), e))
     }
 
     /// Whether the dataset holds the samples' arm silhouettes.
     #[must_use]
     pub fn has_masks(&self) -> bool {
-        self.masks.is_some()
+        self.manifest.masks
     }
 
     /// Reads the arm silhouette of sample `i` into `out` (`size²` bytes,
@@ -1499,14 +1967,15 @@ impl DatasetReader {
     /// # Errors
     /// The dataset was built without masks, or `sample` is out of range.
     pub fn read_mask(&self, sample: usize, out: &mut [u8]) -> Result<()> {
-        let masks = self.masks.as_ref().ok_or_else(|| {
+        let (part, index) = self.part_of(sample, "masks")?;
+        let (file, name) = part.masks.as_ref().ok_or_else(|| {
             Error::InvalidArgument(format!(
                 "the dataset {} has no arm masks; rebuild it with `selfsense dataset --masks`",
                 self.dir.display()
             ))
         })?;
         let len = self.image_bytes() / 3;
-        self.read_record(masks, "masks.u8", len, sample, out)
+        self.read_record((file, name), len, index, out)
     }
 
     /// A batch of items: images (RGB, HWC, concatenated), proprioception
@@ -1597,6 +2066,7 @@ mod tests {
             cases: Cases::Shuffled,
             labels: LabelSource::Frame,
             pools: Vec::new(),
+            shards: Vec::new(),
         };
         edit(&mut manifest);
         let n = manifest.samples.len();
@@ -1678,7 +2148,7 @@ mod tests {
     fn another_manifest_format_is_refused_even_when_it_does_not_parse() {
         let err = refusal(|m| m.format = 999);
         assert!(
-            err.contains("format is 999, and this selfsense reads format 1"),
+            err.contains("format is 999, and this selfsense reads format 1 or 2"),
             "{err}"
         );
         // A future format with another layout: its version is what is reported.
@@ -1686,11 +2156,11 @@ mod tests {
         write_dataset(dir.path(), |_| {});
         std::fs::write(
             dir.path().join("manifest.json"),
-            br#"{"format": 2, "tensors": []}"#,
+            br#"{"format": 3, "tensors": []}"#,
         )
         .unwrap();
         let err = DatasetReader::open(dir.path()).err().unwrap().to_string();
-        assert!(err.contains("format is 2"), "{err}");
+        assert!(err.contains("format is 3"), "{err}");
     }
 
     #[test]
@@ -1785,6 +2255,245 @@ mod tests {
         );
         assert!(manifest.pools.is_empty() && manifest.groups[0].unpaired.is_empty());
         assert_eq!(manifest.items[0].pool, None);
+    }
+
+    /// Rewrites the dataset `write_dataset` left in `dir` as shards of
+    /// `counts` samples, sample s's image bytes all `s`, its mask bytes all
+    /// `100 + s`, its proprioception values all `s`; the single files
+    /// removed.
+    fn shard_dataset(dir: &Path, counts: &[usize]) {
+        let path = dir.join("manifest.json");
+        let mut manifest: Manifest =
+            serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        manifest.format = MANIFEST_FORMAT;
+        manifest.shards.clear();
+        let mut sample = 0u8;
+        for (k, &n) in counts.iter().enumerate() {
+            let shard = Shard::numbered(k, n, true);
+            let (mut images, mut masks, mut proprio) = (Vec::new(), Vec::new(), Vec::new());
+            for _ in 0..n {
+                images.extend([sample; 16 * 16 * 3]);
+                masks.extend([100 + sample; 16 * 16]);
+                for _ in 0..PROPRIO_LEN {
+                    proprio.extend(f32::from(sample).to_le_bytes());
+                }
+                sample += 1;
+            }
+            std::fs::write(dir.join(&shard.images), images).unwrap();
+            std::fs::write(dir.join(shard.masks.as_ref().unwrap()), masks).unwrap();
+            std::fs::write(dir.join(&shard.proprio), proprio).unwrap();
+            manifest.shards.push(shard);
+        }
+        for name in [IMAGES_FILE, PROPRIO_FILE, MASKS_FILE] {
+            std::fs::remove_file(dir.join(name)).unwrap();
+        }
+        std::fs::write(&path, serde_json::to_vec(&manifest).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn every_sample_is_read_from_its_own_shard() {
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), |_| {});
+        shard_dataset(dir.path(), &[2, 1]);
+        let reader = DatasetReader::open(dir.path()).unwrap();
+        let (mut image, mut mask) = (vec![0u8; 16 * 16 * 3], vec![0u8; 16 * 16]);
+        for s in 0..3u8 {
+            reader.read_image(usize::from(s), &mut image).unwrap();
+            reader.read_mask(usize::from(s), &mut mask).unwrap();
+            assert!(image.iter().all(|&b| b == s), "image of sample {s}");
+            assert!(mask.iter().all(|&b| b == 100 + s), "mask of sample {s}");
+            assert_eq!(reader.proprio(usize::from(s)), [f32::from(s); PROPRIO_LEN]);
+        }
+        let err = reader.read_image(3, &mut image).unwrap_err().to_string();
+        assert!(
+            err.contains("sample 3") && err.contains("only 3 samples"),
+            "{err}"
+        );
+        assert_eq!(
+            reader.image_files(),
+            [
+                dir.path().join("images-00000.u8"),
+                dir.path().join("images-00001.u8")
+            ]
+        );
+    }
+
+    #[test]
+    fn a_shard_of_the_wrong_size_is_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), |_| {});
+        shard_dataset(dir.path(), &[1, 2]);
+        for name in ["images-00001.u8", "proprio-00001.f32", "masks-00000.u8"] {
+            let path = dir.path().join(name);
+            let good = std::fs::read(&path).unwrap();
+            std::fs::write(&path, &good[..good.len() - 1]).unwrap();
+            let err = DatasetReader::open(dir.path()).err().unwrap().to_string();
+            assert!(
+                err.contains(&format!("file {name} holds {} bytes", good.len() - 1))
+                    && err.contains("rebuild the dataset")
+                    && err.ends_with(name),
+                "{err}"
+            );
+            std::fs::write(&path, good).unwrap();
+        }
+        std::fs::remove_file(dir.path().join("images-00000.u8")).unwrap();
+        let err = DatasetReader::open(dir.path()).err().unwrap().to_string();
+        assert!(err.ends_with("images-00000.u8"), "{err}");
+    }
+
+    #[test]
+    fn shards_that_do_not_fit_the_manifest_are_refused() {
+        let shards = |counts: &[usize], masks: bool| -> Vec<Shard> {
+            counts
+                .iter()
+                .enumerate()
+                .map(|(k, &n)| Shard::numbered(k, n, masks))
+                .collect()
+        };
+        for (edit, expected) in [
+            (
+                Box::new(|m: &mut Manifest| {
+                    m.format = 2;
+                    m.shards = shards(&[1, 1], true);
+                }) as Box<dyn FnOnce(&mut Manifest)>,
+                "the shards hold 2 samples, and the manifest lists 3",
+            ),
+            (
+                Box::new(|m: &mut Manifest| {
+                    m.format = 2;
+                    m.shards = shards(&[3, 0], true);
+                }),
+                "shard 1 holds no samples",
+            ),
+            (
+                Box::new(|m: &mut Manifest| {
+                    m.format = 2;
+                    m.shards = shards(&[3], false);
+                }),
+                "shard 0 has no mask file, and the manifest says the dataset has masks",
+            ),
+            (
+                Box::new(|m: &mut Manifest| {
+                    m.format = 2;
+                    m.shards = shards(&[3], true);
+                    m.shards[0].proprio = "../elsewhere.f32".to_owned();
+                }),
+                "shard 0's file \"../elsewhere.f32\" is not a file name in the dataset directory",
+            ),
+            (
+                Box::new(|m: &mut Manifest| {
+                    m.format = 2;
+                    m.shards = shards(&[2, 1], true);
+                    m.shards[1].images = "images-00000.u8".to_owned();
+                }),
+                "shard 1's file \"images-00000.u8\" is named twice",
+            ),
+            (
+                Box::new(|m: &mut Manifest| {
+                    m.format = 1;
+                    m.shards = shards(&[3], true);
+                }),
+                "the manifest is of format 1 and lists shards",
+            ),
+        ] {
+            let err = refusal(edit);
+            assert!(err.contains(expected), "{err}");
+        }
+    }
+
+    #[test]
+    fn session_paths_resolve_against_the_dataset_directory_from_format_2() {
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), |m| {
+            m.format = 2;
+            m.sessions[0].path = PathBuf::from("../sessions/s.mcap");
+        });
+        let reader = DatasetReader::open(dir.path()).unwrap();
+        let entry = &reader.manifest().sessions[0];
+        assert_eq!(
+            reader.session_path(entry),
+            dir.path().join("../sessions/s.mcap")
+        );
+        let absolute = SessionEntry {
+            path: PathBuf::from("/data/s.mcap"),
+            ..entry.clone()
+        };
+        assert_eq!(reader.session_path(&absolute), Path::new("/data/s.mcap"));
+        // Format 1: the path as the builder was given it.
+        let old = tempfile::tempdir().unwrap();
+        write_dataset(old.path(), |m| {
+            m.format = 1;
+            m.sessions[0].path = PathBuf::from("sessions/s.mcap");
+        });
+        let reader = DatasetReader::open(old.path()).unwrap();
+        assert_eq!(
+            reader.session_path(&reader.manifest().sessions[0]),
+            Path::new("sessions/s.mcap")
+        );
+    }
+
+    #[test]
+    fn a_session_beside_the_dataset_is_reached_through_the_parent() {
+        let dir = tempfile::tempdir().unwrap();
+        let (out, sessions) = (dir.path().join("runs/dataset"), dir.path().join("sessions"));
+        std::fs::create_dir_all(&out).unwrap();
+        std::fs::create_dir_all(&sessions).unwrap();
+        let session = sessions.join("a.mcap");
+        std::fs::write(&session, b"").unwrap();
+        assert_eq!(
+            relative_to_dataset(&out, &session),
+            Path::new("../../sessions/a.mcap")
+        );
+        let inside = out.join("a.mcap");
+        std::fs::write(&inside, b"").unwrap();
+        assert_eq!(relative_to_dataset(&out, &inside), Path::new("a.mcap"));
+        // One that is not there has no real path: its absolute path.
+        let gone = relative_to_dataset(&out, Path::new("no/such.mcap"));
+        assert!(
+            gone.is_absolute() && gone.ends_with("no/such.mcap"),
+            "{}",
+            gone.display()
+        );
+    }
+
+    #[test]
+    fn a_shard_smaller_than_one_sample_names_the_smallest_that_works() {
+        let one = sample_bytes(224, true);
+        assert_eq!(one, 224 * 224 * 4 + 204);
+        assert_eq!(samples_per_shard(224, true, one).unwrap(), 1);
+        assert_eq!(samples_per_shard(224, true, 3 * one - 1).unwrap(), 2);
+        let err = samples_per_shard(224, true, one - 1)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("smallest shard size that works is 0.000200908 GB"),
+            "{err}"
+        );
+        assert_eq!(decimal_gigabytes(2_500_000_000), "2.5");
+        assert_eq!(decimal_gigabytes(3_000_000_000), "3");
+    }
+
+    #[test]
+    fn only_the_builders_data_file_names_count_as_data_files() {
+        for name in [
+            "images.u8",
+            "proprio.f32",
+            "masks.u8",
+            "images-00000.u8",
+            "proprio-00012.f32",
+            "masks-123456.u8",
+        ] {
+            assert!(is_data_file_name(name), "{name}");
+        }
+        for name in [
+            "manifest.json",
+            "images-1.u8",
+            "images-0000a.u8",
+            "proprio-00000.u8",
+            "notes-00000.u8",
+        ] {
+            assert!(!is_data_file_name(name), "{name}");
+        }
     }
 
     #[test]

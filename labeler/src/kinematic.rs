@@ -12,7 +12,7 @@
 //! # fn main() -> Result<(), selfsense_labeler::Error> {
 //! let reader = DatasetReader::open(std::path::Path::new("dataset"))?;
 //! let manifest = reader.manifest();
-//! let mut rule = KinematicRule::new(manifest, None)?;
+//! let mut rule = KinematicRule::for_dataset(&reader, None)?;
 //! let item = &manifest.items[0];
 //! let session = manifest.samples[item.proprio].session;
 //! println!("{}", rule.self_in_view(session, reader.proprio(item.proprio))?);
@@ -26,7 +26,7 @@ use selfsense_body::Setup;
 use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
 
 use crate::auto::{ArmCoverage, AutoConfig};
-use crate::dataset::{CameraIntrinsics, Manifest};
+use crate::dataset::{CameraIntrinsics, DatasetReader, Manifest};
 use crate::error::{Error, Result};
 use crate::proprio::{PROPRIO_LEN, Proprio};
 
@@ -63,6 +63,20 @@ impl KinematicRule {
             coverage: BTreeMap::new(),
             config: AutoConfig::default(),
         })
+    }
+
+    /// The rule for the dataset `reader` reads, as [`Self::new`], with its
+    /// sessions' paths resolved against the dataset's directory
+    /// ([`DatasetReader::session_path`]).
+    ///
+    /// # Errors
+    /// The built-in robot description does not load.
+    pub fn for_dataset(reader: &DatasetReader, setup: Option<&Setup>) -> Result<Self> {
+        let mut rule = Self::new(reader.manifest(), setup)?;
+        for ((path, _), entry) in rule.sessions.iter_mut().zip(&reader.manifest().sessions) {
+            *path = reader.session_path(entry);
+        }
+        Ok(rule)
     }
 
     /// The rule with the arms' collision shapes grown by `arm_margin_m`

@@ -473,6 +473,25 @@ fn background_for(
     Some(paste.backgrounds[rng.below(paste.backgrounds.len())])
 }
 
+/// The augmentations of one batch's `items`, drawn from `rng` item by
+/// item in order: [`Augment::sample`], then the item's background
+/// (`settings.paste`), as the training loader draws them.
+pub fn augments_for(
+    reader: &DatasetReader,
+    items: &[usize],
+    settings: &AugmentSettings,
+    rng: &mut Rng,
+) -> Vec<Augment> {
+    items
+        .iter()
+        .map(|&i| {
+            let mut a = Augment::sample(rng, settings);
+            a.background = background_for(reader, i, settings, rng);
+            a
+        })
+        .collect()
+}
+
 /// Batches of one pass over `items`, read on a named background thread
 /// two batches ahead (a bounded channel), in order.
 pub struct Loader {
@@ -520,17 +539,51 @@ impl Loader {
             .spawn(move || {
                 for chunk in &batches {
                     let augment: Vec<Augment> = match &mut rng {
-                        Some(rng) => chunk
-                            .iter()
-                            .map(|&i| {
-                                let mut a = Augment::sample(rng, &augment);
-                                a.background = background_for(&reader, i, &augment, rng);
-                                a
-                            })
-                            .collect(),
+                        Some(rng) => augments_for(&reader, chunk, &augment, rng),
                         None => Vec::new(),
                     };
                     let batch = load_batch(&reader, chunk, &normaliser, &augment);
+                    let failed = batch.is_err();
+                    if tx.send(batch).is_err() || failed {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| Error::io("starting the data loader", "train-loader", e))?;
+        Ok(Self {
+            rx,
+            worker: Some(worker),
+        })
+    }
+}
+
+/// One training batch as an epoch's plan has it: its items, in order, and
+/// each item's augmentation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedBatch {
+    /// Dataset items.
+    pub items: Vec<usize>,
+    /// `augment[k]` for `items[k]`.
+    pub augment: Vec<Augment>,
+}
+
+impl Loader {
+    /// Starts a pass over `plan` as given (batches and augmentations
+    /// already drawn, see `train::epoch_plan`).
+    ///
+    /// # Errors
+    /// The thread cannot start.
+    pub fn start_planned(
+        reader: Arc<DatasetReader>,
+        plan: Vec<PlannedBatch>,
+        normaliser: Arc<Normaliser>,
+    ) -> Result<Self> {
+        let (tx, rx) = std::sync::mpsc::sync_channel(2);
+        let worker = std::thread::Builder::new()
+            .name("train-loader".to_owned())
+            .spawn(move || {
+                for planned in &plan {
+                    let batch = load_batch(&reader, &planned.items, &normaliser, &planned.augment);
                     let failed = batch.is_err();
                     if tx.send(batch).is_err() || failed {
                         break;

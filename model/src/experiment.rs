@@ -386,9 +386,8 @@ fn baseline(
 ) -> Result<RowResult> {
     let mut rule = match which {
         Baseline::AlwaysEnvironment => None,
-        Baseline::KinematicRule => Some(selfsense_labeler::kinematic::KinematicRule::new(
-            reader.manifest(),
-            setup,
+        Baseline::KinematicRule => Some(selfsense_labeler::kinematic::KinematicRule::for_dataset(
+            reader, setup,
         )?),
     };
     let mut groups = Vec::new();

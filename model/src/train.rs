@@ -21,7 +21,7 @@ use selfsense_labeler::label::Tag;
 
 use crate::checkpoint::Model;
 use crate::config::{CheckpointInfo, OptimiserKind, TrainConfig};
-use crate::data::{AugmentSettings, Loader, Normaliser, Paste};
+use crate::data::{AugmentSettings, Loader, Normaliser, Paste, PlannedBatch};
 use crate::error::{Error, Result};
 use crate::eval::predict;
 
@@ -484,8 +484,7 @@ pub fn train(
         None
     };
     let normaliser = Arc::new(model.normaliser());
-    let paste =
-        (config.paste > 0.0).then(|| Arc::new(paste_backgrounds(&reader, &g.train, config.paste)));
+    let paste = paste_for(&reader, &g.train, config);
     let mut optimiser = optimiser_for(config, &model.vs)?;
     // The auxiliary image head (`TrainConfig::image_loss`): its own store
     // and optimiser, so the network and its checkpoints stay as they are.
@@ -523,39 +522,9 @@ pub fn train(
         if let Some((_, _, head_optimiser)) = &mut image_head {
             head_optimiser.set_lr(lr);
         }
-        let mut items = g.train.clone();
-        items.truncate(limit_items(items.len(), config));
-        let augment = AugmentSettings {
-            flip: config.flip,
-            jitter: config.jitter,
-            crop: config.crop,
-            paste: paste.clone(),
-        };
-        let rng = Rng::new(config.seed, 1000 + epoch as u64);
-        let (steps, loader) = if config.scene_batches {
-            let mut order = Rng::new(config.seed, 2000 + epoch as u64);
-            let batches = scene_batches(&reader, &items, config.batch_size, &mut order)?;
-            let steps = batches.len();
-            let loader = Loader::start_batches(
-                Arc::clone(&reader),
-                batches,
-                Arc::clone(&normaliser),
-                Some(rng),
-                augment,
-            )?;
-            (steps, loader)
-        } else {
-            let steps = items.len().div_ceil(config.batch_size);
-            let loader = Loader::start(
-                Arc::clone(&reader),
-                items,
-                config.batch_size,
-                Arc::clone(&normaliser),
-                Some(rng),
-                augment,
-            )?;
-            (steps, loader)
-        };
+        let plan = epoch_plan(&reader, &g.train, config, paste.clone(), epoch)?;
+        let steps = plan.len();
+        let loader = Loader::start_planned(Arc::clone(&reader), plan, Arc::clone(&normaliser))?;
         let (mut seen, mut correct, mut loss_sum) = (0usize, 0i64, 0f64);
         for (step, batch) in loader.enumerate() {
             let batch = batch?;
@@ -674,6 +643,61 @@ fn diverged(epoch: usize, step: usize, loss: f64, run_dir: &Path) -> Error {
         "the training loss is {loss} at epoch {epoch}, step {step}: training diverged and was stopped before that step changed the weights; {kept}: {}",
         run_dir.display()
     ))
+}
+
+/// The batches of training epoch `epoch` (1-based) of the split `train`
+/// and each item's augmentation, as [`train`] trains them: the split cut
+/// to `max_steps_per_epoch` batches, then shuffled by the generator of
+/// stream `1000 + epoch` and cut into batches ([`crate::data::batches_of`]),
+/// or, with `scene_batches`, grouped into scene batches by the generator
+/// of stream `2000 + epoch` ([`scene_batches`]); then, batch by batch and
+/// item by item, the augmentations drawn from the first generator
+/// ([`crate::data::augments_for`]). `paste` is the background list
+/// (`paste_backgrounds`) when the configuration pastes.
+///
+/// # Errors
+/// An item index outside the dataset.
+pub fn epoch_plan(
+    reader: &DatasetReader,
+    train: &[usize],
+    config: &TrainConfig,
+    paste: Option<Arc<Paste>>,
+    epoch: usize,
+) -> Result<Vec<PlannedBatch>> {
+    let mut items = train.to_vec();
+    items.truncate(limit_items(items.len(), config));
+    let settings = AugmentSettings {
+        flip: config.flip,
+        jitter: config.jitter,
+        crop: config.crop,
+        paste,
+    };
+    let mut rng = Rng::new(config.seed, 1000 + epoch as u64);
+    let batches = if config.scene_batches {
+        let mut order = Rng::new(config.seed, 2000 + epoch as u64);
+        scene_batches(reader, &items, config.batch_size, &mut order)?
+    } else {
+        selfsense_labeler::dataset::shuffle(&mut items, &mut rng);
+        crate::data::batches_of(&items, config.batch_size)
+    };
+    Ok(batches
+        .into_iter()
+        .map(|items| {
+            let augment = crate::data::augments_for(reader, &items, &settings, &mut rng);
+            PlannedBatch { items, augment }
+        })
+        .collect())
+}
+
+/// The training split's backgrounds for pasting under `config` (`None`
+/// when it does not paste), as [`train`] uses them.
+#[must_use]
+pub fn paste_for(
+    reader: &DatasetReader,
+    train: &[usize],
+    config: &TrainConfig,
+) -> Option<Arc<Paste>> {
+    (config.paste > 0.0).then(|| Arc::new(paste_backgrounds(reader, train, config.paste)))
 }
 
 /// The configured optimiser over `vs`'s trainable variables.

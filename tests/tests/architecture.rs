@@ -48,11 +48,12 @@ fn every_member_has_a_row() {
 
 /// Workspace members from the top down: each may depend only on those
 /// after it.
-const LAYERS: [&str; 7] = [
+const LAYERS: [&str; 8] = [
     "app-torch",
     "app",
     "model",
     "import",
+    "export",
     "labeler",
     "recorder",
     "body",

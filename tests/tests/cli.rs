@@ -13,13 +13,15 @@ use selfsense_tests::{
     Cmd, TestDir, dynamic_section, fixtures, selfsense, selfsense_path, selfsense_torch_path,
 };
 
-const SUBCOMMANDS: [&str; 15] = [
+const SUBCOMMANDS: [&str; 17] = [
     "sim",
     "record",
+    "import",
     "info",
     "recover",
     "label",
     "dataset",
+    "export",
     "train",
     "eval",
     "saliency",
@@ -924,8 +926,10 @@ fn every_output_flag_is_o_output() {
         );
         let writes = [
             "record",
+            "import",
             "recover",
             "dataset",
+            "export",
             "train",
             "saliency",
             "weights-mi",

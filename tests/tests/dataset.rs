@@ -117,7 +117,8 @@ fn builds_groups_and_cases_deterministically() {
     let mut left_out = 0;
     for s in &manifest.samples {
         let path = &manifest.sessions[s.session].path;
-        let labels = selfsense_labeler::store::LabelStore::open_for(path)
+        let session = manifest.session_path(&a, &manifest.sessions[s.session]);
+        let labels = selfsense_labeler::store::LabelStore::open_for(&session)
             .unwrap()
             .current();
         let certain = labels[&s.image_stamp_nanos].confidence >= 0.95;
@@ -180,8 +181,8 @@ fn masks_outline_the_arms_the_labels_counted() {
     // rendered at another resolution by the labeller.
     let (mut compared, mut empty_without_arms, mut without_arms) = (0, 0, 0);
     for (s, mask) in b.samples.iter().zip(masks.chunks_exact(32 * 32)) {
-        let path = &b.sessions[s.session].path;
-        let labels = selfsense_labeler::store::LabelStore::open_for(path)
+        let path = b.session_path(&masked, &b.sessions[s.session]);
+        let labels = selfsense_labeler::store::LabelStore::open_for(&path)
             .unwrap()
             .current();
         let coverage = labels[&s.image_stamp_nanos].coverage.unwrap();
@@ -723,4 +724,160 @@ fn the_kinematic_rule_is_the_labellers_decision_and_needs_the_right_propriocepti
             && err.ends_with(&*m.sessions[0].path.to_string_lossy()),
         "{err}"
     );
+}
+
+/// `selfsense train` for one short epoch of group 2, seeded, on two CPU
+/// threads, into `run`.
+fn train_one_epoch(dataset: &std::path::Path, run: &std::path::Path) {
+    let _ = selfsense()
+        .arg("train")
+        .arg(dataset)
+        .args([
+            "--group",
+            "2",
+            "--epochs",
+            "1",
+            "--batch-size",
+            "16",
+            "--seed",
+            "9",
+            "--threads",
+            "2",
+            "--cpu",
+            "-o",
+        ])
+        .arg(run)
+        .run_ok();
+}
+
+#[test]
+fn a_sharded_dataset_moved_after_building_trains_and_evaluates_as_the_single_files_do() {
+    use selfsense_labeler::dataset::DatasetReader;
+    let dir = TestDir::new();
+    let sessions = labelled_scene_sessions(&dir, "160x90", "8");
+    let plain = selfsense_tests::dataset_of(&dir, &sessions, "plain", &[]);
+    // 32² images: 3,276 bytes a sample, so 15 samples a shard of 50,000 bytes.
+    let sharded =
+        selfsense_tests::dataset_of(&dir, &sessions, "sharded", &["--shard-size", "0.00005"]);
+    let manifest = read_manifest(&sharded);
+    let n = manifest.samples.len();
+    assert_eq!(manifest.shards.len(), n.div_ceil(15), "{n} samples");
+    assert!(!sharded.join("images.u8").exists());
+    for (single, pick) in [
+        (
+            "images.u8",
+            Box::new(|s: &selfsense_labeler::dataset::Shard| s.images.clone())
+                as Box<dyn Fn(&selfsense_labeler::dataset::Shard) -> String>,
+        ),
+        ("proprio.f32", Box::new(|s| s.proprio.clone())),
+    ] {
+        let mut joined = Vec::new();
+        for shard in &manifest.shards {
+            let bytes: u64 = shard
+                .files()
+                .map(|f| std::fs::metadata(sharded.join(f)).unwrap().len())
+                .sum();
+            assert!(bytes <= 50_000, "{} holds {bytes} bytes", shard.images);
+            joined.extend(std::fs::read(sharded.join(pick(shard))).unwrap());
+        }
+        assert!(
+            joined == std::fs::read(plain.join(single)).unwrap(),
+            "the shards put together are not {single}"
+        );
+    }
+
+    // The dataset directory renamed: its sessions are still found.
+    let moved = dir.join("moved");
+    std::fs::rename(&sharded, &moved).unwrap();
+    let reader = DatasetReader::open(&moved).unwrap();
+    for entry in &reader.manifest().sessions {
+        assert!(entry.path.is_relative(), "{}", entry.path.display());
+        let found = reader.session_path(entry);
+        assert!(found.is_file(), "{} is not found", found.display());
+    }
+    drop(reader);
+
+    // One seed, one thread count: the same checkpoint from either layout.
+    let (on_plain, on_moved) = (dir.join("run-plain"), dir.join("run-moved"));
+    train_one_epoch(&plain, &on_plain);
+    train_one_epoch(&moved, &on_moved);
+    for file in ["best.safetensors", "last.safetensors"] {
+        let (a, b) = (
+            std::fs::read(on_plain.join(file)).unwrap(),
+            std::fs::read(on_moved.join(file)).unwrap(),
+        );
+        assert!(a.len() > 1_000_000, "{file} is too small to be a network");
+        assert!(
+            a == b,
+            "{file} differs between the single files and the shards"
+        );
+    }
+    let eval = |dataset: &std::path::Path, run: &std::path::Path, name: &str| {
+        let out = dir.join(name);
+        let _ = selfsense()
+            .arg("eval")
+            .arg("--model")
+            .arg(run)
+            .arg(dataset)
+            .args(["--split", "unpaired", "--cpu", "-o"])
+            .arg(&out)
+            .run_ok();
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+        report
+    };
+    assert_eq!(
+        eval(&plain, &on_plain, "eval-plain"),
+        eval(&moved, &on_moved, "eval-moved"),
+        "evaluations differ"
+    );
+
+    // A truncated shard: refused by name, saying to rebuild.
+    let victim = moved.join(&manifest.shards[2].images);
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&victim)
+        .unwrap()
+        .set_len(1000)
+        .unwrap();
+    let err = selfsense()
+        .arg("train")
+        .arg(&moved)
+        .args(["--epochs", "1", "--cpu", "-o"])
+        .arg(dir.join("run-damaged"))
+        .run_expecting(1)
+        .stderr;
+    assert!(
+        err.contains("images-00002.u8 holds 1000 bytes") && err.contains("rebuild the dataset"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_shard_size_that_is_not_a_size_or_too_small_for_a_sample_is_a_usage_error() {
+    let dir = TestDir::new();
+    let run = |size: &str| {
+        selfsense()
+            .arg("dataset")
+            .arg(dir.join("never-read.mcap"))
+            .args(["--size", "32", "--shard-size", size, "-o"])
+            .arg(dir.join("d"))
+            .run_expecting(2)
+            .stderr
+    };
+    for nonsense in ["0", "-1", "abc", "NaN", "inf", "1e-12"] {
+        let err = run(nonsense);
+        assert!(
+            err.contains("--shard-size") && err.contains("gigabytes"),
+            "{nonsense}: {err}"
+        );
+    }
+    // 32² images: 3,276 bytes a sample.
+    let err = run("0.000001");
+    assert!(
+        err.contains("holds no sample")
+            && err.contains("the smallest shard size that works is 0.000003276 GB"),
+        "{err}"
+    );
+    assert!(!dir.join("d").exists());
 }

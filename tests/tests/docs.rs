@@ -87,7 +87,8 @@ fn the_command_reference_is_the_commands_own_help() {
     }
     // Every command is in it.
     for name in [
-        "sim", "record", "info", "recover", "label", "dataset", "train", "infer", "bench",
+        "sim", "record", "import", "info", "recover", "label", "dataset", "export", "train",
+        "infer", "bench",
     ] {
         assert!(
             current.contains(&format!("## `selfsense {name}`")),

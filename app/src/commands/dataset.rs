@@ -17,7 +17,11 @@ use super::args::SetupArgs;
 /// directory gets `images.u8` (RGB, SIZE×SIZE each), `proprio.f32` (51
 /// values a sample: velocity, effort, position of Baxter's 17 joints) and
 /// `manifest.json` (provenance of every item, the groups' splits,
-/// statistics). The same inputs and seed give the same bytes.
+/// statistics, the sessions' paths relative to the directory, so it can
+/// move with them). `--shard-size GB` cuts the data files into shards of
+/// at most that size instead (`images-00000.u8`, `proprio-00000.f32`, …),
+/// for parallel readers and object stores. The same inputs and seed give
+/// the same bytes.
 ///
 /// There is one group per scene the sessions hold (scene names are the
 /// sessions' own: the paper's four first, in its order, then others by
@@ -83,9 +87,36 @@ pub struct Args {
     /// (`masks.u8`, one byte a pixel), for `train --paste`.
     #[arg(long)]
     masks: bool,
+    /// Cut the data files into shards of at most this many gigabytes
+    /// (decimal: 0.5 is 500,000,000 bytes) each, a shard's images,
+    /// proprioception and masks together; without it, single files.
+    #[arg(long, value_name = "GB", value_parser = parse_shard_size, allow_negative_numbers = true)]
+    shard_size: Option<u64>,
     // The robot and camera the masks are drawn with.
     #[command(flatten, next_help_heading = "With --masks: the robot and camera")]
     setup: SetupArgs,
+}
+
+/// `--shard-size GB` in bytes: a finite number of gigabytes above zero,
+/// at least one byte.
+fn parse_shard_size(text: &str) -> Result<u64, String> {
+    let gigabytes: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number of gigabytes (e.g. 0.5 or 2)"))?;
+    if !gigabytes.is_finite() || gigabytes <= 0.0 {
+        return Err(format!(
+            "a shard size is a number of gigabytes above 0 (e.g. 0.5 or 2), not {text}"
+        ));
+    }
+    // Saturating: a size beyond any disk is one shard.
+    let bytes = (gigabytes * 1e9).round() as u64;
+    if bytes == 0 {
+        return Err(format!(
+            "{text} GB is less than a byte; give a shard size in gigabytes (e.g. 0.5 or 2)"
+        ));
+    }
+    Ok(bytes)
 }
 
 /// How `dataset` splits the items, as `--split` takes it.
@@ -152,6 +183,16 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             Label::MAX_CONFIDENCE
         );
     }
+    if let Some(bytes) = args.shard_size {
+        // A shard too small for one sample: a usage error, before any work.
+        if let Err(e) = dataset::samples_per_shard(args.size, args.masks, bytes) {
+            clap::Error::raw(
+                clap::error::ErrorKind::ValueValidation,
+                format!("invalid value for '--shard-size <GB>': {e}\n"),
+            )
+            .exit();
+        }
+    }
     let setup = if args.masks {
         Some(args.setup.load()?)
     } else {
@@ -169,6 +210,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         cross_scene_pairs: args.cross_scene_pairs,
         case5: args.case5,
         masks: args.masks,
+        shard_bytes: args.shard_size,
         ..DatasetConfig::default()
     };
     let started = std::time::Instant::now();
@@ -181,6 +223,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         manifest.items.len(),
         started.elapsed().as_secs_f64()
     );
+    if !manifest.shards.is_empty() {
+        println!("  {} shards", manifest.shards.len());
+    }
     for (scene, cases) in &manifest.statistics {
         let cells: Vec<String> = cases.iter().map(|(c, n)| format!("{c} {n}")).collect();
         println!("  {scene}: {}", cells.join(", "));

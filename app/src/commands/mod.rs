@@ -4,6 +4,7 @@
 
 pub mod args;
 pub mod dataset;
+pub mod export;
 pub mod import;
 pub mod info;
 pub mod label;
@@ -51,6 +52,7 @@ pub enum Command {
     Recover(recover::Args),
     Label(label::Args),
     Dataset(dataset::Args),
+    Export(export::Args),
 }
 
 /// Runs one torch-free command.
@@ -63,6 +65,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         Command::Recover(args) => recover::run(&args),
         Command::Label(args) => label::run(&args),
         Command::Dataset(args) => dataset::run(&args),
+        Command::Export(args) => export::run(&args),
     }
 }
 

@@ -11,7 +11,10 @@ use selfsense_recorder::session::{ChunkCompression, SessionClass};
 
 use super::{Args, labelled_sim_session, tempfile_dir};
 
-/// Records `args.samples` simulator samples (eight sessions: four scenes,
+/// Samples recorded when no `--samples` is given.
+pub(super) const DEFAULT_SAMPLES: u64 = 30_000;
+
+/// Records `--samples` (default [`DEFAULT_SAMPLES`]) simulator samples (eight sessions: four scenes,
 /// self and environment), labels them, and times the dataset build against a
 /// sequential read of the same recordings in the same run; then the reads.
 pub(super) fn dataset_build(args: &Args) -> anyhow::Result<ExitCode> {
@@ -21,7 +24,7 @@ pub(super) fn dataset_build(args: &Args) -> anyhow::Result<ExitCode> {
 
     const FPS: u64 = 30;
     let dir = tempfile_dir()?;
-    let per_session = args.samples.div_ceil(8).max(1);
+    let per_session = args.samples.unwrap_or(DEFAULT_SAMPLES).div_ceil(8).max(1);
     let mut sessions = Vec::new();
     let started = Instant::now();
     for scene in SceneKind::ALL {
@@ -144,18 +147,21 @@ pub(super) fn dataset_reads(dir: &std::path::Path, budget: Duration) -> anyhow::
     // Baseline: the image file read sequentially in 1 MiB blocks, as many bytes as the batches read.
     let image_bytes = reader.image_bytes();
     let target_bytes = read * image_bytes;
-    let path = dir.join("images.u8");
+    // The single file, or the shards' in sample order.
+    let paths = reader.image_files();
     let mut buf = vec![0u8; 1 << 20];
     let mut done = 0usize;
     let started = Instant::now();
     while done < target_bytes {
-        let mut file = std::fs::File::open(&path)?;
-        loop {
-            let n = file.read(&mut buf)?;
-            if n == 0 || done >= target_bytes {
-                break;
+        for path in &paths {
+            let mut file = std::fs::File::open(path)?;
+            loop {
+                let n = file.read(&mut buf)?;
+                if n == 0 || done >= target_bytes {
+                    break;
+                }
+                done += n;
             }
-            done += n;
         }
     }
     let raw_per_sec = (done / image_bytes) as f64 / started.elapsed().as_secs_f64();
@@ -170,7 +176,7 @@ pub(super) fn dataset_reads(dir: &std::path::Path, budget: Duration) -> anyhow::
     println!("| measurement | samples/s | baseline (same run) | ratio |");
     println!("|---|---|---|---|");
     println!(
-        "| random batches of 64 (image, proprioception, label) | {reads_per_sec:.0} | sequential read of images.u8: {raw_per_sec:.0} samples/s | {:.2}× |",
+        "| random batches of 64 (image, proprioception, label) | {reads_per_sec:.0} | sequential read of the image files: {raw_per_sec:.0} samples/s | {:.2}× |",
         reads_per_sec / raw_per_sec
     );
     Ok(ExitCode::SUCCESS)

@@ -22,7 +22,9 @@ pub(super) fn label(args: &Args) -> anyhow::Result<ExitCode> {
     let dir = tempfile_dir()?;
     println!(
         "## selfsense bench label — a {}-sample session of {}×{}, then 720p frames\n",
-        args.samples, args.resolution.width, args.resolution.height
+        args.samples.unwrap_or(super::dataset::DEFAULT_SAMPLES),
+        args.resolution.width,
+        args.resolution.height
     );
     println!("| measurement | result | baseline (same run) | ratio |");
     println!("|---|---|---|---|");
@@ -36,7 +38,7 @@ pub(super) fn label(args: &Args) -> anyhow::Result<ExitCode> {
             SceneKind::InLab,
             SessionClass::SelfInView,
             30,
-            args.samples,
+            args.samples.unwrap_or(super::dataset::DEFAULT_SAMPLES),
             args.resolution,
             compression,
         )?;

@@ -10,6 +10,7 @@ mod import;
 mod infer;
 mod label;
 mod model;
+mod pytorch;
 mod realism;
 mod record;
 mod sim;
@@ -32,9 +33,11 @@ pub struct Args {
     /// scenes, labels them, times the build, then measures reads.
     #[arg(long)]
     dataset: Option<std::path::PathBuf>,
-    /// Samples to record for `bench dataset` (spread over 4 scenes × self/environment).
-    #[arg(long, default_value_t = 30_000)]
-    samples: u64,
+    /// Samples to record for `bench dataset` (spread over 4 scenes ×
+    /// self/environment) and `bench label` (one session) [default: 30000],
+    /// and `bench pytorch` (as `bench dataset`) [default: 4000].
+    #[arg(long)]
+    samples: Option<u64>,
     /// Frame size of those recordings (the build reads every frame once).
     #[arg(long, default_value = "320x180")]
     resolution: selfsense::commands::args::Resolution,
@@ -90,6 +93,10 @@ enum Target {
     /// The torch-free `selfsense` starting, and summarising a demo-size
     /// session, against `true` and a Python MCAP summary.
     Startup,
+    /// The Python package's PyTorch `DataLoader` against the Rust loader on
+    /// the same dataset, and its trainer on one process and on two (DDP
+    /// over gloo on 127.0.0.1) against `selfsense train`.
+    Pytorch,
     /// Importing a ROS 1 bag and rosbag2 bags (MCAP, sqlite3) of
     /// `--seconds` of 720p against reading the same files sequentially.
     Import,
@@ -112,6 +119,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             None => dataset::dataset_build(args),
         },
         Target::Model => model::model(args),
+        Target::Pytorch => pytorch::pytorch(args),
         Target::Infer => infer::infer(args),
         Target::Label => label::label(args),
         Target::Startup => startup::startup(args),
