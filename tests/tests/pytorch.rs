@@ -198,3 +198,23 @@ export SELFSENSE_PYTHON="{python}"
         );
     }
 }
+
+/// `scripts/env.sh` installs the package into the environment: it imports
+/// with no `PYTHONPATH`, from any directory, as the checkout's `python/`.
+#[test]
+fn the_package_is_installed_from_the_checkout() {
+    let dir = TestDir::new();
+    let out = Cmd::new(venv_python())
+        .env("PYTHONPATH", "")
+        .current_dir(dir.path())
+        .args([
+            "-c",
+            "import selfsense.train, selfsense.data, os; print(os.path.realpath(selfsense.__file__))",
+        ])
+        .run_ok();
+    let expected = workspace_root()
+        .join("python/selfsense/__init__.py")
+        .canonicalize()
+        .unwrap();
+    assert_eq!(out.stdout.trim(), expected.display().to_string());
+}
