@@ -119,7 +119,7 @@ pub fn train_from_dataset(arch: Arch, dataset: &std::path::Path, budget: Duratio
             64,
             Arc::clone(&normaliser),
             Some(Rng::new(1, epoch)),
-            crate::data::AugmentSettings {
+            &crate::data::AugmentSettings {
                 flip: true,
                 ..crate::data::AugmentSettings::default()
             },

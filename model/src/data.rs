@@ -512,48 +512,23 @@ impl Loader {
         batch_size: usize,
         normaliser: Arc<Normaliser>,
         mut rng: Option<Rng>,
-        augment: AugmentSettings,
+        augment: &AugmentSettings,
     ) -> Result<Self> {
         if let Some(rng) = rng.as_mut() {
             selfsense_labeler::dataset::shuffle(&mut items, rng);
         }
-        let batches = batches_of(&items, batch_size);
-        Self::start_batches(reader, batches, normaliser, rng, augment)
-    }
-
-    /// Starts a pass over `batches` as given (in that order), each image
-    /// augmented when `rng` is given, as [`Loader::start`] does.
-    ///
-    /// # Errors
-    /// The thread cannot start.
-    pub fn start_batches(
-        reader: Arc<DatasetReader>,
-        batches: Vec<Vec<usize>>,
-        normaliser: Arc<Normaliser>,
-        mut rng: Option<Rng>,
-        augment: AugmentSettings,
-    ) -> Result<Self> {
-        let (tx, rx) = std::sync::mpsc::sync_channel(2);
-        let worker = std::thread::Builder::new()
-            .name("train-loader".to_owned())
-            .spawn(move || {
-                for chunk in &batches {
-                    let augment: Vec<Augment> = match &mut rng {
-                        Some(rng) => augments_for(&reader, chunk, &augment, rng),
-                        None => Vec::new(),
-                    };
-                    let batch = load_batch(&reader, chunk, &normaliser, &augment);
-                    let failed = batch.is_err();
-                    if tx.send(batch).is_err() || failed {
-                        break;
-                    }
-                }
+        // Drawn batch by batch, in order, from the generator that shuffled.
+        let plan = batches_of(&items, batch_size)
+            .into_iter()
+            .map(|items| PlannedBatch {
+                augment: match &mut rng {
+                    Some(rng) => augments_for(&reader, &items, augment, rng),
+                    None => Vec::new(),
+                },
+                items,
             })
-            .map_err(|e| Error::io("starting the data loader", "train-loader", e))?;
-        Ok(Self {
-            rx,
-            worker: Some(worker),
-        })
+            .collect();
+        Self::start_planned(reader, plan, normaliser)
     }
 }
 

@@ -63,7 +63,7 @@ pub fn predict(
         batch_size,
         Arc::new(model.normaliser()),
         None,
-        crate::data::AugmentSettings::default(),
+        &crate::data::AugmentSettings::default(),
     )?;
     let mut out = Vec::with_capacity(items.len());
     let mut loss_sum = 0.0;

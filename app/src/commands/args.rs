@@ -49,6 +49,25 @@ impl From<ClassArg> for SessionClass {
     }
 }
 
+/// Where `dataset` and `export` take each sample's class from, as `--labels`
+/// takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LabelsArg {
+    /// Each sample's own label, from the label sidecar.
+    Frame,
+    /// The session's recorded class.
+    Session,
+}
+
+impl From<LabelsArg> for selfsense_labeler::dataset::LabelSource {
+    fn from(l: LabelsArg) -> Self {
+        match l {
+            LabelsArg::Frame => Self::Frame,
+            LabelsArg::Session => Self::Session,
+        }
+    }
+}
+
 /// How the simulator draws the robot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum LookArg {

@@ -4,9 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use selfsense_labeler::Label;
-use selfsense_labeler::dataset::{self, Cases, DatasetConfig, LabelSource, Split};
+use selfsense_labeler::dataset::{self, Cases, DatasetConfig, Split};
 
-use super::args::SetupArgs;
+use super::args::{LabelsArg, SetupArgs};
 
 /// `selfsense dataset sessions/*.mcap -o dataset/`: build the paper's
 /// leave-one-scene-out groups and confounding cases from labelled sessions,
@@ -151,24 +151,6 @@ impl From<CasesArg> for Cases {
         match c {
             CasesArg::Reference => Self::Reference,
             CasesArg::Shuffled => Self::Shuffled,
-        }
-    }
-}
-
-/// Where `dataset` takes the labels from, as `--labels` takes it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum LabelsArg {
-    /// Each sample's own label, from the label sidecar.
-    Frame,
-    /// The session's recorded class.
-    Session,
-}
-
-impl From<LabelsArg> for LabelSource {
-    fn from(l: LabelsArg) -> Self {
-        match l {
-            LabelsArg::Frame => Self::Frame,
-            LabelsArg::Session => Self::Session,
         }
     }
 }

@@ -8,8 +8,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use super::args::LabelsArg;
 use selfsense_export::lerobot::{self, LeRobotConfig, Progress};
-use selfsense_labeler::dataset::LabelSource;
 
 /// `selfsense export --format lerobot sessions/*.mcap -o lerobot/`: labelled
 /// sessions as a dataset of another ecosystem.
@@ -59,24 +59,6 @@ pub struct Args {
 enum FormatArg {
     /// A LeRobot dataset, format v3.0 (Parquet and H.264 MP4).
     Lerobot,
-}
-
-/// Where `export` takes the labels from, as `--labels` takes it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum LabelsArg {
-    /// Each sample's own label, from the label sidecar.
-    Frame,
-    /// The session's recorded class.
-    Session,
-}
-
-impl From<LabelsArg> for LabelSource {
-    fn from(l: LabelsArg) -> Self {
-        match l {
-            LabelsArg::Frame => Self::Frame,
-            LabelsArg::Session => Self::Session,
-        }
-    }
 }
 
 /// Runs `selfsense export`.
