@@ -49,6 +49,11 @@ selfsense_ensure_python() {
             || selfsense_die "pip install -r tests/python/requirements.txt failed (see above). Check that PyPI is reachable and that the disks holding .venv and TMPDIR have about ${selfsense_install_gb} GB free (df -h), then rerun."
         cp "$selfsense_requirements" "$stamp"
     fi
+    local found
+    found="$("$selfsense_venv/bin/python" -c 'import torch; print(torch.__version__.split("+")[0])' 2>/dev/null)" \
+        || selfsense_die "torch does not import from .venv. Run: .venv/bin/pip install torch==$selfsense_torch_version"
+    [ "$found" = "$selfsense_torch_version" ] \
+        || selfsense_die "found torch $found in .venv but tch 0.26 needs torch $selfsense_torch_version. Run: .venv/bin/pip install torch==$selfsense_torch_version"
     # The PyTorch half (python/, import name selfsense), editable, once per
     # change of its pyproject.toml.
     local package_stamp="$selfsense_venv/.selfsense-python-package"
@@ -58,11 +63,6 @@ selfsense_ensure_python() {
             || selfsense_die "pip install -e python failed (see above); it needs setuptools, which pip fetches from PyPI: check that PyPI is reachable, then rerun."
         cp "$selfsense_root/python/pyproject.toml" "$package_stamp"
     fi
-    local found
-    found="$("$selfsense_venv/bin/python" -c 'import torch; print(torch.__version__.split("+")[0])' 2>/dev/null)" \
-        || selfsense_die "torch does not import from .venv. Run: .venv/bin/pip install torch==$selfsense_torch_version"
-    [ "$found" = "$selfsense_torch_version" ] \
-        || selfsense_die "found torch $found in .venv but tch 0.26 needs torch $selfsense_torch_version. Run: .venv/bin/pip install torch==$selfsense_torch_version"
 }
 
 selfsense_ensure_python
