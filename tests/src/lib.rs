@@ -410,6 +410,20 @@ pub fn small_dataset(dir: &TestDir, name: &str, extra: &[&str]) -> PathBuf {
     dataset_of(dir, &sessions, name, extra)
 }
 
+/// `selfsense train` of group 2 for `epochs` short epochs into `run`,
+/// seeded, on two CPU threads: a run whose bytes depend on its inputs
+/// alone.
+pub fn seeded_train(dataset: &Path, run: &Path, epochs: u32) {
+    let _ = selfsense()
+        .arg("train")
+        .arg(dataset)
+        .args(["--group", "2", "--epochs", &epochs.to_string()])
+        .args(["--batch-size", "16", "--seed", "9", "--threads", "2"])
+        .args(["--cpu", "-o"])
+        .arg(run)
+        .run_ok();
+}
+
 /// A trained checkpoint from a tiny dataset (four scenes, 32×32 images, one
 /// short epoch): real weights for the viewer tests, in seconds.
 #[must_use]

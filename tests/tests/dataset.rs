@@ -726,30 +726,6 @@ fn the_kinematic_rule_is_the_labellers_decision_and_needs_the_right_propriocepti
     );
 }
 
-/// `selfsense train` for one short epoch of group 2, seeded, on two CPU
-/// threads, into `run`.
-fn train_one_epoch(dataset: &std::path::Path, run: &std::path::Path) {
-    let _ = selfsense()
-        .arg("train")
-        .arg(dataset)
-        .args([
-            "--group",
-            "2",
-            "--epochs",
-            "1",
-            "--batch-size",
-            "16",
-            "--seed",
-            "9",
-            "--threads",
-            "2",
-            "--cpu",
-            "-o",
-        ])
-        .arg(run)
-        .run_ok();
-}
-
 #[test]
 fn a_sharded_dataset_moved_after_building_trains_and_evaluates_as_the_single_files_do() {
     use selfsense_labeler::dataset::DatasetReader;
@@ -799,8 +775,8 @@ fn a_sharded_dataset_moved_after_building_trains_and_evaluates_as_the_single_fil
 
     // One seed, one thread count: the same checkpoint from either layout.
     let (on_plain, on_moved) = (dir.join("run-plain"), dir.join("run-moved"));
-    train_one_epoch(&plain, &on_plain);
-    train_one_epoch(&moved, &on_moved);
+    selfsense_tests::seeded_train(&plain, &on_plain, 1);
+    selfsense_tests::seeded_train(&moved, &on_moved, 1);
     for file in ["best.safetensors", "last.safetensors"] {
         let (a, b) = (
             std::fs::read(on_plain.join(file)).unwrap(),

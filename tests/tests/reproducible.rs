@@ -152,37 +152,15 @@ fn a_simulated_recording_is_the_same_bytes_idle_or_busy_on_one_core_or_two() {
     );
 }
 
-fn train(dataset: &Path, run: &Path) {
-    let _ = selfsense()
-        .arg("train")
-        .arg(dataset)
-        .args([
-            "--group",
-            "2",
-            "--epochs",
-            "2",
-            "--batch-size",
-            "16",
-            "--seed",
-            "9",
-            "--threads",
-            "2",
-            "--cpu",
-            "-o",
-        ])
-        .arg(run)
-        .run_ok();
-}
-
 #[test]
 fn training_twice_with_one_seed_and_thread_count_writes_the_same_checkpoint() {
     let dir = TestDir::new();
     let dataset = selfsense_tests::small_dataset(&dir, "dataset", &[]);
     let (first, second) = (dir.join("first"), dir.join("second"));
-    train(&dataset, &first);
+    selfsense_tests::seeded_train(&dataset, &first, 2);
     {
         let _busy = Busy::start();
-        train(&dataset, &second);
+        selfsense_tests::seeded_train(&dataset, &second, 2);
     }
     for file in ["best.safetensors", "last.safetensors"] {
         let (a, b) = (
