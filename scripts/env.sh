@@ -18,14 +18,23 @@ selfsense_die() {
 # (SELFSENSE_INSTALL_GB overrides the figure).
 selfsense_install_gb="${SELFSENSE_INSTALL_GB:-10}"
 
+# Dies unless the disk holding DIR (or its nearest existing parent) has GB
+# gigabytes free; WHAT says what needs them and the message says what to do.
+selfsense_need_space() {
+    local dir="$1" gb="$2" what="$3" free_gb
+    while [ ! -d "$dir" ]; do dir="$(dirname "$dir")"; done
+    free_gb="$(python3 -c 'import shutil, sys; print(shutil.disk_usage(sys.argv[1]).free // 10**9)' "$dir" 2>/dev/null)" \
+        || return 0
+    [ "$free_gb" -ge "$gb" ] \
+        || selfsense_die "the disk holding $dir has $free_gb GB free; $what needs about $gb GB there. Free some space (or point TMPDIR or CARGO_TARGET_DIR at a roomier disk), then rerun."
+}
+
 # Refuses to start an install that would fill the disk half-way through.
 selfsense_check_space() {
-    local dir free_gb
+    local dir
     for dir in "$selfsense_root" "${TMPDIR:-/tmp}"; do
-        free_gb="$(python3 -c 'import shutil, sys; print(shutil.disk_usage(sys.argv[1]).free // 10**9)' "$dir" 2>/dev/null)" \
-            || continue
-        [ "$free_gb" -ge "$selfsense_install_gb" ] \
-            || selfsense_die "the disk holding $dir has $free_gb GB free; installing torch $selfsense_torch_version needs about $selfsense_install_gb GB there (.venv and pip's downloads). Free some space (or point TMPDIR at a roomier disk), then rerun."
+        selfsense_need_space "$dir" "$selfsense_install_gb" \
+            "installing torch $selfsense_torch_version (.venv and pip's downloads)"
     done
 }
 

@@ -143,6 +143,32 @@ pub struct Protocol<'a> {
     pub setup: Option<Arc<selfsense_body::Setup>>,
 }
 
+impl Protocol<'_> {
+    /// Bytes of weights the experiment leaves in `output` for a dataset of
+    /// `groups` groups: `best` and `last` of every row's first-seed run and
+    /// of the chosen row, plus one run's worth while a run that is later
+    /// removed (a nested fold, another seed) is written.
+    #[must_use]
+    pub fn weight_bytes(&self, groups: usize) -> u64 {
+        let run = |c: &TrainConfig| {
+            2 * crate::net::weight_bytes(c.arch, if c.proprio_mask { 4 } else { 3 })
+        };
+        let mut kept: u64 = self.rows.iter().map(|r| run(&r.config)).sum();
+        let mut largest = self.rows.iter().map(|r| run(&r.config)).max().unwrap_or(0);
+        if let Some(s) = &self.selection {
+            let chosen = s
+                .candidates
+                .iter()
+                .map(|r| run(&r.config))
+                .max()
+                .unwrap_or(0);
+            kept += chosen;
+            largest = largest.max(chosen);
+        }
+        kept * groups as u64 + largest
+    }
+}
+
 /// How the protocol trains a group (the caller shows progress) and where
 /// it says what it reached.
 pub trait Observer {

@@ -209,6 +209,18 @@ impl std::fmt::Debug for SelfNet {
     }
 }
 
+/// Bytes of one checkpoint's weights (`NAME.safetensors`, float32) for
+/// `arch` with `channels` image planes, counted from the network itself.
+#[must_use]
+pub fn weight_bytes(arch: Arch, channels: i64) -> u64 {
+    let vs = nn::VarStore::new(tch::Device::Cpu);
+    let _net = tch::no_grad(|| SelfNet::new(&vs.root(), arch, channels));
+    vs.variables()
+        .values()
+        .map(|t| t.numel() as u64 * t.kind().elt_size_in_bytes() as u64)
+        .sum()
+}
+
 impl SelfNet {
     /// Builds the network's variables under `root` (the store's root, so
     /// names match torchvision's), for images of `channels` planes: 3 (RGB)

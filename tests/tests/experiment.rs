@@ -503,3 +503,41 @@ fn the_reference_code_recipe_trains_on_raw_values_in_blocks_with_its_optimiser()
         .args(["--split", "unpaired", "--cpu"])
         .run_ok();
 }
+
+#[test]
+fn an_experiment_too_big_for_its_disk_is_refused_before_it_trains() {
+    let dir = TestDir::new();
+    let dataset = dataset(&dir);
+    let fs = dir.join("fs");
+    std::fs::create_dir(&fs).unwrap();
+    // Room for one checkpoint, not for an experiment's.
+    let _ = selfsense_tests::Cmd::new("/usr/bin/unshare")
+        .args(["-m", "bash", "-euo", "pipefail", "-c"])
+        .arg(format!(
+            r#"
+mount -t tmpfs -o size=64m tmpfs "{fs}"
+set +e
+"$SELFSENSE" experiment "{dataset}" -o "{fs}/exp/run" --recipe paper --epochs 1 --max-steps 1 \
+    > "{dir}/out" 2> "{dir}/err"
+echo $? > "{dir}/rc"
+set -e
+ls -A "{fs}" > "{dir}/ls"
+umount "{fs}"
+"#,
+            fs = fs.display(),
+            dataset = dataset.display(),
+            dir = dir.path().display()
+        ))
+        .env("SELFSENSE", selfsense_tests::selfsense_path())
+        .run_ok();
+    let read = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
+    assert_eq!(read("rc").trim(), "1", "{}", read("out"));
+    let err = read("err");
+    assert!(
+        err.contains("GB of checkpoints")
+            && err.contains("GB free")
+            && err.contains("roomier disk"),
+        "{err}"
+    );
+    assert_eq!(read("ls"), "", "nothing was written before the refusal");
+}

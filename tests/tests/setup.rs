@@ -105,3 +105,17 @@ fn a_disk_too_small_for_torch_is_refused_before_pip_starts() {
         "nothing was installed"
     );
 }
+
+#[test]
+fn the_test_script_refuses_a_disk_too_small_before_it_builds() {
+    let out = Cmd::new(workspace_root().join("scripts/test"))
+        .env("SELFSENSE_TEST_GB", "100000000")
+        .run_expecting(1);
+    assert!(
+        out.stderr
+            .contains("running the tests and the experiment smoke needs about 100000000 GB there"),
+        "{}",
+        out.stderr
+    );
+    assert!(!out.stderr.contains("== cargo"), "{}", out.stderr);
+}

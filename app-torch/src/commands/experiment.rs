@@ -1,6 +1,6 @@
 //! `selfsense experiment`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use selfsense::commands::args::SetupArgs;
@@ -189,8 +189,45 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         options: args.train.options(false),
         setup,
     };
+    check_space(&protocol)?;
     let (md, _) = run_protocol(&protocol, &mut Terminal)?;
     print!("{md}");
     println!("\nreport: {}", args.output.join("report.md").display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// Refuses to start an experiment whose weights would fill the output's
+/// disk part-way through: a long run that stops at its last group loses
+/// every figure it had measured.
+fn check_space(protocol: &Protocol<'_>) -> anyhow::Result<()> {
+    let groups = selfsense_labeler::dataset::DatasetReader::open(protocol.dataset)?
+        .manifest()
+        .groups
+        .len();
+    let needed = protocol.weight_bytes(groups);
+    // The nearest directory that exists holds the output once made.
+    let dir = protocol
+        .output
+        .ancestors()
+        .map(|d| {
+            if d.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                d
+            }
+        })
+        .find(|d| d.is_dir())
+        .unwrap_or(Path::new("."));
+    let stat = rustix::fs::statvfs(dir)
+        .map_err(|e| anyhow::anyhow!("checking free space on {}: {e}", dir.display()))?;
+    let free = stat.f_bavail.saturating_mul(stat.f_frsize);
+    anyhow::ensure!(
+        free >= needed,
+        "the experiment keeps about {:.1} GB of checkpoints in {} ({} groups: `best` and `last` of each row's first seed) and that disk has {:.1} GB free; free some space or give -o a directory on a roomier disk, then rerun",
+        needed as f64 / 1e9,
+        protocol.output.display(),
+        groups,
+        free as f64 / 1e9
+    );
+    Ok(())
 }
