@@ -12,6 +12,7 @@ mod docs;
 mod experiment;
 mod export;
 mod fault_table;
+mod gpu_check;
 mod import;
 mod info_foreign;
 mod interop_dds;
