@@ -233,21 +233,40 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
     // record` recording, two processes as on a robot (the camera driver and
     // the recorder), once with the recorder's default subscription and once
     // best-effort with a deep history (the publisher is reliable both times).
+    // Then both of the ZED's eyes at 30 fps: the same bytes a second as one
+    // eye at 60, in twice the messages, each pair to be kept together.
     let exe = super::torch_free_selfsense()?;
-    for (label, flags) in [
-        ("reliable, depth 10 (default)", &[][..]),
+    for (label, flags, eyes) in [
+        (
+            "reliable, depth 10 (default)",
+            &[][..],
+            Eyes::Mono { fps: 60 },
+        ),
         (
             "best-effort, depth 100",
             &["--best-effort", "--qos-depth", "100"][..],
+            Eyes::Mono { fps: 60 },
+        ),
+        (
+            "reliable, depth 10 (default)",
+            &[][..],
+            Eyes::Stereo { fps: 30 },
         ),
     ] {
-        let run = dds_record_processes(&exe, &dir, seconds, flags)?;
+        let run = dds_record_processes(&exe, &dir, seconds, flags, eyes)?;
         println!(
-            "| DDS loopback, `selfsense sim` → `selfsense record` {label}, 60 fps 720p + 100 Hz joints for {:.0} s: frames lost | {} of {} | 0 | — |",
+            "| DDS loopback, `selfsense sim` → `selfsense record` {label}, {} 720p + 100 Hz joints for {:.0} s: frames lost | {} of {} | 0 | — |",
+            eyes.describe(),
             seconds.as_secs_f64(),
             run.lost_frames,
             run.frames
         );
+        if let Eyes::Stereo { .. } = eyes {
+            println!(
+                "| … right-eye frames lost | {} of {} | 0 | — |",
+                run.lost_right, run.frames
+            );
+        }
         println!(
             "| … joint states lost | {} of {} | 0 | — |",
             run.lost_joints, run.joints
@@ -280,10 +299,31 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
     Ok(ExitCode::SUCCESS)
 }
 
+/// What `selfsense sim` publishes in an end-to-end DDS run.
+#[derive(Debug, Clone, Copy)]
+enum Eyes {
+    /// The left eye alone.
+    Mono { fps: u32 },
+    /// Both eyes, a pair a frame.
+    Stereo { fps: u32 },
+}
+
+impl Eyes {
+    fn describe(self) -> String {
+        match self {
+            Self::Mono { fps } => format!("{fps} fps"),
+            Self::Stereo { fps } => format!("stereo (both eyes) {fps} fps"),
+        }
+    }
+}
+
 /// What one end-to-end DDS run measured.
 struct DdsRun {
+    /// Frames (stereo: pairs) the simulator published.
     frames: u64,
     lost_frames: u64,
+    /// Right-eye frames missing (stereo runs).
+    lost_right: u64,
     joints: u64,
     lost_joints: u64,
     counted_lost: u64,
@@ -318,8 +358,8 @@ fn parse_published(stdout: &str) -> Option<(u64, u64, u64, u64)> {
     }
 }
 
-/// `selfsense record FLAGS` started, then `selfsense sim` publishing the
-/// left eye at 1280×720, 60 fps, and joint states at 100 Hz for `seconds`;
+/// `selfsense record FLAGS` started, then `selfsense sim` publishing
+/// `eyes` at 1280×720 and joint states at 100 Hz for `seconds`;
 /// the recorder is stopped with SIGINT 2 s after the simulator ends and its
 /// file is read back.
 fn dds_record_processes(
@@ -327,6 +367,7 @@ fn dds_record_processes(
     dir: &std::path::Path,
     seconds: Duration,
     recorder_flags: &[&str],
+    eyes: Eyes,
 ) -> anyhow::Result<DdsRun> {
     use std::process::{Command, Stdio};
 
@@ -343,12 +384,15 @@ fn dds_record_processes(
         .spawn()?;
     std::thread::sleep(Duration::from_secs(2)); // its participant is up
     let rcvbuf_before = udp_rcvbuf_errors();
+    let (mono, fps) = match eyes {
+        Eyes::Mono { fps } => (true, fps),
+        Eyes::Stereo { fps } => (false, fps),
+    };
     let sim = Command::new(exe)
+        .arg("sim")
+        .args(mono.then_some("--mono"))
+        .args(["--fps", &fps.to_string()])
         .args([
-            "sim",
-            "--mono",
-            "--fps",
-            "60",
             "--resolution",
             "1280x720",
             // Nothing published before the recorder has matched the
@@ -391,6 +435,11 @@ fn dds_record_processes(
     Ok(DdsRun {
         frames,
         lost_frames: frames.saturating_sub(got(topics::LEFT_IMAGE)),
+        lost_right: if mono {
+            0
+        } else {
+            frames.saturating_sub(got(topics::RIGHT_IMAGE))
+        },
         joints,
         lost_joints: joints.saturating_sub(got(topics::JOINT_STATES)),
         counted_lost: statistics.topics.values().map(|c| c.lost).sum(),
