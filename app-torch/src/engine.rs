@@ -3,6 +3,14 @@
 //! with its frame, saliency overlay (computed on a thread of its own, every
 //! few frames), truth or label, joints, running confusion and latency, and
 //! kept in the label exchange format.
+//!
+//! The network runs as [`InferencePath`] says: by default the inference
+//! copy ([`InferenceNet`]: batch norms folded into the convolutions, weights
+//! laid out for oneDNN), built once when the session starts. A frame due
+//! for an overlay is then predicted by a traced pass whose graph the
+//! saliency thread walks back, so an overlay costs one backward pass there,
+//! not a second forward pass; the saliency thread runs at a lower priority,
+//! so a prediction never waits behind it for a core.
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -16,16 +24,32 @@ use selfsense_labeler::resize::area_resize_rgb_to;
 use selfsense_labeler::{Label, Provenance, Tag};
 use selfsense_model::checkpoint::Model;
 use selfsense_model::eval::{Confusion, confusion_markdown};
-use selfsense_model::saliency::{Method, Target, saliency_given};
+use selfsense_model::inference::{InferenceNet, Traced};
+use selfsense_model::saliency::{Method, Target, saliency_given, saliency_traced};
 use selfsense_recorder::topics::BAXTER_JOINT_NAMES;
 
 use crate::live::{self, LiveSample};
 use selfsense::eprintln;
 
+/// Which network live inference runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum InferencePath {
+    /// The inference copy ([`InferenceNet::new`]); overlays from the
+    /// prediction's own traced pass.
+    #[default]
+    Folded,
+    /// The network as trained ([`selfsense_model::predict::p_self`]);
+    /// overlays from a forward and a backward pass of the saliency thread's
+    /// own copy. The baseline `bench infer` measures the default against.
+    Plain,
+}
+
 /// Running totals and what is logged per sample.
 pub struct Session<'a> {
     rec: &'a rerun::RecordingStream,
     model: Option<&'a Model>,
+    /// The inference copy of `model`, on [`InferencePath::Folded`].
+    folded: Option<InferenceNet>,
     saliency_stride: u64,
     confusion: Confusion,
     last_state: Option<bool>,
@@ -63,20 +87,32 @@ struct SaliencyJob {
     index: u64,
     stamp_nanos: u64,
     arrival: Instant,
-    /// The network's input, as the prediction took it.
-    input: Prepared,
-    /// The prediction thread's p(self) for it.
-    p_self: f32,
+    work: Work,
     view: (u32, u32),
+}
+
+/// What is left of an overlay's computation.
+enum Work {
+    /// The backward pass of the prediction's traced pass.
+    Backward(Traced),
+    /// A forward and a backward pass of the worker's own copy of the network.
+    Whole {
+        /// The network's input, as the prediction took it.
+        input: Box<Prepared>,
+        /// The prediction thread's p(self) for it.
+        p_self: f32,
+    },
 }
 
 /// (arrival → overlay logged, saliency computation), seconds.
 type OverlayTiming = (f64, f64);
 
-/// Saliency on its own thread with its own copy of the network, so the
-/// prediction path never waits for a backward pass: one job at a time; a
-/// frame due for an overlay while the last one is still being computed
-/// gets none (counted).
+/// Saliency on its own thread (with its own copy of the network, for
+/// [`InferencePath::Plain`]), so the prediction path never waits for a
+/// backward pass: one job at a time; a frame due for an overlay while the
+/// last one is still being computed gets none (counted). The thread runs
+/// [`selfsense_recorder::tuning::BACKGROUND_NICE`] nice levels down: on a
+/// machine with no core to spare, the prediction takes the core first.
 struct SaliencyWorker {
     tx: Option<crossbeam_channel::Sender<SaliencyJob>>,
     handle: Option<std::thread::JoinHandle<anyhow::Result<Vec<OverlayTiming>>>>,
@@ -85,31 +121,53 @@ struct SaliencyWorker {
 }
 
 impl SaliencyWorker {
-    fn start(model: &Model, rec: rerun::RecordingStream, threads: usize) -> anyhow::Result<Self> {
-        let mut copy = Model::new(model.info.clone(), model.vs.device(), 0);
-        copy.vs.copy(&model.vs)?;
-        // Gradients to the image only: none of the weights' are wanted.
-        copy.vs.freeze();
+    fn start(
+        model: &Model,
+        rec: rerun::RecordingStream,
+        threads: usize,
+        path: InferencePath,
+    ) -> anyhow::Result<Self> {
+        let size = model.info.image_size;
+        let copy = match path {
+            InferencePath::Folded => None,
+            InferencePath::Plain => {
+                let mut copy = Model::new(model.info.clone(), model.vs.device(), 0);
+                copy.vs.copy(&model.vs)?;
+                // Gradients to the image only: none of the weights' are wanted.
+                copy.vs.freeze();
+                Some(copy)
+            }
+        };
         // The prediction thread keeps its own thread count.
         let _ = selfsense_model::threads_here();
         let (tx, rx) = crossbeam_channel::bounded::<SaliencyJob>(1);
         let handle = std::thread::Builder::new().name("saliency".into()).spawn(
             move || -> anyhow::Result<Vec<OverlayTiming>> {
                 selfsense_model::set_threads(threads);
+                selfsense_recorder::tuning::lower_thread_priority(
+                    selfsense_recorder::tuning::BACKGROUND_NICE,
+                );
                 let mut latencies = Vec::new();
-                let size = copy.info.image_size;
                 for job in &rx {
                     rec.set_time_sequence("sample", job.index as i64);
                     rec.set_timestamp_nanos_since_epoch("capture", job.stamp_nanos as i64);
                     let computing = Instant::now();
-                    let sal = saliency_given(
-                        &copy,
-                        (&job.input).into(),
-                        Method::Vanilla,
-                        Target::Predicted,
-                        None,
-                        job.p_self,
-                    )?;
+                    let sal = match (job.work, &copy) {
+                        (Work::Backward(traced), _) => {
+                            saliency_traced(traced, Target::Predicted, None)?
+                        }
+                        (Work::Whole { input, p_self }, Some(copy)) => saliency_given(
+                            copy,
+                            (&*input).into(),
+                            Method::Vanilla,
+                            Target::Predicted,
+                            None,
+                            p_self,
+                        )?,
+                        (Work::Whole { .. }, None) => {
+                            anyhow::bail!("a saliency job needs a copy of the network and the saliency thread has none")
+                        }
+                    };
                     let compute = computing.elapsed().as_secs_f64();
                     let overlay =
                         selfsense_model::plot::saliency_rgba(&sal.overlay_map(), sal.size, 1.0);
@@ -147,6 +205,13 @@ impl SaliencyWorker {
         })
     }
 
+    /// Whether a job offered now would be left out.
+    fn is_busy(&self) -> bool {
+        self.tx
+            .as_ref()
+            .is_none_or(crossbeam_channel::Sender::is_full)
+    }
+
     fn offer(&mut self, job: SaliencyJob) {
         if let Some(tx) = &self.tx
             && tx.try_send(job).is_err()
@@ -168,12 +233,30 @@ impl SaliencyWorker {
 }
 
 impl<'a> Session<'a> {
-    /// Sends the static parts (series styles) and returns the session.
+    /// Sends the static parts (series styles) and returns the session, on
+    /// the default [`InferencePath`].
     pub fn new(
         rec: &'a rerun::RecordingStream,
         model: Option<&'a Model>,
         saliency_stride: u64,
         saliency_threads: usize,
+    ) -> anyhow::Result<Self> {
+        Self::with_path(
+            rec,
+            model,
+            saliency_stride,
+            saliency_threads,
+            InferencePath::default(),
+        )
+    }
+
+    /// [`Session::new`] running the network as `path` says.
+    pub fn with_path(
+        rec: &'a rerun::RecordingStream,
+        model: Option<&'a Model>,
+        saliency_stride: u64,
+        saliency_threads: usize,
+        path: InferencePath,
     ) -> anyhow::Result<Self> {
         let series = |path: &str, name: &str, colour: [u8; 3]| {
             rec.log_static(
@@ -199,9 +282,14 @@ impl<'a> Session<'a> {
                 )?;
             }
         }
+        let folded = match (model, path) {
+            (Some(m), InferencePath::Folded) => Some(InferenceNet::new(m)?),
+            _ => None,
+        };
         Ok(Self {
             rec,
             model,
+            folded,
             saliency_stride,
             confusion: Confusion::default(),
             last_state: None,
@@ -210,9 +298,12 @@ impl<'a> Session<'a> {
             latencies: Vec::new(),
             count: 0,
             saliency_worker: match model {
-                Some(m) if saliency_stride > 0 => {
-                    Some(SaliencyWorker::start(m, rec.clone(), saliency_threads)?)
-                }
+                Some(m) if saliency_stride > 0 => Some(SaliencyWorker::start(
+                    m,
+                    rec.clone(),
+                    saliency_threads,
+                    path,
+                )?),
                 _ => None,
             },
             saliency_compute: Vec::new(),
@@ -326,7 +417,22 @@ impl<'a> Session<'a> {
             }
             (Some(model), Some(preparer)) => {
                 let input = preparer.prepare(s.index, &rows, &s.joints, s.camera.as_ref())?;
-                let p_self = selfsense_model::predict::p_self(model, (&input).into());
+                // A frame due for an overlay, with the saliency thread free for it.
+                let overlay = self
+                    .saliency_worker
+                    .as_ref()
+                    .is_some_and(|w| s.index.is_multiple_of(self.saliency_stride) && !w.is_busy());
+                let (p_self, work) = match &self.folded {
+                    Some(net) if overlay => {
+                        let traced = net.p_self_traced((&input).into())?;
+                        (traced.p_self, Some(Work::Backward(traced)))
+                    }
+                    Some(net) => (net.p_self((&input).into())?, None),
+                    None => (
+                        selfsense_model::predict::p_self(model, (&input).into()),
+                        None,
+                    ),
+                };
                 if !p_self.is_finite() {
                     self.non_finite += 1;
                     if self.non_finite == 1 {
@@ -340,12 +446,15 @@ impl<'a> Session<'a> {
                 if let Some(worker) = &mut self.saliency_worker
                     && s.index.is_multiple_of(self.saliency_stride)
                 {
+                    let work = work.unwrap_or_else(|| Work::Whole {
+                        input: Box::new(input),
+                        p_self,
+                    });
                     worker.offer(SaliencyJob {
                         index: s.index,
                         stamp_nanos: s.stamp_nanos,
                         arrival: s.arrival,
-                        input,
-                        p_self,
+                        work,
                         view: (w, h),
                     });
                 }

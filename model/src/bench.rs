@@ -15,6 +15,7 @@ use crate::checkpoint::Model;
 use crate::config::{Arch, CheckpointInfo, TrainConfig};
 use crate::data::{Loader, Normaliser, PROPRIO_LEN};
 use crate::error::Result;
+use crate::inference::{InferenceNet, Layout};
 
 /// What one configuration reached.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,6 +41,47 @@ fn model(arch: Arch, size: u32) -> Model {
         test_scene: String::new(),
     };
     Model::new(info, Device::Cpu, 0)
+}
+
+/// Which network a latency measurement runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Network {
+    /// [`crate::net::SelfNet`] as trained (batch norms apart).
+    Plain,
+    /// [`InferenceNet`] in a layout: batch norms folded into the convolutions.
+    Folded(Layout),
+}
+
+/// Median batch-1 inference latency (milliseconds) of `network` at `size`,
+/// on random inputs, for about `budget` (at least 5 passes after one to warm up).
+///
+/// # Errors
+/// libtorch fails.
+pub fn latency_p50_ms(arch: Arch, size: u32, network: Network, budget: Duration) -> Result<f64> {
+    let m = model(arch, size);
+    let s = i64::from(size);
+    let x1 = Tensor::randn([1, 3, s, s], (Kind::Float, Device::Cpu));
+    let p1 = Tensor::randn([1, PROPRIO_LEN as i64], (Kind::Float, Device::Cpu));
+    let folded = match network {
+        Network::Plain => None,
+        Network::Folded(layout) => Some(InferenceNet::with_layout(&m, layout)?),
+    };
+    let pass = || -> Result<()> {
+        let _ = match &folded {
+            None => tch::no_grad(|| m.net.forward_t(&x1, &p1, false)),
+            Some(net) => net.logits(&x1, &p1)?,
+        };
+        Ok(())
+    };
+    pass()?;
+    let mut lat = Vec::new();
+    let start = Instant::now();
+    while start.elapsed() < budget || lat.len() < 5 {
+        let t = Instant::now();
+        pass()?;
+        lat.push(t.elapsed().as_secs_f64());
+    }
+    Ok(1000.0 * selfsense_body::stats::percentile(&lat, 0.5).unwrap_or(f64::NAN))
 }
 
 fn repeat(budget: Duration, mut step: impl FnMut()) -> (usize, Duration) {

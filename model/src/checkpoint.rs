@@ -48,13 +48,7 @@ impl Model {
     /// The proprioception statistics the network expects.
     #[must_use]
     pub fn normaliser(&self) -> Normaliser {
-        Normaliser {
-            mean: self.info.proprio_mean.clone(),
-            std: self.info.proprio_std.clone(),
-            proprio_mask: self.info.train.proprio_mask,
-            input: self.info.train.proprio_input,
-            inputs: self.info.train.inputs,
-        }
+        normaliser_for(&self.info)
     }
 
     /// Writes `path` (`.safetensors`) and its `.json`, each atomically.
@@ -216,6 +210,17 @@ impl Model {
                 .forward_t(images, proprio, false)
                 .softmax(-1, Kind::Float)
         })
+    }
+}
+
+/// The proprioception statistics a network described by `info` expects.
+pub(crate) fn normaliser_for(info: &CheckpointInfo) -> Normaliser {
+    Normaliser {
+        mean: info.proprio_mean.clone(),
+        std: info.proprio_std.clone(),
+        proprio_mask: info.train.proprio_mask,
+        input: info.train.proprio_input,
+        inputs: info.train.inputs,
     }
 }
 

@@ -13,7 +13,10 @@
 //!   [`data::Loader`];
 //! * [`predict`] — one sample (image, joint state, camera model) to the
 //!   network's input ([`predict::preparer`]) and its prediction
-//!   ([`predict::p_self`]), what live inference uses;
+//!   ([`predict::p_self`]);
+//! * [`inference::InferenceNet`] — the network as live inference runs it:
+//!   batch norms folded into the convolutions, weights laid out for
+//!   oneDNN, and traced passes whose saliency costs only the backward pass;
 //! * [`train::train`], [`eval::evaluate`], [`saliency::saliency`],
 //!   [`mi::mutual_information`], and [`plot`] for their figures.
 //!
@@ -46,6 +49,7 @@ pub mod error;
 pub mod eval;
 pub mod experiment;
 pub mod figures;
+pub mod inference;
 pub mod mi;
 pub mod net;
 pub mod plot;

@@ -16,13 +16,15 @@
 //!
 //! Saliency ([`crate::saliency`]) turns the same input into the same tensors.
 
-use tch::Tensor;
+use tch::{Device, Tensor};
 
 use selfsense_labeler::input::{Prepared, Preparer};
 use selfsense_labeler::proprio::PROPRIO_LEN;
 
 use crate::checkpoint::Model;
+use crate::config::CheckpointInfo;
 use crate::data::{image_tensor, normalise_images, normalise_masks};
+use crate::error::{Error, Result};
 
 /// One sample as the network takes it.
 #[derive(Debug, Clone, Copy)]
@@ -71,20 +73,79 @@ pub fn p_self(model: &Model, input: Input<'_>) -> f32 {
 /// # Panics
 /// As [`p_self`].
 pub(crate) fn tensors(model: &Model, input: Input<'_>) -> (Tensor, Tensor) {
+    match input_tensors(&model.info, model.vs.device(), input) {
+        Ok(tensors) => tensors,
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// Checks that `input` is what the model `info` describes was trained on:
+/// an image of its size, 51 proprioception values, and the arms' mask of
+/// its size for a model trained with `--proprio-mask`.
+///
+/// # Errors
+/// [`Error::InvalidArgument`], saying what was given and what the model takes.
+pub fn check_input(info: &CheckpointInfo, input: Input<'_>) -> Result<()> {
+    let size = info.image_size as usize;
+    let pixels = input.pixels.len();
+    if pixels != size * size * 3 {
+        let side = ((pixels / 3) as f64).sqrt().round() as usize;
+        let given = if side * side * 3 == pixels {
+            format!("{side}×{side} RGB")
+        } else {
+            format!("{pixels} bytes of")
+        };
+        return Err(Error::InvalidArgument(format!(
+            "the model was trained on {size}×{size} images and was given a {given} image; prepare inputs with the model's preparer (its image size), or use a model trained at this size"
+        )));
+    }
+    if input.proprio.len() != PROPRIO_LEN {
+        return Err(Error::InvalidArgument(format!(
+            "the model takes {PROPRIO_LEN} proprioception values and was given {}",
+            input.proprio.len()
+        )));
+    }
+    if info.train.proprio_mask {
+        match input.mask {
+            None => {
+                return Err(Error::InvalidArgument(
+                    "the model was trained with --proprio-mask and takes the arms' mask, and none was given; prepare inputs with the model's preparer".to_owned(),
+                ));
+            }
+            Some(mask) if mask.len() != size * size => {
+                return Err(Error::InvalidArgument(format!(
+                    "the model was trained on {size}×{size} masks and was given {} bytes of mask",
+                    mask.len()
+                )));
+            }
+            Some(_) => {}
+        }
+    }
+    Ok(())
+}
+
+/// The image (with its mask plane, for a model that takes one) and the
+/// normalised proprioception of one sample for the model `info`
+/// describes, on `device`.
+///
+/// # Errors
+/// The input does not fit the model ([`check_input`]).
+pub(crate) fn input_tensors(
+    info: &CheckpointInfo,
+    device: Device,
+    input: Input<'_>,
+) -> Result<(Tensor, Tensor)> {
+    check_input(info, input)?;
     let Input {
         pixels,
         proprio,
         mask,
     } = input;
-    let size = model.info.image_size as usize;
-    assert_eq!(pixels.len(), size * size * 3, "image of the model's size");
-    assert_eq!(proprio.len(), PROPRIO_LEN, "51 proprioception values");
-    let device = model.vs.device();
-    let mask = model.info.train.proprio_mask.then(|| {
-        let mask = mask.expect("a model trained with --proprio-mask takes the mask");
-        assert_eq!(mask.len(), size * size, "mask of the model's size");
-        normalise_masks(mask, 1, size, &[])
-    });
+    let size = info.image_size as usize;
+    let mask = match (info.train.proprio_mask, mask) {
+        (true, Some(mask)) => Some(normalise_masks(mask, 1, size, &[])),
+        _ => None,
+    };
     let images = image_tensor(
         &normalise_images(pixels, 1, size, &[]),
         mask.as_deref(),
@@ -92,7 +153,7 @@ pub(crate) fn tensors(model: &Model, input: Input<'_>) -> (Tensor, Tensor) {
         size,
     )
     .to_device(device);
-    let normaliser = model.normaliser();
+    let normaliser = crate::checkpoint::normaliser_for(info);
     let images = if normaliser.sees_image() {
         images
     } else {
@@ -103,5 +164,5 @@ pub(crate) fn tensors(model: &Model, input: Input<'_>) -> (Tensor, Tensor) {
     let proprio = Tensor::from_slice(&values)
         .view([1, PROPRIO_LEN as i64])
         .to_device(device);
-    (images, proprio)
+    Ok((images, proprio))
 }

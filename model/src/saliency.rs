@@ -26,7 +26,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
-use tch::{Device, Kind};
+use tch::{Device, Kind, Tensor};
 
 use selfsense_body::rng::Rng;
 use selfsense_labeler::dataset::DatasetReader;
@@ -35,6 +35,7 @@ use selfsense_labeler::label::Tag;
 use crate::checkpoint::Model;
 use crate::error::{Error, Result};
 use crate::eval::Prediction;
+use crate::inference::Traced;
 use crate::predict::Input;
 
 /// FlashTorch's `standardize_and_clip` defaults: the standardised map is
@@ -199,11 +200,9 @@ pub fn standardize_and_clip(map: &[f32]) -> Vec<f32> {
 /// (`label_self`, the item's label, where known; [`Target::True`] needs it).
 ///
 /// # Errors
-/// [`Target::True`] without a label, or libtorch fails.
-///
-/// # Panics
-/// When the input has the wrong lengths, or the model takes a mask and
-/// none is given.
+/// [`Target::True`] without a label, an input that does not fit the model
+/// (another image size, a missing mask: [`crate::predict::check_input`]),
+/// or libtorch fails.
 pub fn saliency(
     model: &Model,
     input: Input<'_>,
@@ -211,6 +210,7 @@ pub fn saliency(
     target: Target,
     label_self: Option<bool>,
 ) -> Result<Saliency> {
+    crate::predict::check_input(&model.info, input)?;
     let p_self = crate::predict::p_self(model, input);
     saliency_given(model, input, method, target, label_self, p_self)
 }
@@ -221,9 +221,6 @@ pub fn saliency(
 ///
 /// # Errors
 /// As [`saliency`].
-///
-/// # Panics
-/// As [`saliency`].
 pub fn saliency_given(
     model: &Model,
     input: Input<'_>,
@@ -233,21 +230,44 @@ pub fn saliency_given(
     p_self: f32,
 ) -> Result<Saliency> {
     let explained_self = target.explains_self(p_self, label_self)?;
-    let size = model.info.image_size;
-    let (images, proprio) = crate::predict::tensors(model, input);
+    let (images, proprio) = crate::predict::input_tensors(&model.info, model.vs.device(), input)?;
     let class = i64::from(explained_self);
     let grad = match method {
         Method::Vanilla => model.net.vanilla(&images, &proprio, class),
         Method::Guided => model.net.guided(&images, &proprio, class),
     };
+    from_gradient(&grad, model.info.image_size, p_self, explained_self)
+}
+
+/// Vanilla saliency from a forward pass already made ([`Traced`], e.g.
+/// [`crate::inference::InferenceNet::p_self_traced`], whose prediction
+/// it explains): only the backward pass is left, run on the calling thread.
+/// The same gradient as [`saliency_given`] with [`Method::Vanilla`], to rounding.
+///
+/// # Errors
+/// [`Target::True`] without a label, or libtorch fails.
+pub fn saliency_traced(
+    traced: Traced,
+    target: Target,
+    label_self: Option<bool>,
+) -> Result<Saliency> {
+    let p_self = traced.p_self;
+    let size = traced.size;
+    let explained_self = target.explains_self(p_self, label_self)?;
+    let grad = traced.gradient(i64::from(explained_self))?;
+    from_gradient(&grad, size, p_self, explained_self)
+}
+
+/// The colour planes of the first item's gradient `[N, C, size, size]`.
+fn from_gradient(grad: &Tensor, size: u32, p_self: f32, explained_self: bool) -> Result<Saliency> {
     // The colour planes only: a mask plane is what the network felt, not saw.
     let colour = grad
-        .narrow(1, 0, 3)
-        .get(0)
-        .to_device(Device::Cpu)
-        .to_kind(Kind::Float)
-        .contiguous();
-    let gradient = Vec::<f32>::try_from(colour.flatten(0, -1))?;
+        .f_narrow(1, 0, 3)?
+        .f_get(0)?
+        .f_to_device(Device::Cpu)?
+        .f_to_kind(Kind::Float)?
+        .f_contiguous()?;
+    let gradient = Vec::<f32>::try_from(colour.f_flatten(0, -1)?)?;
     Ok(Saliency {
         gradient,
         size,
@@ -386,8 +406,6 @@ fn scale(map: &mut [f32]) {
 
 #[cfg(test)]
 mod tests {
-    use tch::Tensor;
-
     use super::*;
     use crate::config::{Arch, CheckpointInfo, TrainConfig};
 

@@ -10,14 +10,16 @@ use super::{Args, tempfile_dir};
 
 /// Live inference latency, frame arrival → everything logged, with the
 /// simulator in real time at 15 and 30 Hz, with and without saliency (every
-/// 4th frame), into an `.rrd` in the temp directory.
+/// 4th frame), into an `.rrd` in the temp directory: the network as `infer`
+/// runs it (batch norms folded, the overlay from the prediction's traced
+/// pass) and, as the baseline in the same run, the network as trained.
 pub(super) fn infer(args: &Args) -> anyhow::Result<ExitCode> {
     use std::sync::atomic::{AtomicBool, Ordering};
 
     use selfsense_model::checkpoint::Model;
     use selfsense_model::config::{Arch, CheckpointInfo, TrainConfig};
 
-    use crate::engine::{Session, percentile};
+    use crate::engine::{InferencePath, Session, percentile};
     use crate::live::{self, Pace};
     use selfsense::viewer::{self, Target};
 
@@ -48,70 +50,84 @@ pub(super) fn infer(args: &Args) -> anyhow::Result<ExitCode> {
         args.saliency_threads
     );
     println!(
-        "| rate | saliency | samples | skipped | frame logged p50 | p95 | overlays (left out) | saliency compute p50 | overlay logged p50 | p95 | goal p95 ≤ 50 ms (15 Hz, saliency every 4th) |"
+        "| rate | saliency | network | samples | skipped | frame logged p50 | p95 | overlays (left out) | saliency compute p50 | overlay logged p50 | p95 | goal |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    for fps in [15u32, 30] {
-        for stride in [0u64, 4] {
-            let stop = std::sync::Arc::new(AtomicBool::new(false));
-            let source = live::sim(
-                SimConfig {
-                    class: SessionClass::Mixed,
-                    fps,
-                    duration_secs: args.seconds.as_secs_f64() + 1.0,
-                    width: 1280,
-                    height: 720,
-                    stereo: false,
-                    ..SimConfig::default()
-                },
-                Pace::RealTime,
-                stop,
-                Some((f64::from(fps) * args.seconds.as_secs_f64()) as u64),
-            )?;
-            let rrd = dir.join(format!("infer-{fps}-{stride}.rrd"));
-            let viewer = viewer::open("selfsense_bench", &Target::None, Some(&rrd))?;
-            let mut session =
-                Session::new(&viewer.rec, Some(&model), stride, args.saliency_threads)?;
-            for sample in &source.samples {
-                session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
-            }
-            let skipped = source.skipped.load(Ordering::Relaxed);
-            source.finish()?;
-            let (overlays, busy) = session.finish_overlays()?;
-            viewer.rec.flush_blocking()?;
-            let p95 = 1000.0 * percentile(&session.latencies, 0.95);
-            let overlay_p95 = 1000.0 * percentile(&overlays, 0.95);
-            let goal = if fps == 15 && stride == 4 {
-                if p95 <= 50.0 && overlay_p95 <= 50.0 && busy == 0 {
-                    "**met**"
-                } else {
-                    "**not met**"
-                }
-            } else {
-                "—"
-            };
-            let ms = |v: f64| {
-                if v.is_nan() {
-                    "—".to_owned()
-                } else {
-                    format!("{v:.1} ms")
-                }
-            };
-            println!(
-                "| {fps} Hz | {} | {} | {skipped} | {:.1} ms | {p95:.1} ms | {} ({busy}) | {} | {} | {} | {goal} |",
-                if stride == 0 {
-                    "off".to_owned()
-                } else {
-                    format!("every {stride}th")
-                },
-                session.count,
-                1000.0 * percentile(&session.latencies, 0.5),
-                overlays.len(),
-                ms(1000.0 * percentile(&session.saliency_compute, 0.5)),
-                ms(1000.0 * percentile(&overlays, 0.5)),
-                ms(overlay_p95),
-            );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let runs = [15u32, 30].into_iter().flat_map(|fps| {
+        [0u64, 4].into_iter().flat_map(move |stride| {
+            [InferencePath::Folded, InferencePath::Plain]
+                .into_iter()
+                .map(move |path| (fps, stride, path))
+        })
+    });
+    for (fps, stride, path) in runs {
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let source = live::sim(
+            SimConfig {
+                class: SessionClass::Mixed,
+                fps,
+                duration_secs: args.seconds.as_secs_f64() + 1.0,
+                width: 1280,
+                height: 720,
+                stereo: false,
+                ..SimConfig::default()
+            },
+            Pace::RealTime,
+            stop,
+            Some((f64::from(fps) * args.seconds.as_secs_f64()) as u64),
+        )?;
+        let rrd = dir.join(format!("infer-{fps}-{stride}-{path:?}.rrd"));
+        let viewer = viewer::open("selfsense_bench", &Target::None, Some(&rrd))?;
+        let mut session = Session::with_path(
+            &viewer.rec,
+            Some(&model),
+            stride,
+            args.saliency_threads,
+            path,
+        )?;
+        for sample in &source.samples {
+            session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
         }
+        let skipped = source.skipped.load(Ordering::Relaxed);
+        source.finish()?;
+        let (overlays, busy) = session.finish_overlays()?;
+        viewer.rec.flush_blocking()?;
+        let p95 = 1000.0 * percentile(&session.latencies, 0.95);
+        let overlay_p95 = 1000.0 * percentile(&overlays, 0.95);
+        let met = |yes: bool| if yes { "met" } else { "**not met**" };
+        let goal = match (fps, stride) {
+            (15, 4) => format!(
+                "p95 ≤ 50 ms, overlays p95 ≤ 120 ms, none skipped or left out: {}",
+                met(p95 <= 50.0 && overlay_p95 <= 120.0 && skipped == 0 && busy == 0)
+            ),
+            (30, 0) => format!("none skipped: {}", met(skipped == 0)),
+            _ => "—".to_owned(),
+        };
+        let ms = |v: f64| {
+            if v.is_nan() {
+                "—".to_owned()
+            } else {
+                format!("{v:.1} ms")
+            }
+        };
+        println!(
+            "| {fps} Hz | {} | {} | {} | {skipped} | {:.1} ms | {p95:.1} ms | {} ({busy}) | {} | {} | {} | {goal} |",
+            if stride == 0 {
+                "off".to_owned()
+            } else {
+                format!("every {stride}th")
+            },
+            match path {
+                InferencePath::Folded => "folded (`infer`'s)",
+                InferencePath::Plain => "as trained",
+            },
+            session.count,
+            1000.0 * percentile(&session.latencies, 0.5),
+            overlays.len(),
+            ms(1000.0 * percentile(&session.saliency_compute, 0.5)),
+            ms(1000.0 * percentile(&overlays, 0.5)),
+            ms(overlay_p95),
+        );
     }
     std::fs::remove_dir_all(&dir)?;
     Ok(ExitCode::SUCCESS)

@@ -14,11 +14,23 @@ type ModelRow = (
 );
 
 /// The network against PyTorch eager (same torch, architecture, batch,
-/// image size and thread count), one after the other in the same run; then
-/// training fed by the data loader against compute alone.
+/// image size and thread count), one after the other in the same run, and
+/// the inference copy live inference runs (batch norms folded into the
+/// convolutions, in each weight layout) against both; then training fed
+/// by the data loader against compute alone.
 pub(super) fn model(args: &Args) -> anyhow::Result<ExitCode> {
-    use selfsense_model::bench::{Figures, compute, train_from_dataset};
+    use selfsense_model::bench::{Figures, Network, compute, latency_p50_ms, train_from_dataset};
     use selfsense_model::config::Arch;
+    use selfsense_model::inference::Layout;
+
+    /// The inference copy's layouts, `infer`'s (the CPU's default) first.
+    const FOLDED: [(Layout, &str); 2] = [
+        (
+            Layout::Mkldnn,
+            "batch norms folded, oneDNN weights (`infer`'s)",
+        ),
+        (Layout::ChannelsLast, "batch norms folded, channels last"),
+    ];
 
     const SCRIPT: &str = include_str!("../../../../assets/bench/pytorch_model.py");
     let python = baseline_python(args.python.as_deref())?;
@@ -62,14 +74,26 @@ pub(super) fn model(args: &Args) -> anyhow::Result<ExitCode> {
         // is small beside the machine's drift between windows: each round
         // measures both, taking turns at going first, and the figure is the
         // median of the rounds' ratios (the medians of each side beside it).
-        let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+        let (mut ours, mut theirs, mut folded) = (Vec::new(), Vec::new(), Vec::new());
+        let ours_now = |folded: &mut Vec<Vec<f64>>| -> anyhow::Result<Figures> {
+            let plain = compute(Arch::Paper, args.size, budget)?;
+            folded.push(
+                FOLDED
+                    .iter()
+                    .map(|(layout, _)| {
+                        latency_p50_ms(Arch::Paper, args.size, Network::Folded(*layout), budget)
+                    })
+                    .collect::<selfsense_model::Result<_>>()?,
+            );
+            Ok(plain)
+        };
         for round in 0..rounds {
             if round % 2 == 0 {
-                ours.push(compute(Arch::Paper, args.size, budget)?);
+                ours.push(ours_now(&mut folded)?);
                 theirs.push(pytorch(threads)?);
             } else {
                 theirs.push(pytorch(threads)?);
-                ours.push(compute(Arch::Paper, args.size, budget)?);
+                ours.push(ours_now(&mut folded)?);
             }
         }
         let rows: [ModelRow; 3] = [
@@ -112,6 +136,37 @@ pub(super) fn model(args: &Args) -> anyhow::Result<ExitCode> {
                 "| {threads} | {what} | {a:.1} | {b:.1} | {:.2}× (median of {} rounds' ratios, {low:.2}–{high:.2}) |",
                 median(ratios.clone()),
                 ratios.len()
+            );
+        }
+        // The inference copy, batch 1: against PyTorch eager and against
+        // the network as trained, each round's ratios from the same round.
+        for (k, (_, what)) in FOLDED.iter().enumerate() {
+            let latency: Vec<f64> = folded.iter().map(|f| f[k]).collect();
+            let against = |other: &dyn Fn(usize) -> f64| -> Vec<f64> {
+                latency
+                    .iter()
+                    .enumerate()
+                    .map(|(round, ms)| other(round) / ms)
+                    .collect()
+            };
+            let pytorch_ratios = against(&|round| theirs[round].latency_p50_ms);
+            let plain_ratios = against(&|round| ours[round].latency_p50_ms);
+            let median = |values: &[f64]| crate::engine::percentile(values, 0.5);
+            let range = |values: &[f64]| {
+                format!(
+                    "{:.2}–{:.2}",
+                    crate::engine::percentile(values, 0.0),
+                    crate::engine::percentile(values, 1.0)
+                )
+            };
+            println!(
+                "| {threads} | inference latency, batch 1, {what} (p50 ms; ratio = PyTorch / ours, then the network as trained / ours) | {:.1} | {:.1} | {:.2}× ({}); {:.2}× the network as trained ({}) |",
+                median(&latency),
+                median(&theirs.iter().map(|f| f.latency_p50_ms).collect::<Vec<_>>()),
+                median(&pytorch_ratios),
+                range(&pytorch_ratios),
+                median(&plain_ratios),
+                range(&plain_ratios),
             );
         }
         let train = crate::engine::percentile(
