@@ -38,7 +38,9 @@ use crate::error::{Error, Result};
 use crate::eval::{Confusion, Prediction, Split, case_description, evaluate, predict, tally};
 use crate::figures;
 use crate::train::{RunOptions, TrainReport};
+use resume::Resume;
 
+pub mod resume;
 pub mod spread;
 
 pub use spread::{GroupSpread, RowSpread, SeedScores, Spread};
@@ -141,6 +143,9 @@ pub struct Protocol<'a> {
     /// The robot and camera mount of the kinematic rule; the built-in
     /// Baxter and ZED when `None`.
     pub setup: Option<Arc<selfsense_body::Setup>>,
+    /// Continue an experiment stopped part-way in `output`: read each run
+    /// it finished back from its `scores.json` (see [`resume`]).
+    pub resume: bool,
 }
 
 impl Protocol<'_> {
@@ -189,7 +194,7 @@ pub trait Observer {
 }
 
 /// One group's figures for one row.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct GroupScores {
     /// Group number.
     pub group: u8,
@@ -284,7 +289,7 @@ pub enum Baseline {
 }
 
 /// What one nested fold of a selection reached.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct NestedFold {
     /// The outer group.
     pub group: u8,
@@ -307,8 +312,11 @@ pub struct Results {
     pub rows: Vec<RowResult>,
     /// Every nested fold of the selection.
     pub selection: Vec<NestedFold>,
-    /// Seconds in all.
+    /// Seconds in all (this invocation's, with `--resume`).
     pub seconds: f64,
+    /// Runs read back from an earlier invocation (`--resume`) instead of
+    /// trained; their training seconds are those they took then.
+    pub resumed_runs: usize,
 }
 
 /// Runs the experiment; returns the report's Markdown (also written to
@@ -337,16 +345,36 @@ pub fn run_protocol(
             protocol.dataset.display()
         )));
     }
+    let mut resume = Resume::new(
+        protocol.dataset,
+        protocol.options.pretrained.as_deref(),
+        protocol.resume,
+    )?;
     let mut rows = vec![
         baseline(&reader, Baseline::AlwaysEnvironment, None)?,
         baseline(&reader, Baseline::KinematicRule, protocol.setup.as_deref())?,
     ];
     for row in &protocol.rows {
-        rows.push(trained_row(protocol, &reader, row, &groups, observer)?);
+        rows.push(trained_row(
+            protocol,
+            &reader,
+            row,
+            &groups,
+            &mut resume,
+            observer,
+        )?);
     }
     let mut folds = Vec::new();
     if let Some(selection) = &protocol.selection {
-        let (row, nested) = selected_row(protocol, &reader, selection, &groups, &rows, observer)?;
+        let (row, nested) = selected_row(
+            protocol,
+            &reader,
+            selection,
+            &groups,
+            &rows,
+            &mut resume,
+            observer,
+        )?;
         folds = nested;
         // After the last fixed row without the mask.
         let at = rows
@@ -355,10 +383,18 @@ pub fn run_protocol(
             .map_or(rows.len(), |i| i + 1);
         rows.insert(at, row);
     }
+    if protocol.resume {
+        observer.say(&format!(
+            "resumed: {} runs read back from their scores, {} unfinished runs trained again (what they had written is kept beside them as *.interrupted)",
+            resume.reused,
+            resume.restarted.len()
+        ));
+    }
     let results = Results {
         rows,
         selection: folds,
         seconds: started.elapsed().as_secs_f64(),
+        resumed_runs: resume.reused,
     };
     let md = report(protocol, &reader, &results);
     let path = protocol.output.join("report.md");
@@ -501,10 +537,18 @@ fn train_and_score(
     config: &TrainConfig,
     run_dir: &Path,
     label: &str,
+    resume: &mut Resume,
     observer: &mut dyn Observer,
-) -> Result<(GroupScores, Model)> {
+) -> Result<GroupScores> {
     let group = config.group;
     let options = &protocol.options;
+    if let Some(scores) = resume.finished::<GroupScores>(run_dir, config)? {
+        observer.say(&format!(
+            "{label}: finished earlier, its figures read back from {}",
+            run_dir.join(resume::SCORES_FILE).display()
+        ));
+        return Ok(scores);
+    }
     let t = Instant::now();
     let report = observer.train(protocol.dataset, run_dir, config, options, label)?;
     let train_secs = t.elapsed().as_secs_f64();
@@ -544,21 +588,21 @@ fn train_and_score(
     } else {
         (None, None)
     };
-    Ok((
-        GroupScores {
-            group,
-            scene: eval.test_scene.clone(),
-            test: eval.overall,
-            cases: eval.cases,
-            unpaired,
-            train_secs,
-            validation_accuracy: Some(report.best_validation_accuracy),
-            adapted,
-            adapted_cases,
-            chosen: None,
-        },
-        model,
-    ))
+    drop(model);
+    let scores = GroupScores {
+        group,
+        scene: eval.test_scene.clone(),
+        test: eval.overall,
+        cases: eval.cases,
+        unpaired,
+        train_secs,
+        validation_accuracy: Some(report.best_validation_accuracy),
+        adapted,
+        adapted_cases,
+        chosen: None,
+    };
+    resume.record(run_dir, config, &scores)?;
+    Ok(scores)
 }
 
 fn trained_row(
@@ -566,6 +610,7 @@ fn trained_row(
     reader: &Arc<DatasetReader>,
     row: &Row,
     groups: &[u8],
+    resume: &mut Resume,
     observer: &mut dyn Observer,
 ) -> Result<RowResult> {
     let dir = protocol.output.join(&row.name);
@@ -586,15 +631,16 @@ fn trained_row(
             };
             let label = run_label(&row.name, seed, protocol.seeds, group, groups.len());
             let run_dir = runs.join(format!("group{group}"));
-            let (s, model) =
-                train_and_score(protocol, reader, &config, &run_dir, &label, observer)?;
+            let s = train_and_score(
+                protocol, reader, &config, &run_dir, &label, resume, observer,
+            )?;
             scores.push(s);
             if index > 0 {
                 // Only the first seed's networks are looked into again.
-                drop(model);
                 remove_run_weights(&run_dir)?;
                 continue;
             }
+            let model = Model::load(&run_dir, protocol.options.device)?;
             let g = crate::train::group(reader, group)?;
             let items = crate::saliency::saliency_items(
                 &model,
@@ -746,6 +792,7 @@ fn selected_row(
     selection: &Selection,
     groups: &[u8],
     fixed: &[RowResult],
+    resume: &mut Resume,
     observer: &mut dyn Observer,
 ) -> Result<(RowResult, Vec<NestedFold>)> {
     if selection.candidates.is_empty() {
@@ -782,26 +829,37 @@ fn selected_row(
                     "choosing, group {group}: {} without {}",
                     candidate.name, fold.test_scene
                 );
-                observer.train(protocol.dataset, &run_dir, &config, &options, &label)?;
-                let model = Model::load(&run_dir, options.device)?;
-                let (predictions, _) = predict(&model, reader, &fold.test, EVAL_BATCH)?;
-                drop(model);
-                let (c, _) = tally(reader, &predictions)?;
-                remove_run_weights(&run_dir)?;
-                observer.say(&format!(
-                    "{label}: balanced {:.1} % on {} items",
-                    100.0 * c.balanced_accuracy(),
-                    c.total()
-                ));
-                sum += c.balanced_accuracy();
-                nested.push(NestedFold {
-                    group,
-                    candidate: candidate.name.clone(),
-                    held_out_scene: fold.test_scene.clone(),
-                    items: [fold.train.len(), fold.validation.len(), fold.test.len()],
-                    accuracy: c.accuracy(),
-                    balanced_accuracy: c.balanced_accuracy(),
-                });
+                let scored = if let Some(done) = resume.finished::<NestedFold>(&run_dir, &config)? {
+                    observer.say(&format!(
+                        "{label}: finished earlier, balanced {:.1} % read back",
+                        100.0 * done.balanced_accuracy
+                    ));
+                    done
+                } else {
+                    observer.train(protocol.dataset, &run_dir, &config, &options, &label)?;
+                    let model = Model::load(&run_dir, options.device)?;
+                    let (predictions, _) = predict(&model, reader, &fold.test, EVAL_BATCH)?;
+                    drop(model);
+                    let (c, _) = tally(reader, &predictions)?;
+                    remove_run_weights(&run_dir)?;
+                    observer.say(&format!(
+                        "{label}: balanced {:.1} % on {} items",
+                        100.0 * c.balanced_accuracy(),
+                        c.total()
+                    ));
+                    let done = NestedFold {
+                        group,
+                        candidate: candidate.name.clone(),
+                        held_out_scene: fold.test_scene.clone(),
+                        items: [fold.train.len(), fold.validation.len(), fold.test.len()],
+                        accuracy: c.accuracy(),
+                        balanced_accuracy: c.balanced_accuracy(),
+                    };
+                    resume.record(&run_dir, &config, &done)?;
+                    done
+                };
+                sum += scored.balanced_accuracy;
+                nested.push(scored);
             }
             let mean = sum / folds.len() as f64;
             if best.is_none_or(|(b, _)| mean > b) {
@@ -838,10 +896,10 @@ fn selected_row(
                 );
                 let run_dir = seed_dir(&protocol.output.join(&selection.name), index, seed)
                     .join(format!("group{group}"));
-                let (s, model) =
-                    train_and_score(protocol, reader, &config, &run_dir, &label, observer)?;
+                let s = train_and_score(
+                    protocol, reader, &config, &run_dir, &label, resume, observer,
+                )?;
                 if index > 0 {
-                    drop(model);
                     remove_run_weights(&run_dir)?;
                 }
                 s
@@ -969,6 +1027,13 @@ fn report(protocol: &Protocol<'_>, reader: &DatasetReader, results: &Results) ->
         crate::runtime_summary_for(protocol.options.device),
         results.seconds
     );
+    if results.resumed_runs > 0 {
+        let _ = writeln!(
+            s,
+            "Resumed (`--resume`): {} runs finished by an earlier invocation were read back from their `scores.json`, not trained again; their training seconds are those they took then, and the seconds above are this invocation's. Every run is seeded and starts from nothing, so the figures are those of an uninterrupted experiment.\n",
+            results.resumed_runs
+        );
+    }
     headline(&mut s, protocol, results, size);
     s.push_str("\n## Which figure compares with the paper's\n\nThe paper reports one accuracy per unseen scene (Table I) without saying over which items. Its authors' code scores a 25 % self / 75 % environment mix of cases 1–4 (its active test set), but the same code's comments give case-4 accuracies of 18 % and 28 % in two groups, which cannot average to the paper's 88.1 % over that mix; and its training and validation sizes fit the real, unpaired samples. So the paper's figure is most likely the accuracy on the unseen scene's samples as recorded (the *as recorded* column): inferred, not proven. On the case mix, read every figure against the baselines: \"always environment\" scores 75 %, and so does the kinematic rule, which is right on cases 1–3 and wrong on case 4. Balanced accuracy puts any constant answer at 50 %. On the samples as recorded, with labels from the automatic labeller, the kinematic rule is the labeller's own decision and scores (nearly) 100 %: that column then measures agreement with the labeller, and a network below the rule there has learned less than the rule knows; with labels from people (`--labels session` or a reviewed sidecar) it measures more.\n\nThe simulator's figures are the simulator's: its images, its automatic labels, the kinematic masks and the ground truth come from one kinematic and camera model, so they are upper bounds that say nothing about a real ZED on a real Baxter, and they do not compare with the paper's real-data numbers.\n");
     for row in results.rows.iter().filter(|r| r.config.is_some()) {
@@ -1479,6 +1544,7 @@ mod tests {
             rows: vec![trained("paper", &[[4, 2], [2, 2]])],
             selection: Vec::new(),
             seconds: 0.0,
+            resumed_runs: 0,
         };
         let mut s = String::new();
         seed_table(&mut s, &results);
@@ -1496,6 +1562,7 @@ mod tests {
             rows: vec![trained("paper", &[[4, 2]])],
             selection: Vec::new(),
             seconds: 0.0,
+            resumed_runs: 0,
         };
         let mut s = String::new();
         seed_table(&mut s, &one);

@@ -541,3 +541,144 @@ umount "{fs}"
     );
     assert_eq!(read("ls"), "", "nothing was written before the refusal");
 }
+
+/// `dir` and everything under it, copied to `to`.
+fn copy_tree(dir: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_tree(&entry.path(), &target);
+        } else {
+            let _ = std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}
+
+/// What an experiment measured, without the seconds it took: each row's
+/// confusions seed by seed, and the selection's nested folds.
+fn measured(results: &serde_json::Value) -> serde_json::Value {
+    let mut rows = Vec::new();
+    for row in results["rows"].as_array().unwrap() {
+        let seeds: Vec<serde_json::Value> = row["seeds"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| {
+                let groups: Vec<serde_json::Value> = s["groups"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|g| {
+                        serde_json::json!([
+                            g["group"],
+                            g["test"],
+                            g["cases"],
+                            g["unpaired"],
+                            g["chosen"]
+                        ])
+                    })
+                    .collect();
+                serde_json::json!([s["seed"], groups])
+            })
+            .collect();
+        rows.push(serde_json::json!([
+            row["name"],
+            row["groups"].as_array().unwrap().len(),
+            seeds
+        ]));
+    }
+    serde_json::json!([rows, results["selection"]])
+}
+
+#[test]
+fn a_resumed_experiment_reads_its_finished_runs_back_and_measures_what_an_uninterrupted_one_does() {
+    let dir = TestDir::new();
+    let dataset = dataset(&dir);
+    let experiment = |out: &Path, extra: &[&str]| {
+        selfsense()
+            .arg("experiment")
+            .arg(&dataset)
+            .args([
+                "--recipe",
+                "paper",
+                "--seeds",
+                "2",
+                "--select-on",
+                "training-scenes",
+                "--candidates",
+                "paper",
+                "--select-epochs",
+                "1",
+                "--max-steps",
+                "2",
+                "--batch-size",
+                "8",
+                "--saliency",
+                "1",
+                "--cpu",
+                "--threads",
+                "2",
+            ])
+            .args(extra)
+            .arg("-o")
+            .arg(out)
+    };
+    let whole = dir.join("whole");
+    let _ = experiment(&whole, &["--epochs", "1"]).run_ok();
+    let expected = json(&whole.join("results.json"));
+    assert_eq!(expected["resumed_runs"], 0);
+
+    // As if stopped part-way: the second seed's group 3 had started
+    // training, its group 4 had not; one nested fold had started; the
+    // results were not written yet.
+    let stopped = dir.join("stopped");
+    copy_tree(&whole, &stopped);
+    for file in ["results.json", "report.md"] {
+        std::fs::remove_file(stopped.join(file)).unwrap();
+    }
+    std::fs::remove_file(stopped.join("paper/seed1/group3/scores.json")).unwrap();
+    std::fs::remove_dir_all(stopped.join("paper/seed1/group4")).unwrap();
+    let fold = std::fs::read_dir(stopped.join("selection/group2/paper"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.join("scores.json").is_file())
+        .unwrap();
+    std::fs::remove_file(fold.join("scores.json")).unwrap();
+
+    // Other settings are not the same experiment: refused, nothing moved.
+    let refused = experiment(&stopped, &["--epochs", "2", "--resume"]).run_expecting(1);
+    assert!(
+        refused.stderr.contains("other settings"),
+        "{}",
+        refused.stderr
+    );
+    assert!(stopped.join("paper/seed1/group3/train.jsonl").is_file());
+
+    let resumed = experiment(&stopped, &["--epochs", "1", "--resume"]).run_ok();
+    let got = json(&stopped.join("results.json"));
+    assert_eq!(measured(&got), measured(&expected));
+    // 8 runs of the row (2 seeds × 4 groups) and 12 nested folds, less the
+    // 3 that had not finished.
+    assert_eq!(got["resumed_runs"], 17, "{}", resumed.stderr);
+    assert!(
+        resumed.stderr.contains("17 runs read back"),
+        "{}",
+        resumed.stderr
+    );
+    for started in [stopped.join("paper/seed1/group3"), fold.clone()] {
+        let aside = started.with_file_name(format!(
+            "{}.interrupted",
+            started.file_name().unwrap().to_string_lossy()
+        ));
+        assert!(aside.join("train.jsonl").is_file(), "{}", aside.display());
+        assert!(started.join("scores.json").is_file());
+    }
+    let report = std::fs::read_to_string(stopped.join("report.md")).unwrap();
+    assert!(report.contains("Resumed (`--resume`): 17 runs"), "{report}");
+    // The first seed's networks are kept for saliency and the information
+    // table; the other seed's weights are removed once scored.
+    assert!(stopped.join("paper/group1/best.safetensors").is_file());
+    assert!(!stopped.join("paper/seed1/group4/best.safetensors").exists());
+}

@@ -354,6 +354,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         adapt_bn: true,
         setup: None,
         options: RunOptions::fresh(selfsense_model::default_device()),
+        resume: false,
     };
     let (table, results) = run_protocol(&protocol, &mut super::experiment::Terminal)?;
     let verdict = verdict(&results);

@@ -27,6 +27,10 @@ use selfsense::{eprintln, print, println};
 /// every row with 3 seeds (`--seed` and the next two) and reports each
 /// figure's mean ± standard deviation and minimum over them.
 #[derive(Debug, clap::Args)]
+#[expect(
+    clippy::struct_excessive_bools,
+    reason = "independent command-line switches"
+)]
 pub struct Args {
     /// A dataset built by `selfsense dataset` (leave-one-scene-out).
     dataset: PathBuf,
@@ -79,6 +83,13 @@ pub struct Args {
     /// report gives both figures.
     #[arg(long)]
     adapt_bn: bool,
+    /// Continue an experiment stopped part-way in `-o`: each run it
+    /// finished is read back from its `scores.json` (refused if its
+    /// settings or the dataset differ), and a run it had started is moved
+    /// aside to `groupN.interrupted` and trained again from the start, so
+    /// the figures are those of an uninterrupted experiment.
+    #[arg(long)]
+    resume: bool,
     /// The robot and camera mount the kinematic rule projects with.
     #[command(flatten)]
     setup: SetupArgs,
@@ -188,6 +199,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         adapt_bn: args.adapt_bn,
         options: args.train.options(false),
         setup,
+        resume: args.resume,
     };
     check_space(&protocol)?;
     let (md, _) = run_protocol(&protocol, &mut Terminal)?;
@@ -204,7 +216,10 @@ fn check_space(protocol: &Protocol<'_>) -> anyhow::Result<()> {
         .manifest()
         .groups
         .len();
-    let needed = protocol.weight_bytes(groups);
+    // Weights already there (a resumed experiment's) are part of the total.
+    let needed = protocol
+        .weight_bytes(groups)
+        .saturating_sub(weights_in(protocol.output));
     // The nearest directory that exists holds the output once made.
     let dir = protocol
         .output
@@ -230,4 +245,24 @@ fn check_space(protocol: &Protocol<'_>) -> anyhow::Result<()> {
         free as f64 / 1e9
     );
     Ok(())
+}
+
+/// Bytes of the `.safetensors` files under `dir` (none when it is absent).
+fn weights_in(dir: &Path) -> u64 {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    entries
+        .flatten()
+        .map(|e| {
+            let path = e.path();
+            match e.file_type() {
+                Ok(t) if t.is_dir() => weights_in(&path),
+                Ok(t) if t.is_file() && path.extension().is_some_and(|x| x == "safetensors") => {
+                    e.metadata().map_or(0, |m| m.len())
+                }
+                _ => 0,
+            }
+        })
+        .sum()
 }

@@ -503,6 +503,7 @@ fn run_experiment(
         adapt_bn: false,
         setup: None,
         options: RunOptions::fresh(selfsense_model::default_device()),
+        resume: false,
     };
     let (_, results) = run_protocol(&protocol, &mut crate::commands::experiment::Terminal)?;
     let mean = |groups: &[selfsense_model::experiment::GroupScores],
