@@ -446,17 +446,26 @@ impl<'a> Session<'a> {
                 if let Some(worker) = &mut self.saliency_worker
                     && s.index.is_multiple_of(self.saliency_stride)
                 {
-                    let work = work.unwrap_or_else(|| Work::Whole {
-                        input: Box::new(input),
-                        p_self,
-                    });
-                    worker.offer(SaliencyJob {
-                        index: s.index,
-                        stamp_nanos: s.stamp_nanos,
-                        arrival: s.arrival,
-                        work,
-                        view: (w, h),
-                    });
+                    let work = match work {
+                        Some(work) => Some(work),
+                        // The folded path traces only a frame the saliency
+                        // thread was free for: this one is left out.
+                        None if self.folded.is_some() => None,
+                        None => Some(Work::Whole {
+                            input: Box::new(input),
+                            p_self,
+                        }),
+                    };
+                    match work {
+                        Some(work) => worker.offer(SaliencyJob {
+                            index: s.index,
+                            stamp_nanos: s.stamp_nanos,
+                            arrival: s.arrival,
+                            work,
+                            view: (w, h),
+                        }),
+                        None => worker.busy += 1,
+                    }
                 }
                 Some(p_self)
             }

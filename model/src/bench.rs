@@ -84,6 +84,40 @@ pub fn latency_p50_ms(arch: Arch, size: u32, network: Network, budget: Duration)
     Ok(1000.0 * selfsense_body::stats::percentile(&lat, 0.5).unwrap_or(f64::NAN))
 }
 
+/// Multiply-adds of one ResNet18 forward at 224² (torchvision's count,
+/// 1.82 billion): the backbone the network spends nearly all its time in.
+pub const RESNET18_GMACS_224: f64 = 1.82;
+
+/// Billions of floating-point operations of one forward at `size`²: two a
+/// multiply-add, the convolutions' count scaling with the image's area (the
+/// heads' are negligible).
+#[must_use]
+pub fn forward_gflop(size: u32) -> f64 {
+    2.0 * RESNET18_GMACS_224 * (f64::from(size) / 224.0).powi(2)
+}
+
+/// libtorch's fp32 matrix-product rate on the CPU at the current thread
+/// count, in GFLOP/s: the fastest of square products of side 1024 for
+/// about `budget` (at least 5 after one to warm up) — the peak a
+/// convolution lowered to such products can reach.
+#[must_use]
+pub fn gemm_gflops(budget: Duration) -> f64 {
+    const SIDE: i64 = 1024;
+    let a = Tensor::randn([SIDE, SIDE], (Kind::Float, Device::Cpu));
+    let b = Tensor::randn([SIDE, SIDE], (Kind::Float, Device::Cpu));
+    let _ = a.matmul(&b);
+    let flop = 2.0 * (SIDE as f64).powi(3);
+    let mut best = f64::INFINITY;
+    let (mut n, start) = (0, Instant::now());
+    while start.elapsed() < budget || n < 5 {
+        let t = Instant::now();
+        let _ = a.matmul(&b);
+        best = best.min(t.elapsed().as_secs_f64());
+        n += 1;
+    }
+    flop / best / 1e9
+}
+
 fn repeat(budget: Duration, mut step: impl FnMut()) -> (usize, Duration) {
     step(); // warm-up
     let start = Instant::now();
@@ -185,5 +219,22 @@ pub fn train_from_dataset(arch: Arch, dataset: &std::path::Path, budget: Duratio
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_forward_costs_what_resnet18_costs_and_scales_with_the_area() {
+        assert!((forward_gflop(224) - 3.64).abs() < 1e-9);
+        assert!((forward_gflop(112) - 3.64 / 4.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_matrix_product_rate_is_a_rate() {
+        let rate = gemm_gflops(Duration::from_millis(50));
+        assert!(rate.is_finite() && rate > 0.1, "{rate}");
     }
 }

@@ -74,6 +74,7 @@ pub(super) fn model(args: &Args) -> anyhow::Result<ExitCode> {
         // is small beside the machine's drift between windows: each round
         // measures both, taking turns at going first, and the figure is the
         // median of the rounds' ratios (the medians of each side beside it).
+        let peak = selfsense_model::bench::gemm_gflops(budget);
         let (mut ours, mut theirs, mut folded) = (Vec::new(), Vec::new(), Vec::new());
         let ours_now = |folded: &mut Vec<Vec<f64>>| -> anyhow::Result<Figures> {
             let plain = compute(Arch::Paper, args.size, budget)?;
@@ -169,6 +170,17 @@ pub(super) fn model(args: &Args) -> anyhow::Result<ExitCode> {
                 range(&plain_ratios),
             );
         }
+        // The machine's limit for one forward: its operations at the
+        // matrix-product peak measured just before.
+        let gflop = selfsense_model::bench::forward_gflop(args.size);
+        let floor_ms = 1000.0 * gflop / peak;
+        let infer_ms =
+            crate::engine::percentile(&folded.iter().map(|f| f[0]).collect::<Vec<_>>(), 0.5);
+        println!(
+            "| {threads} | inference latency, batch 1, {} (p50 ms) against the fp32 floor: {gflop:.2} GFLOP at the matrix-product peak ({peak:.0} GFLOP/s, 1024² products) | {infer_ms:.1} | — | {:.2}× the floor ({floor_ms:.1} ms; goal ≤ 1.1×) |",
+            FOLDED[0].1,
+            infer_ms / floor_ms
+        );
         let train = crate::engine::percentile(
             &ours
                 .iter()
