@@ -350,6 +350,11 @@ pub const SCENES: [&str; 4] = ["front_computers", "front_towel", "in_lab", "fron
 /// Records a self and an environment session of each scene with the
 /// simulator (mono, `resolution`, `duration_secs` at 15 fps, distinct
 /// seeds) into `dir` and labels them automatically.
+///
+/// The sessions use the simulated clock: a dataset orders its samples by
+/// capture time across sessions, and with the wall clock that order would
+/// depend on how fast this machine recorded each one, so the same test
+/// would train on different items from one run to the next.
 #[must_use]
 pub fn labelled_scene_sessions(
     dir: &TestDir,
@@ -377,6 +382,8 @@ pub fn labelled_scene_sessions(
                 "--mono",
                 "--duration",
                 duration_secs,
+                "--clock",
+                "sim",
             ],
         );
         let _ = selfsense().arg("label").arg(&path).arg("--auto").run_ok();

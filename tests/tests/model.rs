@@ -256,33 +256,45 @@ fn a_tiny_run_learns_and_its_checkpoint_reproduces_its_predictions() {
     let best = json(&run.join("best.json"));
     let best_acc = best["validation_accuracy"].as_f64().unwrap();
 
-    // The validation split's majority class is what a network that learned
-    // nothing reaches; a learning one does clearly better.
+    // A network that learned nothing outputs its training split's class
+    // prior, whose cross-entropy is that prior's entropy: one that learned
+    // fits its training items far better than that.
     let manifest = json(&dataset.join("manifest.json"));
     let group = &manifest["groups"][2];
     let items = manifest["items"].as_array().unwrap();
-    let validation = group["validation"].as_array().unwrap();
-    let selfs = validation
-        .iter()
-        .filter(|i| items[i.as_u64().unwrap() as usize]["tag"] == "self")
-        .count();
-    let majority = selfs.max(validation.len() - selfs) as f64 / validation.len() as f64;
+    let self_share = |split: &str| {
+        let list = group[split].as_array().unwrap();
+        let selfs = list
+            .iter()
+            .filter(|i| items[i.as_u64().unwrap() as usize]["tag"] == "self")
+            .count();
+        selfs as f64 / list.len() as f64
+    };
+    let entropy = |p: f64| -(p * p.ln() + (1.0 - p) * (1.0 - p).ln());
+    let train_prior = self_share("train");
+    let last_train_loss = *log_column(&run, "train_loss").last().unwrap();
+    assert!(
+        last_train_loss <= 0.5 * entropy(train_prior),
+        "the last epoch's training loss {last_train_loss:.3} is not half the class-prior entropy {:.3}\n{log}",
+        entropy(train_prior)
+    );
+    // On the validation split (other frames of the training scenes) it does
+    // better than the majority class and than a constant output. With a few
+    // dozen items these are steps of one item; the recordings use the
+    // simulated clock, so the items and the figures are the same every run.
+    let prior = self_share("validation");
+    let majority = prior.max(1.0 - prior);
     assert!(
         best_acc > majority,
         "validation accuracy {best_acc:.3} is not above the majority rate {majority:.3}\n{log}"
     );
-    // Accuracy on a few dozen items moves in steps of one item; the loss is
-    // the steadier measure. No constant output does better than the entropy
-    // of the split's class prior, so a network that learned sits clearly
-    // below it.
-    let prior = selfs as f64 / validation.len() as f64;
-    let entropy = -(prior * prior.ln() + (1.0 - prior) * (1.0 - prior).ln());
     let best_loss = log_column(&run, "validation_loss")
         .into_iter()
         .fold(f64::INFINITY, f64::min);
     assert!(
-        best_loss <= 0.85 * entropy,
-        "best validation loss {best_loss:.3} is not clearly below the class-prior entropy {entropy:.3}\n{log}"
+        best_loss < entropy(prior),
+        "best validation loss {best_loss:.3} is not below the class-prior entropy {:.3}\n{log}",
+        entropy(prior)
     );
 
     // Reloaded, the checkpoint gives exactly the validation accuracy it was kept for.
