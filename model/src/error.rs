@@ -41,6 +41,23 @@ pub enum Error {
     /// A setting is out of range.
     #[error("{0}")]
     InvalidArgument(String),
+    /// An allocation failed while working on one batch
+    /// ([`crate::memory::guard`]).
+    #[error(
+        "{what} ran out of {} memory at batch size {batch_size} (libtorch: {detail}); {}",
+        if *.on_gpu { "GPU" } else { "CPU" },
+        crate::memory::advice(*.batch_size, *.on_gpu)
+    )]
+    OutOfMemory {
+        /// What was running: "training", "evaluation"…
+        what: &'static str,
+        /// The batch size that did not fit.
+        batch_size: usize,
+        /// Whether the network was on a GPU.
+        on_gpu: bool,
+        /// libtorch's first line about it.
+        detail: String,
+    },
 }
 
 impl From<tch::TchError> for Error {

@@ -69,15 +69,20 @@ pub fn predict(
     let mut loss_sum = 0.0;
     for batch in loader {
         let batch = batch?;
-        let (images, proprio, labels) = batch.to(device);
-        let (probs, loss) = tch::no_grad(|| {
-            let logits = model.net.forward_t(&images, &proprio, false);
-            let loss = logits.cross_entropy_for_logits(&labels);
-            (logits.softmax(-1, Kind::Float), loss)
-        });
-        loss_sum += loss.double_value(&[]) * batch.items.len() as f64;
-        let p_self: Vec<f32> = Vec::try_from(probs.select(1, 1).to_device(tch::Device::Cpu))?;
-        let labels: Vec<i64> = Vec::try_from(labels.to_device(tch::Device::Cpu))?;
+        let (loss, p_self, labels) =
+            crate::memory::guard("evaluation", batch_size.min(items.len()), device, || {
+                let (images, proprio, labels) = batch.to(device);
+                let (probs, loss) = tch::no_grad(|| {
+                    let logits = model.net.forward_t(&images, &proprio, false);
+                    let loss = logits.cross_entropy_for_logits(&labels);
+                    (logits.softmax(-1, Kind::Float), loss)
+                });
+                let p_self: Vec<f32> =
+                    Vec::try_from(probs.select(1, 1).to_device(tch::Device::Cpu))?;
+                let labels: Vec<i64> = Vec::try_from(labels.to_device(tch::Device::Cpu))?;
+                Ok((loss.double_value(&[]), p_self, labels))
+            })?;
+        loss_sum += loss * batch.items.len() as f64;
         for ((item, p), l) in batch.items.iter().zip(p_self).zip(labels) {
             out.push(Prediction {
                 item: *item,

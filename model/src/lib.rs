@@ -50,6 +50,7 @@ pub mod eval;
 pub mod experiment;
 pub mod figures;
 pub mod inference;
+pub mod memory;
 pub mod mi;
 pub mod net;
 pub mod plot;

@@ -528,43 +528,54 @@ pub fn train(
         let (mut seen, mut correct, mut loss_sum) = (0usize, 0i64, 0f64);
         for (step, batch) in loader.enumerate() {
             let batch = batch?;
-            let (images, proprio, labels) = batch.to(device);
-            let (features, logits) = model.net.features_and_logits(&images, &proprio, true);
-            let loss = logits.cross_entropy_loss(
-                &labels,
-                class_weights.as_ref(),
-                tch::Reduction::Mean,
-                -100,
-                0.0,
-            );
-            // Checked before the step, so no NaN reaches the weights (and
-            // the checkpoints of earlier epochs stay as they are).
-            let loss_value = loss.double_value(&[]);
-            if !loss_value.is_finite() {
-                return Err(diverged(epoch, step + 1, loss_value, run_dir));
-            }
-            if let Some((_, head, head_optimiser)) = &mut image_head {
-                let shown = image_labels(&reader, &batch.items)?.to_device(device);
-                let image_loss = features.apply(&*head).cross_entropy_for_logits(&shown);
-                optimiser.zero_grad();
-                head_optimiser.zero_grad();
-                (&loss + image_loss * f64::from(config.image_loss)).backward();
-                optimiser.step();
-                head_optimiser.step();
-            } else {
-                optimiser.backward_step(&loss);
-            }
+            // One step's forward and backward pass: a failed allocation in
+            // it is an error naming the batch size, not a panic.
+            let (loss_value, right) = crate::memory::guard(
+                "training",
+                config.batch_size.min(g.train.len()),
+                device,
+                || {
+                    let (images, proprio, labels) = batch.to(device);
+                    let (features, logits) = model.net.features_and_logits(&images, &proprio, true);
+                    let loss = logits.cross_entropy_loss(
+                        &labels,
+                        class_weights.as_ref(),
+                        tch::Reduction::Mean,
+                        -100,
+                        0.0,
+                    );
+                    // Checked before the step, so no NaN reaches the weights
+                    // (and the checkpoints of earlier epochs stay as they are).
+                    let loss_value = loss.double_value(&[]);
+                    if !loss_value.is_finite() {
+                        return Err(diverged(epoch, step + 1, loss_value, run_dir));
+                    }
+                    if let Some((_, head, head_optimiser)) = &mut image_head {
+                        let shown = image_labels(&reader, &batch.items)?.to_device(device);
+                        let image_loss = features.apply(&*head).cross_entropy_for_logits(&shown);
+                        optimiser.zero_grad();
+                        head_optimiser.zero_grad();
+                        (&loss + image_loss * f64::from(config.image_loss)).backward();
+                        optimiser.step();
+                        head_optimiser.step();
+                    } else {
+                        optimiser.backward_step(&loss);
+                    }
+                    let right = logits
+                        .argmax(-1, false)
+                        .eq_tensor(&labels)
+                        .sum(tch::Kind::Int64)
+                        .int64_value(&[]);
+                    Ok((loss_value, right))
+                },
+            )?;
             if let Some(average) = &mut average {
                 average.update();
             }
             let n = batch.items.len();
             seen += n;
             loss_sum += loss_value * n as f64;
-            correct += logits
-                .argmax(-1, false)
-                .eq_tensor(&labels)
-                .sum(tch::Kind::Int64)
-                .int64_value(&[]);
+            correct += right;
             on_step(Step {
                 epoch,
                 step: step + 1,

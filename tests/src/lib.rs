@@ -138,6 +138,13 @@ impl Cmd {
         self
     }
 
+    /// Leaves an environment variable out of the command's environment.
+    #[must_use]
+    pub fn env_remove(mut self, key: &str) -> Self {
+        self.command.env_remove(key);
+        self
+    }
+
     /// Sets the working directory.
     #[must_use]
     pub fn current_dir(mut self, dir: &Path) -> Self {

@@ -428,6 +428,62 @@ fn a_missing_model_part_is_named_with_what_to_install() {
         .run_ok();
 }
 
+/// Live inference starts the model part with OpenMP's passive wait policy
+/// unless the environment chose one; other commands, and a policy given,
+/// are left as they are. A stand-in model part prints what it was given.
+#[test]
+fn live_inference_starts_the_model_part_with_passive_omp_waiting() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let dir = TestDir::new();
+    let part = dir.join("selfsense-torch");
+    std::fs::write(
+        &part,
+        "#!/bin/sh\necho \"policy=${OMP_WAIT_POLICY-unset} spins=${GOMP_SPINCOUNT-unset} args=$*\"\n",
+    )
+    .unwrap();
+    std::fs::set_permissions(&part, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let run = |args: &[&str], env: &[(&str, &str)]| {
+        let mut cmd = selfsense()
+            .args(args)
+            .env("SELFSENSE_TORCH", &part)
+            .env_remove("OMP_WAIT_POLICY")
+            .env_remove("GOMP_SPINCOUNT");
+        for (k, v) in env {
+            cmd = cmd.env(k, v);
+        }
+        cmd.run_ok().stdout
+    };
+    for args in [
+        &["infer", "--sim"][..],
+        &["review", "session.mcap"],
+        &["bench", "infer", "--size", "224"],
+        &["bench", "--seconds", "3", "infer"],
+        &["-v", "bench", "infer"],
+    ] {
+        let out = run(args, &[]);
+        assert!(
+            out.starts_with("policy=PASSIVE spins=unset"),
+            "{args:?}: {out}"
+        );
+        assert!(out.trim_end().ends_with(&args.join(" ")), "{args:?}: {out}");
+    }
+    for args in [
+        &["train", "dataset", "-o", "run"][..],
+        &["bench", "model"],
+        &["experiment", "dataset"],
+    ] {
+        let out = run(args, &[]);
+        assert!(
+            out.starts_with("policy=unset spins=unset"),
+            "{args:?}: {out}"
+        );
+    }
+    let out = run(&["infer", "--sim"], &[("OMP_WAIT_POLICY", "ACTIVE")]);
+    assert!(out.starts_with("policy=ACTIVE spins=unset"), "{out}");
+    let out = run(&["infer", "--sim"], &[("GOMP_SPINCOUNT", "1000")]);
+    assert!(out.starts_with("policy=unset spins=1000"), "{out}");
+}
+
 /// The torch-free commands with libtorch's directory hidden under an empty
 /// tmpfs in a private mount namespace: the model part cannot start there,
 /// and recording, inspecting, labelling and building a dataset still work.

@@ -14,7 +14,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use selfsense_tests::{Output, TestDir, labelled_scene_sessions, selfsense};
+use selfsense_tests::{Cmd, Output, TestDir, labelled_scene_sessions, selfsense};
 
 /// What every test starts from.
 struct Fixture {
@@ -636,4 +636,98 @@ fn infer_leaves_out_a_bad_frame_and_keeps_every_prediction() {
         .len();
     let written = selfsense_labeler::exchange::import(&predictions).unwrap();
     assert_eq!(written.len(), samples - 1, "every other frame is predicted");
+}
+
+/// The highest virtual memory size (`VmPeak`, KiB) the process running
+/// `cmd` reached, read from /proc while it runs; and its exit status.
+fn vm_peak_kib(mut cmd: std::process::Command) -> (u64, std::process::ExitStatus) {
+    let mut child = cmd
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let status_path = format!("/proc/{}/status", child.id());
+    let mut peak = 0;
+    loop {
+        if let Ok(status) = std::fs::read_to_string(&status_path)
+            && let Some(line) = status.lines().find(|l| l.starts_with("VmPeak:"))
+        {
+            let kib: u64 = line
+                .split_whitespace()
+                .nth(1)
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0);
+            peak = peak.max(kib);
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            return (peak, status);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn training_out_of_memory_names_the_batch_size_to_try_with_exit_1() {
+    let dir = TestDir::new();
+    // At 224² one image's activations take tens of MB, so a batch of 128
+    // needs gigabytes.
+    let sessions = labelled_scene_sessions(&dir, "160x90", "8");
+    let dataset = dir.join("dataset");
+    let _ = selfsense()
+        .arg("dataset")
+        .args(&sessions)
+        .args(["--size", "224", "-o"])
+        .arg(&dataset)
+        .run_ok();
+    let binary = selfsense_tests::selfsense_path();
+    let train = |batch: &str, run: &str| -> Vec<std::ffi::OsString> {
+        let mut args: Vec<std::ffi::OsString> = vec!["train".into(), dataset.clone().into()];
+        for a in [
+            "--group",
+            "1",
+            "--epochs",
+            "1",
+            "--batch-size",
+            batch,
+            "--max-steps",
+            "1",
+            "--cpu",
+            "-o",
+        ] {
+            args.push(a.into());
+        }
+        args.push(dir.join(run).into());
+        args
+    };
+    // One step of two items shows what the process maps besides a big
+    // batch (one malloc arena, so threads do not reserve heaps of their own).
+    let mut small = std::process::Command::new(&binary);
+    let _ = small.args(train("2", "small")).env("MALLOC_ARENA_MAX", "1");
+    let (peak, status) = vm_peak_kib(small);
+    assert!(
+        status.success() && peak > 0,
+        "{status:?}, VmPeak {peak} KiB"
+    );
+    // 512 MiB over that: far less than a batch of 128 needs.
+    let limit = peak + 512 * 1024;
+    let out = Cmd::new("sh")
+        .args(["-c", "ulimit -v \"$0\" && exec \"$@\""])
+        .arg(limit.to_string())
+        .arg(&binary)
+        .args(train("128", "big"))
+        .env("MALLOC_ARENA_MAX", "1")
+        .run_expecting(1);
+    let err = error_line(&out);
+    assert!(
+        err.contains("training ran out of CPU memory at batch size 128")
+            && err.contains("--batch-size 64"),
+        "{}",
+        out.stderr
+    );
+    assert!(!out.stderr.contains("panicked"), "{}", out.stderr);
+    assert!(!out.stderr.contains("frame #0"), "{}", out.stderr);
+    // Stopped in its first epoch, the run kept nothing: the same directory
+    // takes the retry at a batch that fits.
+    let _ = Cmd::new(&binary).args(train("2", "big")).run_ok();
+    assert!(dir.join("big").join("best.safetensors").is_file());
 }

@@ -214,8 +214,32 @@ pub fn model_part_path() -> anyhow::Result<PathBuf> {
     Ok(exe.with_file_name(MODEL_PART))
 }
 
+/// The OpenMP wait policy live inference runs with when the environment
+/// names none (`OMP_WAIT_POLICY`, or libgomp's own `GOMP_SPINCOUNT`).
+///
+/// libtorch's OpenMP threads spin on their cores between parallel regions
+/// by default. Live inference runs two teams of them (the prediction and
+/// the saliency thread) beside the frames' source and the viewer's
+/// logging, so a spinning thread takes the core another one needs.
+/// libgomp reads the policy when it is loaded, before any code of the
+/// model part runs, so it is set here, for the process about to start.
+pub const LIVE_WAIT_POLICY: &str = "PASSIVE";
+
+/// Whether the model command `name`, given `args` (what follows it), runs
+/// live inference: `infer`, `review` and `bench infer`.
+#[must_use]
+pub fn is_live_inference(name: &str, args: &[OsString]) -> bool {
+    match name {
+        "infer" | "review" => true,
+        // Its options come before or after the target, and take values.
+        "bench" => args.iter().any(|a| a == "infer"),
+        _ => false,
+    }
+}
+
 /// Replaces this process with the model part, given the same arguments;
-/// returns only when it cannot be started.
+/// returns only when it cannot be started. Live inference gets
+/// [`LIVE_WAIT_POLICY`] unless the environment chose a policy itself.
 pub fn run_model_part(name: &str) -> anyhow::Result<ExitCode> {
     use std::os::unix::process::CommandExt as _;
     let path = model_part_path()?;
@@ -229,10 +253,21 @@ pub fn run_model_part(name: &str) -> anyhow::Result<ExitCode> {
             torch_free_names().join(", "),
         );
     }
-    let error = std::process::Command::new(&path)
-        .arg0("selfsense")
-        .args(std::env::args_os().skip(1))
-        .exec();
+    let args: Vec<OsString> = std::env::args_os().skip(1).collect();
+    let mut command = std::process::Command::new(&path);
+    let _ = command.arg0("selfsense").args(&args);
+    let chosen = ["OMP_WAIT_POLICY", "GOMP_SPINCOUNT"]
+        .iter()
+        .any(|v| std::env::var_os(v).is_some());
+    // What follows the command's name (options may come before it).
+    let after = args
+        .iter()
+        .position(|a| a == name)
+        .map_or(&[][..], |i| &args[i + 1..]);
+    if !chosen && is_live_inference(name, after) {
+        let _ = command.env("OMP_WAIT_POLICY", LIVE_WAIT_POLICY);
+    }
+    let error = command.exec();
     Err(error).with_context(|| format!("starting the model part {}", path.display()))
 }
 

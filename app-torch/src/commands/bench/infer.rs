@@ -42,8 +42,16 @@ pub(super) fn infer(args: &Args) -> anyhow::Result<ExitCode> {
         selfsense_model::set_threads(threads);
     }
     let dir = tempfile_dir()?;
+    let policy = match (
+        std::env::var("OMP_WAIT_POLICY"),
+        std::env::var("GOMP_SPINCOUNT"),
+    ) {
+        (Ok(policy), _) => format!("OMP_WAIT_POLICY={policy}"),
+        (_, Ok(spins)) => format!("GOMP_SPINCOUNT={spins}"),
+        _ => "libgomp's default (spin, then sleep)".to_owned(),
+    };
     println!(
-        "## selfsense bench infer — simulator 1280×720 in real time, network input {0}×{0}, {1} s each, libtorch threads {2} (saliency thread {3})\n",
+        "## selfsense bench infer — simulator 1280×720 in real time, network input {0}×{0}, {1} s each, libtorch threads {2} (saliency thread {3}), OpenMP waiting: {policy}\n",
         args.size,
         args.seconds.as_secs_f64(),
         selfsense_model::threads_here(),
