@@ -13,6 +13,7 @@ mod model;
 mod pytorch;
 mod realism;
 mod record;
+mod record_jpeg;
 mod sim;
 mod startup;
 
@@ -79,7 +80,8 @@ pub struct Args {
 enum Target {
     /// The simulator's renderer at 1280×720, one core.
     Sim,
-    /// The writer against a raw write, and `selfsense sim` → `selfsense record` over DDS.
+    /// The writer against a raw write, `selfsense sim` → `selfsense record` over DDS, and both
+    /// eyes as the ZED wrapper's JPEG topics at 60 fps into `selfsense record`.
     Record,
     /// Building and reading a dataset.
     Dataset,

@@ -296,6 +296,36 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
             run.skew.p99_nanos as f64 / 1e8
         );
     }
+
+    // 3. The ZED wrapper's compressed topics: both eyes as JPEG at 60 fps,
+    // frames encoded ahead and sent in turn (`record_jpeg`).
+    let run = super::record_jpeg::jpeg_stereo(&exe, &dir, seconds)?;
+    println!(
+        "| DDS loopback, JPEG `CompressedImage` both eyes 60 fps 720p ({:.0} kB a frame) + 100 Hz joints for {:.0} s → `selfsense record --compressed-topic …`: left / right frames lost | {} / {} of {} | 0 | — |",
+        run.mean_frame_bytes / 1e3,
+        seconds.as_secs_f64(),
+        run.lost[0],
+        run.lost[1],
+        run.frames
+    );
+    println!(
+        "| … joint states lost | {} of {} | 0 | — |",
+        run.lost_joints, run.joints
+    );
+    println!(
+        "| … lost as the recorder counted them (DDS sequence gaps); dropped by its queue | {}; {} | 0; 0 | — |",
+        run.counted_lost, run.dropped
+    );
+    println!(
+        "| … synchronised samples written; frame pairs the publisher sent late | {} of {}; {} | every pair; 0 | — |",
+        run.samples, run.frames, run.late
+    );
+    println!(
+        "| … sync skew p50 / p99 | {:.2} / {:.2} ms | reference tolerance 100 ms | p99 {:.3}× |",
+        run.skew.p50_nanos as f64 / 1e6,
+        run.skew.p99_nanos as f64 / 1e6,
+        run.skew.p99_nanos as f64 / 1e8
+    );
     Ok(ExitCode::SUCCESS)
 }
 
