@@ -1,5 +1,6 @@
-//! Malformed messages are counted and skipped, and a failing disk
-//! is an error, never a panic.
+//! Malformed messages are counted and skipped, a writer that falls behind
+//! drops and counts what it cannot queue, and a failing disk is an error,
+//! never a panic.
 
 #![allow(clippy::unwrap_used, reason = "test helpers panic on purpose")]
 
@@ -150,4 +151,76 @@ fn a_failing_disk_is_an_error_not_a_panic() {
     assert!(message.contains("full.mcap"), "{message}");
     // Finishing a writer whose disk is full reports the failure too.
     assert!(writer.finish().is_err());
+}
+
+/// A writer whose chunk compression is slower than its messages arrive
+/// falls behind. The feeder never waits for it: every message that found
+/// the queue full is counted as dropped in the live status by the time the
+/// offers are done, and the file holds the rest with that count in its
+/// statistics.
+#[test]
+fn a_writer_behind_its_compression_drops_and_counts_live_and_never_holds_the_feeder() {
+    use selfsense_recorder::session::ChunkCompression;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("behind.mcap");
+    let mut config = RecordConfig::new(
+        path.clone(),
+        SessionDescription::new("in_lab", SessionClass::Mixed),
+    );
+    config.writer.compression = ChunkCompression::Zstd;
+    config.queue_depth = 4;
+    config.queue_bytes = 16 * 1024 * 1024;
+    let recording = Recording::start(config).unwrap();
+    let feeder = recording.feeder();
+    // 720p bgra8 frames of noise: zstd spends its time and saves nothing.
+    let (width, height) = (1280u32, 720u32);
+    let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+    let noise: Vec<u8> = (0..width * height * 4)
+        .map(|_| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 56) as u8
+        })
+        .collect();
+    let offered = 120u64;
+    for k in 0..offered {
+        let stamp = 1_000_000_000 + k * 16_666_667;
+        feeder.offer(Incoming {
+            topic: Arc::from(topics::LEFT_IMAGE),
+            receive_nanos: stamp + 1_000,
+            payload: Payload::Image(Image {
+                header: Header::new(stamp, topics::LEFT_OPTICAL_FRAME),
+                height,
+                width,
+                encoding: "bgra8".into(),
+                is_bigendian: 0,
+                step: width * 4,
+                data: noise.clone(),
+            }),
+        });
+    }
+    let live = recording.status().topics[topics::LEFT_IMAGE].clone();
+    assert_eq!(live.received, offered);
+    // A feeder that waited for the writer would have dropped nothing.
+    assert!(
+        live.dropped > 0,
+        "the writer fell behind and the drops are counted: {live:?}"
+    );
+    drop(feeder);
+    let summary = recording.finish().unwrap();
+    let done = &summary.status.topics[topics::LEFT_IMAGE];
+    assert_eq!(done.written + done.dropped, offered, "{done:?}");
+    assert_eq!(
+        done.dropped, live.dropped,
+        "nothing was dropped after the offers"
+    );
+    let overview = SessionOverview::scan(&path).unwrap();
+    assert_eq!(overview.statistics.unwrap().total_dropped(), done.dropped);
+    let written = overview
+        .channels
+        .iter()
+        .find(|c| c.topic == topics::LEFT_IMAGE)
+        .map_or(0, |c| c.count);
+    assert_eq!(written, done.written);
 }
