@@ -401,7 +401,6 @@ fn dds_record_processes(
 ) -> anyhow::Result<DdsRun> {
     use std::process::{Command, Stdio};
 
-    use selfsense_recorder::session::SessionOverview;
     use selfsense_recorder::topics;
 
     let out = dir.join("dds.mcap");
@@ -434,33 +433,18 @@ fn dds_record_processes(
         .arg(seconds.as_secs_f64().to_string())
         .stderr(Stdio::null())
         .output()?;
-    std::thread::sleep(Duration::from_secs(2)); // let the last messages land
-    let rcvbuf_after = udp_rcvbuf_errors();
-    rustix::process::kill_process(
-        rustix::process::Pid::from_child(&recorder),
-        rustix::process::Signal::INT,
-    )?;
-    let recorded = recorder.wait_with_output()?;
+    let mut rcvbuf_after = None;
+    let overview = stop_and_scan(recorder, &out, || rcvbuf_after = udp_rcvbuf_errors())?;
     anyhow::ensure!(
-        sim.status.success() && recorded.status.success(),
-        "the simulator ({}) or the recorder ({}: {}) failed",
-        sim.status,
-        recorded.status,
-        String::from_utf8_lossy(&recorded.stderr).trim()
+        sim.status.success(),
+        "the simulator failed ({})",
+        sim.status
     );
     let (frames, joint_states, gripper_states, late) =
         parse_published(&String::from_utf8_lossy(&sim.stdout))
             .ok_or_else(|| anyhow::anyhow!("`selfsense sim` did not say what it published"))?;
-    let overview = SessionOverview::scan(&out)?;
-    std::fs::remove_file(&out)?;
-    let got = |topic: &str| {
-        overview
-            .channels
-            .iter()
-            .find(|c| c.topic == topic)
-            .map_or(0, |c| c.count)
-    };
-    let statistics = overview.statistics.unwrap_or_default();
+    let got = |topic: &str| messages_on(&overview, topic);
+    let statistics = overview.statistics.clone().unwrap_or_default();
     let joints = joint_states + gripper_states;
     Ok(DdsRun {
         frames,
@@ -480,6 +464,44 @@ fn dds_record_processes(
         late,
         skew: overview.skew.unwrap_or_default(),
     })
+}
+
+/// Lets the last messages land (2 s), calls `landed`, stops `recorder`
+/// with SIGINT, checks that it exited well, and reads its file `out` back
+/// (removing it after).
+pub(super) fn stop_and_scan(
+    recorder: std::process::Child,
+    out: &std::path::Path,
+    landed: impl FnOnce(),
+) -> anyhow::Result<selfsense_recorder::session::SessionOverview> {
+    std::thread::sleep(Duration::from_secs(2));
+    landed();
+    rustix::process::kill_process(
+        rustix::process::Pid::from_child(&recorder),
+        rustix::process::Signal::INT,
+    )?;
+    let recorded = recorder.wait_with_output()?;
+    anyhow::ensure!(
+        recorded.status.success(),
+        "the recorder failed ({}): {}",
+        recorded.status,
+        String::from_utf8_lossy(&recorded.stderr).trim()
+    );
+    let overview = selfsense_recorder::session::SessionOverview::scan(out)?;
+    std::fs::remove_file(out)?;
+    Ok(overview)
+}
+
+/// Messages the file holds on `topic`.
+pub(super) fn messages_on(
+    overview: &selfsense_recorder::session::SessionOverview,
+    topic: &str,
+) -> u64 {
+    overview
+        .channels
+        .iter()
+        .find(|c| c.topic == topic)
+        .map_or(0, |c| c.count)
 }
 
 #[cfg(test)]

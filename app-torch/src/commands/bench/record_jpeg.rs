@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use selfsense_recorder::ros2::{self, DdsOptions};
 use selfsense_recorder::ros2msg::{CameraInfo, CompressedImage, Image, JointState, Time};
-use selfsense_recorder::session::{SessionClass, SessionOverview, SkewOverview};
+use selfsense_recorder::session::{SessionClass, SkewOverview};
 use selfsense_recorder::sim::{SimConfig, SimEvent, SimSource};
 use selfsense_recorder::topics;
 
@@ -225,28 +225,9 @@ pub(super) fn jpeg_stereo(
             }
         }
     }
-    std::thread::sleep(Duration::from_secs(2)); // let the last messages land
-    rustix::process::kill_process(
-        rustix::process::Pid::from_child(&recorder),
-        rustix::process::Signal::INT,
-    )?;
-    let recorded = recorder.wait_with_output()?;
-    anyhow::ensure!(
-        recorded.status.success(),
-        "the recorder failed ({}): {}",
-        recorded.status,
-        String::from_utf8_lossy(&recorded.stderr).trim()
-    );
-    let overview = SessionOverview::scan(&out)?;
-    std::fs::remove_file(&out)?;
-    let got = |topic: &str| {
-        overview
-            .channels
-            .iter()
-            .find(|c| c.topic == topic)
-            .map_or(0, |c| c.count)
-    };
-    let statistics = overview.statistics.unwrap_or_default();
+    let overview = super::record::stop_and_scan(recorder, &out, || {})?;
+    let got = |topic: &str| super::record::messages_on(&overview, topic);
+    let statistics = overview.statistics.clone().unwrap_or_default();
     Ok(JpegRun {
         frames: sent_frames,
         lost: [
