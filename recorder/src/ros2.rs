@@ -193,6 +193,41 @@ pub fn message_type(type_name: &str) -> MessageTypeName {
     MessageTypeName::new(package, name)
 }
 
+/// Runs `node`'s spinner on a thread named `thread`: it keeps the node's
+/// matched-subscriber counts current, and stops when the node is dropped.
+pub fn spin_in_background(node: &mut Node, thread: &str) -> Result<()> {
+    let spinner = node
+        .spinner()
+        .map_err(|e| Error::InvalidArgument(format!("starting the ROS 2 node's spinner: {e:?}")))?;
+    std::thread::Builder::new()
+        .name(thread.into())
+        .spawn(move || {
+            if let Err(e) = futures::executor::block_on(spinner.spin()) {
+                tracing::warn!("the ROS 2 node's spinner stopped: {e:?}");
+            }
+        })
+        .map_err(|e| Error::InvalidArgument(format!("starting the spinner thread: {e}")))?;
+    Ok(())
+}
+
+/// Waits for `future` on this thread for at most `timeout`: its output, or
+/// `None` when the time ran out first.
+pub fn block_on_for<F: std::future::Future>(
+    future: F,
+    timeout: std::time::Duration,
+) -> Option<F::Output> {
+    // No timer in `futures`: a thread that sleeps ends the wait.
+    let (expired, expiry) = futures::channel::oneshot::channel::<()>();
+    std::thread::spawn(move || {
+        std::thread::sleep(timeout);
+        let _ = expired.send(());
+    });
+    match futures::executor::block_on(futures::future::select(Box::pin(future), expiry)) {
+        futures::future::Either::Left((output, _)) => Some(output),
+        futures::future::Either::Right(_) => None,
+    }
+}
+
 /// A publisher of `M` on `topic`.
 pub fn publisher<M: Serialize + crate::ros2msg::RosMessage>(
     node: &mut Node,

@@ -81,17 +81,7 @@ impl SimPublisher {
     /// matched yet. Returns the time it took; an error after `timeout`.
     pub fn wait_for_subscribers(&mut self, stereo: bool, timeout: Duration) -> Result<Duration> {
         if !self.spinning {
-            let spinner = self.node.spinner().map_err(|e| {
-                Error::InvalidArgument(format!("starting the ROS 2 node's spinner: {e:?}"))
-            })?;
-            std::thread::Builder::new()
-                .name("sim-spinner".into())
-                .spawn(move || {
-                    if let Err(e) = futures::executor::block_on(spinner.spin()) {
-                        tracing::warn!("the ROS 2 node's spinner stopped: {e:?}");
-                    }
-                })
-                .map_err(|e| Error::InvalidArgument(format!("starting the spinner thread: {e}")))?;
+            ros2::spin_in_background(&mut self.node, "sim-spinner")?;
             self.spinning = true;
         }
         let started = Instant::now();
@@ -118,27 +108,19 @@ impl SimPublisher {
                 matched.lock().expect("not poisoned").push(topic);
             }
         }));
-        // No timer in `futures`: a thread that sleeps ends the wait.
-        let (expired, expiry) = futures::channel::oneshot::channel::<()>();
-        std::thread::spawn(move || {
-            std::thread::sleep(timeout);
-            let _ = expired.send(());
-        });
-        match futures::executor::block_on(futures::future::select(Box::pin(all), expiry)) {
-            futures::future::Either::Left(_) => Ok(started.elapsed()),
-            futures::future::Either::Right(_) => {
-                let matched = matched.lock().expect("not poisoned");
-                let missing: Vec<&str> = names
-                    .into_iter()
-                    .filter(|topic| !matched.contains(topic))
-                    .collect();
-                Err(Error::InvalidArgument(format!(
-                    "no subscriber on {} after {:.0} s: start the recorder first (same ROS_DOMAIN_ID and discovery range), or publish without --wait-for-subscribers",
-                    missing.join(", "),
-                    timeout.as_secs_f64()
-                )))
-            }
+        if ros2::block_on_for(all, timeout).is_some() {
+            return Ok(started.elapsed());
         }
+        let matched = matched.lock().expect("not poisoned");
+        let missing: Vec<&str> = names
+            .into_iter()
+            .filter(|topic| !matched.contains(topic))
+            .collect();
+        Err(Error::InvalidArgument(format!(
+            "no subscriber on {} after {:.0} s: start the recorder first (same ROS_DOMAIN_ID and discovery range), or publish without --wait-for-subscribers",
+            missing.join(", "),
+            timeout.as_secs_f64()
+        )))
     }
 
     /// Publishes one event's messages.

@@ -104,10 +104,7 @@ fn rendered() -> anyhow::Result<Encoded> {
 
 /// Now, as a ROS stamp.
 fn now_stamp() -> Time {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
-    Time::from_nanos(nanos)
+    Time::from_nanos(selfsense_recorder::session::unix_nanos_now())
 }
 
 /// `selfsense record` on the two compressed topics, then the frames
@@ -155,14 +152,7 @@ pub(super) fn jpeg_stereo(
     ];
     let joint_states = ros2::publisher::<JointState>(&mut node, topics::JOINT_STATES, &options)?;
     // The spinner keeps the matched-subscriber counts current.
-    let spinner = node
-        .spinner()
-        .map_err(|e| anyhow::anyhow!("starting the ROS 2 node's spinner: {e:?}"))?;
-    std::thread::Builder::new()
-        .name("bench-spinner".into())
-        .spawn(move || {
-            let _ = futures::executor::block_on(spinner.spin());
-        })?;
+    ros2::spin_in_background(&mut node, "bench-spinner")?;
     // Nothing is sent before the recorder has matched every writer: what
     // is missing afterwards was lost.
     let matched = futures::future::join3(
@@ -170,16 +160,10 @@ pub(super) fn jpeg_stereo(
         images[1].wait_for_subscription(&node),
         joint_states.wait_for_subscription(&node),
     );
-    let (expired, expiry) = futures::channel::oneshot::channel::<()>();
-    std::thread::spawn(move || {
-        std::thread::sleep(Duration::from_secs(20));
-        let _ = expired.send(());
-    });
-    if let futures::future::Either::Right(_) =
-        futures::executor::block_on(futures::future::select(Box::pin(matched), expiry))
-    {
-        anyhow::bail!("`selfsense record` did not subscribe to the compressed topics within 20 s");
-    }
+    anyhow::ensure!(
+        ros2::block_on_for(matched, Duration::from_secs(20)).is_some(),
+        "`selfsense record` did not subscribe to the compressed topics within 20 s"
+    );
 
     let frame_period = Duration::from_secs(1) / FPS;
     let joint_period = Duration::from_millis(10);
