@@ -48,12 +48,19 @@ fn joints(stamp: u64) -> JointState {
 /// A session of [`IMAGES`] images and twice as many joint states in chunks
 /// of about 2 KiB, with CRCs; the number of messages it holds.
 fn write_session(path: &Path, compression: ChunkCompression) -> u64 {
+    write_session_with(path, compression, 0)
+}
+
+/// [`write_session`] with chunks compressed on `threads` threads beside
+/// the writer's (0: on the writer's own).
+fn write_session_with(path: &Path, compression: ChunkCompression, threads: usize) -> u64 {
     let description = SessionDescription::new("in_lab", SessionClass::SelfInView);
     let options = WriterOptions {
         compression,
         chunk_size_bytes: 2048,
         stream_window_bytes: 1 << 16,
         checksums: Checksums::Chunks,
+        compression_threads: threads,
     };
     let mut writer = SessionWriter::create(path, &description, &options).unwrap();
     let info = CameraInfo {
@@ -110,9 +117,13 @@ struct Damaged {
 }
 
 fn damaged_setup(compression: ChunkCompression) -> Damaged {
+    damaged_setup_with(compression, 0)
+}
+
+fn damaged_setup_with(compression: ChunkCompression, threads: usize) -> Damaged {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("s.mcap");
-    let messages = write_session(&path, compression);
+    let messages = write_session_with(&path, compression, threads);
     let summary = read_summary(&path).unwrap().unwrap();
     let chunks: Vec<(u64, u64)> = summary
         .chunk_indexes
@@ -167,15 +178,23 @@ fn a_flipped_byte_in_a_chunk_is_noticed_by_the_reader_and_the_overview() {
 
 #[test]
 fn recover_skips_a_damaged_chunk_and_keeps_every_other() {
-    for compression in [ChunkCompression::None, ChunkCompression::Zstd] {
-        let d = damaged_setup(compression);
+    for (compression, threads) in [
+        (ChunkCompression::None, 0),
+        (ChunkCompression::Zstd, 0),
+        (ChunkCompression::Lz4, 2),
+        (ChunkCompression::Zstd, 3),
+    ] {
+        let d = damaged_setup_with(compression, threads);
         let (start, len) = d.chunks[3];
         let mut bytes = d.bytes.clone();
         bytes[(start + len - 20) as usize] ^= 0x01;
         let path = d.write("flip.mcap", &bytes);
         let out = d.dir.path().join("fixed.mcap");
         let report = recover(&path, &out).unwrap();
-        assert_eq!(report.skipped_chunks, 1, "{compression:?}: {report:?}");
+        assert_eq!(
+            report.skipped_chunks, 1,
+            "{compression:?} on {threads} threads: {report:?}"
+        );
         assert!(report.input_was_complete, "{report:?}");
         // Nothing else is lost, and the file's own indexes count the loss.
         assert_eq!(
@@ -494,4 +513,27 @@ fn a_string_length_inside_a_record_that_lies_is_damage_not_an_allocation() {
     let report = recover(&path, &out).unwrap();
     assert!(report.lost_data(), "{report:?}");
     assert!(report.messages > 0, "{report:?}");
+}
+
+#[test]
+fn a_session_compressed_on_a_pool_and_cut_short_recovers_every_whole_chunk() {
+    // The pool writes chunks in their order, each with its schema and
+    // channel records: a file cut at a chunk's start keeps every chunk
+    // before it, readable on its own.
+    let d = damaged_setup_with(ChunkCompression::Lz4, 2);
+    let (cut_at, _) = d.chunks[10];
+    let path = d.write("cut.mcap", &d.bytes[..cut_at as usize]);
+    let out = d.dir.path().join("cut-fixed.mcap");
+    let report = recover(&path, &out).unwrap();
+    assert!(!report.input_was_complete, "{report:?}");
+    assert_eq!(report.skipped_chunks, 0, "{report:?}");
+    // Each chunk of this session holds 2 048 bytes or a little more: a
+    // few messages, at least one.
+    assert!(
+        report.messages >= 10 && report.messages < d.messages,
+        "{report:?}"
+    );
+    let (read, error) = read_all(&out);
+    assert!(error.is_none(), "{error:?}");
+    assert_eq!(read, report.messages);
 }

@@ -55,6 +55,15 @@ fn write_session_checked(
     compression: ChunkCompression,
     checksums: Checksums,
 ) -> SessionDescription {
+    write_session_with(path, compression, checksums, 0)
+}
+
+fn write_session_with(
+    path: &std::path::Path,
+    compression: ChunkCompression,
+    checksums: Checksums,
+    compression_threads: usize,
+) -> SessionDescription {
     let mut description = SessionDescription::new("front_towel", SessionClass::Mixed);
     description.meta.insert("operator".into(), "test".into());
     let options = WriterOptions {
@@ -64,6 +73,7 @@ fn write_session_checked(
         // while the writer still seeks back to fill in chunk headers.
         stream_window_bytes: 4096,
         checksums,
+        compression_threads,
     };
     let mut writer = SessionWriter::create(path, &description, &options).unwrap();
     writer
@@ -333,4 +343,121 @@ fn a_file_that_is_not_mcap_is_a_clear_error() {
         err.contains("notes.txt") && err.contains("recover"),
         "{err}"
     );
+}
+
+/// Every message as the MCAP crate reads it in file order (its chunk CRCs
+/// and the data section's checked): topic, sequence, times and payload.
+fn mcap_messages(bytes: &[u8]) -> Vec<(String, u32, u64, u64, Vec<u8>)> {
+    mcap::MessageStream::new(bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (
+                m.channel.topic.clone(),
+                m.sequence,
+                m.log_time,
+                m.publish_time,
+                m.data.into_owned(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn chunks_compressed_on_a_pool_hold_what_the_mcap_writer_writes_and_index_it() {
+    for compression in [ChunkCompression::Lz4, ChunkCompression::Zstd] {
+        for checksums in [Checksums::Chunks, Checksums::All, Checksums::None] {
+            let dir = tempfile::tempdir().unwrap();
+            let (crate_path, pool_path) =
+                (dir.path().join("crate.mcap"), dir.path().join("pool.mcap"));
+            let _ = write_session_with(&crate_path, compression, checksums, 0);
+            let description = write_session_with(&pool_path, compression, checksums, 3);
+            let (by_crate, by_pool) = (
+                std::fs::read(&crate_path).unwrap(),
+                std::fs::read(&pool_path).unwrap(),
+            );
+            let what = format!("{compression:?}, {checksums:?}");
+            let messages = mcap_messages(&by_pool);
+            assert_eq!(messages, mcap_messages(&by_crate), "{what}");
+
+            // The summary, as the MCAP crate reads it.
+            let summary = mcap::Summary::read(&by_pool).unwrap().unwrap();
+            let reference = mcap::Summary::read(&by_crate).unwrap().unwrap();
+            let (stats, expected) = (
+                summary.stats.clone().unwrap(),
+                reference.stats.clone().unwrap(),
+            );
+            assert_eq!(stats.message_count, expected.message_count, "{what}");
+            assert_eq!(
+                stats.channel_message_counts, expected.channel_message_counts,
+                "{what}"
+            );
+            assert_eq!(stats.metadata_count, expected.metadata_count, "{what}");
+            assert_eq!(stats.attachment_count, expected.attachment_count, "{what}");
+            assert_eq!(
+                (stats.message_start_time, stats.message_end_time),
+                (expected.message_start_time, expected.message_end_time),
+                "{what}"
+            );
+            assert_eq!(stats.chunk_count as usize, summary.chunk_indexes.len());
+            assert!(summary.chunk_indexes.len() >= 10, "{what}: {stats:?}");
+            let topics = |s: &mcap::Summary| {
+                let mut t: Vec<String> = s.channels.values().map(|c| c.topic.clone()).collect();
+                t.sort();
+                t
+            };
+            assert_eq!(topics(&summary), topics(&reference), "{what}");
+            assert_eq!(
+                summary.metadata_indexes.len(),
+                reference.metadata_indexes.len()
+            );
+            assert_eq!(
+                summary.attachment_indexes.len(),
+                reference.attachment_indexes.len()
+            );
+
+            // Every chunk index and message index points at its message.
+            let mut indexed = 0;
+            for chunk in &summary.chunk_indexes {
+                assert_eq!(
+                    chunk.compression,
+                    if compression == ChunkCompression::Lz4 {
+                        "lz4"
+                    } else {
+                        "zstd"
+                    }
+                );
+                let indexes = summary.read_message_indexes(&by_pool, chunk).unwrap();
+                for (channel, entries) in indexes {
+                    for entry in entries {
+                        let m = summary.seek_message(&by_pool, chunk, &entry).unwrap();
+                        assert_eq!(m.channel.id, channel.id);
+                        assert_eq!(m.log_time, entry.log_time);
+                        assert!(
+                            (chunk.message_start_time..=chunk.message_end_time)
+                                .contains(&m.log_time)
+                        );
+                        indexed += 1;
+                    }
+                }
+            }
+            assert_eq!(indexed, messages.len(), "{what}");
+
+            // Our reader, the description and the statistics.
+            let mut reader = SessionReader::open(&pool_path).unwrap();
+            assert_eq!(reader.require_description().unwrap(), &description);
+            assert_eq!(reader.by_ref().count(), messages.len());
+            let overview = SessionOverview::scan(&pool_path).unwrap();
+            let layout = overview.layout.unwrap();
+            assert_eq!(
+                layout.checksummed_chunks == layout.chunks,
+                checksums != Checksums::None,
+                "{what}: {layout:?}"
+            );
+            assert_eq!(
+                overview.statistics.unwrap().topics[topics::LEFT_IMAGE].dropped,
+                1
+            );
+        }
+    }
 }

@@ -47,6 +47,17 @@ pub fn joint_position(n: usize, j: usize) -> f64 {
 /// Writes a one-second session: 100 joint states, 10 images, 10 samples.
 #[must_use]
 pub fn write_reference_session(path: &Path, compression: ChunkCompression) -> FixtureFacts {
+    write_reference_session_with(path, compression, 0)
+}
+
+/// [`write_reference_session`] with its chunks compressed on
+/// `compression_threads` threads beside the writer's (0: on the writer's).
+#[must_use]
+pub fn write_reference_session_with(
+    path: &Path,
+    compression: ChunkCompression,
+    compression_threads: usize,
+) -> FixtureFacts {
     let (width, height) = (32u32, 24u32);
     let mut description = SessionDescription::new("front_computers", SessionClass::SelfInView);
     "fixture: known pattern".clone_into(&mut description.note);
@@ -56,6 +67,7 @@ pub fn write_reference_session(path: &Path, compression: ChunkCompression) -> Fi
     let options = WriterOptions {
         compression,
         chunk_size_bytes: 64 * 1024,
+        compression_threads,
         ..WriterOptions::default()
     };
     let mut writer =

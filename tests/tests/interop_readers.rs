@@ -86,9 +86,13 @@ fn check_summary(summary: &Value, facts: &FixtureFacts) {
 }
 
 fn read_with(reader: &str, compression: ChunkCompression) {
+    read_with_threads(reader, compression, 0);
+}
+
+fn read_with_threads(reader: &str, compression: ChunkCompression, threads: usize) {
     let dir = TestDir::new();
     let path = dir.join("session.mcap");
-    let facts = fixtures::write_reference_session(&path, compression);
+    let facts = fixtures::write_reference_session_with(&path, compression, threads);
     let out = python()
         .arg(python_script("read_session.py"))
         .arg(reader)
@@ -108,6 +112,14 @@ fn mcap_ros2_support_decodes_every_message() {
 fn rosbags_any_reader_deserialises_every_message() {
     read_with("rosbags", ChunkCompression::Lz4);
     read_with("rosbags", ChunkCompression::Zstd);
+}
+
+#[test]
+fn chunks_compressed_on_a_pool_read_back_with_every_reader() {
+    for compression in [ChunkCompression::Lz4, ChunkCompression::Zstd] {
+        read_with_threads("mcap-ros2", compression, 3);
+        read_with_threads("rosbags", compression, 2);
+    }
 }
 
 #[test]

@@ -185,3 +185,62 @@ fn training_twice_with_one_seed_and_thread_count_writes_the_same_checkpoint() {
     };
     assert_eq!(strip(log(&first)), strip(log(&second)));
 }
+
+#[test]
+fn record_compresses_lz4_chunks_on_its_threads_into_the_same_messages() {
+    // The same simulated session with its lz4 chunks compressed on the
+    // writer's thread and on two threads beside it: the stock MCAP reader
+    // reads the same messages from both, and checks the pooled file's chunk
+    // and data-section CRCs.
+    let dir = TestDir::new();
+    let (on_writer, pooled) = (dir.join("writer.mcap"), dir.join("pooled.mcap"));
+    let common = [
+        "--clock",
+        "sim",
+        "--compression",
+        "lz4",
+        "--checksums",
+        "all",
+    ];
+    record(
+        &on_writer,
+        false,
+        &[&common[..], &["--compression-threads", "0"]].concat(),
+    );
+    record(
+        &pooled,
+        false,
+        &[&common[..], &["--compression-threads", "2"]].concat(),
+    );
+    assert_eq!(messages(&pooled), messages(&on_writer));
+    let checked = read("crcs", &pooled);
+    let chunks = checked["chunks"].as_u64().unwrap();
+    assert!(chunks >= 2, "{checked}");
+    assert_eq!(
+        checked["checksummed_chunks"].as_u64(),
+        Some(chunks),
+        "{checked}"
+    );
+    assert_ne!(checked["data_section_crc"].as_u64(), Some(0), "{checked}");
+    let info = selfsense().arg("info").arg(&pooled).run_ok().stdout;
+    assert!(info.contains("lz4"), "{info}");
+
+    // Threads need a compression to work on.
+    let refused = selfsense()
+        .args([
+            "record",
+            "--source",
+            "sim",
+            "--compression-threads",
+            "2",
+            "-o",
+        ])
+        .arg(dir.join("none.mcap"))
+        .run_expecting(1);
+    assert!(
+        refused.stderr.contains("--compression lz4 or zstd"),
+        "{}",
+        refused.stderr
+    );
+    assert!(!dir.join("none.mcap").exists());
+}

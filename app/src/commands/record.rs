@@ -21,6 +21,8 @@ use super::args::{
     ViewerArg, ViewerArgs, parse_bytes, parse_key_value, parse_seconds,
 };
 
+/// The most `--compression-threads` takes.
+const MAX_COMPRESSION_THREADS: usize = 64;
 /// `selfsense record -o session.mcap --scene in_lab --class self`: record the
 /// ZED images, camera info and Baxter joint states from ROS 2 (or `--source
 /// sim`) into a rosbag2-compatible MCAP file, pairing each image with its
@@ -81,6 +83,11 @@ pub struct Args {
     /// Chunk compression: none keeps up with raw 720p stereo on two cores; lz4 and zstd cost CPU.
     #[arg(long, value_enum, default_value = "none")]
     compression: CompressionArg,
+    /// Threads that compress lz4 or zstd chunks beside the writer's, so
+    /// that compression does not hold up the writing; 0 compresses on the
+    /// writer's own thread [default: the machine's cores, at most 8].
+    #[arg(long, value_name = "N")]
+    compression_threads: Option<usize>,
     /// Leave the written file in the page cache for the kernel to flush when
     /// it likes, instead of sending it to the disk 16 MiB at a time as it is
     /// written: absorbs a burst faster than the disk for as long as memory
@@ -386,6 +393,19 @@ fn config(args: &Args) -> anyhow::Result<(RecordConfig, Option<SimConfig>)> {
         (None, Some(sim)) => Some(sim.rig.pairing_slop_nanos()),
         (None, None) => None,
     };
+    let compression_threads = match (args.compression, args.compression_threads) {
+        (CompressionArg::None, Some(_)) => anyhow::bail!(
+            "--compression-threads compresses chunks: give it with --compression lz4 or zstd"
+        ),
+        (_, Some(n)) => {
+            anyhow::ensure!(
+                n <= MAX_COMPRESSION_THREADS,
+                "--compression-threads {n} is more than {MAX_COMPRESSION_THREADS}; give at most the machine's cores"
+            );
+            n
+        }
+        (_, None) => std::thread::available_parallelism().map_or(1, |n| n.get().min(8)),
+    };
     if let Some(split) = args.split_size {
         anyhow::ensure!(split >= 1_000_000, "--split-size must be at least 1MB");
     }
@@ -398,6 +418,7 @@ fn config(args: &Args) -> anyhow::Result<(RecordConfig, Option<SimConfig>)> {
         } else {
             args.checksums.into()
         },
+        compression_threads,
         ..WriterOptions::default()
     };
     if args.keep_page_cache {

@@ -28,6 +28,7 @@ mod description;
 mod disk;
 mod join;
 mod overview;
+mod pooled;
 mod reader;
 mod recover;
 pub mod samples;
@@ -45,6 +46,7 @@ pub use join::{
 pub use overview::{
     ChannelOverview, FileFormat, SessionOverview, SkewOverview, skew_overview, utc_iso8601,
 };
+pub use pooled::PooledWriter;
 pub use reader::{
     ChannelInfo, FileLayout, MAX_RECORD_BYTES, RawMessage, SessionReader, read_layout,
     read_summary, verify_chunk_data,

@@ -47,6 +47,10 @@ pub struct WriterOptions {
     /// Which CRC-32s the file carries (readers and `selfsense recover`
     /// check them).
     pub checksums: Checksums,
+    /// Threads that compress lz4 or zstd chunks beside the writer's (see
+    /// [`super::PooledWriter`]); 0 compresses on the writer's own thread,
+    /// through the MCAP crate's writer.
+    pub compression_threads: usize,
 }
 
 /// The CRC-32s a session file carries.
@@ -73,6 +77,7 @@ impl Default for WriterOptions {
             chunk_size_bytes: 4 * 1024 * 1024,
             stream_window_bytes: super::DEFAULT_WINDOW_BYTES,
             checksums: Checksums::default(),
+            compression_threads: 0,
         }
     }
 }
@@ -111,7 +116,7 @@ pub struct ForeignSchema {
 /// Writes one session file. Call [`Self::finish`]: dropping the writer
 /// without it leaves a file that only `selfsense recover` can read fully.
 pub struct SessionWriter<W: Write + Seek> {
-    mcap: mcap::Writer<ChunkCrcs<W>>,
+    mcap: Backend<W>,
     path: PathBuf,
     channels: HashMap<String, ChannelState>,
     schemas: HashMap<String, u16>,
@@ -147,11 +152,50 @@ impl<W: Write + Seek> SessionWriter<W> {
         description: &SessionDescription,
         options: &WriterOptions,
     ) -> Result<Self> {
+        let library = concat!("selfsense ", env!("CARGO_PKG_VERSION"));
+        let mcap =
+            if options.compression != ChunkCompression::None && options.compression_threads > 0 {
+                Backend::Pooled(Box::new(
+                    super::PooledWriter::new(
+                        sink,
+                        (topics::ROS2_PROFILE, library),
+                        options.compression,
+                        options.compression_threads,
+                        options.chunk_size_bytes,
+                        (
+                            options.checksums != Checksums::None,
+                            options.checksums == Checksums::All,
+                        ),
+                    )
+                    .map_err(|e| Error::mcap("starting the file", path, e))?,
+                ))
+            } else {
+                Backend::Mcap(Box::new(Self::mcap_writer(sink, path, options, library)?))
+            };
+        let mut writer = Self {
+            mcap,
+            path: path.to_owned(),
+            channels: HashMap::new(),
+            schemas: HashMap::new(),
+            payload_bytes: 0,
+            samples: super::samples::SampleTableBuilder::default(),
+            scratch: Vec::new(),
+        };
+        writer.write_metadata(topics::SESSION_METADATA, description.to_metadata())?;
+        Ok(writer)
+    }
+
+    fn mcap_writer(
+        sink: W,
+        path: &Path,
+        options: &WriterOptions,
+        library: &str,
+    ) -> Result<mcap::Writer<ChunkCrcs<W>>> {
         let fill_in_crcs =
             options.checksums == Checksums::Chunks && options.compression == ChunkCompression::None;
-        let mcap = mcap::WriteOptions::new()
+        mcap::WriteOptions::new()
             .profile(topics::ROS2_PROFILE)
-            .library(concat!("selfsense ", env!("CARGO_PKG_VERSION")))
+            .library(library)
             .compression(options.compression.to_mcap())
             .chunk_size(Some(options.chunk_size_bytes))
             // Uncompressed chunks' CRCs are filled in by `ChunkCrcs`, which
@@ -165,18 +209,7 @@ impl<W: Write + Seek> SessionWriter<W> {
                 ChunkCrcs::new(sink, fill_in_crcs)
                     .map_err(|e| Error::io("starting the file", path, e))?,
             )
-            .map_err(|e| Error::mcap("starting the file", path, e))?;
-        let mut writer = Self {
-            mcap,
-            path: path.to_owned(),
-            channels: HashMap::new(),
-            schemas: HashMap::new(),
-            payload_bytes: 0,
-            samples: super::samples::SampleTableBuilder::default(),
-            scratch: Vec::new(),
-        };
-        writer.write_metadata(topics::SESSION_METADATA, description.to_metadata())?;
-        Ok(writer)
+            .map_err(|e| Error::mcap("starting the file", path, e))
     }
 
     /// Payload bytes written so far (before compression).
@@ -303,7 +336,7 @@ impl<W: Write + Seek> SessionWriter<W> {
             };
             let id = self
                 .mcap
-                .add_channel(schema_id, topic, "cdr", &BTreeMap::new())
+                .add_channel(schema_id, topic, "cdr")
                 .map_err(|e| Error::mcap("adding a channel", &self.path, e))?;
             self.channels.insert(
                 topic.to_owned(),
@@ -360,9 +393,83 @@ impl<W: Write + Seek> SessionWriter<W> {
         self.mcap
             .finish()
             .map_err(|e| Error::mcap("finishing the file", &self.path, e))?;
-        let mut sink = self.mcap.into_inner().into_inner();
+        let mut sink = self.mcap.into_inner();
         sink.flush()
             .map_err(|e| Error::io("flushing the session file", &self.path, e))?;
         Ok(sink)
+    }
+}
+
+/// Where a session's records go: the MCAP crate's writer, or the pooled one
+/// (chunks compressed on their own threads).
+enum Backend<W: Write + Seek> {
+    Mcap(Box<mcap::Writer<ChunkCrcs<W>>>),
+    Pooled(Box<super::PooledWriter<W>>),
+}
+
+impl<W: Write + Seek> Backend<W> {
+    fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> mcap::McapResult<u16> {
+        match self {
+            Self::Mcap(w) => w.add_schema(name, encoding, data),
+            Self::Pooled(w) => w.add_schema(name, encoding, data),
+        }
+    }
+
+    fn add_channel(
+        &mut self,
+        schema_id: u16,
+        topic: &str,
+        encoding: &str,
+    ) -> mcap::McapResult<u16> {
+        match self {
+            Self::Mcap(w) => w.add_channel(schema_id, topic, encoding, &BTreeMap::new()),
+            Self::Pooled(w) => w.add_channel(schema_id, topic, encoding),
+        }
+    }
+
+    fn write_to_known_channel(
+        &mut self,
+        header: &MessageHeader,
+        payload: &[u8],
+    ) -> mcap::McapResult<()> {
+        match self {
+            Self::Mcap(w) => w.write_to_known_channel(header, payload),
+            Self::Pooled(w) => w.write_to_known_channel(header, payload),
+        }
+    }
+
+    fn write_metadata(&mut self, metadata: &Metadata) -> mcap::McapResult<()> {
+        match self {
+            Self::Mcap(w) => w.write_metadata(metadata),
+            Self::Pooled(w) => w.write_metadata(metadata),
+        }
+    }
+
+    fn attach(&mut self, attachment: &mcap::Attachment<'_>) -> mcap::McapResult<()> {
+        match self {
+            Self::Mcap(w) => w.attach(attachment),
+            Self::Pooled(w) => w.attach(attachment),
+        }
+    }
+
+    fn flush(&mut self) -> mcap::McapResult<()> {
+        match self {
+            Self::Mcap(w) => w.flush(),
+            Self::Pooled(w) => w.flush(),
+        }
+    }
+
+    fn finish(&mut self) -> mcap::McapResult<()> {
+        match self {
+            Self::Mcap(w) => w.finish().map(drop),
+            Self::Pooled(w) => w.finish(),
+        }
+    }
+
+    fn into_inner(self) -> W {
+        match self {
+            Self::Mcap(w) => (*w).into_inner().into_inner(),
+            Self::Pooled(w) => (*w).into_inner(),
+        }
     }
 }
