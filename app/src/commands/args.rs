@@ -753,6 +753,13 @@ pub fn parse_key_value(s: &str) -> Result<(String, String), String> {
     Ok((k.trim().to_owned(), v.to_owned()))
 }
 
+/// Threads that compress a session's lz4 or zstd chunks beside its writer
+/// unless told otherwise: the machine's cores, at most 8.
+#[must_use]
+pub fn default_compression_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get().min(8))
+}
+
 /// Chunk compression, as `--compression` takes it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum CompressionArg {

@@ -102,7 +102,8 @@ pub struct Args {
     /// instead of stopping at the first one.
     #[arg(long)]
     skip_malformed: bool,
-    /// Chunk compression of the session.
+    /// Chunk compression of the session (lz4 and zstd chunks are
+    /// compressed on the machine's cores, at most 8, beside the writer).
     #[arg(long, value_enum, default_value = "none")]
     compression: CompressionArg,
     /// Refuse to start, or stop, when the disk has less free space than this.
@@ -239,6 +240,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     config.min_free_bytes = args.min_free_space;
     config.writer = WriterOptions {
         compression: args.compression.into(),
+        compression_threads: super::args::default_compression_threads(),
         ..config.writer
     };
     let bar = if args.quiet {

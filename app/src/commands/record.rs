@@ -404,7 +404,7 @@ fn config(args: &Args) -> anyhow::Result<(RecordConfig, Option<SimConfig>)> {
             );
             n
         }
-        (_, None) => std::thread::available_parallelism().map_or(1, |n| n.get().min(8)),
+        (_, None) => super::args::default_compression_threads(),
     };
     if let Some(split) = args.split_size {
         anyhow::ensure!(split >= 1_000_000, "--split-size must be at least 1MB");

@@ -14,6 +14,7 @@ mod pytorch;
 mod realism;
 mod record;
 mod record_jpeg;
+mod record_paced;
 mod sim;
 mod startup;
 
@@ -80,8 +81,10 @@ pub struct Args {
 enum Target {
     /// The simulator's renderer at 1280×720, one core.
     Sim,
-    /// The writer against a raw write, `selfsense sim` → `selfsense record` over DDS, and both
-    /// eyes as the ZED wrapper's JPEG topics at 60 fps into `selfsense record`.
+    /// The writer against a raw write (also with lz4 chunks), `selfsense sim` → `selfsense
+    /// record` over DDS, both eyes as the ZED wrapper's JPEG topics at 60 fps into `selfsense
+    /// record`, and both eyes raw at 60 fps into lz4 chunks, compressed on the writer's thread
+    /// and beside it.
     Record,
     /// Building and reading a dataset.
     Dataset,

@@ -25,7 +25,7 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
 
     use selfsense_recorder::record::{Incoming, Payload, RecordConfig, Recording};
     use selfsense_recorder::session::{
-        Checksums, DEFAULT_WINDOW_BYTES, SessionDescription, StreamingFile,
+        Checksums, ChunkCompression, DEFAULT_WINDOW_BYTES, SessionDescription, StreamingFile,
     };
     use selfsense_recorder::topics;
 
@@ -46,6 +46,7 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
     })?;
     let frames: Vec<_> = (0..8).map(|i| sim.frame_at(f64::from(i) * 0.7)).collect();
     let frame_count = 300usize;
+    let frame_bytes = frames[0].left.data.len() as u64;
     // Each round gets its own copies of the frames, made before the clock
     // starts, as a recorder gets a fresh buffer for every message it
     // receives: both sides read the same amount of memory that is not in
@@ -60,7 +61,8 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
     let fresh_images = || -> Vec<selfsense_recorder::ros2msg::Image> {
         (0..frame_count).map(fresh_image).collect()
     };
-    let writer_run = |checksums: Checksums| -> anyhow::Result<(u64, f64, u64)> {
+    let writer_run = |(checksums, compression, threads): (Checksums, ChunkCompression, usize)|
+     -> anyhow::Result<(u64, f64, u64)> {
         let path = dir.join("writer.mcap");
         // Each image is encoded and its decoded copy freed at once, so the
         // heap holds what the raw side's holds: freeing all decoded copies
@@ -73,6 +75,8 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
             .collect();
         let mut config = RecordConfig::new(path.clone(), description.clone());
         config.writer.checksums = checksums;
+        config.writer.compression = compression;
+        config.writer.compression_threads = threads;
         let started = Instant::now();
         let recording = Recording::start(config)?;
         let feeder = recording.feeder();
@@ -136,12 +140,33 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
         Ok(secs)
     };
     // Per round: the recorder's writer with each `record --checksums`
-    // (the default first), and the two raw writes.
-    let writers: [(Checksums, &str); 3] = [
-        (Checksums::Chunks, "the default, `--checksums chunks`"),
-        (Checksums::All, "`--checksums all`"),
-        (Checksums::None, "`--checksums none`"),
+    // (the default first), with lz4 chunks compressed on the writer's
+    // thread and beside it, and the two raw writes.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
+    let pooled = format!(
+        "lz4 chunks compressed on {cores} threads beside the writer (`--compression lz4`, `record`'s default threads)"
+    );
+    let writers: [((Checksums, ChunkCompression, usize), &str); 5] = [
+        (
+            (Checksums::Chunks, ChunkCompression::None, 0),
+            "the default, `--checksums chunks`",
+        ),
+        (
+            (Checksums::All, ChunkCompression::None, 0),
+            "`--checksums all`",
+        ),
+        (
+            (Checksums::None, ChunkCompression::None, 0),
+            "`--checksums none`",
+        ),
+        (
+            (Checksums::Chunks, ChunkCompression::Lz4, 0),
+            "lz4 chunks compressed on the writer's thread (`--compression lz4 --compression-threads 0`)",
+        ),
+        ((Checksums::Chunks, ChunkCompression::Lz4, cores), &pooled),
     ];
+    // What a compressing writer took in, against its file's size.
+    let mut lz4_file_bytes = vec![0u64; writers.len()];
     let mut writer_rates = vec![Vec::new(); writers.len()];
     let mut ratios = vec![Vec::new(); writers.len()];
     let (mut plain_rates, mut streamed_rates) = (Vec::new(), Vec::new());
@@ -159,7 +184,14 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
                     if w == 0 {
                         (bytes, written) = (b, n);
                     }
-                    this_round[w] = Some(b as f64 / secs / 1e6);
+                    // A compressing writer's rate is the frames it took in.
+                    let taken_in = if writers[w].0.1 == ChunkCompression::None {
+                        b
+                    } else {
+                        lz4_file_bytes[w] = b;
+                        n * frame_bytes
+                    };
+                    this_round[w] = Some(taken_in as f64 / secs / 1e6);
                 }
                 // The raw writes take their size from the default writer's
                 // file: a round that starts with them skips them.
@@ -204,6 +236,12 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
             format!(
                 "writer throughput ({name}), {written} × 1280×720 bgra8 ({:.0} MB), to disk (fsync), median of {}",
                 bytes as f64 / 1e6,
+                writer_rates[w].len()
+            )
+        } else if lz4_file_bytes[w] > 0 {
+            format!(
+                "… the same writer with {name}, the frames' bytes taken in a second (the file {:.2}× smaller than the frames), median of {}",
+                (written * frame_bytes) as f64 / lz4_file_bytes[w] as f64,
                 writer_rates[w].len()
             )
         } else {
@@ -326,6 +364,42 @@ pub(super) fn record(seconds: Duration, rounds: usize) -> anyhow::Result<ExitCod
         run.skew.p99_nanos as f64 / 1e6,
         run.skew.p99_nanos as f64 / 1e8
     );
+
+    // 4. Both eyes raw at 60 fps into lz4 chunks, offered in real time to
+    // the recorder in this process: on the writer's thread, then on the
+    // pool beside it (`record_paced`).
+    let mut frames = super::record_paced::Frames::render()?;
+    for (threads, how) in [
+        (
+            0,
+            "on the writer's thread (`--compression-threads 0`)".to_owned(),
+        ),
+        (
+            cores,
+            format!("on {cores} threads beside the writer (the default)"),
+        ),
+    ] {
+        let run = super::record_paced::paced_stereo(&mut frames, &dir, seconds, threads)?;
+        println!(
+            "| in process, both eyes raw 720p 60 fps + 100 Hz joints offered in real time for {:.0} s, lz4 chunks compressed {how}: left / right frames written | {} / {} of {} | every frame | — |",
+            seconds.as_secs_f64(),
+            run.written[0],
+            run.written[1],
+            run.pairs
+        );
+        println!(
+            "| … joint states written; dropped by the recorder's queue; synchronised samples; pairs offered late | {} of {}; {}; {}; {} | every one; 0; every pair; 0 | — |",
+            run.joints_written, run.joints, run.dropped, run.samples, run.late
+        );
+        println!(
+            "| … offered {:.0} MB/s; the file {:.0} MB, {:.0} MB/s | the written frames' and joint states' bytes, {:.0} MB | {:.2}× smaller |",
+            run.payload_bytes as f64 / seconds.as_secs_f64() / 1e6,
+            run.file_bytes as f64 / 1e6,
+            run.file_bytes as f64 / seconds.as_secs_f64() / 1e6,
+            run.written_bytes as f64 / 1e6,
+            run.written_bytes as f64 / run.file_bytes.max(1) as f64
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 
