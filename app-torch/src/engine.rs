@@ -51,6 +51,8 @@ pub struct Session<'a> {
     /// The inference copy of `model`, on [`InferencePath::Folded`].
     folded: Option<InferenceNet>,
     saliency_stride: u64,
+    /// Whether overlays are computed on a shrunk image ([`Work::Shrunk`]).
+    shrunk_saliency: bool,
     confusion: Confusion,
     last_state: Option<bool>,
     /// (time in seconds, what differs) of each disagreement.
@@ -95,6 +97,14 @@ struct SaliencyJob {
 enum Work {
     /// The backward pass of the prediction's traced pass.
     Backward(Traced),
+    /// A traced pass of the worker's own inference copy on the input shrunk
+    /// to the saliency size, explaining the prediction made at full size.
+    Shrunk {
+        /// The network's input, as the prediction took it.
+        input: Box<Prepared>,
+        /// The prediction thread's p(self) for it (at the model's size).
+        p_self: f32,
+    },
     /// A forward and a backward pass of the worker's own copy of the network.
     Whole {
         /// The network's input, as the prediction took it.
@@ -126,8 +136,13 @@ impl SaliencyWorker {
         rec: rerun::RecordingStream,
         threads: usize,
         path: InferencePath,
+        shrunk_to: Option<u32>,
     ) -> anyhow::Result<Self> {
-        let size = model.info.image_size;
+        // Shrunk saliency runs on an inference copy of the worker's own.
+        let shrunk = match shrunk_to {
+            Some(side) => Some((side, InferenceNet::new(model)?)),
+            None => None,
+        };
         let copy = match path {
             InferencePath::Folded => None,
             InferencePath::Plain => {
@@ -167,13 +182,23 @@ impl SaliencyWorker {
                         (Work::Whole { .. }, None) => {
                             anyhow::bail!("a saliency job needs a copy of the network and the saliency thread has none")
                         }
+                        (Work::Shrunk { input, p_self }, _) => {
+                            let Some((side, net)) = &shrunk else {
+                                anyhow::bail!("a shrunk saliency job needs the saliency thread's inference copy")
+                            };
+                            let mut traced = net.p_self_traced_at((&*input).into(), *side)?;
+                            // Explain the class predicted at full size.
+                            traced.p_self = p_self;
+                            saliency_traced(traced, Target::Predicted, None)?
+                        }
                     };
                     let compute = computing.elapsed().as_secs_f64();
                     let overlay =
                         selfsense_model::plot::saliency_rgba(&sal.overlay_map(), sal.size, 1.0);
                     let (w, h) = job.view;
-                    // Logged at the network's resolution and scaled onto the
+                    // Logged at the saliency's resolution and scaled onto the
                     // frame by a transform: the viewer stretches it, we do not.
+                    let size = sal.size;
                     rec.log(
                         "camera/saliency",
                         &rerun::Transform3D::from_scale([
@@ -258,6 +283,31 @@ impl<'a> Session<'a> {
         saliency_threads: usize,
         path: InferencePath,
     ) -> anyhow::Result<Self> {
+        Self::with_saliency_size(rec, model, saliency_stride, saliency_threads, path, None)
+    }
+
+    /// [`Session::with_path`] with overlays computed on the image shrunk
+    /// to `saliency_size`² (`None`, or the model's size: at full size),
+    /// explaining the prediction made at full size.
+    ///
+    /// # Errors
+    /// A size the network cannot take, or the viewer or libtorch fails.
+    pub fn with_saliency_size(
+        rec: &'a rerun::RecordingStream,
+        model: Option<&'a Model>,
+        saliency_stride: u64,
+        saliency_threads: usize,
+        path: InferencePath,
+        saliency_size: Option<u32>,
+    ) -> anyhow::Result<Self> {
+        let shrunk_to = match (model, saliency_size) {
+            (Some(m), Some(side)) => {
+                selfsense_model::inference::check_trace_side(side, m.info.image_size)
+                    .map_err(|e| anyhow::anyhow!("--saliency-size: {e}"))?;
+                (side < m.info.image_size).then_some(side)
+            }
+            _ => None,
+        };
         let series = |path: &str, name: &str, colour: [u8; 3]| {
             rec.log_static(
                 path,
@@ -291,6 +341,7 @@ impl<'a> Session<'a> {
             model,
             folded,
             saliency_stride,
+            shrunk_saliency: shrunk_to.is_some(),
             confusion: Confusion::default(),
             last_state: None,
             disagreements: Vec::new(),
@@ -303,6 +354,7 @@ impl<'a> Session<'a> {
                     rec.clone(),
                     saliency_threads,
                     path,
+                    shrunk_to,
                 )?),
                 _ => None,
             },
@@ -423,7 +475,7 @@ impl<'a> Session<'a> {
                     .as_ref()
                     .is_some_and(|w| s.index.is_multiple_of(self.saliency_stride) && !w.is_busy());
                 let (p_self, work) = match &self.folded {
-                    Some(net) if overlay => {
+                    Some(net) if overlay && !self.shrunk_saliency => {
                         let traced = net.p_self_traced((&input).into())?;
                         (traced.p_self, Some(Work::Backward(traced)))
                     }
@@ -448,6 +500,10 @@ impl<'a> Session<'a> {
                 {
                     let work = match work {
                         Some(work) => Some(work),
+                        None if self.shrunk_saliency => overlay.then(|| Work::Shrunk {
+                            input: Box::new(input),
+                            p_self,
+                        }),
                         // The folded path traces only a frame the saliency
                         // thread was free for: this one is left out.
                         None if self.folded.is_some() => None,

@@ -437,6 +437,11 @@ impl InferenceNet {
                 images.size()[0]
             )));
         }
+        self.traced(images, proprio, self.info.image_size)
+    }
+
+    /// The traced pass of `images` (one, of side `size`), unchecked.
+    fn traced(&self, images: &Tensor, proprio: &Tensor, size: u32) -> Result<Traced> {
         let input = images.detach().f_set_requires_grad(true)?;
         let logits = tch::with_grad(|| self.dense_logits(&input, proprio))?;
         let p_self = tch::no_grad(|| -> Result<f32> {
@@ -449,7 +454,7 @@ impl InferenceNet {
             input,
             logits,
             p_self,
-            size: self.info.image_size,
+            size,
         })
     }
 
@@ -484,5 +489,62 @@ impl InferenceNet {
     pub fn p_self_traced(&self, input: Input<'_>) -> Result<Traced> {
         let (images, proprio) = crate::predict::input_tensors(&self.info, self.device, input)?;
         self.trace(&images, &proprio)
+    }
+
+    /// [`InferenceNet::p_self_traced`] with the image (every plane, a
+    /// mask's too) first shrunk to `side`×`side` by averaging over areas:
+    /// a cheaper saliency for a prediction made at the model's size. The
+    /// network is the same (its pooling takes any size); the gradient, and
+    /// the pass's own p(self), are those of the shrunk image. `side` equal
+    /// to the model's size is [`InferenceNet::p_self_traced`].
+    ///
+    /// # Errors
+    /// As [`InferenceNet::p_self_traced`], and a `side` outside
+    /// [`MIN_TRACE_SIDE`] to the model's size.
+    pub fn p_self_traced_at(&self, input: Input<'_>, side: u32) -> Result<Traced> {
+        check_trace_side(side, self.info.image_size)?;
+        let (images, proprio) = crate::predict::input_tensors(&self.info, self.device, input)?;
+        self.trace_at(&images, &proprio, side)
+    }
+
+    /// [`InferenceNet::trace`] of `images` shrunk to `side`×`side` (as
+    /// [`InferenceNet::p_self_traced_at`]).
+    ///
+    /// # Errors
+    /// As [`InferenceNet::trace`], and a `side` it does not take.
+    pub fn trace_at(&self, images: &Tensor, proprio: &Tensor, side: u32) -> Result<Traced> {
+        check_trace_side(side, self.info.image_size)?;
+        if side == self.info.image_size {
+            return self.trace(images, proprio);
+        }
+        self.check(images, proprio)?;
+        if images.size()[0] != 1 {
+            return Err(Error::InvalidArgument(format!(
+                "a traced pass takes one image, and was given {}",
+                images.size()[0]
+            )));
+        }
+        let side_i = i64::from(side);
+        let small = tch::no_grad(|| images.f_adaptive_avg_pool2d([side_i, side_i]))?;
+        self.traced(&small, proprio, side)
+    }
+}
+
+/// The smallest image side a shrunk traced pass takes: the network halves it
+/// five times before pooling.
+pub const MIN_TRACE_SIDE: u32 = 32;
+
+/// Whether `side` is a size [`InferenceNet::p_self_traced_at`] takes for a
+/// model of `size`.
+///
+/// # Errors
+/// It is not, saying which sizes are.
+pub fn check_trace_side(side: u32, size: u32) -> Result<()> {
+    if (MIN_TRACE_SIDE..=size).contains(&side) {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!(
+            "a saliency size of {side} does not fit a model of {size}×{size}: give {MIN_TRACE_SIDE} to {size}"
+        )))
     }
 }

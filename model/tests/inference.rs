@@ -211,6 +211,66 @@ fn a_traced_pass_gives_the_prediction_and_the_vanilla_gradient() {
 }
 
 #[test]
+fn a_traced_pass_at_a_smaller_size_is_the_gradient_to_the_shrunk_image() {
+    for mask in [false, true] {
+        let model = model_with_statistics(Arch::Paper, 96, mask, 9);
+        let net = InferenceNet::new(&model).unwrap();
+        let planes = if mask { 4 } else { 3 };
+        let (images, proprio) = inputs(1, planes, 96);
+        // The image shrunk by 2×2 means, the network as trained, its
+        // vanilla gradient to that image.
+        let shrunk = images.avg_pool2d([2, 2], [2, 2], [0, 0], false, true, None::<i64>);
+        for class in [0, 1] {
+            let expected = values(&model.net.vanilla(&shrunk, &proprio, class));
+            let traced = net.trace_at(&images, &proprio, 48).unwrap();
+            assert_eq!(traced.size, 48);
+            let expected_p = tch::no_grad(|| {
+                model.probabilities(&shrunk, &proprio).double_value(&[0, 1]) as f32
+            });
+            assert!(
+                (traced.p_self - expected_p).abs() <= 1e-4,
+                "{}",
+                traced.p_self
+            );
+            let gradient = values(&traced.gradient(class).unwrap());
+            assert_eq!(gradient.len(), planes as usize * 48 * 48);
+            let top = expected.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            assert!(top > 0.0);
+            let worst = gradient
+                .iter()
+                .zip(&expected)
+                .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(
+                worst <= 1e-4 * top,
+                "mask {mask} class {class}: {worst} of {top}"
+            );
+        }
+        // The model's own size is the full traced pass.
+        let full = values(
+            &net.trace_at(&images, &proprio, 96)
+                .unwrap()
+                .gradient(1)
+                .unwrap(),
+        );
+        assert_eq!(
+            full,
+            values(&net.trace(&images, &proprio).unwrap().gradient(1).unwrap())
+        );
+    }
+    let model = model_with_statistics(Arch::Paper, 64, false, 10);
+    let net = InferenceNet::new(&model).unwrap();
+    let (images, proprio) = inputs(1, 3, 64);
+    for side in [16, 31, 65] {
+        let text = net
+            .trace_at(&images, &proprio, side)
+            .unwrap_err()
+            .to_string();
+        assert!(text.contains(&format!("saliency size of {side}")), "{text}");
+        assert!(text.contains("give 32 to 64"), "{text}");
+    }
+}
+
+#[test]
 fn the_gradient_can_be_taken_on_another_thread() {
     let model = model_with_statistics(Arch::Paper, 32, false, 6);
     let net = InferenceNet::new(&model).unwrap();

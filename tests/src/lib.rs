@@ -399,7 +399,8 @@ pub fn labelled_scene_sessions(
     out
 }
 
-/// `selfsense dataset SESSIONS… --size 32 EXTRA… -o DIR/NAME`; returns
+/// `selfsense dataset SESSIONS… --size 32 EXTRA… -o DIR/NAME` (`EXTRA` may
+/// give another `--size`); returns
 /// the dataset's directory.
 #[must_use]
 pub fn dataset_of(dir: &TestDir, sessions: &[PathBuf], name: &str, extra: &[&str]) -> PathBuf {
@@ -407,7 +408,12 @@ pub fn dataset_of(dir: &TestDir, sessions: &[PathBuf], name: &str, extra: &[&str
     let _ = selfsense()
         .arg("dataset")
         .args(sessions)
-        .args(["--size", "32"])
+        // 32×32 unless `extra` gives a size.
+        .args(if extra.contains(&"--size") {
+            &[][..]
+        } else {
+            &["--size", "32"][..]
+        })
         .args(extra)
         .arg("-o")
         .arg(&out)

@@ -6,8 +6,8 @@
 use std::time::Duration;
 
 use selfsense_tests::{
-    Cmd, TestDir, free_port, labelled_scene_sessions, rerun_cli, selfsense, tiny_checkpoint,
-    workspace_root,
+    Cmd, TestDir, free_port, labelled_scene_sessions, rerun_cli, selfsense, small_dataset,
+    tiny_checkpoint, workspace_root,
 };
 
 /// Entity paths every inference stream must hold.
@@ -64,6 +64,76 @@ fn infer_saves_an_rrd_that_rerun_verifies() {
         .run_ok();
     assert!(out.stderr.contains("9 samples"), "{}", out.stderr);
     rrd_holds(&rrd, &ENTITIES);
+}
+
+/// `infer --saliency-size N` computes the overlays on the input shrunk to
+/// N×N; a size the network cannot take is refused before anything runs.
+#[test]
+fn infer_computes_overlays_on_a_shrunk_input_when_asked() {
+    let dir = TestDir::new();
+    let dataset = small_dataset(&dir, "dataset-64", &["--size", "64"]);
+    let run = dir.join("run-64");
+    let _ = selfsense()
+        .arg("train")
+        .arg(&dataset)
+        .args(["--epochs", "1", "--batch-size", "16", "--cpu", "-o"])
+        .arg(&run)
+        .run_ok();
+    let ckpt = run.join("best.safetensors");
+    let infer = |rrd: &std::path::Path, size: &str| {
+        selfsense()
+            .args([
+                "infer",
+                "--source",
+                "sim",
+                "--class",
+                "self",
+                "--resolution",
+                "160x90",
+                "--max-samples",
+                "12",
+                "--saliency-stride",
+                "3",
+                "--saliency-size",
+                size,
+                "--save",
+            ])
+            .arg(rrd)
+            .arg("--model")
+            .arg(&ckpt)
+    };
+    let rrd = dir.join("shrunk.rrd");
+    let out = infer(&rrd, "32").run_ok();
+    assert!(
+        out.stderr
+            .contains("saliency overlays on the input shrunk to 32×32"),
+        "{}",
+        out.stderr
+    );
+    let overlays: u64 = out
+        .stderr
+        .lines()
+        .find(|l| l.contains("saliency overlays"))
+        .and_then(|l| l.split_whitespace().next()?.parse().ok())
+        .unwrap();
+    assert!(overlays >= 1, "{}", out.stderr);
+    rrd_holds(&rrd, &ENTITIES);
+    // The model's own size is the exact overlay; other sizes are refused.
+    let full = infer(&dir.join("full.rrd"), "64").run_ok();
+    assert!(!full.stderr.contains("shrunk"), "{}", full.stderr);
+    for bad in ["16", "65"] {
+        let bad_rrd = dir.join(&format!("bad-{bad}.rrd"));
+        let refused = infer(&bad_rrd, bad).run_expecting(1);
+        assert!(!bad_rrd.exists(), "refused before the viewer starts");
+        assert!(
+            refused
+                .stderr
+                .contains(&format!("--saliency-size: a saliency size of {bad}"))
+                && refused.stderr.contains("give 32 to 64"),
+            "{}",
+            refused.stderr
+        );
+    }
 }
 
 /// `infer --adapt-bn N` re-estimates the batch norm on the stream's first

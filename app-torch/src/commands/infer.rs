@@ -65,6 +65,13 @@ pub struct Args {
     /// libtorch's default): on two cores one leaves a core to predictions.
     #[arg(long, default_value_t = 1)]
     saliency_threads: usize,
+    /// Compute saliency on the network's input shrunk to N×N (by averaging
+    /// areas), from 32 to the model's size: the overlay is coarser and
+    /// explains what the network sees at N, for the class it predicted at
+    /// full size, at about (N / size)² of the cost [default: the model's
+    /// size, the exact gradient of the prediction].
+    #[arg(long, value_name = "N")]
+    saliency_size: Option<u32>,
     #[command(flatten, next_help_heading = "Simulator (--source sim)")]
     sim: SimArgs,
     #[command(flatten, next_help_heading = "Robot and camera (every source)")]
@@ -144,6 +151,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let stop = selfsense::commands::args::stop_flag()?;
     let mut model = Model::load(&args.model, selfsense_model::default_device())?;
+    if let Some(side) = args.saliency_size {
+        selfsense_model::inference::check_trace_side(side, model.info.image_size)
+            .map_err(|e| anyhow::anyhow!("--saliency-size: {e}"))?;
+    }
     let pace = if args.as_fast_as_possible {
         Pace::AsFastAsPossible
     } else {
@@ -198,11 +209,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(url) = &viewer.url {
         println!("web viewer: {url}");
     }
-    let mut session = Session::new(
+    let mut session = Session::with_saliency_size(
         &viewer.rec,
         Some(&model),
         args.saliency_stride,
         args.saliency_threads,
+        crate::engine::InferencePath::default(),
+        args.saliency_size,
     )?;
     session.use_setup(setup);
     let started = Instant::now();
@@ -259,8 +272,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     if !overlays.is_empty() || busy > 0 {
         eprintln!(
-            "{} saliency overlays ({busy} left out while the saliency thread was busy); overlay latency p50 {:.1} ms, p95 {:.1} ms",
+            "{} saliency overlays{} ({busy} left out while the saliency thread was busy); overlay latency p50 {:.1} ms, p95 {:.1} ms",
             overlays.len(),
+            match args.saliency_size {
+                Some(side) if side < model.info.image_size =>
+                    format!(" on the input shrunk to {side}×{side}"),
+                _ => String::new(),
+            },
             1000.0 * percentile(&overlays, 0.5),
             1000.0 * percentile(&overlays, 0.95)
         );

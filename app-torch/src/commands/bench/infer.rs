@@ -65,10 +65,26 @@ pub(super) fn infer(args: &Args) -> anyhow::Result<ExitCode> {
         [0u64, 4].into_iter().flat_map(move |stride| {
             [InferencePath::Folded, InferencePath::Plain]
                 .into_iter()
-                .map(move |path| (fps, stride, path))
+                .map(move |path| (fps, stride, path, None))
         })
     });
-    for (fps, stride, path) in runs {
+    // With `--saliency-size`: the folded network's overlays on the shrunk
+    // input too, at 15 Hz every 4th frame, after the full-size one.
+    let shrunk = args
+        .saliency_size
+        .map(|side| (15u32, 4u64, InferencePath::Folded, Some(side)));
+    let runs: Vec<_> = runs.collect();
+    let at = runs
+        .iter()
+        .position(|r| r.0 == 15 && r.1 == 4 && r.2 == InferencePath::Folded)
+        .map_or(runs.len(), |i| i + 1);
+    let runs: Vec<_> = runs[..at]
+        .iter()
+        .copied()
+        .chain(shrunk)
+        .chain(runs[at..].iter().copied())
+        .collect();
+    for (fps, stride, path, side) in runs {
         let stop = std::sync::Arc::new(AtomicBool::new(false));
         let source = live::sim(
             SimConfig {
@@ -84,14 +100,18 @@ pub(super) fn infer(args: &Args) -> anyhow::Result<ExitCode> {
             stop,
             Some((f64::from(fps) * args.seconds.as_secs_f64()) as u64),
         )?;
-        let rrd = dir.join(format!("infer-{fps}-{stride}-{path:?}.rrd"));
+        let rrd = dir.join(format!(
+            "infer-{fps}-{stride}-{path:?}-{}.rrd",
+            side.unwrap_or(args.size)
+        ));
         let viewer = viewer::open("selfsense_bench", &Target::None, Some(&rrd))?;
-        let mut session = Session::with_path(
+        let mut session = Session::with_saliency_size(
             &viewer.rec,
             Some(&model),
             stride,
             args.saliency_threads,
             path,
+            side,
         )?;
         for sample in &source.samples {
             session.log(&sample, source.skipped.load(Ordering::Relaxed))?;
@@ -120,10 +140,10 @@ pub(super) fn infer(args: &Args) -> anyhow::Result<ExitCode> {
         };
         println!(
             "| {fps} Hz | {} | {} | {} | {skipped} | {:.1} ms | {p95:.1} ms | {} ({busy}) | {} | {} | {} | {goal} |",
-            if stride == 0 {
-                "off".to_owned()
-            } else {
-                format!("every {stride}th")
+            match (stride, side) {
+                (0, _) => "off".to_owned(),
+                (_, Some(side)) => format!("every {stride}th, on the input shrunk to {side}²"),
+                _ => format!("every {stride}th"),
             },
             match path {
                 InferencePath::Folded => "folded (`infer`'s)",

@@ -53,6 +53,10 @@ pub struct Args {
     /// libtorch threads of the saliency thread (`bench infer`).
     #[arg(long, default_value_t = 1)]
     saliency_threads: usize,
+    /// Also measure saliency on the input shrunk to N×N (`bench infer`,
+    /// as `infer --saliency-size`).
+    #[arg(long, value_name = "N")]
+    saliency_size: Option<u32>,
     /// The Python with torch for `bench model`'s PyTorch baseline [default:
     /// `SELFSENSE_PYTHON`, else the `.venv` of the checkout this binary was
     /// built from].
