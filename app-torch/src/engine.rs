@@ -407,10 +407,7 @@ impl<'a> Session<'a> {
         let t_secs = s.stamp_nanos.saturating_sub(first) as f64 * 1e-9;
         // The frame, at most `VIEW_WIDTH` wide: the viewer's copy, not the recording.
         let (w, h) = view_size(rows.width(), rows.height());
-        let rgb = image::RgbImage::from_raw(w, h, area_resize_rgb_to(&rows, w, h)?)
-            .ok_or_else(|| anyhow::anyhow!("frame size mismatch"))?;
-        let mut jpeg = Vec::new();
-        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 80).encode_image(&rgb)?;
+        let jpeg = view_jpeg(&rows, w, h)?;
         rec.log(
             "camera/image",
             &rerun::EncodedImage::new(jpeg).with_media_type(rerun::MediaType::JPEG),
@@ -650,6 +647,26 @@ impl<'a> Session<'a> {
 /// Widest frame sent to the viewer (larger frames are scaled down for it).
 pub const VIEW_WIDTH: u32 = 640;
 
+/// JPEG quality of the viewer's copy of each frame.
+const VIEW_QUALITY: u8 = 80;
+
+/// The viewer's copy of a frame: `rows` scaled to `w × h` and JPEG-encoded.
+fn view_jpeg(
+    rows: &selfsense_recorder::ros2msg::sensor_msgs::PixelRows<'_>,
+    w: u32,
+    h: u32,
+) -> anyhow::Result<Vec<u8>> {
+    let rgb = area_resize_rgb_to(rows, w, h)?;
+    let mut jpeg = Vec::new();
+    jpeg_encoder::Encoder::new(&mut jpeg, VIEW_QUALITY).encode(
+        &rgb,
+        u16::try_from(w)?,
+        u16::try_from(h)?,
+        jpeg_encoder::ColorType::Rgb,
+    )?;
+    Ok(jpeg)
+}
+
 /// The size a `width × height` frame is shown at.
 fn view_size(width: u32, height: u32) -> (u32, u32) {
     if width <= VIEW_WIDTH {
@@ -739,4 +756,47 @@ pub fn adapt_to_stream(
         "batch-norm statistics adapted to the first {count} frames of the stream (labels unread)"
     );
     Ok(first)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use selfsense_recorder::ros2msg::Image;
+    use selfsense_recorder::ros2msg::sensor_msgs::PixelRows;
+
+    #[test]
+    fn the_view_is_a_jpeg_of_the_scaled_frame() {
+        // A 720p bgra8 frame of gradients and an edge.
+        let (width, height) = (1280u32, 720u32);
+        let mut data = Vec::with_capacity((width * height * 4) as usize);
+        for y in 0..height {
+            for x in 0..width {
+                let edge = if x > 700 { 200 } else { 20 };
+                data.extend_from_slice(&[(x / 5) as u8, (y / 3) as u8, edge, 255]);
+            }
+        }
+        let frame = Image {
+            width,
+            height,
+            encoding: "bgra8".to_owned(),
+            step: width * 4,
+            data,
+            ..Image::default()
+        };
+        let rows = PixelRows::of_image(&frame).unwrap();
+        let (w, h) = view_size(width, height);
+        assert_eq!((w, h), (VIEW_WIDTH, 360));
+        let jpeg = view_jpeg(&rows, w, h).unwrap();
+        let decoded = image::load_from_memory(&jpeg).unwrap().to_rgb8();
+        assert_eq!(decoded.dimensions(), (w, h));
+        let scaled = area_resize_rgb_to(&rows, w, h).unwrap();
+        let mean_error = decoded
+            .as_raw()
+            .iter()
+            .zip(&scaled)
+            .map(|(a, b)| f64::from(a.abs_diff(*b)))
+            .sum::<f64>()
+            / scaled.len() as f64;
+        assert!(mean_error < 3.0, "mean error {mean_error}");
+    }
 }

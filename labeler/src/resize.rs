@@ -49,17 +49,23 @@ pub fn area_resize_rgb_to(
     let columns: Vec<(usize, usize)> = (0..out_w).map(|i| span(i, out_w, width)).collect();
     let mut out = vec![0u8; out_w * out_h * 3];
     let mut sums = vec![0u32; out_w * 3];
+    // Every column box as wide as the others (the width a whole multiple
+    // of the output's): the boxes are consecutive runs of the row.
+    let uniform = (width >= out_w && width.is_multiple_of(out_w)).then_some(width / out_w);
     for (oy, out_row) in out.chunks_exact_mut(out_w * 3).enumerate() {
         let (y0, y1) = span(oy, out_h, height);
         sums.fill(0);
         for y in y0..y1 {
             let row = rows.row(y);
-            for ((x0, x1), sum) in columns.iter().zip(sums.chunks_exact_mut(3)) {
-                for px in row[x0 * bpp..x1 * bpp].chunks_exact(bpp) {
-                    sum[0] += u32::from(px[channels[0]]);
-                    sum[1] += u32::from(px[channels[1]]);
-                    sum[2] += u32::from(px[channels[2]]);
-                }
+            // The common pixel sizes with their size known to the compiler,
+            // which then unrolls and vectorises the sums.
+            match (bpp, uniform) {
+                (3, Some(fx)) => add_row_uniform::<3>(row, fx, channels, &mut sums),
+                (4, Some(fx)) => add_row_uniform::<4>(row, fx, channels, &mut sums),
+                (1, _) => add_row::<1>(row, &columns, channels, &mut sums),
+                (3, _) => add_row::<3>(row, &columns, channels, &mut sums),
+                (4, _) => add_row::<4>(row, &columns, channels, &mut sums),
+                _ => add_row_any(row, bpp, &columns, channels, &mut sums),
             }
         }
         for ((x0, x1), (sum, px)) in columns
@@ -67,13 +73,80 @@ pub fn area_resize_rgb_to(
             .zip(sums.chunks_exact(3).zip(out_row.chunks_exact_mut(3)))
         {
             let count = ((x1 - x0) * (y1 - y0)) as u32;
+            let (half, count) = (f64::from(count / 2), f64::from(count));
             for c in 0..3 {
-                // Rounded mean; a mean of u8 values fits in u8.
-                px[c] = ((sum[c] + count / 2) / count) as u8;
+                // The rounded mean, `(sum + count / 2) / count` in integers:
+                // a division of integers below 2^53 is exact in f64 when its
+                // quotient is a whole number and otherwise misses it by far
+                // less than its distance to the next whole number (at least
+                // 1 / count, against an error of about 255 · 2^-53), so the
+                // truncation is the integer quotient. A 32-bit integer
+                // division per byte was most of the resize's time.
+                px[c] = ((f64::from(sum[c]) + half) / count) as u8;
             }
         }
     }
     Ok(out)
+}
+
+/// Adds each column box's pixels of `row` (pixels of `BPP` bytes) to its
+/// sums (red, green, blue).
+fn add_row<const BPP: usize>(
+    row: &[u8],
+    columns: &[(usize, usize)],
+    channels: [usize; 3],
+    sums: &mut [u32],
+) {
+    let [r, g, b] = channels;
+    for ((x0, x1), sum) in columns.iter().zip(sums.chunks_exact_mut(3)) {
+        let (mut sr, mut sg, mut sb) = (0u32, 0u32, 0u32);
+        for px in row[x0 * BPP..x1 * BPP].chunks_exact(BPP) {
+            sr += u32::from(px[r]);
+            sg += u32::from(px[g]);
+            sb += u32::from(px[b]);
+        }
+        sum[0] += sr;
+        sum[1] += sg;
+        sum[2] += sb;
+    }
+}
+
+/// [`add_row`] when every box is `fx` pixels wide and they tile the row.
+fn add_row_uniform<const BPP: usize>(
+    row: &[u8],
+    fx: usize,
+    channels: [usize; 3],
+    sums: &mut [u32],
+) {
+    let [r, g, b] = channels;
+    for (group, sum) in row.chunks_exact(fx * BPP).zip(sums.chunks_exact_mut(3)) {
+        let (mut sr, mut sg, mut sb) = (0u32, 0u32, 0u32);
+        for px in group.chunks_exact(BPP) {
+            sr += u32::from(px[r]);
+            sg += u32::from(px[g]);
+            sb += u32::from(px[b]);
+        }
+        sum[0] += sr;
+        sum[1] += sg;
+        sum[2] += sb;
+    }
+}
+
+/// [`add_row`] for any pixel size.
+fn add_row_any(
+    row: &[u8],
+    bpp: usize,
+    columns: &[(usize, usize)],
+    channels: [usize; 3],
+    sums: &mut [u32],
+) {
+    for ((x0, x1), sum) in columns.iter().zip(sums.chunks_exact_mut(3)) {
+        for px in row[x0 * bpp..x1 * bpp].chunks_exact(bpp) {
+            sum[0] += u32::from(px[channels[0]]);
+            sum[1] += u32::from(px[channels[1]]);
+            sum[2] += u32::from(px[channels[2]]);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -96,6 +169,71 @@ mod tests {
 
     fn resize(image: &Image, size: u32) -> Result<Vec<u8>, FrameError> {
         area_resize_rgb(&PixelRows::of_image(image)?, size)
+    }
+
+    /// Each output pixel as the rounded mean of its box of the decoded
+    /// RGB source, one pixel at a time.
+    fn reference(rgb: &[u8], width: usize, height: usize, out_w: usize, out_h: usize) -> Vec<u8> {
+        let mut out = Vec::with_capacity(out_w * out_h * 3);
+        for oy in 0..out_h {
+            let (y0, y1) = span(oy, out_h, height);
+            for ox in 0..out_w {
+                let (x0, x1) = span(ox, out_w, width);
+                for c in 0..3 {
+                    let mut sum = 0u32;
+                    for y in y0..y1 {
+                        for x in x0..x1 {
+                            sum += u32::from(rgb[(y * width + x) * 3 + c]);
+                        }
+                    }
+                    let count = ((x1 - x0) * (y1 - y0)) as u32;
+                    out.push(((sum + count / 2) / count) as u8);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn every_pixel_size_gives_the_box_means() {
+        // Widths that are whole multiples of the output's take the
+        // uniform path (40 → 20, 37 → 37 or 1); the others the general one.
+        for (encoding, bpp) in [
+            ("mono8", 1),
+            ("rgb8", 3),
+            ("bgr8", 3),
+            ("bgra8", 4),
+            ("rgba8", 4),
+        ] {
+            for (width, height) in [(37u32, 23u32), (40, 24)] {
+                let data: Vec<u8> = (0..(width * height) as usize * bpp)
+                    .map(|i| (i * 31 % 253) as u8)
+                    .collect();
+                let source = image(width, height, encoding, data);
+                let rgb = source.to_rgb8().unwrap();
+                let rows = PixelRows::of_image(&source).unwrap();
+                for (out_w, out_h) in [
+                    (width, height),
+                    (20, 12),
+                    (18, 11),
+                    (5, 7),
+                    (1, 1),
+                    (74, 30),
+                ] {
+                    assert_eq!(
+                        area_resize_rgb_to(&rows, out_w, out_h).unwrap(),
+                        reference(
+                            &rgb,
+                            width as usize,
+                            height as usize,
+                            out_w as usize,
+                            out_h as usize
+                        ),
+                        "{encoding} {width}×{height} to {out_w}×{out_h}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
