@@ -89,6 +89,17 @@ pub fn area_resize_rgb_to(
     Ok(out)
 }
 
+/// The sums (red, green, blue) of `pixels`, each `BPP` bytes.
+fn box_sums<const BPP: usize>(pixels: &[u8], [r, g, b]: [usize; 3]) -> [u32; 3] {
+    let mut sums = [0u32; 3];
+    for px in pixels.chunks_exact(BPP) {
+        sums[0] += u32::from(px[r]);
+        sums[1] += u32::from(px[g]);
+        sums[2] += u32::from(px[b]);
+    }
+    sums
+}
+
 /// Adds each column box's pixels of `row` (pixels of `BPP` bytes) to its
 /// sums (red, green, blue).
 fn add_row<const BPP: usize>(
@@ -97,17 +108,9 @@ fn add_row<const BPP: usize>(
     channels: [usize; 3],
     sums: &mut [u32],
 ) {
-    let [r, g, b] = channels;
     for ((x0, x1), sum) in columns.iter().zip(sums.chunks_exact_mut(3)) {
-        let (mut sr, mut sg, mut sb) = (0u32, 0u32, 0u32);
-        for px in row[x0 * BPP..x1 * BPP].chunks_exact(BPP) {
-            sr += u32::from(px[r]);
-            sg += u32::from(px[g]);
-            sb += u32::from(px[b]);
-        }
-        sum[0] += sr;
-        sum[1] += sg;
-        sum[2] += sb;
+        let add = box_sums::<BPP>(&row[x0 * BPP..x1 * BPP], channels);
+        sum.iter_mut().zip(add).for_each(|(s, a)| *s += a);
     }
 }
 
@@ -118,17 +121,9 @@ fn add_row_uniform<const BPP: usize>(
     channels: [usize; 3],
     sums: &mut [u32],
 ) {
-    let [r, g, b] = channels;
     for (group, sum) in row.chunks_exact(fx * BPP).zip(sums.chunks_exact_mut(3)) {
-        let (mut sr, mut sg, mut sb) = (0u32, 0u32, 0u32);
-        for px in group.chunks_exact(BPP) {
-            sr += u32::from(px[r]);
-            sg += u32::from(px[g]);
-            sb += u32::from(px[b]);
-        }
-        sum[0] += sr;
-        sum[1] += sg;
-        sum[2] += sb;
+        let add = box_sums::<BPP>(group, channels);
+        sum.iter_mut().zip(add).for_each(|(s, a)| *s += a);
     }
 }
 

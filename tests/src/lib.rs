@@ -449,10 +449,17 @@ pub fn seeded_train(dataset: &Path, run: &Path, epochs: u32) {
 #[must_use]
 pub fn tiny_checkpoint(dir: &TestDir) -> PathBuf {
     let dataset = small_dataset(dir, "tiny-dataset", &[]);
-    let run = dir.join("tiny-run");
+    checkpoint_of(dir, &dataset, "tiny-run")
+}
+
+/// One short epoch of `selfsense train` on `dataset` into `DIR/NAME`; its
+/// best checkpoint.
+#[must_use]
+pub fn checkpoint_of(dir: &TestDir, dataset: &Path, name: &str) -> PathBuf {
+    let run = dir.join(name);
     let _ = selfsense()
         .arg("train")
-        .arg(&dataset)
+        .arg(dataset)
         .args(["--epochs", "1", "--batch-size", "16", "--cpu", "-o"])
         .arg(&run)
         .run_ok();

@@ -6,8 +6,8 @@
 use std::time::Duration;
 
 use selfsense_tests::{
-    Cmd, TestDir, free_port, labelled_scene_sessions, rerun_cli, selfsense, small_dataset,
-    tiny_checkpoint, workspace_root,
+    Cmd, TestDir, checkpoint_of, free_port, labelled_scene_sessions, rerun_cli, selfsense,
+    small_dataset, tiny_checkpoint, workspace_root,
 };
 
 /// Entity paths every inference stream must hold.
@@ -72,14 +72,7 @@ fn infer_saves_an_rrd_that_rerun_verifies() {
 fn infer_computes_overlays_on_a_shrunk_input_when_asked() {
     let dir = TestDir::new();
     let dataset = small_dataset(&dir, "dataset-64", &["--size", "64"]);
-    let run = dir.join("run-64");
-    let _ = selfsense()
-        .arg("train")
-        .arg(&dataset)
-        .args(["--epochs", "1", "--batch-size", "16", "--cpu", "-o"])
-        .arg(&run)
-        .run_ok();
-    let ckpt = run.join("best.safetensors");
+    let ckpt = checkpoint_of(&dir, &dataset, "run-64");
     let infer = |rrd: &std::path::Path, size: &str| {
         selfsense()
             .args([

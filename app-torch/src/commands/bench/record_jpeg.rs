@@ -14,14 +14,11 @@ use std::time::{Duration, Instant};
 
 use selfsense_recorder::ros2::{self, DdsOptions};
 use selfsense_recorder::ros2msg::{CameraInfo, CompressedImage, Image, JointState, Time};
-use selfsense_recorder::session::{SessionClass, SkewOverview};
-use selfsense_recorder::sim::{SimConfig, SimEvent, SimSource};
+use selfsense_recorder::session::SkewOverview;
 use selfsense_recorder::topics;
 
-/// The rate of each eye.
-const FPS: u32 = 60;
-/// Seconds of frames rendered and encoded before publishing.
-const LOOP_SECONDS: f64 = 1.0;
+use super::record_paced::FPS;
+
 /// JPEG quality of the encoded frames (`image_transport`'s default is 80).
 const QUALITY: u8 = 80;
 
@@ -69,37 +66,12 @@ fn encode(image: &Image) -> anyhow::Result<CompressedImage> {
 }
 
 fn rendered() -> anyhow::Result<Encoded> {
-    let source = SimSource::new(SimConfig {
-        class: SessionClass::Mixed,
-        fps: FPS,
-        duration_secs: LOOP_SECONDS,
-        width: 1280,
-        height: 720,
-        stereo: true,
-        ..SimConfig::default()
-    })?;
-    let (mut frames, mut joints) = (Vec::new(), Vec::new());
-    for event in source {
-        match event {
-            SimEvent::Frame(frame) => {
-                let right = frame
-                    .right
-                    .as_ref()
-                    .ok_or_else(|| anyhow::anyhow!("a stereo frame without its right eye"))?;
-                frames.push([
-                    (encode(&frame.left)?, frame.left_info.clone()),
-                    (encode(right)?, frame.right_info.clone()),
-                ]);
-            }
-            SimEvent::Joints(t) => joints.push(t.message),
-            SimEvent::Gripper(_) => {}
-        }
+    let rendered = super::record_paced::Frames::render()?;
+    let mut frames = Vec::with_capacity(rendered.pairs.len());
+    for [(left, left_info), (right, right_info)] in rendered.pairs {
+        frames.push([(encode(&left)?, left_info), (encode(&right)?, right_info)]);
     }
-    anyhow::ensure!(
-        !frames.is_empty() && !joints.is_empty(),
-        "the simulator gave no frames"
-    );
-    Ok((frames, joints))
+    Ok((frames, rendered.joints))
 }
 
 /// Now, as a ROS stamp.

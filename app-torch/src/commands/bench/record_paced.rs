@@ -12,18 +12,19 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use selfsense_recorder::record::{Incoming, Payload, RecordConfig, Recording};
-use selfsense_recorder::ros2msg::{EncodedImage, Image, JointState, Time};
+use selfsense_recorder::ros2msg::{CameraInfo, EncodedImage, Image, JointState, Time};
 use selfsense_recorder::session::{ChunkCompression, SessionClass, SessionDescription};
 use selfsense_recorder::sim::{SimConfig, SimEvent, SimSource};
 use selfsense_recorder::topics;
 
-/// The rate of each eye.
-const FPS: u32 = 60;
+/// The rate of each eye (here and in the JPEG scenario).
+pub(super) const FPS: u32 = 60;
 
-/// One second of simulated stereo frames at 1280×720 and its joint states.
+/// One second of simulated stereo frames at 1280×720, each eye with its
+/// camera info, and its joint states.
 pub(super) struct Frames {
-    pairs: Vec<[Image; 2]>,
-    joints: Vec<JointState>,
+    pub pairs: Vec<[(Image, CameraInfo); 2]>,
+    pub joints: Vec<JointState>,
 }
 
 impl Frames {
@@ -44,7 +45,7 @@ impl Frames {
                     let right = frame
                         .right
                         .ok_or_else(|| anyhow::anyhow!("a stereo frame without its right eye"))?;
-                    pairs.push([frame.left, right]);
+                    pairs.push([(frame.left, frame.left_info), (right, frame.right_info)]);
                 }
                 SimEvent::Joints(t) => joints.push(t.message),
                 SimEvent::Gripper(_) => {}
@@ -132,7 +133,7 @@ pub(super) fn paced_stereo(
         } else {
             let n = frames.pairs.len();
             let pair = &mut frames.pairs[pairs as usize % n];
-            for (eye, image) in pair.iter_mut().enumerate() {
+            for (eye, (image, _)) in pair.iter_mut().enumerate() {
                 image.header.stamp = Time::from_nanos(now);
                 payload_bytes += image.data.len() as u64;
                 feeder.offer(Incoming {
@@ -156,7 +157,7 @@ pub(super) fn paced_stereo(
         std::fs::remove_file(file)?;
     }
     let written = |topic: &str| summary.status.topics.get(topic).map_or(0, |t| t.written);
-    let image_bytes = frames.pairs[0][0].data.len() as u64;
+    let image_bytes = frames.pairs[0][0].0.data.len() as u64;
     let joint_bytes = (frames.joints[0].position.len() * 3 * 8) as u64;
     Ok(PacedRun {
         pairs,
