@@ -66,10 +66,11 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     saliency_threads: usize,
     /// Compute saliency on the network's input shrunk to N×N (by averaging
-    /// areas), from 32 to the model's size: the overlay is coarser and
-    /// explains what the network sees at N, for the class it predicted at
-    /// full size, at about (N / size)² of the cost [default: the model's
-    /// size, the exact gradient of the prediction].
+    /// areas), from 32 to the model's size: a forward and a backward pass
+    /// at N, cheaper than the backward pass at full size for small N; the
+    /// overlay is coarser and explains what the network sees at N, for the
+    /// class it predicted at full size [default: the model's size, the
+    /// exact gradient of the prediction].
     #[arg(long, value_name = "N")]
     saliency_size: Option<u32>,
     #[command(flatten, next_help_heading = "Simulator (--source sim)")]
