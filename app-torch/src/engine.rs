@@ -51,8 +51,9 @@ pub struct Session<'a> {
     /// The inference copy of `model`, on [`InferencePath::Folded`].
     folded: Option<InferenceNet>,
     saliency_stride: u64,
-    /// Whether overlays are computed on a shrunk image ([`Work::Shrunk`]).
-    shrunk_saliency: bool,
+    /// The side overlays are computed at when it is smaller than the
+    /// model's ([`Work::Shrunk`]).
+    shrunk_to: Option<u32>,
     confusion: Confusion,
     last_state: Option<bool>,
     /// (time in seconds, what differs) of each disagreement.
@@ -266,29 +267,20 @@ impl<'a> Session<'a> {
         saliency_stride: u64,
         saliency_threads: usize,
     ) -> anyhow::Result<Self> {
-        Self::with_path(
+        Self::with_saliency_size(
             rec,
             model,
             saliency_stride,
             saliency_threads,
             InferencePath::default(),
+            None,
         )
     }
 
-    /// [`Session::new`] running the network as `path` says.
-    pub fn with_path(
-        rec: &'a rerun::RecordingStream,
-        model: Option<&'a Model>,
-        saliency_stride: u64,
-        saliency_threads: usize,
-        path: InferencePath,
-    ) -> anyhow::Result<Self> {
-        Self::with_saliency_size(rec, model, saliency_stride, saliency_threads, path, None)
-    }
-
-    /// [`Session::with_path`] with overlays computed on the image shrunk
-    /// to `saliency_size`² (`None`, or the model's size: at full size),
-    /// explaining the prediction made at full size.
+    /// [`Session::new`] running the network as `path` says, with overlays
+    /// computed on the image shrunk to `saliency_size`² (`None`, or the
+    /// model's size: at full size), explaining the prediction made at full
+    /// size.
     ///
     /// # Errors
     /// A size the network cannot take, or the viewer or libtorch fails.
@@ -341,7 +333,7 @@ impl<'a> Session<'a> {
             model,
             folded,
             saliency_stride,
-            shrunk_saliency: shrunk_to.is_some(),
+            shrunk_to,
             confusion: Confusion::default(),
             last_state: None,
             disagreements: Vec::new(),
@@ -366,6 +358,12 @@ impl<'a> Session<'a> {
             bad_frames: 0,
             non_finite: 0,
         })
+    }
+
+    /// The side overlays are computed at, when smaller than the model's.
+    #[must_use]
+    pub fn shrunk_saliency(&self) -> Option<u32> {
+        self.shrunk_to
     }
 
     /// Draws the network's arm masks with `setup`'s robot and camera mount
@@ -472,7 +470,7 @@ impl<'a> Session<'a> {
                     .as_ref()
                     .is_some_and(|w| s.index.is_multiple_of(self.saliency_stride) && !w.is_busy());
                 let (p_self, work) = match &self.folded {
-                    Some(net) if overlay && !self.shrunk_saliency => {
+                    Some(net) if overlay && self.shrunk_to.is_none() => {
                         let traced = net.p_self_traced((&input).into())?;
                         (traced.p_self, Some(Work::Backward(traced)))
                     }
@@ -497,7 +495,7 @@ impl<'a> Session<'a> {
                 {
                     let work = match work {
                         Some(work) => Some(work),
-                        None if self.shrunk_saliency => overlay.then(|| Work::Shrunk {
+                        None if self.shrunk_to.is_some() => overlay.then(|| Work::Shrunk {
                             input: Box::new(input),
                             p_self,
                         }),

@@ -275,11 +275,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         eprintln!(
             "{} saliency overlays{} ({busy} left out while the saliency thread was busy); overlay latency p50 {:.1} ms, p95 {:.1} ms",
             overlays.len(),
-            match args.saliency_size {
-                Some(side) if side < model.info.image_size =>
-                    format!(" on the input shrunk to {side}×{side}"),
-                _ => String::new(),
-            },
+            session
+                .shrunk_saliency()
+                .map_or_else(String::new, |side| format!(
+                    " on the input shrunk to {side}×{side}"
+                )),
             1000.0 * percentile(&overlays, 0.5),
             1000.0 * percentile(&overlays, 0.95)
         );

@@ -23,6 +23,7 @@ use super::args::{
 
 /// The most `--compression-threads` takes.
 const MAX_COMPRESSION_THREADS: usize = 64;
+
 /// `selfsense record -o session.mcap --scene in_lab --class self`: record the
 /// ZED images, camera info and Baxter joint states from ROS 2 (or `--source
 /// sim`) into a rosbag2-compatible MCAP file, pairing each image with its
